@@ -1,0 +1,1 @@
+//! The morphology-parameter splits of the GraphOp-WM benchmark, their datasets and metrics.

@@ -1,0 +1,1 @@
+//! Dense f32 tensors and reverse-mode autodiff on faer for small packed-graph workloads.

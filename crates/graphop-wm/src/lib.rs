@@ -1,0 +1,1 @@
+//! GraphOp-WM: the graph-operator world model, its baselines and their training.

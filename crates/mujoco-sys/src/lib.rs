@@ -1,0 +1,1 @@
+//! Raw bindings to Debian's MuJoCo 2.2.2 C library (libmujoco-dev).

@@ -1,0 +1,35 @@
+//! `cargo xtask …`: the benchmark runner and the developer commands of graphop.
+//!
+//! Every subcommand lives in its own module; this file only parses the command line and
+//! dispatches. The working directory is moved to the workspace root first, so relative
+//! paths such as `data/models/hopper.xml` mean the same from anywhere in the tree.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "graphop developer and benchmark commands")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {}
+
+fn main() -> Result<()> {
+    let root = workspace_root()?;
+    std::env::set_current_dir(&root)
+        .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
+    let cli = Cli::parse();
+    match cli.command {}
+}
+
+/// The workspace root: the parent of this crate's manifest directory.
+fn workspace_root() -> Result<std::path::PathBuf> {
+    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    manifest
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .context("xtask manifest has no parent directory")
+}
