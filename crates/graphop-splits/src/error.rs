@@ -1,0 +1,109 @@
+//! The error type of the split definition and generation.
+
+use std::path::PathBuf;
+
+use crate::quantity::Quantity;
+
+/// Everything that can go wrong reading the split table or generating a split set.
+#[derive(Debug, thiserror::Error)]
+pub enum SplitsError {
+    /// The split table file could not be read.
+    #[error("cannot read split table {path}: {source}")]
+    Io {
+        /// The file that was read.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The split table is not valid TOML or does not match the schema (the message names the
+    /// line, column and field).
+    #[error("{origin}: {source}")]
+    Parse {
+        /// The file (or other origin) of the text.
+        origin: String,
+        /// The TOML error, with its span.
+        source: Box<toml::de::Error>,
+    },
+    /// A field of the split table holds a value outside its allowed range.
+    #[error("{origin}: field `{field}`: {message}")]
+    Invalid {
+        /// The file (or other origin) of the text.
+        origin: String,
+        /// The dotted path of the offending field, e.g. `quantities.link_mass.envelope`.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A family the table does not define was asked for.
+    #[error("unknown family `{family}` (the split table defines: {known})")]
+    UnknownFamily {
+        /// The family asked for.
+        family: String,
+        /// The families the table defines, comma separated.
+        known: String,
+    },
+    /// A morphology (multipliers plus overrides) is malformed.
+    #[error("invalid morphology: {0}")]
+    Morphology(String),
+    /// A generation size or setting in the split spec is out of range.
+    #[error("split spec field `{field}`: {message}")]
+    Spec {
+        /// The offending field of `SplitSpec`.
+        field: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The Latin-hypercube optimizer found no design meeting the constraints.
+    #[error(
+        "no feasible {what} design of {points} points: {violations} points violate its constraints after {restarts} restarts"
+    )]
+    Infeasible {
+        /// Which design (`train` or `corner_train`).
+        what: &'static str,
+        /// The number of points asked for.
+        points: usize,
+        /// Constraint violations left in the best design.
+        violations: usize,
+        /// Restarts tried.
+        restarts: usize,
+    },
+    /// Rejection sampling gave up before reaching the requested number of morphologies.
+    #[error(
+        "rejection sampling of the {split} split gave up after {attempts} draws with {accepted} of {wanted} morphologies accepted"
+    )]
+    Exhausted {
+        /// The split being sampled.
+        split: &'static str,
+        /// Draws made.
+        attempts: usize,
+        /// Morphologies accepted.
+        accepted: usize,
+        /// Morphologies asked for.
+        wanted: usize,
+    },
+    /// A fixed (listed) interpolation morphology lies within the exclusion radius of a training
+    /// morphology; the training design is constrained to prevent it, so this signals a bug.
+    #[error(
+        "interpolation morphology {quantity}={value} lies {distance:.4} from a training morphology, inside the exclusion radius {radius}"
+    )]
+    ExclusionViolated {
+        /// The varied quantity of the one-factor variant.
+        quantity: Quantity,
+        /// Its value.
+        value: f64,
+        /// Its normalized distance to the nearest training morphology.
+        distance: f64,
+        /// The exclusion radius.
+        radius: f64,
+    },
+    /// Two generated variants got the same id.
+    #[error("variant id {id} occurs twice (splits {first} and {second})")]
+    DuplicateId {
+        /// The id.
+        id: String,
+        /// The split of its first occurrence.
+        first: &'static str,
+        /// The split of its second occurrence.
+        second: &'static str,
+    },
+}
