@@ -1,0 +1,102 @@
+//! The error type of the simulator layer.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong between an MJCF string and a stepped environment.
+///
+/// MuJoCo's own fatal errors (`mju_error`) never reach this type: inputs are validated before
+/// they are handed to C, and a fatal error inside MuJoCo aborts the process (see
+/// [`crate::runtime`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The linked `libmujoco` is not the version the bindings were generated from.
+    #[error(
+        "libmujoco reports version {library}, the bindings were generated for {bindings}: \
+         install MuJoCo 2.2.2 (libmujoco-dev) or regenerate crates/mujoco-sys"
+    )]
+    VersionMismatch {
+        /// `mj_version()` of the linked library.
+        library: i32,
+        /// `mjVERSION_HEADER` of the headers the bindings came from.
+        bindings: i32,
+    },
+    /// The MJCF text cannot be handed to MuJoCo (empty, too large, or an interior NUL byte).
+    #[error("invalid MJCF input: {reason}")]
+    InvalidInput {
+        /// What is wrong with the text.
+        reason: String,
+    },
+    /// MuJoCo's XML parser or model compiler rejected the model; `message` is its error text.
+    #[error("MuJoCo could not compile the model: {message}")]
+    Compile {
+        /// MuJoCo's error buffer, verbatim.
+        message: String,
+    },
+    /// Reading an MJCF file from disk failed.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// MuJoCo could not allocate `mjData` for a model.
+    #[error("MuJoCo could not allocate mjData for the model")]
+    Allocation,
+    /// The model does not have the structure a task needs.
+    #[error("model does not fit task {task}: {reason}")]
+    IncompatibleModel {
+        /// The task's name.
+        task: &'static str,
+        /// What is missing or unexpected.
+        reason: String,
+    },
+    /// An action vector of the wrong length.
+    #[error("action has {got} components, the environment has {expected} actuators")]
+    ActionDim {
+        /// Number of actuators.
+        expected: usize,
+        /// Length of the given action.
+        got: usize,
+    },
+    /// An action component that is NaN or infinite.
+    #[error("action component {index} is not finite ({value})")]
+    NonFiniteAction {
+        /// Index of the offending component.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// A state vector of the wrong length (`field` is `qpos` or `qvel`).
+    #[error("{field} has {got} entries, the model has {expected}")]
+    StateDim {
+        /// Which vector.
+        field: &'static str,
+        /// The model's dimension.
+        expected: usize,
+        /// The given length.
+        got: usize,
+    },
+    /// `step` was called after the episode ended (terminated, truncated or diverged)
+    /// without a `reset`.
+    #[error("the episode has ended (terminated, truncated or diverged): call reset first")]
+    EpisodeOver,
+    /// Two variants of a paired rollout whose dimensions differ.
+    #[error("paired variants differ in {what}: {a} vs {b}")]
+    PairMismatch {
+        /// Which dimension differs.
+        what: &'static str,
+        /// The first variant's value.
+        a: usize,
+        /// The second variant's value.
+        b: usize,
+    },
+    /// A rollout configuration value out of range.
+    #[error("invalid rollout configuration: {field} {reason}")]
+    InvalidConfig {
+        /// The offending field.
+        field: &'static str,
+        /// Why it is rejected.
+        reason: String,
+    },
+}
