@@ -1,1 +1,22 @@
 //! Dense f32 tensors and reverse-mode autodiff on faer for small packed-graph workloads.
+//!
+//! TODO: crate docs with a usage example.
+
+// Numeric kernels walk several parallel arrays with one counter; index loops read better.
+#![allow(clippy::needless_range_loop)]
+
+pub mod error;
+pub mod gradcheck;
+pub mod kernels;
+pub mod ops;
+pub mod param;
+pub mod tape;
+pub mod tensor;
+#[cfg(test)]
+mod testutil;
+
+pub use error::{Result, Shape, TensorError};
+pub use ops::{BinaryKind, TwoHot, UnaryKind};
+pub use param::{Gradients, Module, ParamId, ParamStore};
+pub use tape::{Idx, Tape, Var, Workspace};
+pub use tensor::Tensor;

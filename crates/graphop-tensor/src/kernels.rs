@@ -1,0 +1,128 @@
+//! Scalar kernels written so that LLVM vectorizes them: a branch-free `exp`, the
+//! single-exponential Mish and its derivative, symlog / symexp.
+
+/// 1.5 · 2²³: adding it rounds an f32 of magnitude below 2²² to an integer in the low
+/// mantissa bits.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `eˣ` with a relative error of about 2e-7 on the whole f32 range, without branches or
+/// library calls (so loops over it vectorize). Inputs below −87 give ~1e-38, above 88.3 give
+/// ~2e38 (no infinities, no NaN for finite inputs).
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.3);
+    // Range reduction x = n·ln2 + r, |r| ≤ ln2/2; ln2 split into a high and a low part.
+    let k = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = (k.to_bits() as i32).wrapping_sub(ROUND_MAGIC.to_bits() as i32);
+    let nf = k - ROUND_MAGIC;
+    let r = x - nf * 0.693_359_4 + nf * 2.121_944_4e-4;
+    // Cephes' degree-7 polynomial of eʳ on [−ln2/2, ln2/2].
+    let q = 1.987_569_1e-4;
+    let q = q * r + 1.398_199_9e-3;
+    let q = q * r + 8.333_452e-3;
+    let q = q * r + 4.166_579_6e-2;
+    let q = q * r + 1.666_666_5e-1;
+    let q = q * r + 0.5;
+    let p = q * r * r + r + 1.0;
+    let scale = f32::from_bits(((n + 127) as u32) << 23);
+    p * scale
+}
+
+/// Largest input at which Mish is evaluated exactly; above it `mish(x) = x` to f32 precision.
+const MISH_CLAMP: f32 = 20.0;
+
+/// Mish `x·tanh(softplus(x))` with one exponential: with `e = eˣ` and `n = e(e + 2)`,
+/// `mish(x) = x·n / (n + 2)`.
+#[inline(always)]
+pub fn mish(x: f32) -> f32 {
+    let e = exp(x.min(MISH_CLAMP));
+    let n = e * (e + 2.0);
+    // Same rounding as `mish_and_grad`, so grad and no-grad passes agree bit for bit.
+    x * (n * (1.0 / (n + 2.0)))
+}
+
+/// Mish and its derivative from the same exponential:
+/// `mish'(x) = n/(n+2) + 4x·e(e+1)/(n+2)²`.
+#[inline(always)]
+pub fn mish_and_grad(x: f32) -> (f32, f32) {
+    let e = exp(x.min(MISH_CLAMP));
+    let n = e * (e + 2.0);
+    let inv = 1.0 / (n + 2.0);
+    let t = n * inv;
+    (x * t, t + 4.0 * x * e * (e + 1.0) * inv * inv)
+}
+
+/// `sign(x)·ln(1 + |x|)`, the TD-MPC2 squashing of regression targets.
+pub fn symlog(x: f32) -> f32 {
+    x.signum() * x.abs().ln_1p()
+}
+
+/// Inverse of [`symlog`]: `sign(x)·(e^|x| − 1)`.
+pub fn symexp(x: f32) -> f32 {
+    x.signum() * x.abs().exp_m1()
+}
+
+/// Numerically stable `ln(1 + eˣ)`.
+#[inline]
+pub fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// Logistic sigmoid `1 / (1 + e⁻ˣ)`, stable for large |x|.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_matches_std_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let rel = ((exp(x) as f64) - (x as f64).exp()).abs() / (x as f64).exp();
+            worst = worst.max(rel);
+            x += 0.0137;
+        }
+        assert!(worst < 5e-7, "worst relative error {worst}");
+        assert!(exp(-200.0) >= 0.0 && exp(-200.0) < 1e-37);
+        assert!(exp(200.0).is_finite());
+    }
+
+    #[test]
+    fn mish_matches_definition() {
+        for i in -400..400 {
+            let x = i as f32 * 0.1;
+            let reference = (x as f64) * (((x as f64).exp()).ln_1p()).tanh();
+            let (y, g) = mish_and_grad(x);
+            assert!(
+                (y as f64 - reference).abs() < 1e-5 * (1.0 + reference.abs()),
+                "x {x}"
+            );
+            assert_eq!(y, mish(x));
+            let h = 1e-3f64;
+            let m = |v: f64| v * (v.exp().ln_1p()).tanh();
+            let fd = (m(x as f64 + h) - m(x as f64 - h)) / (2.0 * h);
+            assert!((g as f64 - fd).abs() < 1e-4, "x {x}: {g} vs {fd}");
+        }
+        assert_eq!(mish(1e6), 1e6);
+        assert_eq!(mish_and_grad(1e6).1, 1.0);
+        assert!(mish(-1e6).abs() < 1e-30);
+    }
+
+    #[test]
+    fn symlog_symexp_are_inverse() {
+        for x in [-1e4f32, -3.5, -1e-3, 0.0, 2e-3, 7.0, 2e4] {
+            let y = symexp(symlog(x));
+            assert!((y - x).abs() <= 1e-5 * (1.0 + x.abs()), "{x} -> {y}");
+        }
+    }
+}

@@ -1,0 +1,679 @@
+//! Elementwise ops: unary functions, scalar ops, broadcasting binary ops, where/mask and
+//! stop-gradient.
+
+use super::Op;
+use crate::error::{Result, TensorError};
+use crate::kernels;
+use crate::tape::{Ctx, Node, Tape, Var};
+
+/// Elementwise functions of one operand (scalar parameters included).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UnaryKind {
+    /// `−x`
+    Neg,
+    /// `eˣ`
+    Exp,
+    /// `ln x`
+    Log,
+    /// `√x`
+    Sqrt,
+    /// `1/√x`
+    Rsqrt,
+    /// `|x|` (gradient `sign(x)`, 0 at 0)
+    Abs,
+    /// `x²`
+    Square,
+    /// `tanh x`
+    Tanh,
+    /// `1/(1+e⁻ˣ)`
+    Sigmoid,
+    /// `max(x, 0)` (gradient 0 at 0)
+    Relu,
+    /// `x·tanh(softplus x)`, single-exponential form
+    Mish,
+    /// `x·sigmoid(x)`
+    Silu,
+    /// `ln(1+eˣ)`
+    Softplus,
+    /// `x + s`
+    AddScalar(f32),
+    /// `s·x`
+    MulScalar(f32),
+    /// `xᵖ` (for non-integer `p` only defined for `x > 0`)
+    Pow(f32),
+    /// `min(max(x, lo), hi)` (gradient passes where `lo ≤ x ≤ hi`)
+    Clamp(f32, f32),
+}
+
+/// Binary elementwise operations with broadcasting.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinaryKind {
+    /// `a + b`
+    Add,
+    /// `a − b`
+    Sub,
+    /// `a ⊙ b`
+    Mul,
+    /// `a / b`
+    Div,
+}
+
+#[inline(always)]
+fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o = f(v);
+    }
+}
+
+fn forward_unary(kind: UnaryKind, out: &mut [f32], x: &[f32]) {
+    match kind {
+        UnaryKind::Neg => map(out, x, |v| -v),
+        UnaryKind::Exp => map(out, x, f32::exp),
+        UnaryKind::Log => map(out, x, f32::ln),
+        UnaryKind::Sqrt => map(out, x, f32::sqrt),
+        UnaryKind::Rsqrt => map(out, x, |v| 1.0 / v.sqrt()),
+        UnaryKind::Abs => map(out, x, f32::abs),
+        UnaryKind::Square => map(out, x, |v| v * v),
+        UnaryKind::Tanh => map(out, x, f32::tanh),
+        UnaryKind::Sigmoid => map(out, x, kernels::sigmoid),
+        UnaryKind::Relu => map(out, x, |v| v.max(0.0)),
+        UnaryKind::Mish => map(out, x, kernels::mish),
+        UnaryKind::Silu => map(out, x, |v| v * kernels::sigmoid(v)),
+        UnaryKind::Softplus => map(out, x, kernels::softplus),
+        UnaryKind::AddScalar(s) => map(out, x, |v| v + s),
+        UnaryKind::MulScalar(s) => map(out, x, |v| v * s),
+        UnaryKind::Pow(p) => map(out, x, |v| v.powf(p)),
+        UnaryKind::Clamp(lo, hi) => map(out, x, |v| v.clamp(lo, hi)),
+    }
+}
+
+#[inline(always)]
+fn acc3(gx: &mut [f32], g: &[f32], x: &[f32], y: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
+    for ((o, &gv), (&xv, &yv)) in gx.iter_mut().zip(g).zip(x.iter().zip(y)) {
+        *o += f(gv, xv, yv);
+    }
+}
+
+pub(crate) fn backward_unary(ctx: &mut Ctx<'_>, i: usize, g: &[f32], kind: UnaryKind, x: usize) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let xv = ctx.val(x);
+    let y = ctx.val(i);
+    let gx = ctx.grad(x);
+    match kind {
+        UnaryKind::Neg => acc3(gx, g, xv, y, |g, _, _| -g),
+        UnaryKind::Exp => acc3(gx, g, xv, y, |g, _, y| g * y),
+        UnaryKind::Log => acc3(gx, g, xv, y, |g, x, _| g / x),
+        UnaryKind::Sqrt => acc3(gx, g, xv, y, |g, _, y| 0.5 * g / y),
+        UnaryKind::Rsqrt => acc3(gx, g, xv, y, |g, _, y| -0.5 * g * y * y * y),
+        UnaryKind::Abs => acc3(gx, g, xv, y, |g, x, _| {
+            if x > 0.0 {
+                g
+            } else if x < 0.0 {
+                -g
+            } else {
+                0.0
+            }
+        }),
+        UnaryKind::Square => acc3(gx, g, xv, y, |g, x, _| 2.0 * g * x),
+        UnaryKind::Tanh => acc3(gx, g, xv, y, |g, _, y| g * (1.0 - y * y)),
+        UnaryKind::Sigmoid => acc3(gx, g, xv, y, |g, _, y| g * y * (1.0 - y)),
+        UnaryKind::Relu => acc3(gx, g, xv, y, |g, x, _| if x > 0.0 { g } else { 0.0 }),
+        UnaryKind::Mish => acc3(gx, g, xv, y, |g, x, _| g * kernels::mish_and_grad(x).1),
+        UnaryKind::Silu => acc3(gx, g, xv, y, |g, x, _| {
+            let s = kernels::sigmoid(x);
+            g * (s + x * s * (1.0 - s))
+        }),
+        UnaryKind::Softplus => acc3(gx, g, xv, y, |g, x, _| g * kernels::sigmoid(x)),
+        UnaryKind::AddScalar(_) => acc3(gx, g, xv, y, |g, _, _| g),
+        UnaryKind::MulScalar(s) => acc3(gx, g, xv, y, |g, _, _| g * s),
+        UnaryKind::Pow(p) => acc3(gx, g, xv, y, |g, x, _| g * p * x.powf(p - 1.0)),
+        UnaryKind::Clamp(lo, hi) => acc3(
+            gx,
+            g,
+            xv,
+            y,
+            |g, x, _| if x >= lo && x <= hi { g } else { 0.0 },
+        ),
+    }
+}
+
+/// Strides that map an output element `(r, c)` onto a possibly broadcast operand.
+#[derive(Clone, Copy)]
+struct Bcast {
+    rs: usize,
+    cs: usize,
+}
+
+impl Bcast {
+    fn of(v_rows: usize, v_cols: usize) -> Self {
+        Self {
+            rs: if v_rows == 1 { 0 } else { v_cols },
+            cs: if v_cols == 1 { 0 } else { 1 },
+        }
+    }
+
+    #[inline(always)]
+    fn at(self, r: usize, c: usize) -> usize {
+        r * self.rs + c * self.cs
+    }
+}
+
+fn broadcast_dim(a: usize, b: usize) -> Option<usize> {
+    if a == b {
+        Some(a)
+    } else if a == 1 {
+        Some(b)
+    } else if b == 1 {
+        Some(a)
+    } else {
+        None
+    }
+}
+
+#[inline(always)]
+fn bin(kind: BinaryKind, a: f32, b: f32) -> f32 {
+    match kind {
+        BinaryKind::Add => a + b,
+        BinaryKind::Sub => a - b,
+        BinaryKind::Mul => a * b,
+        BinaryKind::Div => a / b,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn forward_binary(
+    kind: BinaryKind,
+    out: &mut [f32],
+    rows: usize,
+    cols: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    sb: (usize, usize),
+) {
+    if sa == sb {
+        match kind {
+            BinaryKind::Add => out
+                .iter_mut()
+                .zip(a.iter().zip(b))
+                .for_each(|(o, (&x, &y))| *o = x + y),
+            BinaryKind::Sub => out
+                .iter_mut()
+                .zip(a.iter().zip(b))
+                .for_each(|(o, (&x, &y))| *o = x - y),
+            BinaryKind::Mul => out
+                .iter_mut()
+                .zip(a.iter().zip(b))
+                .for_each(|(o, (&x, &y))| *o = x * y),
+            BinaryKind::Div => out
+                .iter_mut()
+                .zip(a.iter().zip(b))
+                .for_each(|(o, (&x, &y))| *o = x / y),
+        }
+        return;
+    }
+    if sa == (rows, cols) && sb == (1, cols) {
+        for (orow, arow) in out.chunks_exact_mut(cols).zip(a.chunks_exact(cols)) {
+            for ((o, &x), &y) in orow.iter_mut().zip(arow).zip(b) {
+                *o = bin(kind, x, y);
+            }
+        }
+        return;
+    }
+    let (ba, bb) = (Bcast::of(sa.0, sa.1), Bcast::of(sb.0, sb.1));
+    for r in 0..rows {
+        for c in 0..cols {
+            out[r * cols + c] = bin(kind, a[ba.at(r, c)], b[bb.at(r, c)]);
+        }
+    }
+}
+
+pub(crate) fn backward_binary(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    _i: usize,
+    g: &[f32],
+    kind: BinaryKind,
+    a: usize,
+    b: usize,
+) {
+    let (rows, cols) = (node.rows, node.cols);
+    let na = &ctx.nodes[a];
+    let nb = &ctx.nodes[b];
+    let (sa, sb) = ((na.rows, na.cols), (nb.rows, nb.cols));
+    let (ba, bb) = (Bcast::of(sa.0, sa.1), Bcast::of(sb.0, sb.1));
+    let av = ctx.val(a);
+    let bv = ctx.val(b);
+    let same = sa == (rows, cols) && sb == (rows, cols);
+    if ctx.needs(a) {
+        let ga = ctx.grad(a);
+        if same {
+            match kind {
+                BinaryKind::Add | BinaryKind::Sub => {
+                    ga.iter_mut().zip(g).for_each(|(o, &g)| *o += g)
+                }
+                BinaryKind::Mul => ga
+                    .iter_mut()
+                    .zip(g.iter().zip(bv))
+                    .for_each(|(o, (&g, &y))| *o += g * y),
+                BinaryKind::Div => ga
+                    .iter_mut()
+                    .zip(g.iter().zip(bv))
+                    .for_each(|(o, (&g, &y))| *o += g / y),
+            }
+        } else {
+            for r in 0..rows {
+                for c in 0..cols {
+                    let gv = g[r * cols + c];
+                    let y = bv[bb.at(r, c)];
+                    ga[ba.at(r, c)] += match kind {
+                        BinaryKind::Add | BinaryKind::Sub => gv,
+                        BinaryKind::Mul => gv * y,
+                        BinaryKind::Div => gv / y,
+                    };
+                }
+            }
+        }
+    }
+    if ctx.needs(b) {
+        let gb = ctx.grad(b);
+        if same {
+            match kind {
+                BinaryKind::Add => gb.iter_mut().zip(g).for_each(|(o, &g)| *o += g),
+                BinaryKind::Sub => gb.iter_mut().zip(g).for_each(|(o, &g)| *o -= g),
+                BinaryKind::Mul => gb
+                    .iter_mut()
+                    .zip(g.iter().zip(av))
+                    .for_each(|(o, (&g, &x))| *o += g * x),
+                BinaryKind::Div => gb
+                    .iter_mut()
+                    .zip(g.iter().zip(av.iter().zip(bv)))
+                    .for_each(|(o, (&g, (&x, &y)))| *o -= g * x / (y * y)),
+            }
+        } else {
+            for r in 0..rows {
+                for c in 0..cols {
+                    let gv = g[r * cols + c];
+                    let x = av[ba.at(r, c)];
+                    let y = bv[bb.at(r, c)];
+                    gb[bb.at(r, c)] += match kind {
+                        BinaryKind::Add => gv,
+                        BinaryKind::Sub => -gv,
+                        BinaryKind::Mul => gv * x,
+                        BinaryKind::Div => -gv * x / (y * y),
+                    };
+                }
+            }
+        }
+    }
+}
+
+pub(crate) fn backward_where(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    mask: usize,
+    a: usize,
+    b: usize,
+) {
+    let m = ctx.val(mask);
+    let mcols = ctx.nodes[mask].cols;
+    let cols = node.cols;
+    let pick = |k: usize| -> bool {
+        let (r, c) = (k / cols, k % cols);
+        m[if mcols == 1 { r } else { r * cols + c }] != 0.0
+    };
+    if ctx.needs(a) {
+        let ga = ctx.grad(a);
+        for (k, (o, &gv)) in ga.iter_mut().zip(g).enumerate() {
+            if pick(k) {
+                *o += gv;
+            }
+        }
+    }
+    if ctx.needs(b) {
+        let gb = ctx.grad(b);
+        for (k, (o, &gv)) in gb.iter_mut().zip(g).enumerate() {
+            if !pick(k) {
+                *o += gv;
+            }
+        }
+    }
+}
+
+impl Tape<'_> {
+    /// Applies an elementwise function.
+    pub fn unary(&mut self, kind: UnaryKind, x: Var) -> Result<Var> {
+        self.check("unary", x)?;
+        let mut out = self.take(x.len());
+        forward_unary(kind, &mut out, self.val(x.idx()));
+        let ng = self.needs(x);
+        Ok(self.push(
+            x.rows(),
+            x.cols(),
+            out,
+            Vec::new(),
+            Op::Unary { kind, x: x.idx() },
+            ng,
+        ))
+    }
+
+    /// `−x`.
+    pub fn neg(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Neg, x)
+    }
+    /// `eˣ`.
+    pub fn exp(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Exp, x)
+    }
+    /// `ln x`.
+    pub fn log(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Log, x)
+    }
+    /// `√x`.
+    pub fn sqrt(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Sqrt, x)
+    }
+    /// `1/√x`.
+    pub fn rsqrt(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Rsqrt, x)
+    }
+    /// `|x|`.
+    pub fn abs(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Abs, x)
+    }
+    /// `x²`.
+    pub fn square(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Square, x)
+    }
+    /// `tanh x`.
+    pub fn tanh(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Tanh, x)
+    }
+    /// Logistic sigmoid.
+    pub fn sigmoid(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Sigmoid, x)
+    }
+    /// `max(x, 0)`.
+    pub fn relu(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Relu, x)
+    }
+    /// Mish `x·tanh(softplus x)` (TD-MPC2's activation).
+    pub fn mish(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Mish, x)
+    }
+    /// SiLU `x·sigmoid(x)`.
+    pub fn silu(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Silu, x)
+    }
+    /// `ln(1 + eˣ)`.
+    pub fn softplus(&mut self, x: Var) -> Result<Var> {
+        self.unary(UnaryKind::Softplus, x)
+    }
+    /// `x + s`.
+    pub fn add_scalar(&mut self, x: Var, s: f32) -> Result<Var> {
+        self.unary(UnaryKind::AddScalar(s), x)
+    }
+    /// `s·x`.
+    pub fn scale(&mut self, x: Var, s: f32) -> Result<Var> {
+        self.unary(UnaryKind::MulScalar(s), x)
+    }
+    /// `xᵖ`.
+    pub fn pow(&mut self, x: Var, p: f32) -> Result<Var> {
+        self.unary(UnaryKind::Pow(p), x)
+    }
+    /// `min(max(x, lo), hi)`.
+    pub fn clamp(&mut self, x: Var, lo: f32, hi: f32) -> Result<Var> {
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            return Err(TensorError::Invalid {
+                op: "clamp",
+                reason: format!("bounds [{lo}, {hi}] are not an interval"),
+            });
+        }
+        self.unary(UnaryKind::Clamp(lo, hi), x)
+    }
+
+    /// A broadcasting binary op: each dimension of `a` and `b` must be equal or 1
+    /// (row vectors `1 × c`, column vectors `r × 1` and scalars `1 × 1` broadcast).
+    pub fn binary(&mut self, kind: BinaryKind, a: Var, b: Var) -> Result<Var> {
+        let op = match kind {
+            BinaryKind::Add => "add",
+            BinaryKind::Sub => "sub",
+            BinaryKind::Mul => "mul",
+            BinaryKind::Div => "div",
+        };
+        self.check(op, a)?;
+        self.check(op, b)?;
+        let (Some(rows), Some(cols)) = (
+            broadcast_dim(a.rows(), b.rows()),
+            broadcast_dim(a.cols(), b.cols()),
+        ) else {
+            return Err(TensorError::ShapeMismatch {
+                op,
+                lhs: a.shp(),
+                rhs: b.shp(),
+            });
+        };
+        let mut out = self.take(rows * cols);
+        forward_binary(
+            kind,
+            &mut out,
+            rows,
+            cols,
+            self.val(a.idx()),
+            a.shape(),
+            self.val(b.idx()),
+            b.shape(),
+        );
+        let ng = self.needs(a) || self.needs(b);
+        Ok(self.push(
+            rows,
+            cols,
+            out,
+            Vec::new(),
+            Op::Binary {
+                kind,
+                a: a.idx(),
+                b: b.idx(),
+            },
+            ng,
+        ))
+    }
+
+    /// `a + b` with broadcasting.
+    pub fn add(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Add, a, b)
+    }
+    /// `a − b` with broadcasting.
+    pub fn sub(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Sub, a, b)
+    }
+    /// `a ⊙ b` with broadcasting.
+    pub fn mul(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Mul, a, b)
+    }
+    /// `a / b` with broadcasting.
+    pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Div, a, b)
+    }
+
+    /// `mask ≠ 0 ? a : b` elementwise. `a` and `b` have the same shape; `mask` has that shape
+    /// or one column (a per-row mask). The mask takes no gradient.
+    pub fn where_mask(&mut self, mask: Var, a: Var, b: Var) -> Result<Var> {
+        self.check("where_mask", mask)?;
+        self.check("where_mask", a)?;
+        self.check("where_mask", b)?;
+        if a.shape() != b.shape() {
+            return Err(TensorError::ShapeMismatch {
+                op: "where_mask",
+                lhs: a.shp(),
+                rhs: b.shp(),
+            });
+        }
+        if mask.rows() != a.rows() || (mask.cols() != a.cols() && mask.cols() != 1) {
+            return Err(TensorError::ShapeMismatch {
+                op: "where_mask (mask)",
+                lhs: mask.shp(),
+                rhs: a.shp(),
+            });
+        }
+        let cols = a.cols();
+        let mut out = self.take(a.len());
+        {
+            let (m, av, bv) = (self.val(mask.idx()), self.val(a.idx()), self.val(b.idx()));
+            for (k, o) in out.iter_mut().enumerate() {
+                let mi = if mask.cols() == 1 { k / cols.max(1) } else { k };
+                *o = if m[mi] != 0.0 { av[k] } else { bv[k] };
+            }
+        }
+        let ng = self.needs(a) || self.needs(b);
+        let op = Op::Where {
+            mask: mask.idx(),
+            a: a.idx(),
+            b: b.idx(),
+        };
+        Ok(self.push(a.rows(), a.cols(), out, Vec::new(), op, ng))
+    }
+
+    /// The value of `x` with no gradient path (`sg(x)` in the paper's TD target). On a
+    /// no-grad tape returns `x` itself.
+    pub fn stop_gradient(&mut self, x: Var) -> Result<Var> {
+        self.check("stop_gradient", x)?;
+        if !self.needs(x) {
+            return Ok(x);
+        }
+        let mut out = self.take(x.len());
+        out.copy_from_slice(self.val(x.idx()));
+        Ok(self.push(x.rows(), x.cols(), out, Vec::new(), Op::Constant, false))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::{assert_grads, rand_signed_away, rand_t};
+    use crate::{ParamStore, Workspace};
+
+    fn check_unary(kind: UnaryKind, x: crate::Tensor) {
+        assert_grads(&[x], move |t, v| t.unary(kind, v[0]));
+    }
+
+    #[test]
+    fn unary_gradients() {
+        let any = || rand_t(3, 4, -2.0, 2.0, 1);
+        let pos = || rand_t(3, 4, 0.3, 2.0, 2);
+        check_unary(UnaryKind::Neg, any());
+        check_unary(UnaryKind::Exp, any());
+        check_unary(UnaryKind::Log, pos());
+        check_unary(UnaryKind::Sqrt, pos());
+        check_unary(UnaryKind::Rsqrt, pos());
+        check_unary(UnaryKind::Abs, rand_signed_away(3, 4, 3));
+        check_unary(UnaryKind::Square, any());
+        check_unary(UnaryKind::Tanh, any());
+        check_unary(UnaryKind::Sigmoid, any());
+        check_unary(UnaryKind::Relu, rand_signed_away(3, 4, 4));
+        check_unary(UnaryKind::Mish, rand_t(3, 4, -4.0, 4.0, 5));
+        check_unary(UnaryKind::Silu, any());
+        check_unary(UnaryKind::Softplus, any());
+        check_unary(UnaryKind::AddScalar(0.7), any());
+        check_unary(UnaryKind::MulScalar(-1.3), any());
+        check_unary(UnaryKind::Pow(1.7), pos());
+        check_unary(UnaryKind::Pow(3.0), any());
+        // Entries drawn away from the clamp bounds ±0.5.
+        let x = rand_signed_away(3, 4, 6);
+        let x = crate::Tensor::from_vec(
+            3,
+            4,
+            x.data()
+                .iter()
+                .map(|v| if v.abs() < 0.6 { v * 0.6 } else { v * 1.2 })
+                .collect(),
+        )
+        .unwrap();
+        check_unary(UnaryKind::Clamp(-0.5, 0.5), x);
+    }
+
+    #[test]
+    fn binary_gradients_with_broadcasting() {
+        let shapes = [
+            ((3, 4), (3, 4)),
+            ((3, 4), (1, 4)),
+            ((3, 4), (3, 1)),
+            ((3, 4), (1, 1)),
+            ((1, 4), (3, 4)),
+            ((3, 1), (1, 4)),
+        ];
+        for kind in [
+            BinaryKind::Add,
+            BinaryKind::Sub,
+            BinaryKind::Mul,
+            BinaryKind::Div,
+        ] {
+            for (k, &((ar, ac), (br, bc))) in shapes.iter().enumerate() {
+                let a = rand_t(ar, ac, -1.0, 1.0, 10 + k as u64);
+                let b = if kind == BinaryKind::Div {
+                    rand_t(br, bc, 0.5, 1.5, 20 + k as u64)
+                } else {
+                    rand_t(br, bc, -1.0, 1.0, 20 + k as u64)
+                };
+                assert_grads(&[a, b], move |t, v| t.binary(kind, v[0], v[1]));
+            }
+        }
+    }
+
+    #[test]
+    fn binary_rejects_incompatible_shapes() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = crate::Tape::new(&store, &mut ws);
+        let a = t.constant(&crate::Tensor::zeros(3, 4));
+        let b = t.constant(&crate::Tensor::zeros(2, 4));
+        let err = t.add(a, b).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "add: shape mismatch between [3 x 4] and [2 x 4]"
+        );
+    }
+
+    #[test]
+    fn where_mask_and_stop_gradient() {
+        let mask = crate::Tensor::from_vec(3, 1, vec![1.0, 0.0, 1.0]).unwrap();
+        let a = rand_t(3, 2, -1.0, 1.0, 30);
+        let b = rand_t(3, 2, -1.0, 1.0, 31);
+        let m2 = mask.clone();
+        assert_grads(&[a.clone(), b.clone()], move |t, v| {
+            let m = t.constant(&m2);
+            t.where_mask(m, v[0], v[1])
+        });
+        let full_mask = rand_t(3, 2, -1.0, 1.0, 32);
+        let fm = crate::Tensor::from_vec(
+            3,
+            2,
+            full_mask
+                .data()
+                .iter()
+                .map(|&x| if x > 0.0 { 1.0 } else { 0.0 })
+                .collect(),
+        )
+        .unwrap();
+        assert_grads(&[a.clone(), b.clone()], move |t, v| {
+            let m = t.constant(&fm);
+            let w = t.where_mask(m, v[0], v[1])?;
+            t.mul(w, v[1])
+        });
+        // x·sg(x) has gradient sg(x), not 2x (finite differences would see x², so this
+        // is checked directly).
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut g = crate::Gradients::new(&store);
+        let mut t = crate::Tape::new(&store, &mut ws);
+        let x = t.variable(&a);
+        let s = t.stop_gradient(x).unwrap();
+        let y = t.mul(x, s).unwrap();
+        let l = t.sum(y).unwrap();
+        t.backward(l, &mut g).unwrap();
+        assert_eq!(t.grad(x).unwrap(), a.data());
+    }
+}

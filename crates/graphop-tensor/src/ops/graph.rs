@@ -1,0 +1,299 @@
+//! Per-graph dense algebra on packed blocks: batched small matmul, block-diagonal
+//! embedding, and the differentiable thin QR of `Eq. (structured_operator)`'s modes.
+//!
+//! A packed tensor of `G` graphs with `n` rows each stacks the per-graph blocks: block `g` is
+//! rows `g·n .. (g+1)·n`. All graphs of one call have the same `n` (the main case: one robot
+//! family per batch); mixed sizes are handled by separate calls.
+
+use super::Op;
+use crate::error::{Result, TensorError};
+use crate::tape::{Ctx, Node, Tape, Var};
+
+/// Floor on the diagonal of R in the thin QR: a column with residual norm `ρ` is divided by
+/// `sqrt(ρ² + QR_EPS²)`, which keeps the factorization differentiable when a mode degenerates.
+pub const QR_EPS: f32 = 1e-6;
+
+/// `out (m × n) += op(a) · op(b)` for one small block pair; `a` is stored `ar × ac`, `b` is
+/// stored `br × bc` (row-major), `op` transposes when the flag is set.
+#[allow(clippy::too_many_arguments)]
+fn small_mm(
+    out: &mut [f32],
+    a: &[f32],
+    ac: usize,
+    ta: bool,
+    b: &[f32],
+    bc: usize,
+    tb: bool,
+    m: usize,
+    k: usize,
+    n: usize,
+) {
+    for i in 0..m {
+        let orow = &mut out[i * n..(i + 1) * n];
+        for kk in 0..k {
+            let av = if ta { a[kk * ac + i] } else { a[i * ac + kk] };
+            if tb {
+                for (j, o) in orow.iter_mut().enumerate() {
+                    *o += av * b[j * bc + kk];
+                }
+            } else {
+                for (o, &bv) in orow.iter_mut().zip(&b[kk * bc..kk * bc + n]) {
+                    *o += av * bv;
+                }
+            }
+        }
+    }
+}
+
+impl Tape<'_> {
+    /// Per-graph product `op(a_g) · op(b_g)` over `groups` graphs: `a` stacks `groups` blocks
+    /// of `a.rows()/groups` rows, `b` likewise; the output stacks the `groups` products.
+    /// The operator application `A_g · B̄_g` (`Eq. (graph_transition)`) is
+    /// `batched_matmul(a, false, b_bar, false, G)` with `a: (G·N) × N`, `b_bar: (G·N) × d`;
+    /// `U_g Diag(s) U_gᵀ` is `batched_matmul(u_scaled, false, u, true, G)`.
+    pub fn batched_matmul(
+        &mut self,
+        a: Var,
+        ta: bool,
+        b: Var,
+        tb: bool,
+        groups: usize,
+    ) -> Result<Var> {
+        self.check("batched_matmul", a)?;
+        self.check("batched_matmul", b)?;
+        if groups == 0 || !a.rows().is_multiple_of(groups) || !b.rows().is_multiple_of(groups) {
+            return Err(TensorError::Invalid {
+                op: "batched_matmul",
+                reason: format!(
+                    "{} and {} do not split into {groups} equal blocks",
+                    a.shp(),
+                    b.shp()
+                ),
+            });
+        }
+        let (ar, ac) = (a.rows() / groups, a.cols());
+        let (br, bc) = (b.rows() / groups, b.cols());
+        let (m, k1) = if ta { (ac, ar) } else { (ar, ac) };
+        let (k2, n) = if tb { (bc, br) } else { (br, bc) };
+        if k1 != k2 {
+            return Err(TensorError::ShapeMismatch {
+                op: "batched_matmul (per-graph blocks)",
+                lhs: crate::error::Shape(ar, ac),
+                rhs: crate::error::Shape(br, bc),
+            });
+        }
+        let mut out = self.take(groups * m * n);
+        out.fill(0.0);
+        {
+            let (av, bv) = (self.val(a.idx()), self.val(b.idx()));
+            for gi in 0..groups {
+                small_mm(
+                    &mut out[gi * m * n..(gi + 1) * m * n],
+                    &av[gi * ar * ac..(gi + 1) * ar * ac],
+                    ac,
+                    ta,
+                    &bv[gi * br * bc..(gi + 1) * br * bc],
+                    bc,
+                    tb,
+                    m,
+                    k1,
+                    n,
+                );
+            }
+        }
+        let ng = self.needs(a) || self.needs(b);
+        let op = Op::BatchedMatMul {
+            a: a.idx(),
+            b: b.idx(),
+            ta,
+            tb,
+            groups,
+        };
+        Ok(self.push(groups * m, n, out, Vec::new(), op, ng))
+    }
+
+    /// Block-diagonal embedding: `x` is `(G·n) × 1`; the output is `(G·n) × n` whose block `g`
+    /// is `Diag(x_g)` (the `Diag(d)` term of `Eq. (structured_operator)`).
+    pub fn block_diag(&mut self, x: Var, n: usize) -> Result<Var> {
+        self.check("block_diag", x)?;
+        if x.cols() != 1 || n == 0 || !x.rows().is_multiple_of(n) {
+            return Err(TensorError::Invalid {
+                op: "block_diag",
+                reason: format!("expected a [G*{n} x 1] column, got {}", x.shp()),
+            });
+        }
+        let rows = x.rows();
+        let mut out = self.take(rows * n);
+        out.fill(0.0);
+        {
+            let xv = self.val(x.idx());
+            for r in 0..rows {
+                out[r * n + r % n] = xv[r];
+            }
+        }
+        let ng = self.needs(x);
+        Ok(self.push(rows, n, out, Vec::new(), Op::BlockDiag { x: x.idx() }, ng))
+    }
+
+    /// Thin QR of each graph's `n × r` block by modified Gram–Schmidt, returning `Q` with the
+    /// same packed shape (`U_m = qr(Ũ_m)`): the first `min(r, n)` columns of each block are
+    /// orthonormal, columns beyond the effective rank `min(r, n)` are zero. R's diagonal is
+    /// kept away from zero by [`QR_EPS`]. Differentiable.
+    pub fn thin_qr(&mut self, x: Var, n: usize) -> Result<Var> {
+        self.check("thin_qr", x)?;
+        if n == 0 || !x.rows().is_multiple_of(n) {
+            return Err(TensorError::Invalid {
+                op: "thin_qr",
+                reason: format!("{} does not split into blocks of {n} rows", x.shp()),
+            });
+        }
+        let (rows, r) = x.shape();
+        let groups = rows / n;
+        let eff = r.min(n);
+        let ng = self.needs(x);
+        let mut out = self.take(rows * r);
+        // aux per graph: projection coefficients c[j][k] (r × r) and residual norms (r).
+        let mut aux = self.take(groups * (r * r + r));
+        out.copy_from_slice(self.val(x.idx()));
+        for gi in 0..groups {
+            let q = &mut out[gi * n * r..(gi + 1) * n * r];
+            let st = &mut aux[gi * (r * r + r)..(gi + 1) * (r * r + r)];
+            let (cs, norms) = st.split_at_mut(r * r);
+            for k in 0..r {
+                if k >= eff {
+                    for i in 0..n {
+                        q[i * r + k] = 0.0;
+                    }
+                    norms[k] = 0.0;
+                    continue;
+                }
+                for j in 0..k {
+                    let c: f32 = (0..n).map(|i| q[i * r + j] * q[i * r + k]).sum();
+                    cs[j * r + k] = c;
+                    for i in 0..n {
+                        q[i * r + k] -= c * q[i * r + j];
+                    }
+                }
+                let sq: f32 = (0..n).map(|i| q[i * r + k] * q[i * r + k]).sum();
+                let nk = (sq + QR_EPS * QR_EPS).sqrt();
+                norms[k] = nk;
+                for i in 0..n {
+                    q[i * r + k] /= nk;
+                }
+            }
+        }
+        Ok(self.push(rows, r, out, aux, Op::ThinQr { x: x.idx(), n }, ng))
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward_batched_matmul(
+    ctx: &mut Ctx<'_>,
+    g: &[f32],
+    a: usize,
+    b: usize,
+    ta: bool,
+    tb: bool,
+    groups: usize,
+) {
+    let (ar, ac) = (ctx.nodes[a].rows / groups, ctx.nodes[a].cols);
+    let (br, bc) = (ctx.nodes[b].rows / groups, ctx.nodes[b].cols);
+    let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
+    let n = if tb { br } else { bc };
+    let (av, bv) = (ctx.val(a), ctx.val(b));
+    if ctx.needs(a) {
+        let ga = ctx.grad(a);
+        for gi in 0..groups {
+            let gg = &g[gi * m * n..(gi + 1) * m * n];
+            let bb = &bv[gi * br * bc..(gi + 1) * br * bc];
+            let dst = &mut ga[gi * ar * ac..(gi + 1) * ar * ac];
+            if ta {
+                // d a_g (k × m) = op(b_g) · g_gᵀ
+                small_mm(dst, bb, bc, tb, gg, n, true, k, n, m);
+            } else {
+                // d a_g (m × k) = g_g · op(b_g)ᵀ
+                small_mm(dst, gg, n, false, bb, bc, !tb, m, n, k);
+            }
+        }
+    }
+    if ctx.needs(b) {
+        let gb = ctx.grad(b);
+        for gi in 0..groups {
+            let gg = &g[gi * m * n..(gi + 1) * m * n];
+            let aa = &av[gi * ar * ac..(gi + 1) * ar * ac];
+            let dst = &mut gb[gi * br * bc..(gi + 1) * br * bc];
+            if tb {
+                // d b_g (n × k) = g_gᵀ · op(a_g)
+                small_mm(dst, gg, n, true, aa, ac, ta, n, m, k);
+            } else {
+                // d b_g (k × n) = op(a_g)ᵀ · g_g
+                small_mm(dst, aa, ac, !ta, gg, n, false, k, m, n);
+            }
+        }
+    }
+}
+
+pub(crate) fn backward_block_diag(ctx: &mut Ctx<'_>, node: &Node, g: &[f32], x: usize) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let n = node.cols;
+    for (r, o) in ctx.grad(x).iter_mut().enumerate() {
+        *o += g[r * n + r % n];
+    }
+}
+
+pub(crate) fn backward_thin_qr(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    i: usize,
+    g: &[f32],
+    x: usize,
+    n: usize,
+) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let (rows, r) = (node.rows, node.cols);
+    let groups = rows / n;
+    let eff = r.min(n);
+    let q_all = ctx.val(i);
+    let mut gq = ctx.scratch(n * r);
+    let mut gv = ctx.scratch(n);
+    let mut v = ctx.scratch(n);
+    let gx = ctx.grad(x);
+    for gi in 0..groups {
+        let q = &q_all[gi * n * r..(gi + 1) * n * r];
+        let st = &node.aux[gi * (r * r + r)..(gi + 1) * (r * r + r)];
+        let (cs, norms) = st.split_at(r * r);
+        gq.copy_from_slice(&g[gi * n * r..(gi + 1) * n * r]);
+        let gxb = &mut gx[gi * n * r..(gi + 1) * n * r];
+        for k in (0..eff).rev() {
+            let nk = norms[k];
+            // q_k = v/‖v‖ₑ: gv = (gq − q (q·gq)) / nk.
+            let dot: f32 = (0..n).map(|t| q[t * r + k] * gq[t * r + k]).sum();
+            for t in 0..n {
+                gv[t] = (gq[t * r + k] - q[t * r + k] * dot) / nk;
+                v[t] = q[t * r + k] * nk;
+            }
+            for j in (0..k).rev() {
+                let c = cs[j * r + k];
+                // v⁽ʲ⁾ = v⁽ʲ⁺¹⁾ + c q_j, then back through v⁽ʲ⁺¹⁾ = v⁽ʲ⁾ − (q_j·v⁽ʲ⁾) q_j.
+                for t in 0..n {
+                    v[t] += c * q[t * r + j];
+                }
+                let a: f32 = (0..n).map(|t| q[t * r + j] * gv[t]).sum();
+                for t in 0..n {
+                    gq[t * r + j] += -c * gv[t] - a * v[t];
+                    gv[t] -= a * q[t * r + j];
+                }
+            }
+            for t in 0..n {
+                gxb[t * r + k] += gv[t];
+            }
+        }
+    }
+    ctx.give(gq);
+    ctx.give(gv);
+    ctx.give(v);
+}

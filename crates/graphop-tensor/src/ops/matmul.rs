@@ -1,0 +1,554 @@
+//! Matrix products through faer: plain (with transposes), Linear with bias, and the fused
+//! Linear → LayerNorm → Mish block of every hidden MLP layer.
+
+use super::Op;
+use crate::error::{Result, TensorError};
+use crate::kernels;
+use crate::tape::{Ctx, Node, Tape, Var};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// Epsilon of every layer norm (the PyTorch default).
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+
+/// A row-major view, transposed on request (free).
+fn view(data: &[f32], rows: usize, cols: usize, t: bool) -> MatRef<'_, f32> {
+    let m = MatRef::from_row_major_slice(data, rows, cols);
+    if t { m.transpose() } else { m }
+}
+
+fn view_mut(data: &mut [f32], rows: usize, cols: usize, t: bool) -> MatMut<'_, f32> {
+    let m = MatMut::from_row_major_slice_mut(data, rows, cols);
+    if t { m.transpose_mut() } else { m }
+}
+
+fn accum(fresh: bool) -> Accum {
+    if fresh { Accum::Replace } else { Accum::Add }
+}
+
+/// `dst (+)= op(a)·op(b)` on row-major slices.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gemm(
+    dst: &mut [f32],
+    dst_t: bool,
+    replace: bool,
+    a: &[f32],
+    a_shape: (usize, usize),
+    ta: bool,
+    b: &[f32],
+    b_shape: (usize, usize),
+    tb: bool,
+    par: Par,
+) {
+    let av = view(a, a_shape.0, a_shape.1, ta);
+    let bv = view(b, b_shape.0, b_shape.1, tb);
+    let (m, n) = (av.nrows(), bv.ncols());
+    let (dr, dc) = if dst_t { (n, m) } else { (m, n) };
+    let dv = view_mut(dst, dr, dc, dst_t);
+    matmul(dv, accum(replace), av, bv, 1.0f32, par);
+}
+
+fn add_bias_rows(out: &mut [f32], bias: &[f32]) {
+    let cols = bias.len();
+    for row in out.chunks_exact_mut(cols) {
+        for (o, &b) in row.iter_mut().zip(bias) {
+            *o += b;
+        }
+    }
+}
+
+fn col_sums_into(dst: &mut [f32], g: &[f32]) {
+    let cols = dst.len();
+    for row in g.chunks_exact(cols) {
+        for (d, &v) in dst.iter_mut().zip(row) {
+            *d += v;
+        }
+    }
+}
+
+/// Normalizes one row in place (returns `rstd`), then applies the affine map and Mish.
+/// With `dmish`, also stores `xhat` in `y` and the Mish derivative.
+#[inline(always)]
+fn ln_mish_row(
+    y: &mut [f32],
+    out: Option<&mut [f32]>,
+    dmish: Option<&mut [f32]>,
+    gamma: Option<&[f32]>,
+    beta: Option<&[f32]>,
+) -> f32 {
+    let n = y.len() as f32;
+    let mean = y.iter().sum::<f32>() / n;
+    let var = y.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let rstd = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+    for v in y.iter_mut() {
+        *v = (*v - mean) * rstd;
+    }
+    let affine = |xh: f32, c: usize| -> f32 {
+        let g = gamma.map_or(1.0, |g| g[c]);
+        let b = beta.map_or(0.0, |b| b[c]);
+        xh * g + b
+    };
+    match (out, dmish) {
+        (Some(out), Some(dm)) => {
+            for (c, ((o, d), &xh)) in out.iter_mut().zip(dm.iter_mut()).zip(y.iter()).enumerate() {
+                let (m, dmv) = kernels::mish_and_grad(affine(xh, c));
+                *o = m;
+                *d = dmv;
+            }
+        }
+        _ => {
+            for (c, v) in y.iter_mut().enumerate() {
+                *v = kernels::mish(affine(*v, c));
+            }
+        }
+    }
+    rstd
+}
+
+impl Tape<'_> {
+    /// `a · b`.
+    pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.matmul_ex(a, false, b, false)
+    }
+
+    /// `a · bᵀ`.
+    pub fn matmul_nt(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.matmul_ex(a, false, b, true)
+    }
+
+    /// `aᵀ · b`.
+    pub fn matmul_tn(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.matmul_ex(a, true, b, false)
+    }
+
+    /// `op(a) · op(b)` where `op` transposes when the flag is set.
+    pub fn matmul_ex(&mut self, a: Var, ta: bool, b: Var, tb: bool) -> Result<Var> {
+        self.check("matmul", a)?;
+        self.check("matmul", b)?;
+        let (m, k1) = if ta { (a.cols(), a.rows()) } else { a.shape() };
+        let (k2, n) = if tb { (b.cols(), b.rows()) } else { b.shape() };
+        if k1 != k2 {
+            return Err(TensorError::ShapeMismatch {
+                op: "matmul",
+                lhs: a.shp(),
+                rhs: b.shp(),
+            });
+        }
+        let mut out = self.take(m * n);
+        let par = self.ws.par;
+        gemm(
+            &mut out,
+            false,
+            true,
+            self.val(a.idx()),
+            a.shape(),
+            ta,
+            self.val(b.idx()),
+            b.shape(),
+            tb,
+            par,
+        );
+        let ng = self.needs(a) || self.needs(b);
+        let op = Op::MatMul {
+            a: a.idx(),
+            b: b.idx(),
+            ta,
+            tb,
+        };
+        Ok(self.push(m, n, out, Vec::new(), op, ng))
+    }
+
+    /// `x · w + b` with `x: n × in`, `w: in × out`, `b: 1 × out` (optional).
+    pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Result<Var> {
+        self.check_linear("linear", x, w, b)?;
+        let (rows, cols) = (x.rows(), w.cols());
+        let mut out = self.take(rows * cols);
+        let par = self.ws.par;
+        gemm(
+            &mut out,
+            false,
+            true,
+            self.val(x.idx()),
+            x.shape(),
+            false,
+            self.val(w.idx()),
+            w.shape(),
+            false,
+            par,
+        );
+        if let Some(b) = b {
+            add_bias_rows(&mut out, self.val(b.idx()));
+        }
+        let ng = self.needs(x) || self.needs(w) || b.is_some_and(|b| self.needs(b));
+        let op = Op::Linear {
+            x: x.idx(),
+            w: w.idx(),
+            b: b.map(Var::idx),
+        };
+        Ok(self.push(rows, cols, out, Vec::new(), op, ng))
+    }
+
+    /// The fused hidden block `mish(LayerNorm(x·w + b)·γ + β)` (TD-MPC2's `NormedLinear`);
+    /// `γ`, `β` are `1 × out` and optional (identity affine when absent).
+    pub fn linear_ln_mish(
+        &mut self,
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        gamma: Option<Var>,
+        beta: Option<Var>,
+    ) -> Result<Var> {
+        self.check_linear("linear_ln_mish", x, w, b)?;
+        for v in [gamma, beta].into_iter().flatten() {
+            self.check("linear_ln_mish", v)?;
+            if v.shape() != (1, w.cols()) {
+                return Err(TensorError::ShapeMismatch {
+                    op: "linear_ln_mish (affine)",
+                    lhs: v.shp(),
+                    rhs: w.shp(),
+                });
+            }
+        }
+        let (rows, cols) = (x.rows(), w.cols());
+        let rc = rows * cols;
+        let par = self.ws.par;
+        let ng = [Some(x), Some(w), b, gamma, beta]
+            .into_iter()
+            .flatten()
+            .any(|v| self.needs(v));
+        if !ng {
+            let mut out = self.take(rc);
+            gemm(
+                &mut out,
+                false,
+                true,
+                self.val(x.idx()),
+                x.shape(),
+                false,
+                self.val(w.idx()),
+                w.shape(),
+                false,
+                par,
+            );
+            let bv = b.map(|b| self.val(b.idx()));
+            let gv = gamma.map(|g| self.val(g.idx()));
+            let be = beta.map(|g| self.val(g.idx()));
+            if cols > 0 {
+                for row in out.chunks_exact_mut(cols) {
+                    if let Some(bv) = bv {
+                        for (o, &b) in row.iter_mut().zip(bv) {
+                            *o += b;
+                        }
+                    }
+                    ln_mish_row(row, None, None, gv, be);
+                }
+            }
+            return Ok(self.push(rows, cols, out, Vec::new(), Op::Constant, false));
+        }
+        let mut out = self.take(rc);
+        let mut aux = self.take(2 * rc + rows);
+        {
+            let (xh, rest) = aux.split_at_mut(rc);
+            let (dm, rstd) = rest.split_at_mut(rc);
+            gemm(
+                xh,
+                false,
+                true,
+                self.val(x.idx()),
+                x.shape(),
+                false,
+                self.val(w.idx()),
+                w.shape(),
+                false,
+                par,
+            );
+            let bv = b.map(|b| self.val(b.idx()));
+            let gv = gamma.map(|g| self.val(g.idx()));
+            let be = beta.map(|g| self.val(g.idx()));
+            if cols > 0 {
+                for (((y, o), d), r) in xh
+                    .chunks_exact_mut(cols)
+                    .zip(out.chunks_exact_mut(cols))
+                    .zip(dm.chunks_exact_mut(cols))
+                    .zip(rstd.iter_mut())
+                {
+                    if let Some(bv) = bv {
+                        for (v, &b) in y.iter_mut().zip(bv) {
+                            *v += b;
+                        }
+                    }
+                    *r = ln_mish_row(y, Some(o), Some(d), gv, be);
+                }
+            }
+        }
+        let op = Op::LinearLnMish {
+            x: x.idx(),
+            w: w.idx(),
+            b: b.map(Var::idx),
+            gamma: gamma.map(Var::idx),
+            beta: beta.map(Var::idx),
+        };
+        Ok(self.push(rows, cols, out, aux, op, true))
+    }
+
+    fn check_linear(&self, op: &'static str, x: Var, w: Var, b: Option<Var>) -> Result<()> {
+        self.check(op, x)?;
+        self.check(op, w)?;
+        if x.cols() != w.rows() {
+            return Err(TensorError::ShapeMismatch {
+                op,
+                lhs: x.shp(),
+                rhs: w.shp(),
+            });
+        }
+        if let Some(b) = b {
+            self.check(op, b)?;
+            if b.shape() != (1, w.cols()) {
+                return Err(TensorError::ShapeMismatch {
+                    op,
+                    lhs: b.shp(),
+                    rhs: w.shp(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+pub(crate) fn backward_matmul(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    a: usize,
+    b: usize,
+    ta: bool,
+    tb: bool,
+) {
+    let par = ctx.par;
+    let sa = (ctx.nodes[a].rows, ctx.nodes[a].cols);
+    let sb = (ctx.nodes[b].rows, ctx.nodes[b].cols);
+    let sg = (node.rows, node.cols);
+    let (av, bv) = (ctx.val(a), ctx.val(b));
+    if ctx.needs(a) {
+        // d op(a) = g · op(b)ᵀ, written through a transposed view when `ta`.
+        let (ga, fresh) = ctx.grad_fresh(a, false);
+        gemm(ga, ta, fresh, g, sg, false, bv, sb, !tb, par);
+    }
+    if ctx.needs(b) {
+        // d op(b) = op(a)ᵀ · g.
+        let (gb, fresh) = ctx.grad_fresh(b, false);
+        gemm(gb, tb, fresh, av, sa, !ta, g, sg, false, par);
+    }
+}
+
+pub(crate) fn backward_linear(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    w: usize,
+    b: Option<usize>,
+) {
+    linear_backward_from(ctx, node, g, x, w, b);
+}
+
+/// Shared tail of Linear backward: `dx += g·wᵀ`, `dw += xᵀ·g`, `db += Σ_rows g`.
+fn linear_backward_from(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    w: usize,
+    b: Option<usize>,
+) {
+    let par = ctx.par;
+    let sx = (ctx.nodes[x].rows, ctx.nodes[x].cols);
+    let sw = (ctx.nodes[w].rows, ctx.nodes[w].cols);
+    let sg = (node.rows, node.cols);
+    let (xv, wv) = (ctx.val(x), ctx.val(w));
+    if let Some(b) = b
+        && ctx.needs(b)
+    {
+        col_sums_into(ctx.grad(b), g);
+    }
+    if ctx.needs(w) {
+        let (gw, fresh) = ctx.grad_fresh(w, false);
+        gemm(gw, false, fresh, xv, sx, true, g, sg, false, par);
+    }
+    if ctx.needs(x) {
+        let (gx, fresh) = ctx.grad_fresh(x, false);
+        gemm(gx, false, fresh, g, sg, false, wv, sw, true, par);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward_linear_ln_mish(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    w: usize,
+    b: Option<usize>,
+    gamma: Option<usize>,
+    beta: Option<usize>,
+) {
+    let (rows, cols) = (node.rows, node.cols);
+    let rc = rows * cols;
+    let (xh, rest) = node.aux.split_at(rc);
+    let (dm, rstd) = rest.split_at(rc);
+    let gv = gamma.map(|j| ctx.val(j));
+    let mut gy = ctx.scratch(rc);
+    let mut gaff = ctx.scratch(2 * cols);
+    gaff.fill(0.0);
+    {
+        let (ggam, gbet) = gaff.split_at_mut(cols);
+        let inv_n = 1.0 / cols as f32;
+        for r in 0..rows {
+            let sl = r * cols..(r + 1) * cols;
+            let (grow, xrow, drow) = (&g[sl.clone()], &xh[sl.clone()], &dm[sl.clone()]);
+            let out = &mut gy[sl];
+            // out ← gu ⊙ γ, with gu = g ⊙ mish'(u).
+            let mut s1 = 0.0f32;
+            let mut s2 = 0.0f32;
+            for c in 0..cols {
+                let gu = grow[c] * drow[c];
+                ggam[c] += gu * xrow[c];
+                gbet[c] += gu;
+                let gxh = gu * gv.map_or(1.0, |gm| gm[c]);
+                out[c] = gxh;
+                s1 += gxh;
+                s2 += gxh * xrow[c];
+            }
+            let (m1, m2) = (s1 * inv_n, s2 * inv_n);
+            let rs = rstd[r];
+            for c in 0..cols {
+                out[c] = rs * (out[c] - m1 - xrow[c] * m2);
+            }
+        }
+    }
+    if let Some(j) = gamma
+        && ctx.needs(j)
+    {
+        for (o, &v) in ctx.grad(j).iter_mut().zip(&gaff[..cols]) {
+            *o += v;
+        }
+    }
+    if let Some(j) = beta
+        && ctx.needs(j)
+    {
+        for (o, &v) in ctx.grad(j).iter_mut().zip(&gaff[cols..]) {
+            *o += v;
+        }
+    }
+    linear_backward_from(ctx, node, &gy, x, w, b);
+    ctx.give(gy);
+    ctx.give(gaff);
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::testutil::{assert_grads, rand_t};
+    use crate::{Gradients, ParamStore, Tape, Tensor, Workspace};
+
+    #[test]
+    fn matmul_gradients_all_transposes() {
+        for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+            let a = if ta {
+                rand_t(4, 3, -1.0, 1.0, 1)
+            } else {
+                rand_t(3, 4, -1.0, 1.0, 1)
+            };
+            let b = if tb {
+                rand_t(5, 4, -1.0, 1.0, 2)
+            } else {
+                rand_t(4, 5, -1.0, 1.0, 2)
+            };
+            assert_grads(&[a, b], move |t, v| t.matmul_ex(v[0], ta, v[1], tb));
+        }
+    }
+
+    #[test]
+    fn matmul_matches_naive_product() {
+        let a = rand_t(3, 4, -1.0, 1.0, 3);
+        let b = rand_t(4, 2, -1.0, 1.0, 4);
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let (va, vb) = (t.constant(&a), t.constant(&b));
+        let c = t.matmul(va, vb).unwrap();
+        for i in 0..3 {
+            for j in 0..2 {
+                let want: f32 = (0..4)
+                    .map(|k| a.get(i, k).unwrap() * b.get(k, j).unwrap())
+                    .sum();
+                assert!((t.value(c)[i * 2 + j] - want).abs() < 1e-5);
+            }
+        }
+        let err = t.matmul(vb, vb).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "matmul: shape mismatch between [4 x 2] and [4 x 2]"
+        );
+    }
+
+    #[test]
+    fn linear_and_fused_block_gradients() {
+        let x = rand_t(5, 3, -1.0, 1.0, 5);
+        let w = rand_t(3, 6, -1.0, 1.0, 6);
+        let b = rand_t(1, 6, -0.5, 0.5, 7);
+        let g = rand_t(1, 6, 0.5, 1.5, 8);
+        let be = rand_t(1, 6, -0.5, 0.5, 9);
+        assert_grads(&[x.clone(), w.clone(), b.clone()], |t, v| {
+            t.linear(v[0], v[1], Some(v[2]))
+        });
+        assert_grads(&[x.clone(), w.clone()], |t, v| t.linear(v[0], v[1], None));
+        assert_grads(
+            &[x.clone(), w.clone(), b.clone(), g.clone(), be.clone()],
+            |t, v| t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4])),
+        );
+        assert_grads(&[x, w], |t, v| {
+            t.linear_ln_mish(v[0], v[1], None, None, None)
+        });
+    }
+
+    #[test]
+    fn fused_block_equals_composition_and_no_grad_path() {
+        let x = rand_t(7, 4, -1.0, 1.0, 10);
+        let w = rand_t(4, 8, -1.0, 1.0, 11);
+        let b = rand_t(1, 8, -0.5, 0.5, 12);
+        let g = rand_t(1, 8, 0.5, 1.5, 13);
+        let be = rand_t(1, 8, -0.5, 0.5, 14);
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut grads = Gradients::new(&store);
+        let fused = {
+            let mut t = Tape::new(&store, &mut ws);
+            let v: Vec<_> = [&x, &w, &b, &g, &be]
+                .iter()
+                .map(|m| t.variable(m))
+                .collect();
+            let y = t
+                .linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4]))
+                .unwrap();
+            let y2 = t.linear(v[0], v[1], Some(v[2])).unwrap();
+            let y2 = t.layer_norm(y2, Some(v[3]), Some(v[4])).unwrap();
+            let y2 = t.mish(y2).unwrap();
+            for (p, q) in t.value(y).iter().zip(t.value(y2)) {
+                assert!((p - q).abs() < 1e-5, "{p} vs {q}");
+            }
+            let s = t.sum(y).unwrap();
+            t.backward(s, &mut grads).unwrap();
+            t.to_tensor(y)
+        };
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let v: Vec<_> = [&x, &w, &b, &g, &be]
+            .iter()
+            .map(|m| t.constant(m))
+            .collect();
+        let y = t
+            .linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4]))
+            .unwrap();
+        assert_eq!(t.value(y), fused.data(), "grad and no-grad forward differ");
+        let _ = Tensor::zeros(1, 1);
+    }
+}

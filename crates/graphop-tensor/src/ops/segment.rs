@@ -1,0 +1,493 @@
+//! Packed-graph ops: segment sum / mean / softmax over a membership index, gather and
+//! scatter-add of rows, concatenation, slicing and reshaping.
+
+use super::Op;
+use crate::error::{Result, TensorError};
+use crate::kernels;
+use crate::tape::{Ctx, Idx, Node, Tape, Var};
+
+fn counts_into(counts: &mut [f32], idx: &[u32]) {
+    counts.fill(0.0);
+    for &s in idx {
+        counts[s as usize] += 1.0;
+    }
+}
+
+impl Tape<'_> {
+    /// Scatter-add of rows: output row `idx[i]` accumulates input row `i`; the output has
+    /// `idx.bound()` rows. `idx.len()` must equal `x.rows()`.
+    pub fn scatter_add_rows(&mut self, x: Var, idx: Idx) -> Result<Var> {
+        self.scatter(x, idx, false, "scatter_add_rows")
+    }
+
+    /// Segment sum over a membership index (`seg[i]` = segment of row `i`, `seg.bound()`
+    /// segments): the packed-graph sum of nodes per graph (or of edges per node).
+    pub fn segment_sum(&mut self, x: Var, seg: Idx) -> Result<Var> {
+        self.scatter(x, seg, false, "segment_sum")
+    }
+
+    /// Segment mean; an empty segment gives a zero row.
+    pub fn segment_mean(&mut self, x: Var, seg: Idx) -> Result<Var> {
+        self.scatter(x, seg, true, "segment_mean")
+    }
+
+    fn scatter(&mut self, x: Var, idx: Idx, mean: bool, op: &'static str) -> Result<Var> {
+        self.check(op, x)?;
+        self.check_idx(op, idx)?;
+        if idx.len() != x.rows() {
+            return Err(TensorError::Invalid {
+                op,
+                reason: format!(
+                    "index of length {} for {} rows {}",
+                    idx.len(),
+                    x.rows(),
+                    x.shp()
+                ),
+            });
+        }
+        let (cols, nseg) = (x.cols(), idx.bound());
+        let mut out = self.take(nseg * cols);
+        out.fill(0.0);
+        let mut counts = if mean { self.take(nseg) } else { Vec::new() };
+        {
+            let (xv, ix) = (self.val(x.idx()), self.idx_entries(idx));
+            for (r, &s) in ix.iter().enumerate() {
+                let dst = &mut out[s as usize * cols..(s as usize + 1) * cols];
+                dst.iter_mut()
+                    .zip(&xv[r * cols..(r + 1) * cols])
+                    .for_each(|(o, &v)| *o += v);
+            }
+            if mean {
+                counts_into(&mut counts, ix);
+                for (s, &n) in counts.iter().enumerate() {
+                    if n > 0.0 {
+                        out[s * cols..(s + 1) * cols]
+                            .iter_mut()
+                            .for_each(|o| *o /= n);
+                    }
+                }
+            }
+        }
+        self.ws.pool.give(counts);
+        let ng = self.needs(x);
+        let op = Op::ScatterAdd {
+            x: x.idx(),
+            idx: idx.id,
+            mean,
+        };
+        Ok(self.push(nseg, cols, out, Vec::new(), op, ng))
+    }
+
+    /// Gathers rows: output row `i` is `x[idx[i]]`. `idx.bound()` must equal `x.rows()`.
+    pub fn gather_rows(&mut self, x: Var, idx: Idx) -> Result<Var> {
+        self.check("gather_rows", x)?;
+        self.check_idx("gather_rows", idx)?;
+        if idx.bound() != x.rows() {
+            return Err(TensorError::Invalid {
+                op: "gather_rows",
+                reason: format!(
+                    "index bound {} for a source of {} rows {}",
+                    idx.bound(),
+                    x.rows(),
+                    x.shp()
+                ),
+            });
+        }
+        let cols = x.cols();
+        let mut out = self.take(idx.len() * cols);
+        {
+            let (xv, ix) = (self.val(x.idx()), self.idx_entries(idx));
+            for (r, &s) in ix.iter().enumerate() {
+                out[r * cols..(r + 1) * cols]
+                    .copy_from_slice(&xv[s as usize * cols..(s as usize + 1) * cols]);
+            }
+        }
+        let ng = self.needs(x);
+        Ok(self.push(
+            idx.len(),
+            cols,
+            out,
+            Vec::new(),
+            Op::Gather {
+                x: x.idx(),
+                idx: idx.id,
+            },
+            ng,
+        ))
+    }
+
+    /// Softmax over the rows of each segment, independently per column (the attention
+    /// weights of the readout over a graph's nodes). Output has the shape of `x`.
+    pub fn segment_softmax(&mut self, x: Var, seg: Idx) -> Result<Var> {
+        self.check("segment_softmax", x)?;
+        self.check_idx("segment_softmax", seg)?;
+        if seg.len() != x.rows() {
+            return Err(TensorError::Invalid {
+                op: "segment_softmax",
+                reason: format!(
+                    "index of length {} for {} rows {}",
+                    seg.len(),
+                    x.rows(),
+                    x.shp()
+                ),
+            });
+        }
+        let (cols, nseg) = (x.cols(), seg.bound());
+        let mut out = self.take(x.len());
+        let mut stat = self.take(nseg * cols);
+        {
+            let (xv, ix) = (self.val(x.idx()), self.idx_entries(seg));
+            stat.fill(f32::NEG_INFINITY);
+            for (r, &s) in ix.iter().enumerate() {
+                let m = &mut stat[s as usize * cols..(s as usize + 1) * cols];
+                m.iter_mut()
+                    .zip(&xv[r * cols..(r + 1) * cols])
+                    .for_each(|(m, &v)| *m = m.max(v));
+            }
+            for (r, &s) in ix.iter().enumerate() {
+                let m = &stat[s as usize * cols..(s as usize + 1) * cols];
+                for c in 0..cols {
+                    out[r * cols + c] = kernels::exp(xv[r * cols + c] - m[c]);
+                }
+            }
+            stat.fill(0.0);
+            for (r, &s) in ix.iter().enumerate() {
+                let z = &mut stat[s as usize * cols..(s as usize + 1) * cols];
+                z.iter_mut()
+                    .zip(&out[r * cols..(r + 1) * cols])
+                    .for_each(|(z, &e)| *z += e);
+            }
+            for (r, &s) in ix.iter().enumerate() {
+                let z = &stat[s as usize * cols..(s as usize + 1) * cols];
+                out[r * cols..(r + 1) * cols]
+                    .iter_mut()
+                    .zip(z)
+                    .for_each(|(o, &z)| *o /= z);
+            }
+        }
+        self.ws.pool.give(stat);
+        let ng = self.needs(x);
+        let op = Op::SegmentSoftmax {
+            x: x.idx(),
+            idx: seg.id,
+        };
+        Ok(self.push(x.rows(), cols, out, Vec::new(), op, ng))
+    }
+
+    /// Concatenates along columns; all parts have the same number of rows.
+    pub fn concat_cols(&mut self, parts: &[Var]) -> Result<Var> {
+        let Some(&first) = parts.first() else {
+            return Err(TensorError::Invalid {
+                op: "concat_cols",
+                reason: "no parts".into(),
+            });
+        };
+        for &p in parts {
+            self.check("concat_cols", p)?;
+            if p.rows() != first.rows() {
+                return Err(TensorError::ShapeMismatch {
+                    op: "concat_cols",
+                    lhs: first.shp(),
+                    rhs: p.shp(),
+                });
+            }
+        }
+        let rows = first.rows();
+        let cols: usize = parts.iter().map(|p| p.cols()).sum();
+        let mut out = self.take(rows * cols);
+        let mut off = 0;
+        for &p in parts {
+            let (pv, pc) = (self.val(p.idx()), p.cols());
+            for r in 0..rows {
+                out[r * cols + off..r * cols + off + pc].copy_from_slice(&pv[r * pc..(r + 1) * pc]);
+            }
+            off += pc;
+        }
+        let ng = parts.iter().any(|&p| self.needs(p));
+        let start = self.ws.links.len();
+        if ng {
+            self.ws.links.extend(parts.iter().map(|p| p.idx()));
+        }
+        let op = Op::ConcatCols {
+            first: start,
+            count: parts.len(),
+        };
+        Ok(self.push(rows, cols, out, Vec::new(), op, ng))
+    }
+
+    /// Concatenates along rows; all parts have the same number of columns.
+    pub fn concat_rows(&mut self, parts: &[Var]) -> Result<Var> {
+        let Some(&first) = parts.first() else {
+            return Err(TensorError::Invalid {
+                op: "concat_rows",
+                reason: "no parts".into(),
+            });
+        };
+        for &p in parts {
+            self.check("concat_rows", p)?;
+            if p.cols() != first.cols() {
+                return Err(TensorError::ShapeMismatch {
+                    op: "concat_rows",
+                    lhs: first.shp(),
+                    rhs: p.shp(),
+                });
+            }
+        }
+        let cols = first.cols();
+        let rows: usize = parts.iter().map(|p| p.rows()).sum();
+        let mut out = self.take(rows * cols);
+        let mut off = 0;
+        for &p in parts {
+            let pv = self.val(p.idx());
+            out[off..off + pv.len()].copy_from_slice(pv);
+            off += pv.len();
+        }
+        let ng = parts.iter().any(|&p| self.needs(p));
+        let start = self.ws.links.len();
+        if ng {
+            self.ws.links.extend(parts.iter().map(|p| p.idx()));
+        }
+        let op = Op::ConcatRows {
+            first: start,
+            count: parts.len(),
+        };
+        Ok(self.push(rows, cols, out, Vec::new(), op, ng))
+    }
+
+    /// Columns `start .. start + len`.
+    pub fn slice_cols(&mut self, x: Var, start: usize, len: usize) -> Result<Var> {
+        self.check("slice_cols", x)?;
+        if start + len > x.cols() {
+            return Err(TensorError::Invalid {
+                op: "slice_cols",
+                reason: format!("columns {start}..{} outside {}", start + len, x.shp()),
+            });
+        }
+        let (rows, cols) = x.shape();
+        let mut out = self.take(rows * len);
+        {
+            let xv = self.val(x.idx());
+            for r in 0..rows {
+                out[r * len..(r + 1) * len]
+                    .copy_from_slice(&xv[r * cols + start..r * cols + start + len]);
+            }
+        }
+        let ng = self.needs(x);
+        Ok(self.push(
+            rows,
+            len,
+            out,
+            Vec::new(),
+            Op::SliceCols { x: x.idx(), start },
+            ng,
+        ))
+    }
+
+    /// Rows `start .. start + len`.
+    pub fn slice_rows(&mut self, x: Var, start: usize, len: usize) -> Result<Var> {
+        self.check("slice_rows", x)?;
+        if start + len > x.rows() {
+            return Err(TensorError::Invalid {
+                op: "slice_rows",
+                reason: format!("rows {start}..{} outside {}", start + len, x.shp()),
+            });
+        }
+        let cols = x.cols();
+        let mut out = self.take(len * cols);
+        out.copy_from_slice(&self.val(x.idx())[start * cols..(start + len) * cols]);
+        let ng = self.needs(x);
+        Ok(self.push(
+            len,
+            cols,
+            out,
+            Vec::new(),
+            Op::SliceRows { x: x.idx(), start },
+            ng,
+        ))
+    }
+
+    /// The same entries in row-major order under a new shape (`rows · cols` unchanged): for
+    /// instance a `(G·N) × d` node block as `G × (N·d)`.
+    pub fn reshape(&mut self, x: Var, rows: usize, cols: usize) -> Result<Var> {
+        self.check("reshape", x)?;
+        if rows * cols != x.len() {
+            return Err(TensorError::Invalid {
+                op: "reshape",
+                reason: format!("cannot view {} as [{rows} x {cols}]", x.shp()),
+            });
+        }
+        let mut out = self.take(x.len());
+        out.copy_from_slice(self.val(x.idx()));
+        let ng = self.needs(x);
+        Ok(self.push(rows, cols, out, Vec::new(), Op::Reshape { x: x.idx() }, ng))
+    }
+}
+
+pub(crate) fn backward_scatter_add(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    idx: u32,
+    mean: bool,
+) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let cols = node.cols;
+    let ix = ctx.index(idx);
+    let mut counts = if mean {
+        ctx.scratch(node.rows)
+    } else {
+        Vec::new()
+    };
+    if mean {
+        counts_into(&mut counts, ix);
+    }
+    let gx = ctx.grad(x);
+    for (r, &s) in ix.iter().enumerate() {
+        let s = s as usize;
+        let scale = if mean { 1.0 / counts[s] } else { 1.0 };
+        gx[r * cols..(r + 1) * cols]
+            .iter_mut()
+            .zip(&g[s * cols..(s + 1) * cols])
+            .for_each(|(o, &v)| *o += v * scale);
+    }
+    ctx.give(counts);
+}
+
+pub(crate) fn backward_gather(ctx: &mut Ctx<'_>, node: &Node, g: &[f32], x: usize, idx: u32) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let cols = node.cols;
+    let ix = ctx.index(idx);
+    let gx = ctx.grad(x);
+    for (r, &s) in ix.iter().enumerate() {
+        let s = s as usize;
+        gx[s * cols..(s + 1) * cols]
+            .iter_mut()
+            .zip(&g[r * cols..(r + 1) * cols])
+            .for_each(|(o, &v)| *o += v);
+    }
+}
+
+pub(crate) fn backward_segment_softmax(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    i: usize,
+    g: &[f32],
+    x: usize,
+    idx: u32,
+) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let cols = node.cols;
+    let ix = ctx.index(idx);
+    let nseg = ix.iter().map(|&s| s as usize + 1).max().unwrap_or(0);
+    let y = ctx.val(i);
+    let mut dot = ctx.scratch(nseg * cols);
+    dot.fill(0.0);
+    for (r, &s) in ix.iter().enumerate() {
+        let d = &mut dot[s as usize * cols..(s as usize + 1) * cols];
+        for c in 0..cols {
+            d[c] += g[r * cols + c] * y[r * cols + c];
+        }
+    }
+    let gx = ctx.grad(x);
+    for (r, &s) in ix.iter().enumerate() {
+        let d = &dot[s as usize * cols..(s as usize + 1) * cols];
+        for c in 0..cols {
+            let k = r * cols + c;
+            gx[k] += y[k] * (g[k] - d[c]);
+        }
+    }
+    ctx.give(dot);
+}
+
+pub(crate) fn backward_concat_cols(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    first: usize,
+    count: usize,
+) {
+    let (rows, cols) = (node.rows, node.cols);
+    let links: &[usize] = &ctx.links[first..first + count];
+    let mut off = 0;
+    for &p in links {
+        let pc = ctx.nodes[p].cols;
+        if ctx.needs(p) {
+            let gp = ctx.grad(p);
+            for r in 0..rows {
+                gp[r * pc..(r + 1) * pc]
+                    .iter_mut()
+                    .zip(&g[r * cols + off..r * cols + off + pc])
+                    .for_each(|(o, &v)| *o += v);
+            }
+        }
+        off += pc;
+    }
+}
+
+pub(crate) fn backward_concat_rows(ctx: &mut Ctx<'_>, g: &[f32], first: usize, count: usize) {
+    let links: &[usize] = &ctx.links[first..first + count];
+    let mut off = 0;
+    for &p in links {
+        let n = ctx.nodes[p].rows * ctx.nodes[p].cols;
+        if ctx.needs(p) {
+            ctx.grad(p)
+                .iter_mut()
+                .zip(&g[off..off + n])
+                .for_each(|(o, &v)| *o += v);
+        }
+        off += n;
+    }
+}
+
+pub(crate) fn backward_slice_cols(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    start: usize,
+) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let (rows, len) = (node.rows, node.cols);
+    let cols = ctx.nodes[x].cols;
+    let gx = ctx.grad(x);
+    for r in 0..rows {
+        gx[r * cols + start..r * cols + start + len]
+            .iter_mut()
+            .zip(&g[r * len..(r + 1) * len])
+            .for_each(|(o, &v)| *o += v);
+    }
+}
+
+pub(crate) fn backward_slice_rows(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    x: usize,
+    start: usize,
+) {
+    if !ctx.needs(x) {
+        return;
+    }
+    let cols = node.cols;
+    let gx = ctx.grad(x);
+    gx[start * cols..start * cols + g.len()]
+        .iter_mut()
+        .zip(g)
+        .for_each(|(o, &v)| *o += v);
+}
+
+pub(crate) fn backward_reshape(ctx: &mut Ctx<'_>, g: &[f32], x: usize) {
+    if !ctx.needs(x) {
+        return;
+    }
+    ctx.grad(x).iter_mut().zip(g).for_each(|(o, &v)| *o += v);
+}

@@ -1,0 +1,674 @@
+//! The reverse-mode tape: a flat arena of nodes whose index order is a topological order.
+//!
+//! A [`Workspace`] owns everything that survives between steps (node storage, a pool of
+//! buffers keyed by length, registered index arrays); a [`Tape`] borrows it together with
+//! the [`ParamStore`] for one forward/backward pass and gives every buffer back to the pool
+//! when dropped, so a warmed-up training step allocates nothing new.
+//!
+//! In no-grad mode ([`Tape::no_grad`]) ops compute their values and record no backward
+//! information: nothing is saved for a backward pass and no gradient buffer is ever taken.
+
+use crate::error::{Result, Shape, TensorError};
+use crate::ops::Op;
+use crate::param::{Gradients, ParamId, ParamStore};
+use crate::tensor::Tensor;
+use faer::Par;
+use std::collections::HashMap;
+
+/// Handle of a value recorded on a [`Tape`]; cheap to copy. Carries its shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Var {
+    pub(crate) id: u32,
+    pub(crate) generation: u32,
+    pub(crate) rows: u32,
+    pub(crate) cols: u32,
+}
+
+impl Var {
+    /// Number of rows.
+    pub fn rows(self) -> usize {
+        self.rows as usize
+    }
+
+    /// Number of columns.
+    pub fn cols(self) -> usize {
+        self.cols as usize
+    }
+
+    /// `(rows, cols)`.
+    pub fn shape(self) -> (usize, usize) {
+        (self.rows as usize, self.cols as usize)
+    }
+
+    /// Number of entries.
+    pub fn len(self) -> usize {
+        self.rows() * self.cols()
+    }
+
+    /// Whether the value has no entries.
+    pub fn is_empty(self) -> bool {
+        self.len() == 0
+    }
+
+    pub(crate) fn shp(self) -> Shape {
+        Shape(self.rows(), self.cols())
+    }
+
+    pub(crate) fn idx(self) -> usize {
+        self.id as usize
+    }
+}
+
+/// Handle of an index array registered on a [`Tape`] with [`Tape::index`]: graph
+/// membership of nodes, source rows of a gather, target rows of a scatter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Idx {
+    pub(crate) id: u32,
+    pub(crate) generation: u32,
+    pub(crate) len: usize,
+    pub(crate) bound: usize,
+}
+
+impl Idx {
+    /// Number of entries.
+    pub fn len(self) -> usize {
+        self.len
+    }
+
+    /// Whether the array is empty.
+    pub fn is_empty(self) -> bool {
+        self.len == 0
+    }
+
+    /// Exclusive upper bound of the entries (number of segments or of source rows).
+    pub fn bound(self) -> usize {
+        self.bound
+    }
+}
+
+/// Buffers recycled by length.
+#[derive(Debug, Default)]
+pub(crate) struct Pool {
+    free: HashMap<usize, Vec<Vec<f32>>>,
+}
+
+impl Pool {
+    /// A buffer of length `n` with unspecified (stale but initialized) contents.
+    pub(crate) fn take(&mut self, n: usize) -> Vec<f32> {
+        if n == 0 {
+            return Vec::new();
+        }
+        match self.free.get_mut(&n).and_then(Vec::pop) {
+            Some(v) => v,
+            None => vec![0.0; n],
+        }
+    }
+
+    /// A zeroed buffer of length `n`.
+    pub(crate) fn take_zeroed(&mut self, n: usize) -> Vec<f32> {
+        let mut v = self.take(n);
+        v.fill(0.0);
+        v
+    }
+
+    /// Returns a buffer for reuse.
+    pub(crate) fn give(&mut self, v: Vec<f32>) {
+        if v.is_empty() {
+            return;
+        }
+        self.free.entry(v.len()).or_default().push(v);
+    }
+}
+
+/// One recorded value and how it was produced.
+#[derive(Debug)]
+pub(crate) struct Node {
+    pub(crate) op: Op,
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
+    /// The value (empty for parameters, which are read from the store).
+    pub(crate) value: Vec<f32>,
+    /// State saved for backward (empty when none or in no-grad mode).
+    pub(crate) aux: Vec<f32>,
+    pub(crate) needs_grad: bool,
+}
+
+/// Storage that survives between passes: node arena, buffer pool, index arrays.
+#[derive(Debug)]
+pub struct Workspace {
+    pub(crate) nodes: Vec<Node>,
+    pub(crate) grads: Vec<Vec<f32>>,
+    pub(crate) pool: Pool,
+    pub(crate) param_nodes: Vec<u32>,
+    pub(crate) indices: Vec<Vec<u32>>,
+    pub(crate) n_indices: usize,
+    pub(crate) links: Vec<usize>,
+    pub(crate) generation: u32,
+    pub(crate) par: Par,
+}
+
+impl Default for Workspace {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Workspace {
+    /// An empty workspace whose matrix products run sequentially (`Par::Seq`).
+    pub fn new() -> Self {
+        Self {
+            nodes: Vec::new(),
+            grads: Vec::new(),
+            pool: Pool::default(),
+            param_nodes: Vec::new(),
+            indices: Vec::new(),
+            n_indices: 0,
+            links: Vec::new(),
+            generation: 0,
+            par: Par::Seq,
+        }
+    }
+
+    /// Sets the parallelism faer uses for the matrix products of tapes on this workspace
+    /// (default `Par::Seq`: parallelism is meant to live above the kernels).
+    pub fn set_parallelism(&mut self, par: Par) {
+        self.par = par;
+    }
+
+    /// The parallelism of matrix products.
+    pub fn parallelism(&self) -> Par {
+        self.par
+    }
+
+    /// Number of pooled buffers and their total length in f32 (for diagnostics).
+    pub fn pooled(&self) -> (usize, usize) {
+        self.pool
+            .free
+            .iter()
+            .fold((0, 0), |(n, l), (len, v)| (n + v.len(), l + len * v.len()))
+    }
+}
+
+/// One forward (and optionally backward) pass over a borrowed [`ParamStore`].
+pub struct Tape<'a> {
+    pub(crate) params: &'a ParamStore,
+    pub(crate) ws: &'a mut Workspace,
+    pub(crate) grad_enabled: bool,
+    pub(crate) generation: u32,
+}
+
+impl<'a> Tape<'a> {
+    /// A tape that records for backward.
+    pub fn new(params: &'a ParamStore, ws: &'a mut Workspace) -> Self {
+        Self::start(params, ws, true)
+    }
+
+    /// A tape that records nothing for backward (inference, planning rollouts).
+    pub fn no_grad(params: &'a ParamStore, ws: &'a mut Workspace) -> Self {
+        Self::start(params, ws, false)
+    }
+
+    fn start(params: &'a ParamStore, ws: &'a mut Workspace, grad_enabled: bool) -> Self {
+        ws.generation = ws.generation.wrapping_add(1);
+        ws.param_nodes.clear();
+        ws.param_nodes.resize(params.len(), u32::MAX);
+        ws.n_indices = 0;
+        ws.links.clear();
+        let generation = ws.generation;
+        Self {
+            params,
+            ws,
+            grad_enabled,
+            generation,
+        }
+    }
+
+    /// Whether this tape records for backward.
+    pub fn grad_enabled(&self) -> bool {
+        self.grad_enabled
+    }
+
+    /// The parameter store this tape reads.
+    pub fn params(&self) -> &'a ParamStore {
+        self.params
+    }
+
+    /// Number of nodes recorded so far.
+    pub fn len(&self) -> usize {
+        self.ws.nodes.len()
+    }
+
+    /// Whether nothing has been recorded.
+    pub fn is_empty(&self) -> bool {
+        self.ws.nodes.is_empty()
+    }
+
+    // ----- leaves -------------------------------------------------------------------------
+
+    /// A parameter as a value with gradient (cached: the same id gives the same `Var`).
+    pub fn param(&mut self, id: ParamId) -> Var {
+        let cached = self.ws.param_nodes[id.0];
+        if cached != u32::MAX {
+            return self.var_of(cached as usize);
+        }
+        let p = self.params.get(id);
+        let v = self.push_node(
+            p.rows(),
+            p.cols(),
+            Vec::new(),
+            Vec::new(),
+            Op::Param(id),
+            self.grad_enabled,
+        );
+        self.ws.param_nodes[id.0] = v.id;
+        v
+    }
+
+    /// A parameter as a constant: its value without a gradient path (TD-MPC2's "detached"
+    /// Q in the policy loss). Copies the value.
+    pub fn param_detached(&mut self, id: ParamId) -> Var {
+        let p = self.params.get(id);
+        let mut buf = self.ws.pool.take(p.len());
+        buf.copy_from_slice(p.data());
+        self.push_node(p.rows(), p.cols(), buf, Vec::new(), Op::Constant, false)
+    }
+
+    /// A constant input (no gradient), copied from `t`.
+    pub fn constant(&mut self, t: &Tensor) -> Var {
+        self.constant_from(t.rows(), t.cols(), t.data())
+            .expect("a Tensor always fills its shape")
+    }
+
+    /// A constant input (no gradient), copied from a row-major slice.
+    pub fn constant_from(&mut self, rows: usize, cols: usize, data: &[f32]) -> Result<Var> {
+        if data.len() != rows * cols {
+            return Err(TensorError::DataLength {
+                op: "constant_from",
+                len: data.len(),
+                shape: Shape(rows, cols),
+            });
+        }
+        let mut buf = self.ws.pool.take(data.len());
+        buf.copy_from_slice(data);
+        Ok(self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false))
+    }
+
+    /// A constant filled with `value`.
+    pub fn full(&mut self, rows: usize, cols: usize, value: f32) -> Var {
+        let mut buf = self.ws.pool.take(rows * cols);
+        buf.fill(value);
+        self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false)
+    }
+
+    /// A leaf input with gradient: after [`Tape::backward`] its gradient is read with
+    /// [`Tape::grad`] (gradients with respect to inputs, Jacobian diagnostics, gradient checks).
+    /// In no-grad mode it is a constant.
+    pub fn variable(&mut self, t: &Tensor) -> Var {
+        let mut buf = self.ws.pool.take(t.len());
+        buf.copy_from_slice(t.data());
+        let ng = self.grad_enabled;
+        self.push_node(t.rows(), t.cols(), buf, Vec::new(), Op::Variable, ng)
+    }
+
+    /// Registers an index array whose entries must lie in `0..bound`: for segment ops the
+    /// segment (graph) of each row and the number of segments; for gathers the source row of
+    /// each output row and the number of source rows; for scatters the target row of each
+    /// input row and the number of output rows.
+    pub fn index(&mut self, entries: &[usize], bound: usize) -> Result<Idx> {
+        if let Some((position, &value)) = entries.iter().enumerate().find(|&(_, &e)| e >= bound) {
+            return Err(TensorError::IndexOutOfBounds {
+                op: "index",
+                position,
+                value,
+                bound,
+            });
+        }
+        if bound > u32::MAX as usize {
+            return Err(TensorError::Invalid {
+                op: "index",
+                reason: format!("bound {bound} does not fit in u32"),
+            });
+        }
+        let slot = self.ws.n_indices;
+        if slot == self.ws.indices.len() {
+            self.ws.indices.push(Vec::with_capacity(entries.len()));
+        }
+        let buf = &mut self.ws.indices[slot];
+        buf.clear();
+        buf.extend(entries.iter().map(|&e| e as u32));
+        self.ws.n_indices += 1;
+        Ok(Idx {
+            id: slot as u32,
+            generation: self.generation,
+            len: entries.len(),
+            bound,
+        })
+    }
+
+    // ----- reading values -----------------------------------------------------------------
+
+    /// The value of `v`, row-major.
+    pub fn value(&self, v: Var) -> &[f32] {
+        self.val(v.idx())
+    }
+
+    /// The value of `v` copied into a [`Tensor`].
+    pub fn to_tensor(&self, v: Var) -> Tensor {
+        Tensor::from_slice(v.rows(), v.cols(), self.value(v)).expect("node value fills its shape")
+    }
+
+    /// The single entry of a `1 × 1` value.
+    pub fn scalar(&self, v: Var) -> Result<f32> {
+        if v.shape() != (1, 1) {
+            return Err(TensorError::Invalid {
+                op: "scalar",
+                reason: format!("expected a [1 x 1] value, got {}", v.shp()),
+            });
+        }
+        Ok(self.value(v)[0])
+    }
+
+    /// The gradient of a [`Tape::variable`] after [`Tape::backward`] (`None` if no gradient
+    /// reached it).
+    pub fn grad(&self, v: Var) -> Option<&[f32]> {
+        let g = self.ws.grads.get(v.idx())?;
+        (!g.is_empty()).then_some(g.as_slice())
+    }
+
+    /// Gives the buffers of `v` back to the pool before the tape ends (no-grad rollouts that
+    /// keep only their latest state). `v` must not be used afterwards; on a grad tape the
+    /// call is ignored for values backward may need.
+    pub fn release(&mut self, v: Var) {
+        if self.grad_enabled {
+            return;
+        }
+        let node = &mut self.ws.nodes[v.idx()];
+        if matches!(node.op, Op::Param(_)) {
+            return;
+        }
+        let value = std::mem::take(&mut node.value);
+        self.ws.pool.give(value);
+    }
+
+    // ----- backward -----------------------------------------------------------------------
+
+    /// Reverse pass from the `1 × 1` value `loss`: adds d loss / d θ into `grads` for every
+    /// parameter on the path (gradients accumulate; call [`Gradients::zero`] between steps).
+    pub fn backward(&mut self, loss: Var, grads: &mut Gradients) -> Result<()> {
+        self.check("backward", loss)?;
+        if loss.shape() != (1, 1) {
+            return Err(TensorError::Backward {
+                reason: format!("loss must be [1 x 1], got {}", loss.shp()),
+            });
+        }
+        self.backward_seeded(loss, &[1.0], grads)
+    }
+
+    /// Reverse pass from any value `out` with the given output gradient (`seed`, row-major,
+    /// the shape of `out`): a vector–Jacobian product.
+    pub fn backward_seeded(&mut self, out: Var, seed: &[f32], grads: &mut Gradients) -> Result<()> {
+        self.check("backward", out)?;
+        if !self.grad_enabled {
+            return Err(TensorError::Backward {
+                reason: "tape was recorded in no-grad mode".into(),
+            });
+        }
+        if seed.len() != out.len() {
+            return Err(TensorError::DataLength {
+                op: "backward_seeded",
+                len: seed.len(),
+                shape: out.shp(),
+            });
+        }
+        if grads.len() != self.params.len() {
+            return Err(TensorError::Backward {
+                reason: format!(
+                    "gradients cover {} parameters but the store has {}",
+                    grads.len(),
+                    self.params.len()
+                ),
+            });
+        }
+        let Workspace {
+            nodes,
+            grads: node_grads,
+            pool,
+            indices,
+            links,
+            par,
+            ..
+        } = &mut *self.ws;
+        let nodes: &[Node] = nodes;
+        if !nodes[out.idx()].needs_grad {
+            return Err(TensorError::Backward {
+                reason: "the value does not depend on any parameter or variable".into(),
+            });
+        }
+        if node_grads.len() < nodes.len() {
+            node_grads.resize_with(nodes.len(), Vec::new);
+        }
+        let mut ctx = Ctx {
+            nodes,
+            params: self.params,
+            indices,
+            links,
+            grads: node_grads,
+            pool,
+            pgrads: grads,
+            par: *par,
+        };
+        match nodes[out.idx()].op {
+            Op::Param(id) => {
+                for (g, s) in ctx.pgrads.slice_mut(id).iter_mut().zip(seed) {
+                    *g += s;
+                }
+                return Ok(());
+            }
+            _ => {
+                let g = ctx.grad(out.idx());
+                for (g, s) in g.iter_mut().zip(seed) {
+                    *g += s;
+                }
+            }
+        }
+        for i in (0..=out.idx()).rev() {
+            if ctx.grads[i].is_empty() {
+                continue;
+            }
+            let node = &nodes[i];
+            if matches!(node.op, Op::Variable) {
+                continue;
+            }
+            let g = std::mem::take(&mut ctx.grads[i]);
+            crate::ops::backward(&mut ctx, node, i, &g);
+            ctx.pool.give(g);
+        }
+        Ok(())
+    }
+
+    // ----- internals ----------------------------------------------------------------------
+
+    pub(crate) fn check(&self, op: &'static str, v: Var) -> Result<()> {
+        if v.generation != self.generation || v.idx() >= self.ws.nodes.len() {
+            return Err(TensorError::ForeignHandle {
+                op,
+                found: v.generation,
+                expected: self.generation,
+            });
+        }
+        Ok(())
+    }
+
+    pub(crate) fn check_idx(&self, op: &'static str, i: Idx) -> Result<()> {
+        if i.generation != self.generation || i.id as usize >= self.ws.n_indices {
+            return Err(TensorError::ForeignHandle {
+                op,
+                found: i.generation,
+                expected: self.generation,
+            });
+        }
+        Ok(())
+    }
+
+    pub(crate) fn var_of(&self, id: usize) -> Var {
+        let n = &self.ws.nodes[id];
+        Var {
+            id: id as u32,
+            generation: self.generation,
+            rows: n.rows as u32,
+            cols: n.cols as u32,
+        }
+    }
+
+    pub(crate) fn val(&self, id: usize) -> &[f32] {
+        let n = &self.ws.nodes[id];
+        match n.op {
+            Op::Param(p) => self.params.get(p).data(),
+            _ => &n.value,
+        }
+    }
+
+    pub(crate) fn idx_entries(&self, i: Idx) -> &[u32] {
+        &self.ws.indices[i.id as usize]
+    }
+
+    pub(crate) fn needs(&self, v: Var) -> bool {
+        self.grad_enabled && self.ws.nodes[v.idx()].needs_grad
+    }
+
+    pub(crate) fn take(&mut self, n: usize) -> Vec<f32> {
+        self.ws.pool.take(n)
+    }
+
+    /// Records a node; `op` is replaced by `Op::Constant` (and `aux` dropped to the pool)
+    /// when no gradient is needed.
+    pub(crate) fn push(
+        &mut self,
+        rows: usize,
+        cols: usize,
+        value: Vec<f32>,
+        aux: Vec<f32>,
+        op: Op,
+        needs_grad: bool,
+    ) -> Var {
+        if needs_grad && self.grad_enabled {
+            self.push_node(rows, cols, value, aux, op, true)
+        } else {
+            self.ws.pool.give(aux);
+            self.push_node(rows, cols, value, Vec::new(), Op::Constant, false)
+        }
+    }
+
+    fn push_node(
+        &mut self,
+        rows: usize,
+        cols: usize,
+        value: Vec<f32>,
+        aux: Vec<f32>,
+        op: Op,
+        needs_grad: bool,
+    ) -> Var {
+        debug_assert!(matches!(op, Op::Param(_)) || value.len() == rows * cols);
+        let id = self.ws.nodes.len();
+        self.ws.nodes.push(Node {
+            op,
+            rows,
+            cols,
+            value,
+            aux,
+            needs_grad,
+        });
+        Var {
+            id: id as u32,
+            generation: self.generation,
+            rows: rows as u32,
+            cols: cols as u32,
+        }
+    }
+}
+
+impl Drop for Tape<'_> {
+    fn drop(&mut self) {
+        let Workspace {
+            nodes, grads, pool, ..
+        } = &mut *self.ws;
+        for n in nodes.drain(..) {
+            pool.give(n.value);
+            pool.give(n.aux);
+        }
+        for g in grads.iter_mut() {
+            pool.give(std::mem::take(g));
+        }
+    }
+}
+
+/// What a backward function sees: values, saved state, and gradient accumulators.
+pub(crate) struct Ctx<'a> {
+    pub(crate) nodes: &'a [Node],
+    pub(crate) params: &'a ParamStore,
+    pub(crate) indices: &'a [Vec<u32>],
+    pub(crate) links: &'a [usize],
+    pub(crate) grads: &'a mut [Vec<f32>],
+    pub(crate) pool: &'a mut Pool,
+    pub(crate) pgrads: &'a mut Gradients,
+    pub(crate) par: Par,
+}
+
+impl<'a> Ctx<'a> {
+    /// Value of node `j`.
+    pub(crate) fn val(&self, j: usize) -> &'a [f32] {
+        let nodes: &'a [Node] = self.nodes;
+        let params: &'a ParamStore = self.params;
+        match nodes[j].op {
+            Op::Param(p) => params.get(p).data(),
+            _ => &nodes[j].value,
+        }
+    }
+
+    /// Index array `i`.
+    pub(crate) fn index(&self, i: u32) -> &'a [u32] {
+        let indices: &'a [Vec<u32>] = self.indices;
+        &indices[i as usize]
+    }
+
+    /// Whether node `j` takes a gradient.
+    pub(crate) fn needs(&self, j: usize) -> bool {
+        self.nodes[j].needs_grad
+    }
+
+    /// The zero-initialized gradient accumulator of node `j` (call only if `needs(j)`).
+    pub(crate) fn grad(&mut self, j: usize) -> &mut [f32] {
+        self.grad_fresh(j, true).0
+    }
+
+    /// The gradient accumulator of node `j` and whether it was just created. With
+    /// `zero = false` a fresh accumulator holds stale values and the caller must overwrite
+    /// it instead of adding.
+    pub(crate) fn grad_fresh(&mut self, j: usize, zero: bool) -> (&mut [f32], bool) {
+        let node = &self.nodes[j];
+        debug_assert!(node.needs_grad);
+        if let Op::Param(p) = node.op {
+            return (self.pgrads.slice_mut(p), false);
+        }
+        let fresh = self.grads[j].is_empty();
+        if fresh {
+            let n = node.rows * node.cols;
+            self.grads[j] = if zero {
+                self.pool.take_zeroed(n)
+            } else {
+                self.pool.take(n)
+            };
+        }
+        (&mut self.grads[j], fresh && !zero)
+    }
+
+    /// A scratch buffer (give it back with [`Ctx::give`]).
+    pub(crate) fn scratch(&mut self, n: usize) -> Vec<f32> {
+        self.pool.take(n)
+    }
+
+    /// Returns a scratch buffer.
+    pub(crate) fn give(&mut self, v: Vec<f32>) {
+        self.pool.give(v);
+    }
+}
