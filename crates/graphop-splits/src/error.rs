@@ -106,4 +106,7 @@ pub enum SplitsError {
         /// The split of its second occurrence.
         second: &'static str,
     },
+    /// A manifest is not valid JSON of the manifest schema.
+    #[error("manifest JSON: {0}")]
+    ManifestJson(#[from] serde_json::Error),
 }

@@ -3,15 +3,28 @@
 //!
 //! - [`table`]: the table as data (`data/splits.toml`), validated.
 //! - [`morphology`]: a variant's multipliers and overrides, its stable id, its MJCF edits.
+//! - [`space`]: the normalized space (envelope onto `[0, 1]`) and distances in it.
+//! - [`lhs`]: maximin Latin-hypercube sampling with constraints.
+//! - [`generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
+//!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
+//! - [`manifest`]: the JSON manifest of a split set.
 
 pub mod error;
+pub mod generate;
 pub mod groups;
+pub mod lhs;
+pub mod manifest;
 pub mod morphology;
 pub mod quantity;
+pub mod space;
 pub mod table;
+pub mod variant;
 
 pub use error::SplitsError;
+pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
+pub use manifest::{Manifest, ManifestVariant, sha256_hex};
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
 pub use quantity::{Multipliers, Quantity};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
+pub use variant::{Split, Variant};

@@ -1,0 +1,826 @@
+//! Generation of a family's split set from the table, a [`SplitSpec`] and a seed.
+//!
+//! Every stage draws from its own ChaCha8 stream of the seed (train 0, interpolation 1,
+//! extrapolation 2, corner_train 3, corner_test 4), so changing one split's size leaves the
+//! others unchanged. The normalized designs do not depend on the family; only ids, body groups
+//! and distances with overrides do.
+
+use std::collections::HashMap;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::SplitsError;
+use crate::groups::FamilyGroups;
+use crate::lhs::{MaximinConfig, maximin_lhs};
+use crate::morphology::Morphology;
+use crate::quantity::{Multipliers, Quantity};
+use crate::space::{Point, euclidean};
+use crate::table::{Side, SplitTable};
+use crate::variant::{Split, Variant};
+
+/// How many morphologies of each split to generate (the benchmark profiles set these).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplitSpec {
+    /// Training morphologies (maximin Latin hypercube), at least 2.
+    pub train: usize,
+    /// Random combinations of listed interpolation values, on top of the one-factor variants
+    /// at every listed value.
+    pub interpolation_combinations: usize,
+    /// Evenly spaced one-factor values per extrapolation range (both ends included when >= 2,
+    /// the midpoint when 1), at least 1.
+    pub extrapolation_per_side: usize,
+    /// Random multi-factor extrapolations.
+    pub extrapolation_multi_factor: usize,
+    /// Training morphologies of the compositional corner split (0, or at least 2).
+    pub corner_train: usize,
+    /// Test morphologies inside the corners.
+    pub corner_test: usize,
+    /// Random starts of the maximin search.
+    #[serde(default = "default_lhs_restarts")]
+    pub lhs_restarts: usize,
+    /// Swap proposals per start and per design point.
+    #[serde(default = "default_lhs_iterations_per_point")]
+    pub lhs_iterations_per_point: usize,
+    /// Rejection sampling gives up after this many draws per requested morphology.
+    #[serde(default = "default_max_draws_per_variant")]
+    pub max_draws_per_variant: usize,
+}
+
+fn default_lhs_restarts() -> usize {
+    8
+}
+
+fn default_lhs_iterations_per_point() -> usize {
+    400
+}
+
+fn default_max_draws_per_variant() -> usize {
+    1000
+}
+
+impl SplitSpec {
+    /// A spec with the given sizes and the default search settings.
+    pub fn new(
+        train: usize,
+        interpolation_combinations: usize,
+        extrapolation_per_side: usize,
+        extrapolation_multi_factor: usize,
+        corner_train: usize,
+        corner_test: usize,
+    ) -> SplitSpec {
+        SplitSpec {
+            train,
+            interpolation_combinations,
+            extrapolation_per_side,
+            extrapolation_multi_factor,
+            corner_train,
+            corner_test,
+            lhs_restarts: default_lhs_restarts(),
+            lhs_iterations_per_point: default_lhs_iterations_per_point(),
+            max_draws_per_variant: default_max_draws_per_variant(),
+        }
+    }
+
+    fn validate(&self, table: &SplitTable) -> Result<(), SplitsError> {
+        let fail = |field, message: &str| {
+            Err(SplitsError::Spec {
+                field,
+                message: message.to_string(),
+            })
+        };
+        if self.train < 2 {
+            return fail("train", "needs at least 2 training morphologies");
+        }
+        if self.extrapolation_per_side < 1 {
+            return fail("extrapolation_per_side", "needs at least 1 value per side");
+        }
+        if self.corner_train == 1 {
+            return fail("corner_train", "needs 0 or at least 2 morphologies");
+        }
+        if self.corner_test > 0 && self.corner_train == 0 {
+            return fail(
+                "corner_test",
+                "corner_test morphologies need a corner_train design",
+            );
+        }
+        if self.corner_train > 0 && table.corners().is_empty() {
+            return fail("corner_train", "the split table defines no corners");
+        }
+        if self.lhs_restarts < 1 {
+            return fail("lhs_restarts", "needs at least 1 restart");
+        }
+        if self.max_draws_per_variant < 1 {
+            return fail("max_draws_per_variant", "needs at least 1 draw");
+        }
+        Ok(())
+    }
+}
+
+/// The generated variants of one family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SplitSet {
+    /// The family name.
+    pub family: String,
+    /// The exclusion radius the interpolation and corner_test points respect.
+    pub exclusion_radius: f64,
+    /// The seed it was generated from.
+    pub seed: u64,
+    /// The body groups of the family.
+    pub groups: FamilyGroups,
+    /// Every variant, grouped by split in [`Split::ALL`] order.
+    pub variants: Vec<Variant>,
+}
+
+impl SplitSet {
+    /// The variants of one split, in generation order.
+    pub fn split(&self, split: Split) -> impl Iterator<Item = &Variant> {
+        self.variants.iter().filter(move |v| v.split == split)
+    }
+
+    /// The number of variants of one split.
+    pub fn count(&self, split: Split) -> usize {
+        self.split(split).count()
+    }
+}
+
+enum Stream {
+    Train = 0,
+    Interpolation = 1,
+    Extrapolation = 2,
+    CornerTrain = 3,
+    CornerTest = 4,
+}
+
+fn stream(seed: u64, which: Stream) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(which as u64);
+    rng
+}
+
+/// The normalized one-factor interpolation points (one per listed value, others canonical):
+/// the training design is constrained to keep the exclusion radius from each of them, so every
+/// listed value survives as a one-factor interpolation variant.
+fn one_factor_interpolation(table: &SplitTable) -> Vec<(Quantity, f64)> {
+    Quantity::ALL
+        .iter()
+        .flat_map(|&q| table.quantity(q).interpolation.iter().map(move |&v| (q, v)))
+        .collect()
+}
+
+struct Builder<'a> {
+    table: &'a SplitTable,
+    groups: &'a FamilyGroups,
+    family: &'a str,
+    variants: Vec<Variant>,
+    first_split: HashMap<String, Split>,
+}
+
+impl Builder<'_> {
+    fn nearest(&self, morphology: &Morphology, training: Split, skip: Option<&str>) -> f64 {
+        self.variants
+            .iter()
+            .filter(|v| v.split == training && Some(v.id.as_str()) != skip)
+            .map(|v| self.table.distance(self.groups, morphology, &v.morphology))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn contains(&self, id: &str) -> bool {
+        self.first_split.contains_key(id)
+    }
+
+    /// Adds a variant; an id that already exists is an error.
+    fn push(&mut self, split: Split, morphology: Morphology) -> Result<(), SplitsError> {
+        let id = morphology.id(self.family);
+        if let Some(first) = self.first_split.get(&id) {
+            return Err(SplitsError::DuplicateId {
+                id,
+                first: first.name(),
+                second: split.name(),
+            });
+        }
+        self.first_split.insert(id.clone(), split);
+        let nearest_train_distance = if split.is_training() {
+            0.0 // Filled once the whole training design is in.
+        } else {
+            self.nearest(&morphology, split.training_split(), None)
+        };
+        self.variants.push(Variant {
+            id,
+            split,
+            morphology,
+            nearest_train_distance,
+        });
+        Ok(())
+    }
+
+    fn push_design(&mut self, split: Split, points: &[Point]) -> Result<(), SplitsError> {
+        for u in points {
+            let m = Morphology::from_multipliers(self.table.denormalized(u))?;
+            self.push(split, m)?;
+        }
+        let distances: Vec<f64> = self
+            .variants
+            .iter()
+            .filter(|v| v.split == split)
+            .map(|v| self.nearest(&v.morphology, split, Some(&v.id)))
+            .collect();
+        for (v, d) in self
+            .variants
+            .iter_mut()
+            .filter(|v| v.split == split)
+            .zip(distances)
+        {
+            v.nearest_train_distance = d;
+        }
+        Ok(())
+    }
+}
+
+fn design(
+    spec: &SplitSpec,
+    points: usize,
+    what: &'static str,
+    infeasible: impl Fn(&[f64]) -> bool,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Point>, SplitsError> {
+    let config = MaximinConfig {
+        points,
+        dims: Quantity::COUNT,
+        restarts: spec.lhs_restarts,
+        iterations: spec.lhs_iterations_per_point * points,
+    };
+    let found = maximin_lhs(&config, infeasible, rng);
+    if found.violations > 0 {
+        return Err(SplitsError::Infeasible {
+            what,
+            points,
+            violations: found.violations,
+            restarts: spec.lhs_restarts,
+        });
+    }
+    Ok(found
+        .design
+        .points()
+        .map(|p| {
+            let mut u = [0.0; Quantity::COUNT];
+            u.copy_from_slice(p);
+            u
+        })
+        .collect())
+}
+
+/// Evenly spaced values over `[lo, hi]`, ends included (`count >= 2`), or its midpoint.
+fn evenly_spaced(lo: f64, hi: f64, count: usize) -> Vec<f64> {
+    if count == 1 {
+        return vec![0.5 * (lo + hi)];
+    }
+    (0..count)
+        .map(|i| {
+            if i + 1 == count {
+                hi
+            } else {
+                lo + (hi - lo) * i as f64 / (count - 1) as f64
+            }
+        })
+        .collect()
+}
+
+/// Generates the split set of one family.
+///
+/// - `train`: a maximin Latin hypercube of `spec.train` points over the envelope, constrained
+///   to keep the exclusion radius from every one-factor interpolation point.
+/// - `interpolation`: the canonical model with one quantity at each listed value, then
+///   `spec.interpolation_combinations` random combinations of listed values (every quantity at
+///   one of its listed values), each redrawn while within the exclusion radius of a training
+///   point or already present.
+/// - `extrapolation`: one quantity at `spec.extrapolation_per_side` evenly spaced values of each
+///   of its two ranges, then `spec.extrapolation_multi_factor` random morphologies with 2 to 5
+///   quantities drawn uniformly from a random side's range (the others canonical).
+/// - `composition`: the table's compositions.
+/// - `corner_train`: a maximin Latin hypercube avoiding every corner of the table.
+/// - `corner_test`: round robin over the corners, the corner's quantities uniform inside it,
+///   the others canonical, redrawn while within the exclusion radius of a corner_train point.
+pub fn generate(
+    table: &SplitTable,
+    family: &str,
+    spec: &SplitSpec,
+    seed: u64,
+) -> Result<SplitSet, SplitsError> {
+    spec.validate(table)?;
+    let groups = table.family(family)?;
+    let radius = table.exclusion_radius();
+    let mut b = Builder {
+        table,
+        groups,
+        family,
+        variants: Vec::new(),
+        first_split: HashMap::new(),
+    };
+
+    // Training design.
+    let anchors: Vec<(Quantity, f64, Point)> = one_factor_interpolation(table)
+        .into_iter()
+        .map(|(q, v)| (q, v, table.normalized(&Multipliers::one_factor(q, v))))
+        .collect();
+    let near_anchor = |p: &[f64]| {
+        let mut u = [0.0; Quantity::COUNT];
+        u.copy_from_slice(p);
+        anchors.iter().any(|(_, _, a)| euclidean(&u, a) < radius)
+    };
+    let train = design(
+        spec,
+        spec.train,
+        "train",
+        near_anchor,
+        &mut stream(seed, Stream::Train),
+    )?;
+    b.push_design(Split::Train, &train)?;
+
+    // Interpolation: one-factor variants at every listed value.
+    for &(q, v, _) in &anchors {
+        let m = Morphology::from_multipliers(Multipliers::one_factor(q, v))?;
+        let d = b.nearest(&m, Split::Train, None);
+        if d < radius {
+            return Err(SplitsError::ExclusionViolated {
+                quantity: q,
+                value: v,
+                distance: d,
+                radius,
+            });
+        }
+        b.push(Split::Interpolation, m)?;
+    }
+    // Interpolation: random combinations of listed values.
+    let mut rng = stream(seed, Stream::Interpolation);
+    let wanted = spec.interpolation_combinations;
+    let limit = wanted.saturating_mul(spec.max_draws_per_variant);
+    let (mut accepted, mut attempts) = (0, 0);
+    while accepted < wanted {
+        if attempts == limit {
+            return Err(SplitsError::Exhausted {
+                split: "interpolation",
+                attempts,
+                accepted,
+                wanted,
+            });
+        }
+        attempts += 1;
+        let values = Quantity::ALL.map(|q| {
+            let listed = &table.quantity(q).interpolation;
+            listed[rng.random_range(0..listed.len())]
+        });
+        let m = Morphology::from_multipliers(Multipliers::from_array(values))?;
+        if b.contains(&m.id(family)) || b.nearest(&m, Split::Train, None) < radius {
+            continue;
+        }
+        b.push(Split::Interpolation, m)?;
+        accepted += 1;
+    }
+
+    // Extrapolation: one-factor variants over both ranges.
+    for q in Quantity::ALL {
+        for side in [Side::Low, Side::High] {
+            let range = table.quantity(q).extrapolation(side);
+            for v in evenly_spaced(range.lo, range.hi, spec.extrapolation_per_side) {
+                b.push(
+                    Split::Extrapolation,
+                    Morphology::from_multipliers(Multipliers::one_factor(q, v))?,
+                )?;
+            }
+        }
+    }
+    // Extrapolation: random multi-factor variants.
+    let mut rng = stream(seed, Stream::Extrapolation);
+    let wanted = spec.extrapolation_multi_factor;
+    let limit = wanted.saturating_mul(spec.max_draws_per_variant);
+    let (mut accepted, mut attempts) = (0, 0);
+    while accepted < wanted {
+        if attempts == limit {
+            return Err(SplitsError::Exhausted {
+                split: "extrapolation",
+                attempts,
+                accepted,
+                wanted,
+            });
+        }
+        attempts += 1;
+        let k = rng.random_range(2..=Quantity::COUNT);
+        let mut order = Quantity::ALL;
+        for i in 0..k {
+            let j = rng.random_range(i..Quantity::COUNT);
+            order.swap(i, j);
+        }
+        let mut multipliers = Multipliers::CANONICAL;
+        for &q in &order[..k] {
+            let side = if rng.random_bool(0.5) {
+                Side::High
+            } else {
+                Side::Low
+            };
+            let range = table.quantity(q).extrapolation(side);
+            multipliers.set(q, rng.random_range(range.lo..=range.hi));
+        }
+        let m = Morphology::from_multipliers(multipliers)?;
+        if b.contains(&m.id(family)) {
+            continue;
+        }
+        b.push(Split::Extrapolation, m)?;
+        accepted += 1;
+    }
+
+    // Compositions: the table's rows.
+    for c in table.compositions() {
+        b.push(Split::Composition, c.morphology.clone())?;
+    }
+
+    // The compositional corner split.
+    if spec.corner_train > 0 {
+        let corners = table.corners();
+        let in_corner = |p: &[f64]| {
+            let mut u = [0.0; Quantity::COUNT];
+            u.copy_from_slice(p);
+            corners.iter().any(|c| c.contains(&u))
+        };
+        let corner_train = design(
+            spec,
+            spec.corner_train,
+            "corner_train",
+            in_corner,
+            &mut stream(seed, Stream::CornerTrain),
+        )?;
+        b.push_design(Split::CornerTrain, &corner_train)?;
+
+        let mut rng = stream(seed, Stream::CornerTest);
+        let wanted = spec.corner_test;
+        let limit = wanted.saturating_mul(spec.max_draws_per_variant);
+        let (mut accepted, mut attempts) = (0, 0);
+        while accepted < wanted {
+            if attempts == limit {
+                return Err(SplitsError::Exhausted {
+                    split: "corner_test",
+                    attempts,
+                    accepted,
+                    wanted,
+                });
+            }
+            attempts += 1;
+            let corner = &corners[accepted % corners.len()];
+            let mut u = table.normalized(&Multipliers::CANONICAL);
+            for &(q, side) in &corner.sides {
+                u[q.index()] = match side {
+                    Side::High => rng.random_range(1.0 - corner.width..=1.0),
+                    Side::Low => rng.random_range(0.0..=corner.width),
+                };
+            }
+            if !corner.contains(&u) {
+                continue; // Drawn exactly on the corner's boundary.
+            }
+            let mut multipliers = Multipliers::CANONICAL;
+            for &(q, _) in &corner.sides {
+                multipliers.set(q, table.denormalize(q, u[q.index()]));
+            }
+            let m = Morphology::from_multipliers(multipliers)?;
+            if b.contains(&m.id(family)) || b.nearest(&m, Split::CornerTrain, None) < radius {
+                continue;
+            }
+            b.push(Split::CornerTest, m)?;
+            accepted += 1;
+        }
+    }
+
+    Ok(SplitSet {
+        family: family.to_string(),
+        exclusion_radius: radius,
+        seed,
+        groups: groups.clone(),
+        variants: b.variants,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::table::tests::{SHIPPED, shipped};
+    use proptest::prelude::*;
+
+    fn small_spec() -> SplitSpec {
+        SplitSpec {
+            lhs_restarts: 2,
+            lhs_iterations_per_point: 150,
+            ..SplitSpec::new(16, 12, 3, 6, 16, 8)
+        }
+    }
+
+    fn is_latin(table: &SplitTable, set: &SplitSet, split: Split) -> bool {
+        let points: Vec<Point> = set
+            .split(split)
+            .map(|v| table.normalized(v.morphology.multipliers()))
+            .collect();
+        let n = points.len();
+        (0..Quantity::COUNT).all(|k| {
+            let mut strata: Vec<usize> = points
+                .iter()
+                .map(|u| (u[k] * n as f64).floor() as usize)
+                .collect();
+            strata.sort_unstable();
+            strata == (0..n).collect::<Vec<_>>()
+        })
+    }
+
+    fn changed(m: &Multipliers) -> Vec<Quantity> {
+        Quantity::ALL
+            .into_iter()
+            .filter(|&q| m.get(q) != 1.0)
+            .collect()
+    }
+
+    /// Every acceptance property of the issue that does not need MuJoCo.
+    fn check_set(table: &SplitTable, set: &SplitSet, spec: &SplitSpec) {
+        let r = table.exclusion_radius();
+        // Unique ids, equal to the morphology's id.
+        let mut ids: Vec<&str> = set.variants.iter().map(|v| v.id.as_str()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), set.variants.len());
+        for v in &set.variants {
+            assert_eq!(v.id, v.morphology.id(&set.family));
+        }
+        // Recorded distances are the brute-force nearest distances.
+        for v in &set.variants {
+            let d = set
+                .split(v.split.training_split())
+                .filter(|t| t.id != v.id)
+                .map(|t| table.distance(&set.groups, &v.morphology, &t.morphology))
+                .fold(f64::INFINITY, f64::min);
+            assert_eq!(v.nearest_train_distance, d, "{}", v.id);
+        }
+
+        // Train: inside the envelope, one point per stratum per dimension.
+        assert_eq!(set.count(Split::Train), spec.train);
+        for v in set.split(Split::Train) {
+            let m = v.morphology.multipliers();
+            for q in Quantity::ALL {
+                assert!(table.quantity(q).envelope.contains(m.get(q)));
+            }
+            assert!(v.morphology.overrides().is_empty());
+        }
+        assert!(is_latin(table, set, Split::Train));
+
+        // Interpolation: values exactly from the listed sets, every listed value as a
+        // one-factor variant, all beyond the exclusion radius.
+        let listed: usize = Quantity::ALL
+            .iter()
+            .map(|&q| table.quantity(q).interpolation.len())
+            .sum();
+        assert_eq!(
+            set.count(Split::Interpolation),
+            listed + spec.interpolation_combinations
+        );
+        for q in Quantity::ALL {
+            for &value in &table.quantity(q).interpolation {
+                let one = Multipliers::one_factor(q, value);
+                assert!(
+                    set.split(Split::Interpolation)
+                        .any(|v| *v.morphology.multipliers() == one),
+                    "{q}={value} missing"
+                );
+            }
+        }
+        for v in set.split(Split::Interpolation) {
+            let m = v.morphology.multipliers();
+            for q in Quantity::ALL {
+                let listed = &table.quantity(q).interpolation;
+                assert!(listed.contains(&m.get(q)) || m.get(q) == 1.0);
+            }
+            assert!(v.nearest_train_distance >= r);
+        }
+
+        // Extrapolation: every changed factor inside a listed range, hence outside the
+        // envelope; one-factor variants on both sides of every quantity.
+        let one_factor = Quantity::COUNT * 2 * spec.extrapolation_per_side;
+        assert_eq!(
+            set.count(Split::Extrapolation),
+            one_factor + spec.extrapolation_multi_factor
+        );
+        for (i, v) in set.split(Split::Extrapolation).enumerate() {
+            let m = v.morphology.multipliers();
+            let c = changed(m);
+            if i < one_factor {
+                assert_eq!(c.len(), 1);
+            } else {
+                assert!(c.len() >= 2);
+            }
+            for q in c {
+                let spec = table.quantity(q);
+                assert!(spec.in_extrapolation(m.get(q)));
+                assert!(!spec.envelope.contains(m.get(q)));
+            }
+        }
+        for q in Quantity::ALL {
+            for side in [Side::Low, Side::High] {
+                let range = table.quantity(q).extrapolation(side);
+                assert!(set.split(Split::Extrapolation).any(|v| {
+                    let m = v.morphology.multipliers();
+                    changed(m) == [q] && range.contains(m.get(q))
+                }));
+            }
+        }
+
+        // Compositions: exactly the table's rows.
+        let compositions: Vec<&Morphology> = set
+            .split(Split::Composition)
+            .map(|v| &v.morphology)
+            .collect();
+        let rows: Vec<&Morphology> = table.compositions().iter().map(|c| &c.morphology).collect();
+        assert_eq!(compositions, rows);
+
+        // Corner split: training avoids every corner and is a Latin hypercube; tests lie in a
+        // corner, beyond the radius, with every single factor value seen in training.
+        assert_eq!(set.count(Split::CornerTrain), spec.corner_train);
+        assert_eq!(set.count(Split::CornerTest), spec.corner_test);
+        assert!(is_latin(table, set, Split::CornerTrain));
+        let train_points: Vec<Point> = set
+            .split(Split::CornerTrain)
+            .map(|v| table.normalized(v.morphology.multipliers()))
+            .collect();
+        for u in &train_points {
+            assert!(table.corners().iter().all(|c| !c.contains(u)));
+        }
+        let n = train_points.len() as f64;
+        for v in set.split(Split::CornerTest) {
+            let u = table.normalized(v.morphology.multipliers());
+            let corner = table
+                .corners()
+                .iter()
+                .find(|c| c.contains(&u))
+                .expect("corner_test point inside a corner");
+            assert!(v.nearest_train_distance >= r);
+            for &(q, _) in &corner.sides {
+                let k = q.index();
+                assert!(
+                    train_points.iter().any(|t| (t[k] - u[k]).abs() <= 1.0 / n),
+                    "{q} value of {} unseen in corner_train",
+                    v.id
+                );
+            }
+        }
+        // Both corners are used.
+        for c in table.corners() {
+            assert!(
+                set.split(Split::CornerTest)
+                    .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
+            );
+        }
+    }
+
+    #[test]
+    fn every_family_meets_the_acceptance_properties() {
+        let table = shipped();
+        let spec = small_spec();
+        for family in ["hopper", "walker2d", "half_cheetah"] {
+            let set = generate(&table, family, &spec, 11).unwrap();
+            check_set(&table, &set, &spec);
+        }
+    }
+
+    #[test]
+    fn generation_is_deterministic_and_streams_are_independent() {
+        let table = shipped();
+        let spec = small_spec();
+        let a = generate(&table, "hopper", &spec, 5).unwrap();
+        assert_eq!(a, generate(&table, "hopper", &spec, 5).unwrap());
+        let other_seed = generate(&table, "hopper", &spec, 6).unwrap();
+        assert_ne!(
+            a.split(Split::Train).next(),
+            other_seed.split(Split::Train).next()
+        );
+        // More interpolation combinations leave the training design and the extrapolation
+        // draws unchanged.
+        let more = SplitSpec {
+            interpolation_combinations: 20,
+            ..spec
+        };
+        let b = generate(&table, "hopper", &more, 5).unwrap();
+        for split in [Split::Train, Split::Extrapolation, Split::CornerTrain] {
+            assert!(
+                a.split(split)
+                    .map(|v| &v.id)
+                    .eq(b.split(split).map(|v| &v.id))
+            );
+        }
+        // The normalized design is shared by the families; the ids are not.
+        let w = generate(&table, "walker2d", &spec, 5).unwrap();
+        let mh: Vec<_> = a
+            .split(Split::Train)
+            .map(|v| v.morphology.clone())
+            .collect();
+        let mw: Vec<_> = w
+            .split(Split::Train)
+            .map(|v| v.morphology.clone())
+            .collect();
+        assert_eq!(mh, mw);
+        assert_ne!(
+            a.split(Split::Train).next().unwrap().id,
+            w.split(Split::Train).next().unwrap().id
+        );
+    }
+
+    #[test]
+    fn bad_specs_and_impossible_requests_are_errors() {
+        let table = shipped();
+        let bad = |spec: SplitSpec, field: &str| match generate(&table, "hopper", &spec, 0) {
+            Err(SplitsError::Spec { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("expected Spec({field}), got {other:?}"),
+        };
+        bad(
+            SplitSpec {
+                train: 1,
+                ..small_spec()
+            },
+            "train",
+        );
+        bad(
+            SplitSpec {
+                extrapolation_per_side: 0,
+                ..small_spec()
+            },
+            "extrapolation_per_side",
+        );
+        bad(
+            SplitSpec {
+                corner_train: 1,
+                ..small_spec()
+            },
+            "corner_train",
+        );
+        bad(
+            SplitSpec {
+                corner_train: 0,
+                ..small_spec()
+            },
+            "corner_test",
+        );
+        assert!(matches!(
+            generate(&table, "ant", &small_spec(), 0),
+            Err(SplitsError::UnknownFamily { .. })
+        ));
+        // 4*4*3*4*4 = 768 combinations of listed values exist: 800 cannot be drawn.
+        let too_many = SplitSpec {
+            interpolation_combinations: 800,
+            max_draws_per_variant: 3,
+            ..small_spec()
+        };
+        assert!(matches!(
+            generate(&table, "hopper", &too_many, 0),
+            Err(SplitsError::Exhausted {
+                split: "interpolation",
+                ..
+            })
+        ));
+        // A radius so large that the one-factor points cover the cube leaves no training design.
+        let wide = SplitTable::parse(
+            &SHIPPED.replace("exclusion_radius = 0.10", "exclusion_radius = 0.95"),
+            "t.toml",
+        )
+        .unwrap();
+        assert!(matches!(
+            generate(&wide, "hopper", &small_spec(), 0),
+            Err(SplitsError::Infeasible { what: "train", .. })
+        ));
+    }
+
+    #[test]
+    fn evenly_spaced_includes_both_ends() {
+        assert_eq!(evenly_spaced(0.6, 0.75, 1), [0.675]);
+        assert_eq!(evenly_spaced(0.6, 0.75, 2), [0.6, 0.75]);
+        let v = evenly_spaced(1.25, 1.4, 4);
+        assert_eq!(v.len(), 4);
+        assert_eq!((v[0], v[3]), (1.25, 1.4));
+        assert!(v.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn spec_parses_from_toml_with_defaults() {
+        let spec: SplitSpec = toml::from_str(
+            "train = 32\ninterpolation_combinations = 16\nextrapolation_per_side = 3\n\
+             extrapolation_multi_factor = 8\ncorner_train = 32\ncorner_test = 8\n",
+        )
+        .unwrap();
+        assert_eq!(spec, SplitSpec::new(32, 16, 3, 8, 32, 8));
+        assert!(toml::from_str::<SplitSpec>("train = 3\ntrain_size = 4").is_err());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(6))]
+        #[test]
+        fn acceptance_holds_for_any_seed(seed in any::<u64>(), train in 4usize..24) {
+            let table = shipped();
+            let spec = SplitSpec { train, corner_train: train, ..small_spec() };
+            let set = generate(&table, "walker2d", &spec, seed).unwrap();
+            check_set(&table, &set, &spec);
+        }
+    }
+}
