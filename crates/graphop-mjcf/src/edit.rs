@@ -1,0 +1,1 @@
+//! Deterministic morphology edits (placeholder while the parser lands).

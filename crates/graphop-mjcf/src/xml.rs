@@ -1,0 +1,299 @@
+//! A plain XML element tree with source positions (the layer under the typed MJCF tree),
+//! read with quick-xml and written back deterministically.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use quick_xml::XmlVersion;
+use quick_xml::events::Event;
+
+use crate::error::{Location, MjcfError, Span};
+
+/// One XML element: tag, attributes in source order, text content and children.
+#[derive(Debug, Clone, PartialEq)]
+pub struct XmlElement {
+    /// Tag name.
+    pub name: String,
+    /// Attributes (name, normalized and unescaped value) in source order.
+    pub attrs: Vec<(String, String)>,
+    /// Non-whitespace character data directly inside the element (trimmed).
+    pub text: String,
+    /// Child elements in source order.
+    pub children: Vec<XmlElement>,
+    /// Position of the start tag.
+    pub span: Span,
+}
+
+/// Maps byte offsets to 1-based line and column.
+struct LineIndex {
+    starts: Vec<usize>,
+}
+
+impl LineIndex {
+    fn new(text: &str) -> Self {
+        let mut starts = vec![0];
+        starts.extend(text.match_indices('\n').map(|(i, _)| i + 1));
+        Self { starts }
+    }
+
+    fn position(&self, text: &str, offset: usize) -> (u32, u32) {
+        let offset = offset.min(text.len());
+        let line = self
+            .starts
+            .partition_point(|&s| s <= offset)
+            .saturating_sub(1);
+        let start = self.starts[line];
+        let column = text
+            .get(start..offset)
+            .map_or(offset - start, |s| s.chars().count());
+        (
+            u32::try_from(line + 1).unwrap_or(u32::MAX),
+            u32::try_from(column + 1).unwrap_or(u32::MAX),
+        )
+    }
+}
+
+/// Parses `text` into its single root element.
+///
+/// `file` only labels positions in errors and spans.
+pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfError> {
+    let file = file.map(Arc::new);
+    let index = LineIndex::new(text);
+    let span_at = |offset: u64| {
+        let (line, column) = index.position(text, usize::try_from(offset).unwrap_or(usize::MAX));
+        Span {
+            file: file.clone(),
+            line,
+            column,
+        }
+    };
+    let xml_error = |offset: u64, message: String| MjcfError::Xml {
+        at: Location::new(&span_at(offset), ""),
+        message,
+    };
+
+    let mut reader = quick_xml::Reader::from_str(text);
+    reader.config_mut().check_end_names = true;
+    let mut stack: Vec<XmlElement> = Vec::new();
+    let mut root: Option<XmlElement> = None;
+    loop {
+        let before = reader.buffer_position();
+        let event = reader
+            .read_event()
+            .map_err(|e| xml_error(reader.error_position(), e.to_string()))?;
+        match event {
+            Event::Start(start) => {
+                let element =
+                    element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
+                stack.push(element);
+            }
+            Event::Empty(start) => {
+                let element =
+                    element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
+                attach(&mut stack, &mut root, element).map_err(|m| xml_error(before, m))?;
+            }
+            Event::End(_) => {
+                let element = stack
+                    .pop()
+                    .ok_or_else(|| xml_error(before, "unexpected end tag".to_string()))?;
+                attach(&mut stack, &mut root, element).map_err(|m| xml_error(before, m))?;
+            }
+            Event::Text(t) => {
+                let content = t.xml10_content();
+                push_text(&mut stack, content.trim()).map_err(|m| xml_error(before, m))?;
+            }
+            Event::CData(c) => {
+                let content = c.xml10_content().into_owned();
+                push_text(&mut stack, content.trim()).map_err(|m| xml_error(before, m))?;
+            }
+            Event::GeneralRef(r) => {
+                let entity = format!("&{};", &*r);
+                let resolved = quick_xml::escape::unescape(&entity)
+                    .map_err(|e| xml_error(before, format!("in text: {e}")))?
+                    .into_owned();
+                push_text(&mut stack, &resolved).map_err(|m| xml_error(before, m))?;
+            }
+            Event::Comment(_) | Event::Decl(_) | Event::PI(_) | Event::DocType(_) => {}
+            Event::Eof => break,
+        }
+    }
+    if let Some(open) = stack.last() {
+        return Err(xml_error(
+            u64::try_from(text.len()).unwrap_or(u64::MAX),
+            format!("element <{}> is never closed", open.name),
+        ));
+    }
+    root.ok_or_else(|| xml_error(0, "document has no root element".to_string()))
+}
+
+fn element_from_tag(
+    start: &quick_xml::events::BytesStart<'_>,
+    span: Span,
+) -> Result<XmlElement, String> {
+    let name = start.name().as_ref().to_string();
+    let mut attrs = Vec::new();
+    for attr in start.attributes() {
+        let attr = attr.map_err(|e| format!("in <{name}>: {e}"))?;
+        let key = attr.key.as_ref().to_string();
+        let value = attr
+            .normalized_value(XmlVersion::Implicit1_0)
+            .map_err(|e| format!("in <{name} {key}>: {e}"))?
+            .into_owned();
+        attrs.push((key, value));
+    }
+    Ok(XmlElement {
+        name,
+        attrs,
+        text: String::new(),
+        children: Vec::new(),
+        span,
+    })
+}
+
+fn attach(
+    stack: &mut [XmlElement],
+    root: &mut Option<XmlElement>,
+    element: XmlElement,
+) -> Result<(), String> {
+    match stack.last_mut() {
+        Some(parent) => {
+            parent.children.push(element);
+            Ok(())
+        }
+        None if root.is_none() => {
+            *root = Some(element);
+            Ok(())
+        }
+        None => Err(format!("second root element <{}>", element.name)),
+    }
+}
+
+fn push_text(stack: &mut [XmlElement], text: &str) -> Result<(), String> {
+    if text.is_empty() {
+        return Ok(());
+    }
+    match stack.last_mut() {
+        Some(parent) => {
+            if !parent.text.is_empty() {
+                parent.text.push(' ');
+            }
+            parent.text.push_str(text);
+            Ok(())
+        }
+        None => Err(format!("text outside the root element: `{text}`")),
+    }
+}
+
+/// Escapes an attribute value so that reading it back yields exactly `value`
+/// (tabs and newlines become character references, which attribute normalization keeps).
+fn escape_attr(value: &str, out: &mut String) {
+    for ch in value.chars() {
+        match ch {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\n' => out.push_str("&#10;"),
+            '\r' => out.push_str("&#13;"),
+            '\t' => out.push_str("&#9;"),
+            c => out.push(c),
+        }
+    }
+}
+
+fn escape_text(value: &str, out: &mut String) {
+    for ch in value.chars() {
+        match ch {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            c => out.push(c),
+        }
+    }
+}
+
+/// Writes `element` as indented XML (two spaces per level, one element per line, a final
+/// newline). Deterministic: the output depends only on the element tree.
+pub fn write_xml(element: &XmlElement) -> String {
+    let mut out = String::new();
+    write_element(element, 0, &mut out);
+    out
+}
+
+fn write_element(element: &XmlElement, depth: usize, out: &mut String) {
+    for _ in 0..depth {
+        out.push_str("  ");
+    }
+    out.push('<');
+    out.push_str(&element.name);
+    for (k, v) in &element.attrs {
+        out.push(' ');
+        out.push_str(k);
+        out.push_str("=\"");
+        escape_attr(v, out);
+        out.push('"');
+    }
+    if element.children.is_empty() && element.text.is_empty() {
+        out.push_str("/>\n");
+        return;
+    }
+    out.push('>');
+    if element.children.is_empty() {
+        escape_text(&element.text, out);
+    } else {
+        out.push('\n');
+        if !element.text.is_empty() {
+            for _ in 0..=depth {
+                out.push_str("  ");
+            }
+            escape_text(&element.text, out);
+            out.push('\n');
+        }
+        for child in &element.children {
+            write_element(child, depth + 1, out);
+        }
+        for _ in 0..depth {
+            out.push_str("  ");
+        }
+    }
+    out.push_str("</");
+    out.push_str(&element.name);
+    out.push_str(">\n");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positions_are_one_based_lines_and_columns() {
+        let root = parse_xml("<a>\n  <b x=\"1\"/>\n</a>", None).unwrap();
+        assert_eq!((root.span.line, root.span.column), (1, 1));
+        let b = &root.children[0];
+        assert_eq!((b.span.line, b.span.column), (2, 3));
+        assert_eq!(b.attrs, vec![("x".to_string(), "1".to_string())]);
+    }
+
+    #[test]
+    fn malformed_xml_is_an_error_with_position() {
+        let err = parse_xml("<a>\n<b></c>\n</a>", None).unwrap_err();
+        match err {
+            MjcfError::Xml { at, .. } => assert_eq!(at.line, 2),
+            other => panic!("unexpected error {other}"),
+        }
+        assert!(parse_xml("<a><b></a>", None).is_err());
+        assert!(parse_xml("<a/><b/>", None).is_err());
+        assert!(parse_xml("", None).is_err());
+        assert!(parse_xml("<a x=\"1\" x=\"2\"/>", None).is_err());
+    }
+
+    #[test]
+    fn write_then_parse_is_identity() {
+        let text = "<r a=\"x&amp;y &lt;&quot;\" b=\"1\"><c>t &amp; u</c><d/></r>";
+        let root = parse_xml(text, None).unwrap();
+        let written = write_xml(&root);
+        let again = parse_xml(&written, None).unwrap();
+        assert_eq!(root, again);
+        assert_eq!(written, write_xml(&again));
+    }
+}
