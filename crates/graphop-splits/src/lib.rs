@@ -8,13 +8,17 @@
 //! - [`generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
 //!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
 //! - [`manifest`]: the JSON manifest of a split set.
+//! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
+//! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 
 pub mod error;
 pub mod generate;
 pub mod groups;
 pub mod lhs;
 pub mod manifest;
+pub mod metrics;
 pub mod morphology;
+pub mod normalizer;
 pub mod quantity;
 pub mod space;
 pub mod table;
@@ -24,7 +28,12 @@ pub use error::SplitsError;
 pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
 pub use manifest::{Manifest, ManifestVariant, sha256_hex};
+pub use metrics::{
+    ConfidenceInterval, HORIZONS, HorizonError, MetricsError, Rollouts, gym_observation,
+    h_step_errors, iqm, iqm_with_ci, stratified_bootstrap,
+};
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
+pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};
 pub use quantity::{Multipliers, Quantity};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
 pub use variant::{Split, Variant};
