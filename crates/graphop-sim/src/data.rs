@@ -346,9 +346,9 @@ impl Data {
         unsafe { sys::mj_resetData(self.model.raw(), self.ptr.as_ptr()) }
     }
 
-    /// Velocity of body `body`'s frame origin (6: angular then linear), world-aligned,
-    /// computed by MuJoCo's `mj_objectVelocity`; `None` for an out-of-range body. Used to
-    /// check our own feature computation.
+    /// Velocity of body `body` at its centre of mass `xipos` (6: angular then linear),
+    /// world-aligned, computed by MuJoCo's `mj_objectVelocity`; `None` for an out-of-range
+    /// body. Used to check our own feature computation.
     pub fn body_velocity_world(&self, body: usize) -> Option<[f64; 6]> {
         if body >= self.model.nbody() {
             return None;

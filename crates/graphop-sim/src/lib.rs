@@ -4,14 +4,27 @@
 //! - [`runtime`]: the library version check and MuJoCo's error/warning handlers;
 //! - [`Model`] (shared, read-only, `Send + Sync`) and [`Data`] (per thread, `Send`): the only
 //!   place where `unsafe` meets MuJoCo;
+//! - [`task`]: the gymnasium v5 constants and the pure reward/health rules of Hopper,
+//!   Walker2d and HalfCheetah;
+//! - [`features`]: per-body and per-joint-edge dynamic features;
+//! - [`env`]: the [`Env`] trait and [`LocomotionEnv`].
 //!
 //! No `unsafe` leaves this crate's wrappers.
 
 pub mod data;
+pub mod env;
 pub mod error;
+pub mod features;
 pub mod model;
 pub mod runtime;
+pub mod task;
 
 pub use data::{Contact, Data, SimWarning, WarningCounts};
+pub use env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Step, StepInfo};
 pub use error::SimError;
+pub use features::{
+    EDGE_FEATURE_DIM, EDGE_FEATURE_NAMES, FeatureLayout, JointEdge, NODE_FEATURE_DIM,
+    NODE_FEATURE_NAMES,
+};
 pub use model::{JointType, Model, Transmission};
+pub use task::{HealthRule, RewardTerms, Task, TaskSpec, UnknownTask, VelocityNoise};

@@ -1,0 +1,808 @@
+//! The `Env` trait and the locomotion environment with gymnasium v5 semantics.
+//!
+//! [`LocomotionEnv`] runs any MJCF variant of a task family under that task's rules: frame
+//! skip, observation `qpos[1..]` + (clipped) `qvel`, reward terms, strict healthy ranges,
+//! termination, reset noise and the 1000-step time limit (see [`crate::task`]). Actions are
+//! normalized to `[-1, 1]` and mapped affinely onto each actuator's ctrlrange
+//! (`ctrl = c + h·a` with centre `c` and half-width `h`, exact for the canonical ±1 ranges).
+//!
+//! Reset noise: gymnasium draws it from numpy's PCG64; we draw it from
+//! `ChaCha8Rng::seed_from_u64(seed)`, so the random stream differs from gymnasium while the
+//! distribution is identical (first nq draws for qpos, then nv for qvel, as gymnasium). With
+//! reset noise off, the environment starts exactly at `qpos0` with zero velocity and
+//! reproduces gymnasium's trajectories bit for bit.
+
+use crate::data::{Data, WarningCounts};
+use crate::error::SimError;
+use crate::features::FeatureLayout;
+use crate::model::{JointType, Model, Transmission};
+use crate::task::{Task, TaskSpec, VelocityNoise};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// What the agent sees after a reset or a step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// The gymnasium observation vector: `qpos[1..]` then `qvel` (clipped for Hopper and
+    /// Walker2d).
+    pub vector: Vec<f64>,
+    /// Per-body dynamic features, `n_nodes × NODE_FEATURE_DIM` row-major (empty when the
+    /// environment was configured without features).
+    pub nodes: Vec<f64>,
+    /// Per-joint-edge dynamic features, `n_edges × EDGE_FEATURE_DIM` row-major (empty when
+    /// the environment was configured without features).
+    pub edges: Vec<f64>,
+}
+
+/// gymnasium's `info` terms of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo {
+    /// Root x after the step.
+    pub x_position: f64,
+    /// `(x_after - x_before) / dt`.
+    pub x_velocity: f64,
+    /// `qpos[1] - qpos0[1]` (Hopper, Walker2d; `None` for HalfCheetah).
+    pub z_distance_from_origin: Option<f64>,
+    /// Forward reward term.
+    pub reward_forward: f64,
+    /// Negative control cost.
+    pub reward_ctrl: f64,
+    /// Healthy reward paid (Hopper, Walker2d; `None` for HalfCheetah).
+    pub reward_survive: Option<f64>,
+}
+
+/// The result of one environment step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// Observation of the new state.
+    pub observation: Observation,
+    /// The reward.
+    pub reward: f64,
+    /// The task's termination (unhealthy, when health termination is on).
+    pub terminated: bool,
+    /// The time limit was reached.
+    pub truncated: bool,
+    /// The new state is healthy (always recorded, also with health termination off).
+    pub healthy: bool,
+    /// MuJoCo reported a state-resetting warning or the state is not finite: the episode
+    /// ends and the new state is not physical.
+    pub diverged: bool,
+    /// MuJoCo warnings raised during the step's physics substeps.
+    pub warnings: WarningCounts,
+    /// gymnasium's info terms.
+    pub info: StepInfo,
+}
+
+impl Step {
+    /// Whether the episode is over (terminated, truncated or diverged).
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated || self.diverged
+    }
+}
+
+/// A reinforcement-learning environment over continuous actions in `[-1, 1]`.
+pub trait Env {
+    /// Starts a new episode; all randomness of the reset comes from `seed`.
+    fn reset(&mut self, seed: u64) -> Observation;
+    /// Applies a normalized action for one environment step.
+    fn step(&mut self, action: &[f64]) -> Result<Step, SimError>;
+    /// Number of action components.
+    fn action_dim(&self) -> usize;
+    /// Length of [`Observation::vector`].
+    fn observation_dim(&self) -> usize;
+    /// Seconds of simulated time per environment step.
+    fn dt(&self) -> f64;
+}
+
+/// Switches of a [`LocomotionEnv`]; the default is gymnasium's behaviour plus features.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EnvConfig {
+    /// End the episode when the state becomes unhealthy (gymnasium: true). Off for the
+    /// collection of fixed-length segments; [`Step::healthy`] is recorded either way.
+    pub terminate_when_unhealthy: bool,
+    /// Perturb the initial state (gymnasium: true). Off: exactly `qpos0`, zero velocity.
+    pub reset_noise: bool,
+    /// Time limit in steps (`None`: no truncation). Default: the task's 1000.
+    pub max_episode_steps: Option<usize>,
+    /// Compute per-body and per-edge features on every reset and step.
+    pub features: bool,
+}
+
+impl EnvConfig {
+    /// gymnasium's configuration of `task` (with features on).
+    pub fn gymnasium(task: Task) -> EnvConfig {
+        EnvConfig {
+            terminate_when_unhealthy: true,
+            reset_noise: true,
+            max_episode_steps: Some(task.spec().max_episode_steps),
+            features: true,
+        }
+    }
+}
+
+/// Normalized reset noise: `qpos` draws in `[-1, 1)`, `qvel` draws in `[-1, 1)` or standard
+/// normal according to the task. The environment multiplies them by the task's noise scale,
+/// so two variants reset with the same `ResetNoise` start from the same normalized pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResetNoise {
+    /// One draw per generalized coordinate.
+    pub qpos: Vec<f64>,
+    /// One draw per degree of freedom.
+    pub qvel: Vec<f64>,
+}
+
+impl ResetNoise {
+    /// No noise.
+    pub fn zeros(nq: usize, nv: usize) -> ResetNoise {
+        ResetNoise {
+            qpos: vec![0.0; nq],
+            qvel: vec![0.0; nv],
+        }
+    }
+
+    /// Draws the noise of `task` from `ChaCha8Rng::seed_from_u64(seed)`: first nq uniform
+    /// draws for qpos, then nv draws (uniform or normal) for qvel.
+    pub fn sample(task: Task, nq: usize, nv: usize, seed: u64) -> ResetNoise {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let uniform = rand::distr::Uniform::new(-1.0f64, 1.0).expect("valid bounds");
+        let qpos = (0..nq).map(|_| rng.sample(uniform)).collect();
+        let qvel = match task.spec().velocity_noise {
+            VelocityNoise::Uniform => (0..nv).map(|_| rng.sample(uniform)).collect(),
+            VelocityNoise::Gaussian => (0..nv)
+                .map(|_| rng.sample::<f64, _>(rand_distr::StandardNormal))
+                .collect(),
+        };
+        ResetNoise { qpos, qvel }
+    }
+}
+
+/// Hopper, Walker2d or HalfCheetah on any MJCF variant of the family, with gymnasium v5
+/// semantics.
+pub struct LocomotionEnv {
+    task: Task,
+    spec: TaskSpec,
+    config: EnvConfig,
+    data: Data,
+    layout: FeatureLayout,
+    ctrl_centre: Vec<f64>,
+    ctrl_half: Vec<f64>,
+    dt: f64,
+    elapsed: usize,
+    done: bool,
+}
+
+impl std::fmt::Debug for LocomotionEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LocomotionEnv")
+            .field("task", &self.task)
+            .field("config", &self.config)
+            .field("elapsed", &self.elapsed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LocomotionEnv {
+    /// Compiles `mjcf` and wraps it as `task`.
+    pub fn from_mjcf(task: Task, mjcf: &str, config: EnvConfig) -> Result<LocomotionEnv, SimError> {
+        LocomotionEnv::new(task, Arc::new(Model::from_xml_str(mjcf)?), config)
+    }
+
+    /// Wraps a compiled model as `task`, in its reset state (call [`Env::reset`] before
+    /// stepping to apply the configured reset).
+    ///
+    /// The model must be planar like the task's canonical model: hinge/slide joints only,
+    /// the root body's first three joints rootx (slide), rootz (slide), rooty (hinge) at
+    /// qpos 0, 1, 2, and control-limited actuators on the non-root joints.
+    pub fn new(
+        task: Task,
+        model: Arc<Model>,
+        config: EnvConfig,
+    ) -> Result<LocomotionEnv, SimError> {
+        check_structure(task, &model)?;
+        let layout = FeatureLayout::new(&model)?;
+        let spec = task.spec();
+        let (ctrl_centre, ctrl_half) = model
+            .actuator_ctrlrange()
+            .iter()
+            .map(|&[lo, hi]| (0.5 * (lo + hi), 0.5 * (hi - lo)))
+            .unzip();
+        let dt = model.timestep() * spec.frame_skip as f64;
+        let mut data = Data::new(model)?;
+        data.forward();
+        Ok(LocomotionEnv {
+            task,
+            spec,
+            config,
+            data,
+            layout,
+            ctrl_centre,
+            ctrl_half,
+            dt,
+            elapsed: 0,
+            done: false,
+        })
+    }
+
+    /// The task.
+    pub fn task(&self) -> Task {
+        self.task
+    }
+    /// The task's constants.
+    pub fn spec(&self) -> &TaskSpec {
+        &self.spec
+    }
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+    /// The compiled model.
+    pub fn model(&self) -> &Arc<Model> {
+        self.data.model()
+    }
+    /// The simulation state (read-only).
+    pub fn data(&self) -> &Data {
+        &self.data
+    }
+    /// Where the node and edge features come from.
+    pub fn layout(&self) -> &FeatureLayout {
+        &self.layout
+    }
+    /// Steps taken in the current episode.
+    pub fn elapsed_steps(&self) -> usize {
+        self.elapsed
+    }
+
+    /// Starts an episode from `qpos0 + scale·noise.qpos`, `scale·noise.qvel` (gymnasium's
+    /// `reset_model` with given draws).
+    pub fn reset_with_noise(&mut self, noise: &ResetNoise) -> Result<Observation, SimError> {
+        let scale = self.spec.reset_noise_scale;
+        let model = self.data.model().clone();
+        check_len("qpos", model.nq(), noise.qpos.len())?;
+        check_len("qvel", model.nv(), noise.qvel.len())?;
+        let qpos: Vec<f64> = model
+            .qpos0()
+            .iter()
+            .zip(&noise.qpos)
+            .map(|(q0, n)| q0 + scale * n)
+            .collect();
+        let qvel: Vec<f64> = noise.qvel.iter().map(|n| scale * n).collect();
+        self.reset_to_state(&qpos, &qvel)
+    }
+
+    /// Starts an episode from an explicit state (gymnasium's `mj_resetData` + `set_state`:
+    /// zero controls and time, then `mj_forward`).
+    pub fn reset_to_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Observation, SimError> {
+        let model = self.data.model().clone();
+        check_len("qpos", model.nq(), qpos.len())?;
+        check_len("qvel", model.nv(), qvel.len())?;
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+        self.elapsed = 0;
+        self.done = false;
+        Ok(self.observation())
+    }
+
+    /// Whether the current state is healthy under the task's rule.
+    pub fn is_healthy(&self) -> bool {
+        self.spec.is_healthy(self.data.qpos(), self.data.qvel())
+    }
+
+    /// The observation of the current state.
+    pub fn observation(&self) -> Observation {
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        let mut vector = Vec::with_capacity(qpos.len() - 1 + qvel.len());
+        vector.extend_from_slice(&qpos[1..]);
+        match self.spec.obs_qvel_clip {
+            Some(c) => vector.extend(qvel.iter().map(|v| v.clamp(-c, c))),
+            None => vector.extend_from_slice(qvel),
+        }
+        let (mut nodes, mut edges) = (Vec::new(), Vec::new());
+        if self.config.features {
+            self.layout.write_node_features(&self.data, &mut nodes);
+            self.layout.write_edge_features(&self.data, &mut edges);
+        }
+        Observation {
+            vector,
+            nodes,
+            edges,
+        }
+    }
+
+    /// Maps a normalized action onto the actuators' control ranges, after validation.
+    fn apply_action(&mut self, action: &[f64]) -> Result<(), SimError> {
+        let nu = self.ctrl_centre.len();
+        if action.len() != nu {
+            return Err(SimError::ActionDim {
+                expected: nu,
+                got: action.len(),
+            });
+        }
+        if let Some((index, &value)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            return Err(SimError::NonFiniteAction { index, value });
+        }
+        let ctrl = self.data.ctrl_mut();
+        for (i, &a) in action.iter().enumerate() {
+            ctrl[i] = self.ctrl_centre[i] + self.ctrl_half[i] * a;
+        }
+        Ok(())
+    }
+}
+
+impl Env for LocomotionEnv {
+    fn reset(&mut self, seed: u64) -> Observation {
+        let model = self.data.model().clone();
+        let noise = if self.config.reset_noise {
+            ResetNoise::sample(self.task, model.nq(), model.nv(), seed)
+        } else {
+            ResetNoise::zeros(model.nq(), model.nv())
+        };
+        self.reset_with_noise(&noise)
+            .expect("noise dimensions come from the model")
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, SimError> {
+        if self.done {
+            return Err(SimError::EpisodeOver);
+        }
+        self.apply_action(action)?;
+        let x_before = self.data.qpos()[0];
+        let warnings = self.data.step(self.spec.frame_skip);
+        if self.config.features {
+            self.data.refresh_kinematics();
+        }
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        let diverged = warnings.diverged() || !qpos.iter().chain(qvel).all(|v| v.is_finite());
+        let x_after = qpos[0];
+        let healthy = self.spec.is_healthy(qpos, qvel);
+        let terms = self
+            .spec
+            .reward(x_before, x_after, self.dt, action, healthy);
+        let info = StepInfo {
+            x_position: x_after,
+            x_velocity: terms.x_velocity,
+            z_distance_from_origin: self
+                .spec
+                .health
+                .map(|_| qpos[1] - self.data.model().qpos0()[1]),
+            reward_forward: terms.forward,
+            reward_ctrl: -terms.ctrl_cost,
+            reward_survive: terms.survive,
+        };
+        let terminated = self
+            .spec
+            .terminated(healthy, self.config.terminate_when_unhealthy);
+        self.elapsed += 1;
+        let truncated = self
+            .config
+            .max_episode_steps
+            .is_some_and(|limit| self.elapsed >= limit);
+        self.done = terminated || truncated || diverged;
+        Ok(Step {
+            observation: self.observation(),
+            reward: terms.total,
+            terminated,
+            truncated,
+            healthy,
+            diverged,
+            warnings,
+            info,
+        })
+    }
+
+    fn action_dim(&self) -> usize {
+        self.ctrl_centre.len()
+    }
+
+    fn observation_dim(&self) -> usize {
+        let m = self.data.model();
+        m.nq() - 1 + m.nv()
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+fn check_len(field: &'static str, expected: usize, got: usize) -> Result<(), SimError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(SimError::StateDim {
+            field,
+            expected,
+            got,
+        })
+    }
+}
+
+/// Checks that `model` is a planar robot the task's rules can be applied to.
+fn check_structure(task: Task, model: &Model) -> Result<(), SimError> {
+    let fail = |reason: String| SimError::IncompatibleModel {
+        task: task.name(),
+        reason,
+    };
+    if model.njnt() < 3 || model.nq() < 3 {
+        return Err(fail(format!(
+            "needs the root joints rootx, rootz, rooty; the model has {} joints",
+            model.njnt()
+        )));
+    }
+    if model.nq() != model.nv() {
+        return Err(fail(format!(
+            "nq = {} differs from nv = {}: only hinge and slide joints are supported",
+            model.nq(),
+            model.nv()
+        )));
+    }
+    let root_body = model.jnt_bodyid()[0];
+    let expected = [JointType::Slide, JointType::Slide, JointType::Hinge];
+    for (j, kind) in expected.into_iter().enumerate() {
+        if model.jnt_type(j) != kind
+            || model.jnt_qposadr()[j] as usize != j
+            || model.jnt_bodyid()[j] != root_body
+        {
+            return Err(fail(format!(
+                "joint {j} ({}) must be a {kind:?} joint of the root body at qpos {j}",
+                model.joint_name(j).unwrap_or("unnamed")
+            )));
+        }
+    }
+    if model.body_parentid()[root_body as usize] != 0 {
+        return Err(fail(
+            "the root joints are not on a child of the world".to_owned(),
+        ));
+    }
+    if model.nu() == 0 {
+        return Err(fail("the model has no actuators".to_owned()));
+    }
+    for a in 0..model.nu() {
+        let [lo, hi] = model.actuator_ctrlrange()[a];
+        if model.actuator_ctrllimited()[a] == 0 || lo >= hi || !lo.is_finite() || !hi.is_finite() {
+            return Err(fail(format!(
+                "actuator {a} needs a finite ctrlrange with ctrllimited (has {lo}..{hi})"
+            )));
+        }
+        if !matches!(model.actuator_transmission(a), Transmission::Joint(_)) {
+            return Err(fail(format!("actuator {a} does not drive a joint")));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::{PENDULUM, canonical_xml, gymnasium_half_cheetah_xml};
+
+    /// The splitmix64 stream of the design facts: seeded with 0, one draw per actuator per
+    /// step, `a = 2u - 1` with `u = (z >> 11) · 2⁻⁵³`.
+    struct SplitMix64(u64);
+
+    impl SplitMix64 {
+        fn next_action(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            let u = (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+            2.0 * u - 1.0
+        }
+    }
+
+    fn no_noise(task: Task) -> EnvConfig {
+        EnvConfig {
+            reset_noise: false,
+            ..EnvConfig::gymnasium(task)
+        }
+    }
+
+    /// Rewards of 10 steps and the final qpos, from qpos0 under the splitmix64 actions.
+    fn replay(task: Task, xml: &str) -> (Vec<f64>, Vec<f64>) {
+        let mut env = LocomotionEnv::from_mjcf(task, xml, no_noise(task)).unwrap();
+        env.reset(0);
+        let mut actions = SplitMix64(0);
+        let mut rewards = Vec::new();
+        for _ in 0..10 {
+            let a: Vec<f64> = (0..env.action_dim())
+                .map(|_| actions.next_action())
+                .collect();
+            let step = env.step(&a).unwrap();
+            assert!(!step.diverged && !step.warnings.any());
+            rewards.push(step.reward);
+        }
+        (rewards, env.data().qpos().to_vec())
+    }
+
+    fn sequential_sum(v: &[f64]) -> f64 {
+        v.iter().fold(0.0, |acc, r| acc + r)
+    }
+
+    #[test]
+    fn splitmix_stream_matches_the_facts() {
+        let mut s = SplitMix64(0);
+        assert_eq!(s.next_action(), 0.7666216164272852);
+        assert_eq!(s.next_action(), -0.13694400590298006);
+        assert_eq!(s.next_action(), -0.9471324568148045);
+    }
+
+    /// gymnasium's printed qpos has 15 significant digits.
+    fn assert_qpos(task: Task, got: &[f64], want: [f64; 3]) {
+        for k in 0..3 {
+            assert!(
+                (got[k] - want[k]).abs() <= 1e-14 * want[k].abs().max(1e-3),
+                "{task} qpos[{k}] = {} vs {}",
+                got[k],
+                want[k]
+            );
+        }
+    }
+
+    #[test]
+    fn hopper_reproduces_gymnasium_known_values() {
+        let (r, q) = replay(Task::Hopper, &canonical_xml("hopper.xml"));
+        assert_eq!(r[0], 0.984767787287989);
+        assert_eq!(sequential_sum(&r), 9.840383055335122);
+        assert_qpos(
+            Task::Hopper,
+            &q,
+            [-0.00119977752268207, 1.22106433065724, 0.000443940896987434],
+        );
+    }
+
+    #[test]
+    fn walker2d_reproduces_gymnasium_known_values() {
+        let (r, q) = replay(Task::Walker2d, &canonical_xml("walker2d.xml"));
+        assert_eq!(r[0], 0.9213171423020444);
+        assert_eq!(sequential_sum(&r), 5.001283312408694);
+        assert_qpos(
+            Task::Walker2d,
+            &q,
+            [-0.0398078879875904, 1.22167102948658, -0.265089122995774],
+        );
+    }
+
+    #[test]
+    fn half_cheetah_reproduces_gymnasium_known_values() {
+        // gymnasium's own form of the model (settotalmass) reproduces it bit for bit.
+        let (r, q) = replay(Task::HalfCheetah, &gymnasium_half_cheetah_xml());
+        assert_eq!(r[0], 0.4093655999060681);
+        assert_eq!(sequential_sum(&r), -1.3443113884436106);
+        let want = [0.0464378762903473, -0.103885571530433, 0.22361301707799];
+        assert_qpos(Task::HalfCheetah, &q, want);
+        // The canonical file (explicit masses, last-bit inertia differences) agrees closely.
+        let (r, q) = replay(Task::HalfCheetah, &canonical_xml("half_cheetah.xml"));
+        assert_eq!(r[0], 0.4093655999060681);
+        assert!((sequential_sum(&r) - -1.3443113884436106).abs() < 1e-12);
+        for k in 0..3 {
+            assert!((q[k] - want[k]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn features_do_not_change_the_trajectory() {
+        let xml = canonical_xml("hopper.xml");
+        let mut with =
+            LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();
+        let cfg = EnvConfig {
+            features: false,
+            ..no_noise(Task::Hopper)
+        };
+        let mut without = LocomotionEnv::from_mjcf(Task::Hopper, &xml, cfg).unwrap();
+        with.reset(0);
+        without.reset(0);
+        let mut s = SplitMix64(7);
+        for _ in 0..40 {
+            let a: Vec<f64> = (0..3).map(|_| s.next_action()).collect();
+            let x = with.step(&a).unwrap();
+            let y = without.step(&a).unwrap();
+            assert_eq!(x.observation.vector, y.observation.vector);
+            assert_eq!(x.reward, y.reward);
+            assert!(y.observation.nodes.is_empty() && y.observation.edges.is_empty());
+            assert_eq!(x.observation.nodes.len(), 4 * crate::NODE_FEATURE_DIM);
+            if x.done() {
+                break;
+            }
+        }
+    }
+
+    #[test]
+    fn features_describe_the_state_after_the_step() {
+        let xml = canonical_xml("walker2d.xml");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::Walker2d, &xml, EnvConfig::gymnasium(Task::Walker2d))
+                .unwrap();
+        env.reset(3);
+        let step = env.step(&[0.5, -0.5, 0.2, 0.1, -0.3, 0.9]).unwrap();
+        // Recompute everything from scratch at the new state and compare.
+        let mut fresh = env.data().try_clone().unwrap();
+        fresh.forward();
+        let mut nodes = Vec::new();
+        env.layout().write_node_features(&fresh, &mut nodes);
+        assert_eq!(step.observation.nodes, nodes);
+        let mut edges = Vec::new();
+        env.layout().write_edge_features(&fresh, &mut edges);
+        assert_eq!(step.observation.edges, edges);
+        // Edge features: q and qdot of the joint, then the applied control.
+        assert_eq!(edges[0], env.data().qpos()[3]);
+        assert_eq!(edges[1], env.data().qvel()[3]);
+        assert_eq!(edges[2], 0.5);
+    }
+
+    #[test]
+    fn observation_layout_and_clipping() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();
+        let qpos = [0.5, 1.2, 0.1, -0.2, -0.3, 0.4];
+        let qvel = [20.0, -30.0, 1.0, 2.0, 3.0, 4.0];
+        let obs = env.reset_to_state(&qpos, &qvel).unwrap();
+        assert_eq!(env.observation_dim(), 11);
+        assert_eq!(&obs.vector[..5], &qpos[1..]);
+        assert_eq!(&obs.vector[5..], &[10.0, -10.0, 1.0, 2.0, 3.0, 4.0]);
+        let xml = canonical_xml("half_cheetah.xml");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::HalfCheetah, &xml, no_noise(Task::HalfCheetah)).unwrap();
+        let mut v = vec![0.0; 9];
+        v[0] = 25.0;
+        let obs = env.reset_to_state(&[0.0; 9], &v).unwrap();
+        assert_eq!(obs.vector[8], 25.0, "HalfCheetah does not clip qvel");
+    }
+
+    #[test]
+    fn unhealthy_state_terminates_unless_switched_off() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();
+        // Torso pitched beyond 0.2 rad: unhealthy after the step.
+        let mut q = env.model().qpos0().to_vec();
+        q[2] = 0.5;
+        env.reset_to_state(&q, &[0.0; 6]).unwrap();
+        let s = env.step(&[0.0; 3]).unwrap();
+        assert!(!s.healthy && s.terminated && s.done());
+        assert_eq!(s.info.reward_survive, Some(0.0));
+        assert!(matches!(env.step(&[0.0; 3]), Err(SimError::EpisodeOver)));
+
+        let cfg = EnvConfig {
+            terminate_when_unhealthy: false,
+            ..no_noise(Task::Hopper)
+        };
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, cfg).unwrap();
+        env.reset_to_state(&q, &[0.0; 6]).unwrap();
+        for _ in 0..5 {
+            let s = env.step(&[0.0; 3]).unwrap();
+            assert!(!s.healthy && !s.terminated && !s.done());
+        }
+    }
+
+    #[test]
+    fn time_limit_truncates() {
+        let xml = canonical_xml("half_cheetah.xml");
+        let cfg = EnvConfig {
+            max_episode_steps: Some(3),
+            ..no_noise(Task::HalfCheetah)
+        };
+        let mut env = LocomotionEnv::from_mjcf(Task::HalfCheetah, &xml, cfg).unwrap();
+        env.reset(0);
+        let flags: Vec<bool> = (0..3)
+            .map(|_| env.step(&[0.0; 6]).unwrap().truncated)
+            .collect();
+        assert_eq!(flags, [false, false, true]);
+        env.reset(0);
+        assert!(env.step(&[0.0; 6]).is_ok());
+    }
+
+    #[test]
+    fn reward_and_info_are_consistent_with_the_state() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::Hopper, &xml, EnvConfig::gymnasium(Task::Hopper))
+                .unwrap();
+        env.reset(11);
+        let x0 = env.data().qpos()[0];
+        let a = [0.3, -0.7, 0.9];
+        let s = env.step(&a).unwrap();
+        let x1 = env.data().qpos()[0];
+        assert_eq!(s.info.x_position, x1);
+        assert_eq!(s.info.x_velocity, (x1 - x0) / 0.008);
+        assert_eq!(s.info.reward_ctrl, -(1e-3 * (0.09 + 0.49 + 0.81)));
+        assert_eq!(
+            s.info.z_distance_from_origin,
+            Some(env.data().qpos()[1] - 1.25)
+        );
+        assert_eq!(s.reward, (s.info.reward_forward + 1.0) + s.info.reward_ctrl);
+        assert!((env.dt() - 0.008).abs() < 1e-18);
+    }
+
+    #[test]
+    fn reset_noise_has_the_task_distribution_and_is_seeded() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::Hopper, &xml, EnvConfig::gymnasium(Task::Hopper))
+                .unwrap();
+        let a = env.reset(5);
+        let b = env.reset(5);
+        let c = env.reset(6);
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        let q0 = env.model().qpos0().to_vec();
+        env.reset(5);
+        for (q, q0) in env.data().qpos().iter().zip(&q0) {
+            assert!((q - q0).abs() <= 5e-3);
+        }
+        assert!(env.data().qvel().iter().all(|v| v.abs() <= 5e-3));
+        let n = ResetNoise::sample(Task::HalfCheetah, 9, 9, 1);
+        assert!(n.qpos.iter().all(|u| (-1.0..1.0).contains(u)));
+        // Normal draws: over many seeds, mean near 0 and variance near 1.
+        let draws: Vec<f64> = (0..400)
+            .flat_map(|s| ResetNoise::sample(Task::HalfCheetah, 9, 9, s).qvel)
+            .collect();
+        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+        let var = draws.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / draws.len() as f64;
+        assert!(
+            mean.abs() < 0.06 && (var - 1.0).abs() < 0.1,
+            "mean {mean} var {var}"
+        );
+    }
+
+    #[test]
+    fn bad_actions_are_typed_errors() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::Hopper, &xml, EnvConfig::gymnasium(Task::Hopper))
+                .unwrap();
+        env.reset(0);
+        assert!(matches!(
+            env.step(&[0.0; 2]),
+            Err(SimError::ActionDim {
+                expected: 3,
+                got: 2
+            })
+        ));
+        assert!(matches!(
+            env.step(&[0.0, f64::NAN, 0.0]),
+            Err(SimError::NonFiniteAction { index: 1, .. })
+        ));
+        assert!(env.step(&[0.0; 3]).is_ok());
+    }
+
+    #[test]
+    fn actions_map_onto_the_ctrlrange() {
+        let xml = PENDULUM
+            .replace("<joint name=\"slider\" type=\"slide\" axis=\"1 0 0\"/>", "<joint name=\"rootx\" type=\"slide\" axis=\"1 0 0\"/><joint name=\"rootz\" type=\"slide\" axis=\"0 0 1\"/><joint name=\"rooty\" type=\"hinge\" axis=\"0 1 0\"/>")
+            .replace("ctrlrange=\"-2 2\"", "ctrlrange=\"0 4\"");
+        let mut env =
+            LocomotionEnv::from_mjcf(Task::HalfCheetah, &xml, no_noise(Task::HalfCheetah)).unwrap();
+        env.reset(0);
+        env.step(&[-1.0]).unwrap();
+        assert_eq!(env.data().ctrl(), &[0.0]);
+        env.step(&[0.5]).unwrap();
+        assert_eq!(env.data().ctrl(), &[3.0]);
+    }
+
+    #[test]
+    fn models_without_the_planar_root_are_rejected() {
+        let err =
+            LocomotionEnv::from_mjcf(Task::Hopper, PENDULUM, EnvConfig::gymnasium(Task::Hopper))
+                .unwrap_err();
+        assert!(
+            matches!(err, SimError::IncompatibleModel { task: "hopper", .. }),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn divergence_ends_the_episode_with_a_flag() {
+        let xml = canonical_xml("hopper.xml");
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();
+        let mut qvel = vec![0.0; 6];
+        qvel[3] = 1e12; // a velocity MuJoCo flags as bad: it resets the state
+        let q0 = env.model().qpos0().to_vec();
+        env.reset_to_state(&q0, &qvel).unwrap();
+        let s = env.step(&[0.0; 3]).unwrap();
+        assert!(s.diverged && s.done(), "{:?}", s.warnings);
+        assert!(s.warnings.diverged());
+        assert!(matches!(env.step(&[0.0; 3]), Err(SimError::EpisodeOver)));
+    }
+}
