@@ -297,3 +297,107 @@ pub(crate) fn backward_thin_qr(
     ctx.give(gv);
     ctx.give(v);
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::testutil::{assert_grads, rand_t};
+    use crate::{ParamStore, Tape, Tensor, Workspace};
+
+    #[test]
+    fn batched_matmul_gradients_and_values() {
+        // 3 graphs of 4 nodes: A_g (4 × 4) times B_g (4 × 5).
+        let a = rand_t(12, 4, -1.0, 1.0, 1);
+        let b = rand_t(12, 5, -1.0, 1.0, 2);
+        assert_grads(&[a.clone(), b.clone()], |t, v| {
+            t.batched_matmul(v[0], false, v[1], false, 3)
+        });
+        // U_g Uᵀ_g with U_g 4 × 2; Uᵀ_g B_g (2 × 5); Aᵀ_g Bᵀ-style combinations.
+        let u = rand_t(12, 2, -1.0, 1.0, 3);
+        assert_grads(std::slice::from_ref(&u), |t, v| {
+            t.batched_matmul(v[0], false, v[0], true, 3)
+        });
+        assert_grads(&[u.clone(), b.clone()], |t, v| {
+            t.batched_matmul(v[0], true, v[1], false, 3)
+        });
+        let c = rand_t(15, 4, -1.0, 1.0, 4);
+        assert_grads(&[a.clone(), c], |t, v| {
+            t.batched_matmul(v[0], true, v[1], true, 3)
+        });
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let (va, vb) = (t.constant(&a), t.constant(&b));
+        let y = t.batched_matmul(va, false, vb, false, 3).unwrap();
+        for g in 0..3 {
+            for i in 0..4 {
+                for j in 0..5 {
+                    let want: f32 = (0..4)
+                        .map(|k| a.get(g * 4 + i, k).unwrap() * b.get(g * 4 + k, j).unwrap())
+                        .sum();
+                    assert!((t.value(y)[(g * 4 + i) * 5 + j] - want).abs() < 1e-5);
+                }
+            }
+        }
+        assert!(t.batched_matmul(va, false, vb, false, 5).is_err());
+    }
+
+    #[test]
+    fn block_diag_gradient_and_layout() {
+        let d = rand_t(6, 1, -1.0, 1.0, 5);
+        assert_grads(std::slice::from_ref(&d), |t, v| t.block_diag(v[0], 3));
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let v = t.constant(&Tensor::from_vec(4, 1, vec![1.0, 2.0, 3.0, 4.0]).unwrap());
+        let y = t.block_diag(v, 2).unwrap();
+        assert_eq!(t.value(y), &[1.0, 0.0, 0.0, 2.0, 3.0, 0.0, 0.0, 4.0]);
+    }
+
+    #[test]
+    fn thin_qr_is_orthonormal_and_reconstructs() {
+        let x = rand_t(3 * 4, 2, -1.0, 1.0, 6);
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let v = t.constant(&x);
+        let q = t.thin_qr(v, 4).unwrap();
+        let qv = t.value(q);
+        for g in 0..3 {
+            for a in 0..2 {
+                for b in 0..2 {
+                    let dot: f32 = (0..4)
+                        .map(|i| qv[(g * 4 + i) * 2 + a] * qv[(g * 4 + i) * 2 + b])
+                        .sum();
+                    let want = if a == b { 1.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-5, "QᵀQ[{a},{b}] = {dot}");
+                }
+            }
+            // The first column of Q is the first input column normalized (positive R₀₀).
+            let n0: f32 = (0..4)
+                .map(|i| x.get(g * 4 + i, 0).unwrap().powi(2))
+                .sum::<f32>()
+                .sqrt();
+            for i in 0..4 {
+                assert!((qv[(g * 4 + i) * 2] - x.get(g * 4 + i, 0).unwrap() / n0).abs() < 1e-5);
+            }
+        }
+        // Rank above the block height: the extra columns are zero.
+        let wide = rand_t(2 * 2, 3, -1.0, 1.0, 7);
+        let v = t.constant(&wide);
+        let q = t.thin_qr(v, 2).unwrap();
+        let qv = t.value(q);
+        assert!((0..4).all(|r| qv[r * 3 + 2] == 0.0));
+        assert!(t.thin_qr(v, 3).is_err());
+    }
+
+    #[test]
+    fn thin_qr_gradients() {
+        // 2 graphs, N = 4, r = 2 (the reference configuration) and r = 3; also r > N.
+        let x = rand_t(8, 2, -1.0, 1.0, 8);
+        assert_grads(std::slice::from_ref(&x), |t, v| t.thin_qr(v[0], 4));
+        let x3 = rand_t(8, 3, -1.0, 1.0, 9);
+        assert_grads(std::slice::from_ref(&x3), |t, v| t.thin_qr(v[0], 4));
+        let wide = rand_t(4, 3, -1.0, 1.0, 10);
+        assert_grads(std::slice::from_ref(&wide), |t, v| t.thin_qr(v[0], 2));
+    }
+}

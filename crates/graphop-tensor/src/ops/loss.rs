@@ -311,3 +311,107 @@ pub(crate) fn backward_two_hot_decode(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::TwoHot;
+    use crate::kernels::{symexp, symlog};
+    use crate::testutil::{assert_grads, rand_t};
+    use crate::{ParamStore, Tape, Tensor, Workspace};
+
+    #[test]
+    fn regression_loss_gradients() {
+        let a = rand_t(4, 3, -1.0, 1.0, 1);
+        let b = rand_t(4, 3, -1.0, 1.0, 2);
+        assert_grads(&[a.clone(), b.clone()], |t, v| t.mse(v[0], v[1]));
+        // δ = 0.35 with |a − b| values that avoid the threshold by more than the FD step.
+        let keep: Vec<f32> = a
+            .data()
+            .iter()
+            .zip(b.data())
+            .map(|(&x, &y)| {
+                if ((x - y).abs() - 0.35).abs() < 0.05 {
+                    y + 0.6
+                } else {
+                    x
+                }
+            })
+            .collect();
+        let a2 = Tensor::from_vec(4, 3, keep).unwrap();
+        assert_grads(&[a2, b], |t, v| t.huber(v[0], v[1], 0.35));
+    }
+
+    #[test]
+    fn two_hot_encoding_matches_tdmpc2() {
+        let cfg = TwoHot::default();
+        assert!((cfg.width() - 0.2).abs() < 1e-6);
+        let (lo, w) = cfg.encode(0.0);
+        assert_eq!(lo, 50);
+        assert!(w.abs() < 1e-5);
+        // symlog(y) = 1.1 sits halfway between centres 1.0 (bin 55) and 1.2 (bin 56).
+        let (lo, w) = cfg.encode(symexp(1.1));
+        assert_eq!(lo, 55);
+        assert!((w - 0.5).abs() < 1e-3);
+        assert_eq!(cfg.encode(1e9), (99, 1.0));
+        assert_eq!(cfg.encode(-1e9), (0, 0.0));
+        assert!((symlog(symexp(3.0)) - 3.0).abs() < 1e-5);
+        assert!(
+            TwoHot {
+                bins: 1,
+                vmin: 0.0,
+                vmax: 1.0
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn two_hot_gradients_and_decode_inverts_encode() {
+        let cfg = TwoHot {
+            bins: 9,
+            vmin: -2.0,
+            vmax: 2.0,
+        };
+        let logits = rand_t(5, 9, -1.0, 1.0, 3);
+        // Targets away from bin centres (symlog values on a 0.5 grid offset by 0.13).
+        let targets = Tensor::from_vec(
+            5,
+            1,
+            [-1.37, -0.37, 0.13, 0.63, 1.63]
+                .iter()
+                .map(|&s| symexp(s))
+                .collect(),
+        )
+        .unwrap();
+        let tg = targets.clone();
+        assert_grads(std::slice::from_ref(&logits), move |t, v| {
+            let y = t.constant(&tg);
+            t.two_hot_cross_entropy(v[0], y, cfg)
+        });
+        assert_grads(std::slice::from_ref(&logits), move |t, v| {
+            t.two_hot_decode(v[0], cfg)
+        });
+        // Decoding very peaked logits at the two-hot target returns the value.
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let cfg = TwoHot::default();
+        let mut l = vec![-1e4f32; 2 * cfg.bins];
+        for (r, y) in [3.7f32, -250.0].iter().enumerate() {
+            let (lo, w) = cfg.encode(*y);
+            l[r * cfg.bins + lo] = (1.0 - w).ln();
+            l[r * cfg.bins + lo + 1] = w.ln();
+        }
+        let v = t.constant_from(2, cfg.bins, &l).unwrap();
+        let d = t.two_hot_decode(v, cfg).unwrap();
+        assert!((t.value(d)[0] - 3.7).abs() < 1e-3, "{}", t.value(d)[0]);
+        assert!((t.value(d)[1] + 250.0).abs() < 0.1, "{}", t.value(d)[1]);
+        // Cross-entropy is minimal (equal to the target entropy) at those logits.
+        let y = t.constant_from(2, 1, &[3.7, -250.0]).unwrap();
+        let ce = t.two_hot_cross_entropy(v, y, cfg).unwrap();
+        let uniform = t.full(2, cfg.bins, 0.0);
+        let ce_u = t.two_hot_cross_entropy(uniform, y, cfg).unwrap();
+        assert!(t.value(ce)[0] < t.value(ce_u)[0]);
+    }
+}

@@ -491,3 +491,74 @@ pub(crate) fn backward_reshape(ctx: &mut Ctx<'_>, g: &[f32], x: usize) {
     }
     ctx.grad(x).iter_mut().zip(g).for_each(|(o, &v)| *o += v);
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::testutil::{assert_grads, rand_t};
+    use crate::{ParamStore, Tape, Tensor, Workspace};
+
+    const SEG: [usize; 7] = [0, 0, 1, 1, 1, 3, 3];
+
+    #[test]
+    fn segment_gradients() {
+        let x = rand_t(7, 3, -1.0, 1.0, 1);
+        assert_grads(std::slice::from_ref(&x), |t, v| {
+            let s = t.index(&SEG, 4)?;
+            t.segment_sum(v[0], s)
+        });
+        assert_grads(std::slice::from_ref(&x), |t, v| {
+            let s = t.index(&SEG, 4)?;
+            t.segment_mean(v[0], s)
+        });
+        assert_grads(std::slice::from_ref(&x), |t, v| {
+            let s = t.index(&SEG, 4)?;
+            t.segment_softmax(v[0], s)
+        });
+        assert_grads(std::slice::from_ref(&x), |t, v| {
+            let s = t.index(&[6, 0, 0, 3, 2], 7)?;
+            t.gather_rows(v[0], s)
+        });
+        assert_grads(std::slice::from_ref(&x), |t, v| {
+            let s = t.index(&[2, 0, 2, 1, 0, 0, 2], 3)?;
+            t.scatter_add_rows(v[0], s)
+        });
+    }
+
+    #[test]
+    fn concat_slice_reshape_gradients() {
+        let a = rand_t(3, 2, -1.0, 1.0, 2);
+        let b = rand_t(3, 4, -1.0, 1.0, 3);
+        let c = rand_t(2, 4, -1.0, 1.0, 4);
+        assert_grads(&[a.clone(), b.clone()], |t, v| {
+            t.concat_cols(&[v[0], v[1], v[0]])
+        });
+        assert_grads(&[b.clone(), c], |t, v| t.concat_rows(&[v[0], v[1]]));
+        assert_grads(std::slice::from_ref(&b), |t, v| t.slice_cols(v[0], 1, 2));
+        assert_grads(std::slice::from_ref(&b), |t, v| t.slice_rows(v[0], 1, 2));
+        assert_grads(std::slice::from_ref(&b), |t, v| t.reshape(v[0], 2, 6));
+    }
+
+    #[test]
+    fn segment_values_and_errors() {
+        let x = Tensor::from_vec(4, 1, vec![1.0, 2.0, 3.0, 10.0]).unwrap();
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let v = t.constant(&x);
+        let s = t.index(&[0, 0, 0, 2], 3).unwrap();
+        let sum = t.segment_sum(v, s).unwrap();
+        assert_eq!(t.value(sum), &[6.0, 0.0, 10.0]);
+        let mean = t.segment_mean(v, s).unwrap();
+        assert_eq!(t.value(mean), &[2.0, 0.0, 10.0]);
+        let sm = t.segment_softmax(v, s).unwrap();
+        let p = t.value(sm);
+        assert!((p[0] + p[1] + p[2] - 1.0).abs() < 1e-6 && (p[3] - 1.0).abs() < 1e-6);
+        let err = t.index(&[0, 5], 3).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "index: index 5 at position 1 is out of bound 3"
+        );
+        let short = t.index(&[0, 1], 3).unwrap();
+        assert!(t.segment_sum(v, short).is_err());
+    }
+}

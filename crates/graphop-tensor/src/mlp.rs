@@ -1,0 +1,399 @@
+//! Ready-made modules: `Linear`, the normed hidden block, and TD-MPC2-style `Mlp`s.
+//!
+//! An [`Mlp`] with dims `[d0, d1, …, dL]` has `L − 1` hidden layers, each
+//! Linear → LayerNorm → Mish (fused, [`Tape::linear_ln_mish`]), and a plain Linear output —
+//! the convention of the reference configuration. Weights are `in × out` (`y = x·W + b`).
+//! Parameter paths: `{prefix}.layer{i}.weight`, `.bias`, and for hidden layers
+//! `{prefix}.layer{i}.ln.weight`, `.ln.bias`.
+
+use crate::error::{Result, TensorError};
+use crate::param::{Module, ParamId, ParamStore, join};
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+use rand::Rng;
+
+/// Weight initializer of a layer (biases start at zero, layer-norm gains at one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Init {
+    /// Normal with the given std, truncated at ±2 std (TD-MPC2: 0.02).
+    TruncNormal(f32),
+    /// Xavier (Glorot) uniform.
+    XavierUniform,
+    /// Kaiming (He) normal, ReLU gain.
+    KaimingNormal,
+    /// Kaiming (He) uniform, ReLU gain.
+    KaimingUniform,
+    /// All zeros (TD-MPC2's reward and Q output layers).
+    Zeros,
+}
+
+impl Init {
+    /// A `fan_in × fan_out` weight.
+    pub fn weight<R: Rng + ?Sized>(self, fan_in: usize, fan_out: usize, rng: &mut R) -> Tensor {
+        match self {
+            Init::TruncNormal(std) => Tensor::trunc_normal(fan_in, fan_out, std, rng),
+            Init::XavierUniform => Tensor::xavier_uniform(fan_in, fan_out, rng),
+            Init::KaimingNormal => Tensor::kaiming_normal(fan_in, fan_out, rng),
+            Init::KaimingUniform => Tensor::kaiming_uniform(fan_in, fan_out, rng),
+            Init::Zeros => Tensor::zeros(fan_in, fan_out),
+        }
+    }
+}
+
+/// `y = x·W + b`.
+#[derive(Clone, Debug)]
+pub struct Linear {
+    /// `in × out` weight.
+    pub weight: ParamId,
+    /// `1 × out` bias.
+    pub bias: Option<ParamId>,
+    in_dim: usize,
+    out_dim: usize,
+}
+
+impl Linear {
+    /// Registers `{prefix}.weight` (and `{prefix}.bias` when `bias`).
+    pub fn new<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        prefix: &str,
+        in_dim: usize,
+        out_dim: usize,
+        bias: bool,
+        init: Init,
+        rng: &mut R,
+    ) -> Result<Self> {
+        let weight = store.add(join(prefix, "weight"), init.weight(in_dim, out_dim, rng))?;
+        let bias = if bias {
+            Some(store.add(join(prefix, "bias"), Tensor::zeros(1, out_dim))?)
+        } else {
+            None
+        };
+        Ok(Self {
+            weight,
+            bias,
+            in_dim,
+            out_dim,
+        })
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.in_dim
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+
+    /// Applies the layer to `x: n × in`.
+    pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        let w = t.param(self.weight);
+        let b = self.bias.map(|b| t.param(b));
+        t.linear(x, w, b)
+    }
+}
+
+impl Module for Linear {
+    fn collect_params(&self, out: &mut Vec<ParamId>) {
+        out.push(self.weight);
+        out.extend(self.bias);
+    }
+}
+
+/// TD-MPC2's `NormedLinear` with Mish: `mish(LayerNorm(x·W + b)·γ + β)`.
+#[derive(Clone, Debug)]
+pub struct NormedLinear {
+    /// The affine part.
+    pub linear: Linear,
+    /// Layer-norm gain `γ` (`1 × out`, starts at 1).
+    pub ln_weight: ParamId,
+    /// Layer-norm shift `β` (`1 × out`, starts at 0).
+    pub ln_bias: ParamId,
+}
+
+impl NormedLinear {
+    /// Registers `{prefix}.weight`, `{prefix}.bias`, `{prefix}.ln.weight`, `{prefix}.ln.bias`.
+    pub fn new<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        prefix: &str,
+        in_dim: usize,
+        out_dim: usize,
+        init: Init,
+        rng: &mut R,
+    ) -> Result<Self> {
+        let linear = Linear::new(store, prefix, in_dim, out_dim, true, init, rng)?;
+        let ln = join(prefix, "ln");
+        let ln_weight = store.add(join(&ln, "weight"), Tensor::full(1, out_dim, 1.0))?;
+        let ln_bias = store.add(join(&ln, "bias"), Tensor::zeros(1, out_dim))?;
+        Ok(Self {
+            linear,
+            ln_weight,
+            ln_bias,
+        })
+    }
+
+    /// Applies the block (one fused op).
+    pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        let w = t.param(self.linear.weight);
+        let b = self.linear.bias.map(|b| t.param(b));
+        let g = t.param(self.ln_weight);
+        let be = t.param(self.ln_bias);
+        t.linear_ln_mish(x, w, b, Some(g), Some(be))
+    }
+}
+
+impl Module for NormedLinear {
+    fn collect_params(&self, out: &mut Vec<ParamId>) {
+        self.linear.collect_params(out);
+        out.push(self.ln_weight);
+        out.push(self.ln_bias);
+    }
+}
+
+/// Configuration of an [`Mlp`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct MlpConfig {
+    /// Widths `[input, hidden…, output]`, at least two entries, all positive.
+    pub dims: Vec<usize>,
+    /// Initializer of every weight.
+    pub init: Init,
+    /// Zero the output layer's weight (uniform two-hot logits, zero predictions at start).
+    pub zero_output: bool,
+}
+
+impl MlpConfig {
+    /// TD-MPC2 defaults: truncated normal std 0.02, output not zeroed.
+    pub fn new(dims: &[usize]) -> Self {
+        Self {
+            dims: dims.to_vec(),
+            init: Init::TruncNormal(0.02),
+            zero_output: false,
+        }
+    }
+
+    /// The same with a zeroed output layer.
+    pub fn zero_output(mut self) -> Self {
+        self.zero_output = true;
+        self
+    }
+}
+
+/// Hidden layers Linear → LayerNorm → Mish, then a plain Linear output.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    /// The hidden blocks, in order.
+    pub hidden: Vec<NormedLinear>,
+    /// The output layer.
+    pub output: Linear,
+}
+
+impl Mlp {
+    /// Registers the parameters under `prefix` (`{prefix}.layer0.weight`, …).
+    pub fn new<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        prefix: &str,
+        cfg: &MlpConfig,
+        rng: &mut R,
+    ) -> Result<Self> {
+        let d = &cfg.dims;
+        if d.len() < 2 || d.contains(&0) {
+            return Err(TensorError::Invalid {
+                op: "Mlp::new",
+                reason: format!("`{prefix}`: dims {d:?} need at least two positive widths"),
+            });
+        }
+        let l = d.len() - 1;
+        let hidden = (0..l - 1)
+            .map(|i| {
+                NormedLinear::new(
+                    store,
+                    &join(prefix, &format!("layer{i}")),
+                    d[i],
+                    d[i + 1],
+                    cfg.init,
+                    rng,
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let out_init = if cfg.zero_output {
+            Init::Zeros
+        } else {
+            cfg.init
+        };
+        let output = Linear::new(
+            store,
+            &join(prefix, &format!("layer{}", l - 1)),
+            d[l - 1],
+            d[l],
+            true,
+            out_init,
+            rng,
+        )?;
+        Ok(Self { hidden, output })
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.hidden
+            .first()
+            .map_or(self.output.in_dim(), |h| h.linear.in_dim())
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.output.out_dim()
+    }
+
+    /// Applies the MLP to `x: n × in`.
+    pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        let mut h = x;
+        for layer in &self.hidden {
+            h = layer.forward(t, h)?;
+        }
+        self.output.forward(t, h)
+    }
+}
+
+impl Module for Mlp {
+    fn collect_params(&self, out: &mut Vec<ParamId>) {
+        for h in &self.hidden {
+            h.collect_params(out);
+        }
+        self.output.collect_params(out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gradcheck::{GradCheckConfig, check_gradients};
+    use crate::param::Gradients;
+    use crate::tape::Workspace;
+    use crate::testutil::rand_t;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn names_follow_the_module_convention() {
+        let mut store = ParamStore::new();
+        let mlp = Mlp::new(
+            &mut store,
+            "basis",
+            &MlpConfig::new(&[71, 128, 64]),
+            &mut ChaCha8Rng::seed_from_u64(0),
+        )
+        .unwrap();
+        let names: Vec<&str> = mlp.params().iter().map(|&id| store.name(id)).collect();
+        assert_eq!(
+            names,
+            [
+                "basis.layer0.weight",
+                "basis.layer0.bias",
+                "basis.layer0.ln.weight",
+                "basis.layer0.ln.bias",
+                "basis.layer1.weight",
+                "basis.layer1.bias"
+            ]
+        );
+        assert_eq!(store.get(mlp.output.weight).shape(), (128, 64));
+        assert_eq!(store.ids_with_prefix("basis"), mlp.params());
+        assert!(
+            Mlp::new(
+                &mut store,
+                "bad",
+                &MlpConfig::new(&[3]),
+                &mut ChaCha8Rng::seed_from_u64(0)
+            )
+            .is_err()
+        );
+        assert!(
+            Mlp::new(
+                &mut store,
+                "basis",
+                &MlpConfig::new(&[3, 4]),
+                &mut ChaCha8Rng::seed_from_u64(0)
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn parameter_gradients_match_finite_differences() {
+        // The same MLP written with variables (checked by finite differences) and with
+        // parameters (the store path): parameter gradients must equal the variable ones.
+        let mut store = ParamStore::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let cfg = MlpConfig {
+            dims: vec![3, 5, 4, 2],
+            init: Init::XavierUniform,
+            zero_output: false,
+        };
+        let mlp = Mlp::new(&mut store, "m", &cfg, &mut rng).unwrap();
+        for id in store.ids() {
+            let (r, c) = store.get(id).shape();
+            *store.get_mut(id) = rand_t(r, c, -1.0, 1.0, 100 + id.index() as u64);
+        }
+        let x = rand_t(6, 3, -1.0, 1.0, 7);
+        let ids = mlp.params();
+        let mut inputs = vec![x.clone()];
+        inputs.extend(ids.iter().map(|&id| store.get(id).clone()));
+        let forward = |t: &mut Tape<'_>, v: &[Var]| -> Result<Var> {
+            let mut h = v[0];
+            let mut k = 1;
+            for _ in 0..2 {
+                h = t.linear_ln_mish(h, v[k], Some(v[k + 1]), Some(v[k + 2]), Some(v[k + 3]))?;
+                k += 4;
+            }
+            let y = t.linear(h, v[k], Some(v[k + 1]))?;
+            let y = t.square(y)?;
+            t.sum(y)
+        };
+        let report = check_gradients(&inputs, &GradCheckConfig::default(), forward).unwrap();
+        assert!(report.passed(), "{report:?}");
+        let mut ws = Workspace::new();
+        let mut grads = Gradients::new(&store);
+        let mut t = Tape::new(&store, &mut ws);
+        let xv = t.variable(&x);
+        let vars: Vec<Var> = ids.iter().map(|&id| t.param(id)).collect();
+        let y = mlp.forward(&mut t, xv).unwrap();
+        let y = t.square(y).unwrap();
+        let loss = t.sum(y).unwrap();
+        t.backward(loss, &mut grads).unwrap();
+        drop(t);
+        let mut t = Tape::new(&store, &mut ws);
+        let mut all = vec![t.variable(&x)];
+        all.extend(inputs[1..].iter().map(|p| t.variable(p)));
+        let l2 = forward(&mut t, &all).unwrap();
+        let mut g2 = Gradients::new(&store);
+        t.backward(l2, &mut g2).unwrap();
+        for (k, &id) in ids.iter().enumerate() {
+            let want = t.grad(all[k + 1]).unwrap();
+            for (a, b) in grads.get(id).data().iter().zip(want) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                    "{}: {a} vs {b}",
+                    store.name(id)
+                );
+            }
+        }
+        assert_eq!(vars.len(), ids.len());
+    }
+
+    #[test]
+    fn zero_output_gives_zero_predictions() {
+        let mut store = ParamStore::new();
+        let mlp = Mlp::new(
+            &mut store,
+            "q",
+            &MlpConfig::new(&[4, 8, 3]).zero_output(),
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let x = t.constant(&rand_t(2, 4, -1.0, 1.0, 2));
+        let y = mlp.forward(&mut t, x).unwrap();
+        assert!(t.value(y).iter().all(|&v| v == 0.0));
+    }
+}
