@@ -1,1 +1,32 @@
-//! Morphology graphs of MJCF models: body nodes, joint and actuator edges, static attributes, feature schema, packed batches.
+//! Morphology graphs of MJCF models (paper Section 4.1): body nodes, joint and actuator
+//! edges, the oriented incidence matrix, static node/edge attributes with MuJoCo-exact
+//! masses and inertias, the feature schema, and the packed batches through which graphs
+//! and training segments reach a world model.
+//!
+//! ```
+//! use graphop_morph::MorphologyGraph;
+//! let g = MorphologyGraph::from_mjcf_str(
+//!     r#"<mujoco><worldbody><body name="a"><joint type="slide"/><geom size="0.1"/>
+//!        <body name="b"><joint name="j"/><geom size="0.1"/></body></body></worldbody>
+//!        <actuator><motor joint="j"/></actuator></mujoco>"#,
+//! )
+//! .unwrap();
+//! assert_eq!((g.nodes.len(), g.joint_edges.len(), g.actuator_edges.len()), (2, 1, 1));
+//! ```
+
+pub mod batch;
+pub mod graph;
+pub mod schema;
+
+pub use batch::{
+    BatchError, DynamicBatch, GraphBatch, PairedSegmentBatch, Segment, SegmentBatch, SegmentSource,
+    StaticBatch, StaticGraph, Topology,
+};
+pub use graph::{
+    ActuatorEdge, BodyNode, GeomSummary, GraphError, JointEdge, MorphologyGraph, RootJoint,
+};
+pub use schema::{
+    Column, EDGE_ACTION_COLUMN, EDGE_DYNAMIC, EDGE_DYNAMIC_DIM, EDGE_DYNAMIC_NAMES, EDGE_STATIC,
+    EDGE_STATIC_DIM, EDGE_STATIC_NAMES, FeatureKind, FeatureSchema, NODE_DYNAMIC, NODE_DYNAMIC_DIM,
+    NODE_DYNAMIC_NAMES, NODE_STATIC, NODE_STATIC_DIM, NODE_STATIC_NAMES,
+};

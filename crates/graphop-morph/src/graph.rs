@@ -1,0 +1,635 @@
+//! The morphology graph G_m = (V_m, E_joint, E_act) of Section 4.1 built from a parsed MJCF
+//! model: one node per body (world excluded, MuJoCo body order), one joint edge per
+//! non-root hinge or slide joint (parent body → child body), one actuator edge per actuator,
+//! mapped onto the joint edge it drives.
+
+use graphop_mjcf::inertia::{self, MassProperties};
+use graphop_mjcf::{
+    ActuatorChild, GeomType, JointType, Mjcf, MjcfError, ResolvedGeom, ResolvedModel, Section,
+};
+use serde::Serialize;
+
+use crate::schema::{EDGE_STATIC_DIM, NODE_STATIC_DIM};
+
+/// Why a model cannot be turned into a morphology graph.
+#[derive(Debug, thiserror::Error)]
+pub enum GraphError {
+    /// The model itself is invalid or unsupported.
+    #[error(transparent)]
+    Mjcf(#[from] MjcfError),
+    /// The graph needs exactly one body attached to the world (the root).
+    #[error("expected exactly one body attached to the world, found {found}")]
+    RootCount {
+        /// How many bodies hang from the world.
+        found: usize,
+    },
+    /// A non-root body has a joint that is not a hinge or slide.
+    #[error("{path}: {kind} joint on a non-root body (only hinge and slide joints become edges)")]
+    UnsupportedJoint {
+        /// Element path of the joint.
+        path: String,
+        /// Joint kind.
+        kind: &'static str,
+    },
+    /// An actuator the graph cannot place on a joint edge.
+    #[error("{path}: {reason}")]
+    UnsupportedActuator {
+        /// Element path of the actuator.
+        path: String,
+        /// Why it has no joint edge.
+        reason: String,
+    },
+}
+
+/// Summary of a body's primary geom (the geom with the largest mass, first on ties).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GeomSummary {
+    /// Shape keyword.
+    #[serde(serialize_with = "ser_geom_type")]
+    pub kind: GeomType,
+    /// Size with `fromto` applied.
+    pub size: [f64; 3],
+    /// Contact type bits.
+    pub contype: i32,
+    /// Contact affinity bits.
+    pub conaffinity: i32,
+}
+
+fn ser_geom_type<S: serde::Serializer>(t: &GeomType, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(t.keyword())
+}
+
+fn ser_joint_type<S: serde::Serializer>(t: &JointType, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(t.keyword())
+}
+
+/// A body node with its static attributes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BodyNode {
+    /// Body name (the element path for an unnamed body).
+    pub name: String,
+    /// Parent node, `None` for the root.
+    pub parent: Option<usize>,
+    /// Body type: the depth in the kinematic tree (root 0).
+    pub body_type: usize,
+    /// Mass as MuJoCo compiles it (`body_mass`).
+    pub mass: f64,
+    /// Principal moments as MuJoCo compiles them (`body_inertia`).
+    pub inertia: [f64; 3],
+    /// Center of mass in the body frame (`body_ipos`).
+    pub com: [f64; 3],
+    /// Primary geom, `None` for a body without primitive geoms.
+    pub geom: Option<GeomSummary>,
+    /// Number of geoms in the body.
+    pub geom_count: usize,
+    /// Position in the parent frame.
+    pub pos: [f64; 3],
+    /// Orientation in the parent frame.
+    pub quat: [f64; 4],
+}
+
+/// A joint edge (parent body → child body) with its static attributes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JointEdge {
+    /// Joint name (the element path for an unnamed joint).
+    pub name: String,
+    /// MuJoCo joint id.
+    pub joint_id: usize,
+    /// Parent node.
+    pub parent: usize,
+    /// Child node (the body that carries the joint).
+    pub child: usize,
+    /// Hinge or slide.
+    #[serde(serialize_with = "ser_joint_type")]
+    pub kind: JointType,
+    /// Unit axis in the child frame.
+    pub axis: [f64; 3],
+    /// Anchor in the child frame.
+    pub origin: [f64; 3],
+    /// Limits (radians or metres), `[0, 0]` when unlimited.
+    pub range: [f64; 2],
+    /// Whether the limits are active.
+    pub limited: bool,
+    /// Damping.
+    pub damping: f64,
+    /// Armature.
+    pub armature: f64,
+    /// Stiffness.
+    pub stiffness: f64,
+    /// The actuator edge driving this joint, if any.
+    pub actuator: Option<usize>,
+}
+
+/// An actuator edge, mapped onto its joint edge.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActuatorEdge {
+    /// Actuator name, if any.
+    pub name: Option<String>,
+    /// MuJoCo actuator id (the index of its control in `ctrl`).
+    pub actuator_id: usize,
+    /// The joint edge it drives.
+    pub joint_edge: usize,
+    /// First gear entry (joint force = gear × control).
+    pub gear: f64,
+    /// Control range.
+    pub ctrlrange: [f64; 2],
+    /// Whether controls are clamped.
+    pub ctrllimited: bool,
+}
+
+/// A root joint: dynamic state of the root node, not an edge.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RootJoint {
+    /// Joint name.
+    pub name: String,
+    /// MuJoCo joint id.
+    pub joint_id: usize,
+    /// Joint kind.
+    #[serde(serialize_with = "ser_joint_type")]
+    pub kind: JointType,
+    /// Unit axis.
+    pub axis: [f64; 3],
+}
+
+/// The morphology graph of one model (Section 4.1).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MorphologyGraph {
+    /// Model name.
+    pub model: Option<String>,
+    /// Body nodes in MuJoCo body order (world excluded; MuJoCo body id = index + 1).
+    pub nodes: Vec<BodyNode>,
+    /// Joint edges in MuJoCo joint order.
+    pub joint_edges: Vec<JointEdge>,
+    /// Actuator edges in MuJoCo actuator order.
+    pub actuator_edges: Vec<ActuatorEdge>,
+    /// Joints of the root body (dynamic state of the root node).
+    pub root_joints: Vec<RootJoint>,
+    /// The root node (the single body attached to the world).
+    pub root: usize,
+    /// Number of body types (maximum depth + 1).
+    pub num_body_types: usize,
+}
+
+fn primary_geom(geoms: &[ResolvedGeom]) -> Result<Option<&ResolvedGeom>, MjcfError> {
+    let mut best: Option<(&ResolvedGeom, f64)> = None;
+    for g in geoms {
+        let m = inertia::geom_mass(g)?;
+        if best.is_none_or(|(_, bm)| m > bm) {
+            best = Some((g, m));
+        }
+    }
+    Ok(best.map(|(g, _)| g))
+}
+
+fn label(name: Option<&String>, path: &str) -> String {
+    name.cloned().unwrap_or_else(|| path.to_string())
+}
+
+impl MorphologyGraph {
+    /// Builds the graph of a parsed model.
+    pub fn from_mjcf(model: &Mjcf) -> Result<Self, GraphError> {
+        for section in &model.sections {
+            if let Section::Actuator(a) = section
+                && let Some(ActuatorChild::Raw(r)) = a
+                    .children
+                    .iter()
+                    .find(|c| matches!(c, ActuatorChild::Raw(_)))
+            {
+                return Err(GraphError::UnsupportedActuator {
+                    path: format!("actuator/{}", r.name),
+                    reason: format!("actuator kind <{}> is not supported", r.name),
+                });
+            }
+        }
+        let resolved = model.resolve()?;
+        let props = inertia::body_mass_properties(&resolved)?;
+        Self::from_resolved(
+            model.attrs.model.as_ref().map(|m| m.value().clone()),
+            &resolved,
+            &props,
+        )
+    }
+
+    /// Parses MJCF text and builds its graph.
+    pub fn from_mjcf_str(text: &str) -> Result<Self, GraphError> {
+        Self::from_mjcf(&Mjcf::parse_str(text)?)
+    }
+
+    /// Builds the graph from a resolved model and its compiled mass properties.
+    pub fn from_resolved(
+        model: Option<String>,
+        resolved: &ResolvedModel,
+        props: &[MassProperties],
+    ) -> Result<Self, GraphError> {
+        let roots: Vec<usize> = (0..resolved.bodies.len())
+            .filter(|&i| resolved.bodies[i].parent.is_none())
+            .collect();
+        let [root] = roots[..] else {
+            return Err(GraphError::RootCount { found: roots.len() });
+        };
+        let mut nodes = Vec::with_capacity(resolved.bodies.len());
+        for (body, p) in resolved.bodies.iter().zip(props) {
+            let geom = primary_geom(&body.geoms)?.map(|g| GeomSummary {
+                kind: g.kind,
+                size: g.size,
+                contype: g.contype,
+                conaffinity: g.conaffinity,
+            });
+            nodes.push(BodyNode {
+                name: label(body.name.as_ref(), &body.path),
+                parent: body.parent,
+                body_type: body.depth,
+                mass: p.mass,
+                inertia: p.inertia,
+                com: p.ipos,
+                geom,
+                geom_count: body.geoms.len(),
+                pos: body.pos,
+                quat: body.quat,
+            });
+        }
+        let mut joint_edges = Vec::new();
+        let mut root_joints = Vec::new();
+        let mut edge_of_joint = vec![None; resolved.joints.len()];
+        for (id, j) in resolved.joints.iter().enumerate() {
+            let name = label(j.name.as_ref(), &j.path);
+            let Some(parent) = resolved.bodies[j.body].parent else {
+                root_joints.push(RootJoint {
+                    name,
+                    joint_id: id,
+                    kind: j.kind,
+                    axis: j.axis,
+                });
+                continue;
+            };
+            if !matches!(j.kind, JointType::Hinge | JointType::Slide) {
+                return Err(GraphError::UnsupportedJoint {
+                    path: j.path.clone(),
+                    kind: j.kind.keyword(),
+                });
+            }
+            edge_of_joint[id] = Some(joint_edges.len());
+            joint_edges.push(JointEdge {
+                name,
+                joint_id: id,
+                parent,
+                child: j.body,
+                kind: j.kind,
+                axis: j.axis,
+                origin: j.pos,
+                range: if j.limited { j.range } else { [0.0, 0.0] },
+                limited: j.limited,
+                damping: j.damping,
+                armature: j.armature,
+                stiffness: j.stiffness,
+                actuator: None,
+            });
+        }
+        let mut actuator_edges = Vec::with_capacity(resolved.actuators.len());
+        for (id, a) in resolved.actuators.iter().enumerate() {
+            let Some(joint) = a.joint else {
+                return Err(GraphError::UnsupportedActuator {
+                    path: a.path.clone(),
+                    reason: "actuator without a joint transmission".to_string(),
+                });
+            };
+            let Some(edge) = edge_of_joint[joint] else {
+                return Err(GraphError::UnsupportedActuator {
+                    path: a.path.clone(),
+                    reason: "actuator drives a root joint, which is not an edge".to_string(),
+                });
+            };
+            if let Some(other) = joint_edges[edge].actuator {
+                return Err(GraphError::UnsupportedActuator {
+                    path: a.path.clone(),
+                    reason: format!("joint already driven by actuator {other}"),
+                });
+            }
+            joint_edges[edge].actuator = Some(actuator_edges.len());
+            actuator_edges.push(ActuatorEdge {
+                name: a.name.clone(),
+                actuator_id: id,
+                joint_edge: edge,
+                gear: a.gear[0],
+                ctrlrange: a.ctrlrange,
+                ctrllimited: a.ctrllimited,
+            });
+        }
+        let num_body_types = nodes.iter().map(|n| n.body_type + 1).max().unwrap_or(0);
+        Ok(Self {
+            model,
+            nodes,
+            joint_edges,
+            actuator_edges,
+            root_joints,
+            root,
+            num_body_types,
+        })
+    }
+
+    /// Number of body nodes N.
+    pub fn num_nodes(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Oriented incidence matrix E (N × |E_joint|, row-major): column e has +1 at the
+    /// parent node and −1 at the child node of joint edge e.
+    pub fn incidence(&self) -> Vec<f64> {
+        let (n, m) = (self.nodes.len(), self.joint_edges.len());
+        let mut e = vec![0.0; n * m];
+        for (k, edge) in self.joint_edges.iter().enumerate() {
+            e[edge.parent * m + k] = 1.0;
+            e[edge.child * m + k] = -1.0;
+        }
+        e
+    }
+
+    /// Static node attributes p_v, one row of [`NODE_STATIC_DIM`] per node (see
+    /// [`crate::schema::NODE_STATIC`] for the columns).
+    pub fn node_static(&self) -> Vec<[f64; NODE_STATIC_DIM]> {
+        self.nodes
+            .iter()
+            .map(|n| {
+                let mut row = [0.0; NODE_STATIC_DIM];
+                row[0] = n.mass;
+                row[1..4].copy_from_slice(&n.inertia);
+                if let Some(g) = &n.geom {
+                    let one_hot = match g.kind {
+                        GeomType::Sphere => Some(4),
+                        GeomType::Capsule => Some(5),
+                        GeomType::Ellipsoid => Some(6),
+                        GeomType::Cylinder => Some(7),
+                        GeomType::Box => Some(8),
+                        _ => None,
+                    };
+                    if let Some(c) = one_hot {
+                        row[c] = 1.0;
+                    }
+                    row[9..12].copy_from_slice(&g.size);
+                    row[12] = f64::from(g.contype);
+                    row[13] = f64::from(g.conaffinity);
+                }
+                row[14..17].copy_from_slice(&n.pos);
+                row[17..21].copy_from_slice(&n.quat);
+                row
+            })
+            .collect()
+    }
+
+    /// Static joint-edge attributes p_e, one row of [`EDGE_STATIC_DIM`] per joint edge (see
+    /// [`crate::schema::EDGE_STATIC`] for the columns).
+    pub fn edge_static(&self) -> Vec<[f64; EDGE_STATIC_DIM]> {
+        self.joint_edges
+            .iter()
+            .map(|e| {
+                let mut row = [0.0; EDGE_STATIC_DIM];
+                match e.kind {
+                    JointType::Slide => row[1] = 1.0,
+                    _ => row[0] = 1.0,
+                }
+                row[2..5].copy_from_slice(&e.axis);
+                row[5..8].copy_from_slice(&e.origin);
+                row[8..10].copy_from_slice(&e.range);
+                row[10] = e.damping;
+                row[11] = e.armature;
+                row[12] = e.stiffness;
+                if let Some(a) = e.actuator.map(|a| &self.actuator_edges[a]) {
+                    row[13] = a.gear;
+                    row[14..16].copy_from_slice(&a.ctrlrange);
+                }
+                row
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use serde_json::Value;
+
+    pub(crate) const MODELS: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+
+    pub(crate) fn canonical(name: &str) -> Mjcf {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../data/models")
+            .join(format!("{name}.xml"));
+        Mjcf::parse_file(&path).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Compiled arrays of the gymnasium models (MuJoCo 2.2.2), copied from the design facts.
+    fn compiled(name: &str) -> Value {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("testdata/compiled")
+            .join(format!("{name}.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    fn floats(v: &Value, key: &str) -> Vec<f64> {
+        v[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{key}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    }
+
+    fn close(got: f64, want: f64, tol: f64) -> bool {
+        (got - want).abs() <= tol * want.abs().max(1e-300) || (got == 0.0 && want == 0.0)
+    }
+
+    #[test]
+    fn canonical_graphs_have_the_expected_shape() {
+        for (name, (n, e, a)) in MODELS.iter().zip([(4, 3, 3), (7, 6, 6), (7, 6, 6)]) {
+            let g = MorphologyGraph::from_mjcf(&canonical(name)).unwrap();
+            assert_eq!(
+                (g.nodes.len(), g.joint_edges.len(), g.actuator_edges.len()),
+                (n, e, a),
+                "{name}"
+            );
+            assert_eq!(g.root, 0);
+            assert_eq!(
+                g.root_joints.len(),
+                3,
+                "{name}: rootx, rootz, rooty are root state"
+            );
+            assert_eq!(g.num_body_types, 4, "{name}");
+        }
+    }
+
+    #[test]
+    fn masses_and_inertias_match_mujoco_compiled_values() {
+        for name in MODELS {
+            let g = MorphologyGraph::from_mjcf(&canonical(name)).unwrap();
+            let c = compiled(name);
+            let mass = floats(&c, "body_mass");
+            let inertia = floats(&c, "body_inertia");
+            let ipos = floats(&c, "body_ipos");
+            let parent: Vec<f64> = floats(&c, "body_parentid");
+            for (i, node) in g.nodes.iter().enumerate() {
+                let b = i + 1;
+                assert!(
+                    close(node.mass, mass[b], 1e-9),
+                    "{name} {} mass {} vs {}",
+                    node.name,
+                    node.mass,
+                    mass[b]
+                );
+                for k in 0..3 {
+                    let want = inertia[3 * b + k];
+                    assert!(
+                        close(node.inertia[k], want, 1e-9),
+                        "{name} {} inertia[{k}] {} vs {want}",
+                        node.name,
+                        node.inertia[k]
+                    );
+                    assert!(
+                        (node.com[k] - ipos[3 * b + k]).abs() < 1e-12,
+                        "{name} {} com",
+                        node.name
+                    );
+                }
+                let p = node.parent.map_or(0.0, |p| (p + 1) as f64);
+                assert_eq!(p, parent[b], "{name} {} parent", node.name);
+            }
+        }
+    }
+
+    #[test]
+    fn edge_attributes_match_mujoco_compiled_values() {
+        for name in MODELS {
+            let g = MorphologyGraph::from_mjcf(&canonical(name)).unwrap();
+            let c = compiled(name);
+            let (range, damping, armature, stiffness) = (
+                floats(&c, "jnt_range"),
+                floats(&c, "dof_damping"),
+                floats(&c, "dof_armature"),
+                floats(&c, "jnt_stiffness"),
+            );
+            let (axis, pos) = (floats(&c, "jnt_axis"), floats(&c, "jnt_pos"));
+            let (gear, ctrl) = (
+                floats(&c, "actuator_gear"),
+                floats(&c, "actuator_ctrlrange"),
+            );
+            for e in &g.joint_edges {
+                let j = e.joint_id;
+                assert!(
+                    close(e.range[0], range[2 * j], 1e-12)
+                        && close(e.range[1], range[2 * j + 1], 1e-12),
+                    "{name} {} range",
+                    e.name
+                );
+                assert_eq!(
+                    (e.damping, e.armature, e.stiffness),
+                    (damping[j], armature[j], stiffness[j]),
+                    "{name} {}",
+                    e.name
+                );
+                for k in 0..3 {
+                    assert!(
+                        (e.axis[k] - axis[3 * j + k]).abs() < 1e-12
+                            && (e.origin[k] - pos[3 * j + k]).abs() < 1e-12,
+                        "{name} {}",
+                        e.name
+                    );
+                }
+            }
+            for a in &g.actuator_edges {
+                assert_eq!(a.gear, gear[6 * a.actuator_id]);
+                assert_eq!(
+                    a.ctrlrange,
+                    [ctrl[2 * a.actuator_id], ctrl[2 * a.actuator_id + 1]]
+                );
+                assert_eq!(
+                    g.joint_edges[a.joint_edge].actuator,
+                    Some(a.actuator_edges_index(&g))
+                );
+            }
+        }
+    }
+
+    impl ActuatorEdge {
+        fn actuator_edges_index(&self, g: &MorphologyGraph) -> usize {
+            g.actuator_edges.iter().position(|a| a == self).unwrap()
+        }
+    }
+
+    #[test]
+    fn incidence_has_one_parent_and_one_child_per_edge() {
+        let g = MorphologyGraph::from_mjcf(&canonical("walker2d")).unwrap();
+        let (n, m) = (g.nodes.len(), g.joint_edges.len());
+        let e = g.incidence();
+        for (k, edge) in g.joint_edges.iter().enumerate() {
+            let col: Vec<f64> = (0..n).map(|i| e[i * m + k]).collect();
+            assert_eq!(col.iter().sum::<f64>(), 0.0);
+            assert_eq!(col[edge.parent], 1.0);
+            assert_eq!(col[edge.child], -1.0);
+            assert_eq!(col.iter().filter(|&&v| v != 0.0).count(), 2);
+        }
+        assert_eq!(g.nodes[g.joint_edges[3].child].name, "thigh_left");
+        assert_eq!(g.joint_edges[3].parent, 0);
+    }
+
+    #[test]
+    fn static_rows_follow_the_schema() {
+        use crate::schema::{FeatureKind, FeatureSchema};
+        let g = MorphologyGraph::from_mjcf(&canonical("hopper")).unwrap();
+        let s = FeatureSchema;
+        let rows = g.node_static();
+        let foot = &rows[3];
+        assert_eq!(
+            foot[s.index_of(FeatureKind::NodeStatic, "mass").unwrap()],
+            g.nodes[3].mass
+        );
+        assert_eq!(
+            foot[s.index_of(FeatureKind::NodeStatic, "geom_capsule").unwrap()],
+            1.0
+        );
+        assert_eq!(
+            foot[s.index_of(FeatureKind::NodeStatic, "geom_size_1").unwrap()],
+            0.195
+        );
+        assert_eq!(
+            foot[s.index_of(FeatureKind::NodeStatic, "frame_pos_x").unwrap()],
+            0.13
+        );
+        let edges = g.edge_static();
+        let knee = &edges[1];
+        assert_eq!(
+            knee[s.index_of(FeatureKind::EdgeStatic, "gear").unwrap()],
+            200.0
+        );
+        assert_eq!(
+            knee[s.index_of(FeatureKind::EdgeStatic, "origin_z").unwrap()],
+            0.25
+        );
+        assert_eq!(
+            knee[s.index_of(FeatureKind::EdgeStatic, "joint_hinge").unwrap()],
+            1.0
+        );
+    }
+
+    #[test]
+    fn unsupported_structures_are_typed_errors() {
+        let two_roots = "<mujoco><worldbody><body><geom size=\"1\"/></body><body><geom size=\"1\"/></body></worldbody></mujoco>";
+        assert!(matches!(
+            MorphologyGraph::from_mjcf_str(two_roots),
+            Err(GraphError::RootCount { found: 2 })
+        ));
+        let on_root = "<mujoco><worldbody><body><joint name=\"r\" type=\"slide\"/><geom size=\"1\"/></body></worldbody><actuator><motor joint=\"r\"/></actuator></mujoco>";
+        assert!(matches!(
+            MorphologyGraph::from_mjcf_str(on_root),
+            Err(GraphError::UnsupportedActuator { .. })
+        ));
+        let ball = "<mujoco><worldbody><body><geom size=\"1\"/><body><joint type=\"ball\"/><geom size=\"1\"/></body></body></worldbody></mujoco>";
+        assert!(matches!(
+            MorphologyGraph::from_mjcf_str(ball),
+            Err(GraphError::UnsupportedJoint { .. })
+        ));
+        let raw = "<mujoco><worldbody><body><geom size=\"1\"/></body></worldbody><actuator><muscle/></actuator></mujoco>";
+        assert!(matches!(
+            MorphologyGraph::from_mjcf_str(raw),
+            Err(GraphError::UnsupportedActuator { .. })
+        ));
+    }
+}
