@@ -7,7 +7,9 @@
 //! - [`task`]: the gymnasium v5 constants and the pure reward/health rules of Hopper,
 //!   Walker2d and HalfCheetah;
 //! - [`features`]: per-body and per-joint-edge dynamic features;
-//! - [`env`]: the [`Env`] trait and [`LocomotionEnv`].
+//! - [`env`]: the [`Env`] trait and [`LocomotionEnv`];
+//! - [`policy`]: exploration policies (uniform, Ornstein–Uhlenbeck, closures);
+//! - [`rollout`]: trajectories, paired rollouts and parallel collection.
 //!
 //! No `unsafe` leaves this crate's wrappers.
 
@@ -16,6 +18,8 @@ pub mod env;
 pub mod error;
 pub mod features;
 pub mod model;
+pub mod policy;
+pub mod rollout;
 pub mod runtime;
 pub mod task;
 
@@ -27,4 +31,9 @@ pub use features::{
     NODE_FEATURE_NAMES,
 };
 pub use model::{JointType, Model, Transmission};
+pub use policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
+pub use rollout::{
+    PairedJob, RolloutJob, Trajectory, collect, collect_paired, noise_rollout, paired_rollout,
+    rollout, rollout_from,
+};
 pub use task::{HealthRule, RewardTerms, Task, TaskSpec, UnknownTask, VelocityNoise};

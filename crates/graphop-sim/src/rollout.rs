@@ -1,0 +1,567 @@
+//! Trajectories: single rollouts, paired rollouts of two morphology variants, and parallel
+//! collection over many (variant, seed) jobs.
+//!
+//! Paired rollouts are the paper's paired-morphology data: two variants start from the same
+//! normalized initial pose (the same [`ResetNoise`] draws, scaled by the task's noise scale
+//! and added to each variant's own `qpos0`) and are driven by the same normalized action
+//! sequence.
+//!
+//! Parallel collection runs each job on its own [`LocomotionEnv`] (its own `mjData`, a shared
+//! read-only `Model`) inside the caller's rayon pool. Every random number of a job comes from
+//! the job's seed, and results are returned in job order, so the output does not depend on
+//! the number of threads.
+
+use crate::data::WarningCounts;
+use crate::env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise};
+use crate::error::SimError;
+use crate::features::{EDGE_FEATURE_DIM, NODE_FEATURE_DIM};
+use crate::model::Model;
+use crate::policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
+use crate::task::Task;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// One episode (or fixed-length segment) of a task on one variant. Arrays are flat and
+/// row-major; state-indexed arrays have `len() + 1` rows (the initial state first),
+/// step-indexed arrays `len()` rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// The task.
+    pub task: Task,
+    /// The seed of the reset noise and of the policy's randomness.
+    pub seed: u64,
+    /// Length of an observation vector.
+    pub obs_dim: usize,
+    /// Number of actuators.
+    pub action_dim: usize,
+    /// Number of body nodes.
+    pub n_nodes: usize,
+    /// Number of joint edges.
+    pub n_edges: usize,
+    /// Generalized coordinates per state.
+    pub nq: usize,
+    /// Degrees of freedom per state.
+    pub nv: usize,
+    /// gymnasium observations, `(len + 1) × obs_dim`.
+    pub observations: Vec<f64>,
+    /// Node features, `(len + 1) × n_nodes × NODE_FEATURE_DIM` (empty if features are off).
+    pub nodes: Vec<f64>,
+    /// Edge features, `(len + 1) × n_edges × EDGE_FEATURE_DIM` (empty if features are off).
+    pub edges: Vec<f64>,
+    /// Normalized actions, `len × action_dim`.
+    pub actions: Vec<f64>,
+    /// Rewards, `len`.
+    pub rewards: Vec<f64>,
+    /// Healthy flag of every state, `len + 1`.
+    pub healthy: Vec<bool>,
+    /// Full qpos (including the root x), `(len + 1) × nq`.
+    pub qpos: Vec<f64>,
+    /// Full qvel, `(len + 1) × nv`.
+    pub qvel: Vec<f64>,
+    /// The episode ended by the task's termination.
+    pub terminated: bool,
+    /// The episode ended by the time limit.
+    pub truncated: bool,
+    /// The simulation diverged; the step that diverged is not recorded (its state is not
+    /// physical), so the trajectory ends at the last good state.
+    pub diverged: bool,
+    /// MuJoCo warnings summed over the recorded steps and the diverged one.
+    pub warnings: WarningCounts,
+}
+
+impl Trajectory {
+    /// Number of recorded steps (transitions).
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+    /// Whether no step was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+    /// Observation of state `t` (0..=len).
+    pub fn observation(&self, t: usize) -> &[f64] {
+        &self.observations[t * self.obs_dim..(t + 1) * self.obs_dim]
+    }
+    /// Node features of state `t`, `n_nodes × NODE_FEATURE_DIM`.
+    pub fn node_features(&self, t: usize) -> &[f64] {
+        let n = self.n_nodes * NODE_FEATURE_DIM;
+        &self.nodes[t * n..(t + 1) * n]
+    }
+    /// Edge features of state `t`, `n_edges × EDGE_FEATURE_DIM`.
+    pub fn edge_features(&self, t: usize) -> &[f64] {
+        let n = self.n_edges * EDGE_FEATURE_DIM;
+        &self.edges[t * n..(t + 1) * n]
+    }
+    /// Action of step `t` (0..len).
+    pub fn action(&self, t: usize) -> &[f64] {
+        &self.actions[t * self.action_dim..(t + 1) * self.action_dim]
+    }
+    /// qpos of state `t`.
+    pub fn qpos_at(&self, t: usize) -> &[f64] {
+        &self.qpos[t * self.nq..(t + 1) * self.nq]
+    }
+    /// qvel of state `t`.
+    pub fn qvel_at(&self, t: usize) -> &[f64] {
+        &self.qvel[t * self.nv..(t + 1) * self.nv]
+    }
+
+    fn start(env: &LocomotionEnv, seed: u64, steps: usize) -> Trajectory {
+        let m = env.model();
+        let (nq, nv) = (m.nq(), m.nv());
+        Trajectory {
+            task: env.task(),
+            seed,
+            obs_dim: env.observation_dim(),
+            action_dim: env.action_dim(),
+            n_nodes: env.layout().n_nodes(),
+            n_edges: env.layout().n_edges(),
+            nq,
+            nv,
+            observations: Vec::with_capacity((steps + 1) * env.observation_dim()),
+            nodes: Vec::new(),
+            edges: Vec::new(),
+            actions: Vec::with_capacity(steps * env.action_dim()),
+            rewards: Vec::with_capacity(steps),
+            healthy: Vec::with_capacity(steps + 1),
+            qpos: Vec::with_capacity((steps + 1) * nq),
+            qvel: Vec::with_capacity((steps + 1) * nv),
+            terminated: false,
+            truncated: false,
+            diverged: false,
+            warnings: WarningCounts::default(),
+        }
+    }
+
+    fn push_state(&mut self, env: &LocomotionEnv, obs: &Observation, healthy: bool) {
+        self.observations.extend_from_slice(&obs.vector);
+        self.nodes.extend_from_slice(&obs.nodes);
+        self.edges.extend_from_slice(&obs.edges);
+        self.healthy.push(healthy);
+        self.qpos.extend_from_slice(env.data().qpos());
+        self.qvel.extend_from_slice(env.data().qvel());
+    }
+}
+
+/// Runs one episode of at most `steps` steps from the given reset noise under `policy`,
+/// stopping early at termination, truncation or divergence. `seed` is recorded in the
+/// trajectory.
+pub fn rollout_from(
+    env: &mut LocomotionEnv,
+    noise: &ResetNoise,
+    seed: u64,
+    policy: &mut dyn Policy,
+    steps: usize,
+) -> Result<Trajectory, SimError> {
+    let mut traj = Trajectory::start(env, seed, steps);
+    let mut obs = env.reset_with_noise(noise)?;
+    traj.push_state(env, &obs, env.is_healthy());
+    let mut action = vec![0.0; env.action_dim()];
+    for t in 0..steps {
+        policy.act(t, &obs, &mut action);
+        let step = env.step(&action)?;
+        traj.warnings.add(&step.warnings);
+        if step.diverged {
+            traj.diverged = true;
+            break;
+        }
+        let done = step.done();
+        traj.actions.extend_from_slice(&action);
+        traj.rewards.push(step.reward);
+        traj.terminated = step.terminated;
+        traj.truncated = step.truncated;
+        obs = step.observation;
+        traj.push_state(env, &obs, step.healthy);
+        if done {
+            break;
+        }
+    }
+    Ok(traj)
+}
+
+/// The reset noise of `seed` for `env`'s task and dimensions (zeros if the environment's
+/// reset noise is off).
+pub fn reset_noise_for(env: &LocomotionEnv, seed: u64) -> ResetNoise {
+    let m = env.model();
+    if env.config().reset_noise {
+        ResetNoise::sample(env.task(), m.nq(), m.nv(), seed)
+    } else {
+        ResetNoise::zeros(m.nq(), m.nv())
+    }
+}
+
+/// Runs one episode reset with `seed` (as [`Env::reset`]) under `policy`.
+pub fn rollout(
+    env: &mut LocomotionEnv,
+    seed: u64,
+    policy: &mut dyn Policy,
+    steps: usize,
+) -> Result<Trajectory, SimError> {
+    let noise = reset_noise_for(env, seed);
+    rollout_from(env, &noise, seed, policy, steps)
+}
+
+/// Runs one episode under seeded exploration noise: reset noise and actions both from `seed`.
+pub fn noise_rollout(
+    env: &mut LocomotionEnv,
+    seed: u64,
+    noise: NoiseSpec,
+    steps: usize,
+) -> Result<Trajectory, SimError> {
+    let mut policy = NoisePolicy::new(noise, env.action_dim(), seed)?;
+    rollout(env, seed, &mut policy, steps)
+}
+
+/// Paired rollouts of two variants of one task: the same normalized initial pose (reset
+/// noise of `seed`) and the same normalized action sequence (noise policy of `seed`). Each
+/// trajectory stops on its own termination or divergence.
+pub fn paired_rollout(
+    a: &mut LocomotionEnv,
+    b: &mut LocomotionEnv,
+    seed: u64,
+    noise: NoiseSpec,
+    steps: usize,
+) -> Result<(Trajectory, Trajectory), SimError> {
+    let (ma, mb) = (a.model().clone(), b.model().clone());
+    for (what, x, y) in [
+        ("nq", ma.nq(), mb.nq()),
+        ("nv", ma.nv(), mb.nv()),
+        ("action dimension", a.action_dim(), b.action_dim()),
+    ] {
+        if x != y {
+            return Err(SimError::PairMismatch { what, a: x, b: y });
+        }
+    }
+    if a.task() != b.task() {
+        return Err(SimError::InvalidConfig {
+            field: "task",
+            reason: format!(
+                "paired variants must share a task, got {} and {}",
+                a.task(),
+                b.task()
+            ),
+        });
+    }
+    let reset = reset_noise_for(a, seed);
+    let actions = NoisePolicy::new(noise, a.action_dim(), seed)?.sequence(steps);
+    let mut replay = ReplayPolicy::new(actions, a.action_dim());
+    let ta = rollout_from(a, &reset, seed, &mut replay, steps)?;
+    let mut replay_b = replay.clone();
+    let tb = rollout_from(b, &reset, seed, &mut replay_b, steps)?;
+    Ok((ta, tb))
+}
+
+/// One unit of parallel collection: a compiled variant, a seed and an exploration policy.
+#[derive(Clone, Debug)]
+pub struct RolloutJob {
+    /// The task whose rules apply.
+    pub task: Task,
+    /// The compiled variant (shared between jobs).
+    pub model: Arc<Model>,
+    /// Environment switches (e.g. health termination off for fixed-length segments).
+    pub config: EnvConfig,
+    /// Seed of the reset noise and the policy.
+    pub seed: u64,
+    /// Exploration policy.
+    pub noise: NoiseSpec,
+    /// Maximum number of steps.
+    pub steps: usize,
+}
+
+/// A paired job: two compiled variants of one task under a shared seed.
+#[derive(Clone, Debug)]
+pub struct PairedJob {
+    /// The task whose rules apply.
+    pub task: Task,
+    /// First variant.
+    pub a: Arc<Model>,
+    /// Second variant.
+    pub b: Arc<Model>,
+    /// Environment switches.
+    pub config: EnvConfig,
+    /// Shared seed of the reset noise and the action sequence.
+    pub seed: u64,
+    /// Exploration policy.
+    pub noise: NoiseSpec,
+    /// Maximum number of steps.
+    pub steps: usize,
+}
+
+impl RolloutJob {
+    /// Runs the job on a fresh environment.
+    pub fn run(&self) -> Result<Trajectory, SimError> {
+        let mut env = LocomotionEnv::new(self.task, self.model.clone(), self.config)?;
+        noise_rollout(&mut env, self.seed, self.noise, self.steps)
+    }
+}
+
+impl PairedJob {
+    /// Runs the job on two fresh environments.
+    pub fn run(&self) -> Result<(Trajectory, Trajectory), SimError> {
+        let mut a = LocomotionEnv::new(self.task, self.a.clone(), self.config)?;
+        let mut b = LocomotionEnv::new(self.task, self.b.clone(), self.config)?;
+        paired_rollout(&mut a, &mut b, self.seed, self.noise, self.steps)
+    }
+}
+
+/// Runs `jobs` in parallel on the current rayon pool; results in job order, identical for
+/// any number of threads.
+pub fn collect(jobs: &[RolloutJob]) -> Vec<Result<Trajectory, SimError>> {
+    jobs.par_iter().map(RolloutJob::run).collect()
+}
+
+/// Runs paired `jobs` in parallel on the current rayon pool; results in job order, identical
+/// for any number of threads.
+pub fn collect_paired(jobs: &[PairedJob]) -> Vec<Result<(Trajectory, Trajectory), SimError>> {
+    jobs.par_iter().map(PairedJob::run).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::canonical_xml;
+
+    fn model(file: &str) -> Arc<Model> {
+        Arc::new(Model::from_xml_str(&canonical_xml(file)).unwrap())
+    }
+
+    fn segments(task: Task) -> EnvConfig {
+        EnvConfig {
+            terminate_when_unhealthy: false,
+            ..EnvConfig::gymnasium(task)
+        }
+    }
+
+    /// The hopper with a heavier torso, as a morphology variant.
+    fn heavy_hopper() -> Arc<Model> {
+        let xml = canonical_xml("hopper.xml").replace(
+            "name=\"torso_geom\"",
+            "name=\"torso_geom\" mass=\"7.330382858376185\"",
+        );
+        Arc::new(Model::from_xml_str(&xml).unwrap())
+    }
+
+    #[test]
+    fn trajectory_shapes_and_consistency() {
+        let mut env = LocomotionEnv::new(
+            Task::Walker2d,
+            model("walker2d.xml"),
+            segments(Task::Walker2d),
+        )
+        .unwrap();
+        let spec = NoiseSpec::OrnsteinUhlenbeck {
+            rho: 0.8,
+            sigma: 0.5,
+        };
+        let t = noise_rollout(&mut env, 17, spec, 50).unwrap();
+        assert_eq!(t.len(), 50, "no termination with health termination off");
+        assert!(!t.terminated && !t.truncated && !t.diverged);
+        assert_eq!(t.observations.len(), 51 * 17);
+        assert_eq!(t.nodes.len(), 51 * 7 * NODE_FEATURE_DIM);
+        assert_eq!(t.edges.len(), 51 * 6 * EDGE_FEATURE_DIM);
+        assert_eq!(t.actions.len(), 50 * 6);
+        assert_eq!(t.healthy.len(), 51);
+        assert_eq!((t.qpos.len(), t.qvel.len()), (51 * 9, 51 * 9));
+        for s in 0..=50 {
+            assert_eq!(t.observation(s)[..8], t.qpos_at(s)[1..]);
+        }
+        // Edge "action" column at state t+1 is the action applied in step t.
+        for s in 0..50 {
+            let e = t.edge_features(s + 1);
+            for (k, a) in t.action(s).iter().enumerate() {
+                assert_eq!(e[k * EDGE_FEATURE_DIM + 2], *a);
+            }
+        }
+        // The healthy flags are the task's rule on the recorded states.
+        let spec = Task::Walker2d.spec();
+        for s in 0..=50 {
+            assert_eq!(t.healthy[s], spec.is_healthy(t.qpos_at(s), t.qvel_at(s)));
+        }
+    }
+
+    #[test]
+    fn episodes_stop_at_termination_with_gymnasium_rules() {
+        let mut env = LocomotionEnv::new(
+            Task::Hopper,
+            model("hopper.xml"),
+            EnvConfig::gymnasium(Task::Hopper),
+        )
+        .unwrap();
+        let t = noise_rollout(&mut env, 3, NoiseSpec::Uniform, 1000).unwrap();
+        assert!(
+            t.terminated && t.len() < 1000,
+            "random hoppers fall within 1000 steps"
+        );
+        assert!(!t.healthy[t.len()]);
+        assert!(t.healthy[..t.len()].iter().all(|&h| h));
+    }
+
+    #[test]
+    fn closure_policies_see_the_observation() {
+        let mut env = LocomotionEnv::new(
+            Task::HalfCheetah,
+            model("half_cheetah.xml"),
+            segments(Task::HalfCheetah),
+        )
+        .unwrap();
+        let mut seen = 0;
+        let mut policy = |t: usize, obs: &Observation, a: &mut [f64]| {
+            assert_eq!(obs.vector.len(), 17);
+            seen = t + 1;
+            a.fill(if obs.vector[1] > 0.0 { -0.5 } else { 0.5 });
+        };
+        let t = rollout(&mut env, 0, &mut policy, 20).unwrap();
+        assert_eq!(seen, 20);
+        assert_eq!(t.len(), 20);
+    }
+
+    #[test]
+    fn same_seed_same_trajectory_different_seed_different() {
+        let m = model("hopper.xml");
+        let run = |seed| {
+            let mut env =
+                LocomotionEnv::new(Task::Hopper, m.clone(), segments(Task::Hopper)).unwrap();
+            noise_rollout(&mut env, seed, NoiseSpec::Uniform, 30).unwrap()
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5).qpos, run(6).qpos);
+    }
+
+    #[test]
+    fn paired_rollouts_share_initial_pose_and_actions() {
+        let mut a =
+            LocomotionEnv::new(Task::Hopper, model("hopper.xml"), segments(Task::Hopper)).unwrap();
+        let mut b =
+            LocomotionEnv::new(Task::Hopper, heavy_hopper(), segments(Task::Hopper)).unwrap();
+        let spec = NoiseSpec::OrnsteinUhlenbeck {
+            rho: 0.9,
+            sigma: 0.4,
+        };
+        let (ta, tb) = paired_rollout(&mut a, &mut b, 21, spec, 40).unwrap();
+        assert_eq!(ta.qpos_at(0), tb.qpos_at(0));
+        assert_eq!(ta.qvel_at(0), tb.qvel_at(0));
+        assert_ne!(ta.qpos_at(0), a.model().qpos0(), "reset noise was applied");
+        assert_eq!(ta.actions, tb.actions);
+        assert_ne!(
+            ta.qpos_at(40),
+            tb.qpos_at(40),
+            "a heavier torso moves differently"
+        );
+        // The pair's actions are exactly the noise policy's sequence of that seed.
+        let seq = NoisePolicy::new(spec, 3, 21).unwrap().sequence(40);
+        assert_eq!(ta.actions, seq);
+    }
+
+    #[test]
+    fn paired_variants_must_match_in_dimensions() {
+        let mut a =
+            LocomotionEnv::new(Task::Hopper, model("hopper.xml"), segments(Task::Hopper)).unwrap();
+        let mut b = LocomotionEnv::new(
+            Task::Walker2d,
+            model("walker2d.xml"),
+            segments(Task::Walker2d),
+        )
+        .unwrap();
+        assert!(matches!(
+            paired_rollout(&mut a, &mut b, 0, NoiseSpec::Uniform, 5),
+            Err(SimError::PairMismatch {
+                what: "nq",
+                a: 6,
+                b: 9
+            })
+        ));
+    }
+
+    fn jobs() -> (Vec<RolloutJob>, Vec<PairedJob>) {
+        let variants = [model("hopper.xml"), heavy_hopper()];
+        let mut jobs = Vec::new();
+        for (i, m) in variants.iter().enumerate() {
+            for seed in 0..4 {
+                jobs.push(RolloutJob {
+                    task: Task::Hopper,
+                    model: m.clone(),
+                    config: if seed % 2 == 0 {
+                        segments(Task::Hopper)
+                    } else {
+                        EnvConfig::gymnasium(Task::Hopper)
+                    },
+                    seed: 100 * i as u64 + seed,
+                    noise: if seed < 2 {
+                        NoiseSpec::Uniform
+                    } else {
+                        NoiseSpec::OrnsteinUhlenbeck {
+                            rho: 0.7,
+                            sigma: 0.6,
+                        }
+                    },
+                    steps: 60,
+                });
+            }
+        }
+        let paired = (0..3)
+            .map(|seed| PairedJob {
+                task: Task::Hopper,
+                a: variants[0].clone(),
+                b: variants[1].clone(),
+                config: segments(Task::Hopper),
+                seed,
+                noise: NoiseSpec::Uniform,
+                steps: 40,
+            })
+            .collect();
+        (jobs, paired)
+    }
+
+    #[test]
+    fn parallel_collection_is_independent_of_the_thread_count() {
+        let (jobs, paired) = jobs();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let single: Vec<Trajectory> =
+                    collect(&jobs).into_iter().map(Result::unwrap).collect();
+                let pairs: Vec<(Trajectory, Trajectory)> = collect_paired(&paired)
+                    .into_iter()
+                    .map(Result::unwrap)
+                    .collect();
+                (single, pairs)
+            })
+        };
+        let one = run(1);
+        let two = run(2);
+        // Bit-identical: compare the raw bits of every float array.
+        let bits = |t: &Trajectory| -> Vec<u64> {
+            [
+                &t.observations,
+                &t.nodes,
+                &t.edges,
+                &t.actions,
+                &t.rewards,
+                &t.qpos,
+                &t.qvel,
+            ]
+            .iter()
+            .flat_map(|v| v.iter().map(|x| x.to_bits()))
+            .collect()
+        };
+        assert_eq!(one.0.len(), 8);
+        for (x, y) in one.0.iter().zip(&two.0) {
+            assert_eq!(bits(x), bits(y));
+            assert_eq!(x.healthy, y.healthy);
+            assert_eq!(
+                (x.terminated, x.truncated, x.diverged),
+                (y.terminated, y.truncated, y.diverged)
+            );
+        }
+        for ((xa, xb), (ya, yb)) in one.1.iter().zip(&two.1) {
+            assert_eq!(bits(xa), bits(ya));
+            assert_eq!(bits(xb), bits(yb));
+        }
+        // And the same as running each job alone, sequentially.
+        for (job, t) in jobs.iter().zip(&one.0) {
+            assert_eq!(bits(&job.run().unwrap()), bits(t));
+        }
+    }
+}
