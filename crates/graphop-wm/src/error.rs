@@ -1,0 +1,46 @@
+//! The error type of the crate.
+
+use graphop_tensor::TensorError;
+
+/// Errors of model construction, configuration and inputs.
+#[derive(Debug, thiserror::Error)]
+pub enum WmError {
+    /// A tensor operation failed (shape mismatch, foreign handle, backward on a no-grad tape).
+    #[error(transparent)]
+    Tensor(#[from] TensorError),
+    /// A configuration value out of its range, naming the field.
+    #[error("config field `{field}`: {reason}")]
+    Config {
+        /// Dotted path of the field, such as `ablation.leak_static_into_basis`.
+        field: String,
+        /// What is wrong, with the offending value.
+        reason: String,
+    },
+    /// A configuration file that does not parse (the message carries line and column).
+    #[error("config {origin}: {message}")]
+    ConfigParse {
+        /// The file or string the config came from.
+        origin: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// An input batch inconsistent with the topology or the configuration.
+    #[error("{what}: {reason}")]
+    Input {
+        /// The input that is wrong, such as `topology.joint_edges[2]`.
+        what: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Result alias of the crate.
+pub type Result<T> = std::result::Result<T, WmError>;
+
+/// Shorthand for an [`WmError::Input`].
+pub(crate) fn input_err(what: impl Into<String>, reason: impl Into<String>) -> WmError {
+    WmError::Input {
+        what: what.into(),
+        reason: reason.into(),
+    }
+}

@@ -1,0 +1,445 @@
+//! Packed graph inputs of the model, split by information content (Sec. 4.1, 4.5).
+//!
+//! Within a robot family the topology is fixed, so a batch is `G` copies of one
+//! [`FamilyTopology`]: graph `g` owns node rows `g·N .. (g+1)·N`, edge rows `g·E ..` and
+//! actuator rows `g·A ..`. On a tape the copies become a [`PackedTopology`] of membership
+//! indices. The inputs are then split by type:
+//! - [`DynamicInput`]: dynamic node and joint-edge features — the only input of the encoder
+//!   and of the local basis. It has no field for static attributes.
+//! - [`StaticInput`]: static node and joint-edge attributes — the input of the morphology
+//!   encoder G_ψ (and of the heads that use p_e).
+
+use crate::error::{Result, input_err};
+use graphop_tensor::{Idx, Tape, Tensor, Var};
+
+/// The fixed topology of a family: body nodes, joint edges (parent → child) and actuator
+/// edges mapped onto joint edges.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FamilyTopology {
+    n_nodes: usize,
+    root: usize,
+    node_type: Vec<usize>,
+    joint_edges: Vec<(usize, usize)>,
+    actuator_edges: Vec<usize>,
+}
+
+impl FamilyTopology {
+    /// Checks that the joint edges form a tree rooted at `root` (every other node is the
+    /// child of exactly one edge) and that actuators name existing joint edges.
+    pub fn new(
+        n_nodes: usize,
+        root: usize,
+        node_type: Vec<usize>,
+        joint_edges: Vec<(usize, usize)>,
+        actuator_edges: Vec<usize>,
+    ) -> Result<Self> {
+        if n_nodes == 0 {
+            return Err(input_err(
+                "topology.n_nodes",
+                "a graph needs at least one body node",
+            ));
+        }
+        if root >= n_nodes {
+            return Err(input_err(
+                "topology.root",
+                format!("root {root} outside {n_nodes} nodes"),
+            ));
+        }
+        if node_type.len() != n_nodes {
+            return Err(input_err(
+                "topology.node_type",
+                format!("{} types for {n_nodes} nodes", node_type.len()),
+            ));
+        }
+        if joint_edges.len() + 1 != n_nodes {
+            return Err(input_err(
+                "topology.joint_edges",
+                format!(
+                    "a kinematic tree of {n_nodes} nodes has {} edges, got {}",
+                    n_nodes - 1,
+                    joint_edges.len()
+                ),
+            ));
+        }
+        let mut has_parent = vec![false; n_nodes];
+        for (k, &(p, c)) in joint_edges.iter().enumerate() {
+            if p >= n_nodes || c >= n_nodes || p == c {
+                return Err(input_err(
+                    format!("topology.joint_edges[{k}]"),
+                    format!("({p}, {c}) is not an edge between two of {n_nodes} nodes"),
+                ));
+            }
+            if c == root || has_parent[c] {
+                return Err(input_err(
+                    format!("topology.joint_edges[{k}]"),
+                    format!("node {c} is the root or already has a parent"),
+                ));
+            }
+            has_parent[c] = true;
+        }
+        for (k, &e) in actuator_edges.iter().enumerate() {
+            if e >= joint_edges.len() {
+                return Err(input_err(
+                    format!("topology.actuator_edges[{k}]"),
+                    format!("joint edge {e} outside {} edges", joint_edges.len()),
+                ));
+            }
+        }
+        Ok(Self {
+            n_nodes,
+            root,
+            node_type,
+            joint_edges,
+            actuator_edges,
+        })
+    }
+
+    /// Hopper's topology (torso → thigh → leg → foot, every hinge actuated, 4 body types).
+    pub fn hopper() -> Self {
+        Self::new(
+            4,
+            0,
+            vec![0, 1, 2, 3],
+            vec![(0, 1), (1, 2), (2, 3)],
+            vec![0, 1, 2],
+        )
+        .expect("hopper is a tree")
+    }
+
+    /// Number of body nodes N.
+    pub fn n_nodes(&self) -> usize {
+        self.n_nodes
+    }
+
+    /// Number of joint edges |E_joint|.
+    pub fn n_joints(&self) -> usize {
+        self.joint_edges.len()
+    }
+
+    /// Number of actuator edges |E_act|.
+    pub fn n_actuators(&self) -> usize {
+        self.actuator_edges.len()
+    }
+
+    /// The root body.
+    pub fn root(&self) -> usize {
+        self.root
+    }
+
+    /// Body type of each node.
+    pub fn node_types(&self) -> &[usize] {
+        &self.node_type
+    }
+
+    /// Joint edges as (parent, child).
+    pub fn joint_edges(&self) -> &[(usize, usize)] {
+        &self.joint_edges
+    }
+
+    /// Joint edge of each actuator.
+    pub fn actuator_edges(&self) -> &[usize] {
+        &self.actuator_edges
+    }
+
+    /// The oriented incidence matrix E (N × |E_joint|): −1 at the parent, +1 at the child.
+    pub fn incidence(&self) -> Tensor {
+        let e = self.n_joints();
+        let mut t = Tensor::zeros(self.n_nodes, e);
+        for (k, &(p, c)) in self.joint_edges.iter().enumerate() {
+            t.data_mut()[p * e + k] = -1.0;
+            t.data_mut()[c * e + k] = 1.0;
+        }
+        t
+    }
+}
+
+/// `G` copies of a [`FamilyTopology`] registered on one tape as membership indices.
+#[derive(Clone, Copy, Debug)]
+pub struct PackedTopology {
+    /// Number of graphs G.
+    pub graphs: usize,
+    /// Nodes per graph N.
+    pub nodes: usize,
+    /// Joint edges per graph.
+    pub joints: usize,
+    /// Actuators per graph.
+    pub actuators: usize,
+    /// Graph of each node (len G·N, bound G): segment index and per-graph → per-node gather.
+    pub node_graph: Idx,
+    /// Graph of each joint edge (len G·E, bound G).
+    pub edge_graph: Idx,
+    /// Graph of each actuator (len G·A, bound G).
+    pub actuator_graph: Idx,
+    /// Parent node of each joint edge (len G·E, bound G·N).
+    pub edge_parent: Idx,
+    /// Child node of each joint edge (len G·E, bound G·N).
+    pub edge_child: Idx,
+    /// Node of each row of `[edges; edges]` (len 2·G·E, bound G·N): parents, then children;
+    /// aggregates incident edge features onto nodes.
+    pub incident: Idx,
+    /// Root node of each graph (len G, bound G·N).
+    pub root: Idx,
+    /// Joint edge of each actuator (len G·A, bound G·E): gathers edge rows of actuators and
+    /// scatters actuator commands onto their edges.
+    pub actuator_edge: Idx,
+    /// Parent node of each actuated edge (len G·A, bound G·N).
+    pub actuator_parent: Idx,
+    /// Child node of each actuated edge (len G·A, bound G·N).
+    pub actuator_child: Idx,
+    /// One-hot body type of each node (G·N × T), a constant.
+    pub node_type: Var,
+}
+
+impl PackedTopology {
+    /// Registers `graphs` copies of `topo` on `tape`; `body_types` is the one-hot width.
+    pub fn register(
+        tape: &mut Tape<'_>,
+        topo: &FamilyTopology,
+        graphs: usize,
+        body_types: usize,
+    ) -> Result<Self> {
+        if graphs == 0 {
+            return Err(input_err("batch", "a batch needs at least one graph"));
+        }
+        if let Some((i, &t)) = topo
+            .node_type
+            .iter()
+            .enumerate()
+            .find(|&(_, &t)| t >= body_types)
+        {
+            return Err(input_err(
+                format!("topology.node_type[{i}]"),
+                format!("type {t} outside {body_types} body types"),
+            ));
+        }
+        let (n, e, a) = (topo.n_nodes, topo.n_joints(), topo.n_actuators());
+        let rep = |per: usize| -> Vec<usize> {
+            (0..graphs)
+                .flat_map(|g| std::iter::repeat_n(g, per))
+                .collect()
+        };
+        let node_graph = tape.index(&rep(n), graphs)?;
+        let edge_graph = tape.index(&rep(e), graphs)?;
+        let actuator_graph = tape.index(&rep(a), graphs)?;
+        let parents: Vec<usize> = (0..graphs)
+            .flat_map(|g| topo.joint_edges.iter().map(move |&(p, _)| g * n + p))
+            .collect();
+        let children: Vec<usize> = (0..graphs)
+            .flat_map(|g| topo.joint_edges.iter().map(move |&(_, c)| g * n + c))
+            .collect();
+        let incident_rows: Vec<usize> = parents.iter().chain(&children).copied().collect();
+        let act_edge: Vec<usize> = (0..graphs)
+            .flat_map(|g| topo.actuator_edges.iter().map(move |&k| g * e + k))
+            .collect();
+        let act_parent: Vec<usize> = act_edge.iter().map(|&k| parents[k]).collect();
+        let act_child: Vec<usize> = act_edge.iter().map(|&k| children[k]).collect();
+        let roots: Vec<usize> = (0..graphs).map(|g| g * n + topo.root).collect();
+        let mut onehot = vec![0.0f32; graphs * n * body_types];
+        for g in 0..graphs {
+            for (i, &t) in topo.node_type.iter().enumerate() {
+                onehot[(g * n + i) * body_types + t] = 1.0;
+            }
+        }
+        Ok(Self {
+            graphs,
+            nodes: n,
+            joints: e,
+            actuators: a,
+            node_graph,
+            edge_graph,
+            actuator_graph,
+            edge_parent: tape.index(&parents, graphs * n)?,
+            edge_child: tape.index(&children, graphs * n)?,
+            incident: tape.index(&incident_rows, graphs * n)?,
+            root: tape.index(&roots, graphs * n)?,
+            actuator_edge: tape.index(&act_edge, graphs * e)?,
+            actuator_parent: tape.index(&act_parent, graphs * n)?,
+            actuator_child: tape.index(&act_child, graphs * n)?,
+            node_type: tape.constant_from(graphs * n, body_types, &onehot)?,
+        })
+    }
+
+    /// Total node rows G·N.
+    pub fn node_rows(&self) -> usize {
+        self.graphs * self.nodes
+    }
+
+    /// Total joint-edge rows G·E.
+    pub fn edge_rows(&self) -> usize {
+        self.graphs * self.joints
+    }
+
+    /// Total actuator rows G·A.
+    pub fn actuator_rows(&self) -> usize {
+        self.graphs * self.actuators
+    }
+
+    fn check(&self, what: &str, v: Var, rows: usize, cols: usize) -> Result<()> {
+        if v.shape() != (rows, cols) {
+            return Err(input_err(
+                what,
+                format!(
+                    "expected [{rows} x {cols}], got [{} x {}]",
+                    v.rows(),
+                    v.cols()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Dynamic features of a packed batch: the only input of the body encoder and of the local
+/// basis. By construction it carries no static morphology attribute (Sec. 4.5).
+#[derive(Clone, Copy, Debug)]
+pub struct DynamicInput {
+    topo: PackedTopology,
+    node_features: Var,
+    edge_features: Var,
+}
+
+impl DynamicInput {
+    /// Wraps dynamic node features x^v (G·N × node_dynamic) and joint-edge features
+    /// x^e = [q, q̇, a] (G·E × 3).
+    pub fn new(
+        topo: PackedTopology,
+        node_features: Var,
+        edge_features: Var,
+        node_dim: usize,
+    ) -> Result<Self> {
+        topo.check(
+            "dynamic.node_features",
+            node_features,
+            topo.node_rows(),
+            node_dim,
+        )?;
+        topo.check("dynamic.edge_features", edge_features, topo.edge_rows(), 3)?;
+        Ok(Self {
+            topo,
+            node_features,
+            edge_features,
+        })
+    }
+
+    /// The same nodes with other joint-edge features (the rollout's `[q, q̇, a_t]`).
+    pub fn with_edge_features(&self, edge_features: Var) -> Result<Self> {
+        self.topo.check(
+            "dynamic.edge_features",
+            edge_features,
+            self.topo.edge_rows(),
+            3,
+        )?;
+        Ok(Self {
+            edge_features,
+            ..*self
+        })
+    }
+
+    /// The packed topology.
+    pub fn topology(&self) -> &PackedTopology {
+        &self.topo
+    }
+
+    /// x^v, G·N × node_dynamic.
+    pub fn node_features(&self) -> Var {
+        self.node_features
+    }
+
+    /// x^e = [q, q̇, a], G·E × 3.
+    pub fn edge_features(&self) -> Var {
+        self.edge_features
+    }
+}
+
+/// Static morphology attributes of a packed batch: the input of G_ψ.
+#[derive(Clone, Copy, Debug)]
+pub struct StaticInput {
+    topo: PackedTopology,
+    node_attributes: Var,
+    edge_attributes: Var,
+}
+
+impl StaticInput {
+    /// Wraps static node attributes p^v (G·N × node_static) and joint-edge attributes p^e
+    /// (G·E × edge_static).
+    pub fn new(
+        topo: PackedTopology,
+        node_attributes: Var,
+        edge_attributes: Var,
+        node_dim: usize,
+        edge_dim: usize,
+    ) -> Result<Self> {
+        topo.check(
+            "static.node_attributes",
+            node_attributes,
+            topo.node_rows(),
+            node_dim,
+        )?;
+        topo.check(
+            "static.edge_attributes",
+            edge_attributes,
+            topo.edge_rows(),
+            edge_dim,
+        )?;
+        Ok(Self {
+            topo,
+            node_attributes,
+            edge_attributes,
+        })
+    }
+
+    /// The packed topology.
+    pub fn topology(&self) -> &PackedTopology {
+        &self.topo
+    }
+
+    /// p^v, G·N × node_static.
+    pub fn node_attributes(&self) -> Var {
+        self.node_attributes
+    }
+
+    /// p^e, G·E × edge_static.
+    pub fn edge_attributes(&self) -> Var {
+        self.edge_attributes
+    }
+}
+
+/// Edge features `[q, q̇, a]` from per-edge `[q, q̇]` (G·E × 2) and per-actuator commands
+/// (G·A × 1); unactuated joint edges get a = 0.
+pub fn edge_features_with_actions(
+    tape: &mut Tape<'_>,
+    topo: &PackedTopology,
+    q_qd: Var,
+    actions: Var,
+) -> Result<Var> {
+    topo.check("edge q, q̇", q_qd, topo.edge_rows(), 2)?;
+    topo.check("actions", actions, topo.actuator_rows(), 1)?;
+    let a_edge = tape.scatter_add_rows(actions, topo.actuator_edge)?;
+    Ok(tape.concat_cols(&[q_qd, a_edge])?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topology_rejects_non_trees() {
+        let err = FamilyTopology::new(3, 0, vec![0; 3], vec![(0, 1), (0, 1)], vec![]).unwrap_err();
+        assert!(err.to_string().contains("topology.joint_edges[1]"), "{err}");
+        let err = FamilyTopology::new(3, 0, vec![0; 3], vec![(0, 1)], vec![]).unwrap_err();
+        assert!(err.to_string().contains("has 2 edges, got 1"), "{err}");
+        let err = FamilyTopology::new(2, 0, vec![0; 2], vec![(0, 1)], vec![3]).unwrap_err();
+        assert!(
+            err.to_string().contains("topology.actuator_edges[0]"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn incidence_is_oriented() {
+        let e = FamilyTopology::hopper().incidence();
+        assert_eq!(e.row(0).unwrap(), &[-1.0, 0.0, 0.0]);
+        assert_eq!(e.row(1).unwrap(), &[1.0, -1.0, 0.0]);
+        assert_eq!(e.row(3).unwrap(), &[0.0, 0.0, 1.0]);
+    }
+}

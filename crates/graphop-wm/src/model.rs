@@ -1,0 +1,285 @@
+//! `GraphOpWm`: the components of Sec. 4 assembled, with the transition of Algorithm 1.
+//!
+//! Every parameter lives in one [`ParamStore`] under the component's name (`encoder.*`,
+//! `basis.*`, `morphology.*`, `gates.*`, `readout.*`, `edge_embedding.*`, `reward.*`,
+//! `value.*`, `value_target.*`, `q{k}.*`, `policy.*`, `observation.*`, `decoder.*`).
+
+use crate::basis::LocalBasis;
+use crate::basis_norm::basis_norm;
+use crate::config::WmConfig;
+use crate::encoder::BodyEncoder;
+use crate::error::{Result, input_err};
+use crate::gates::{GatedCoefficients, StateGates};
+use crate::graph_input::{DynamicInput, PackedTopology, StaticInput};
+use crate::heads::{
+    ActuatorEdgeEmbedding, EdgePolicy, ObservationDecoder, ObservationHead, QHead, RewardHead,
+    ValueHead,
+};
+use crate::morphology_encoder::MorphologyEncoder;
+use crate::operator::{StructuredOperator, graph_transition};
+use crate::qr::orthonormal_modes;
+use crate::readout::{GlobalReadout, Readout};
+use graphop_tensor::{Module, ParamId, ParamStore, Tape, Var};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The static side of Eq. (structured_operator) for a packed batch, after QR: `(d_m, w_m,
+/// U_m, s_m)`. Computed once per morphology and reused across time steps and candidates.
+#[derive(Clone, Copy, Debug)]
+pub struct OperatorFactors {
+    /// d_m (G·N × 1).
+    pub d: Var,
+    /// w_m (G·E × 1).
+    pub w: Var,
+    /// U_m = qr(Ũ_m) (G·N × r).
+    pub u: Var,
+    /// s_m (G × r).
+    pub s: Var,
+}
+
+/// Everything one transition step produced.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition {
+    /// Ẑ_{t+1} (G·N × d), Eq. (graph_transition).
+    pub z_next: Var,
+    /// The normalized basis B̄_t (G·N × d), Eq. (basis_norm).
+    pub b_bar: Var,
+    /// The state-gated operator A_{m,t}.
+    pub operator: StructuredOperator,
+    /// The readout of Z_t, Eq. (global_readout).
+    pub readout: Readout,
+}
+
+/// GraphOp-WM.
+#[derive(Clone, Debug)]
+pub struct GraphOpWm {
+    cfg: WmConfig,
+    params: ParamStore,
+    /// E_φ.
+    pub encoder: BodyEncoder,
+    /// b_θ.
+    pub basis: LocalBasis,
+    /// G_ψ.
+    pub morphology: MorphologyEncoder,
+    /// g_d, g_e, g_s.
+    pub gates: StateGates,
+    /// Eq. (global_readout).
+    pub readout: GlobalReadout,
+    /// z_e, shared by reward and Q.
+    pub edge_embedding: ActuatorEdgeEmbedding,
+    /// Eq. (reward).
+    pub reward: RewardHead,
+    /// V.
+    pub value: ValueHead,
+    /// The target V̄ (Polyak copy of V).
+    pub value_target: ValueHead,
+    /// The Q ensemble.
+    pub q: Vec<QHead>,
+    /// Eq. (edge_policy).
+    pub policy: EdgePolicy,
+    /// The observation anchor.
+    pub observation: ObservationHead,
+    /// Decoders to the gymnasium observation layout.
+    pub decoder: ObservationDecoder,
+}
+
+impl GraphOpWm {
+    /// A freshly initialized model; every initial weight comes from `seed`. V̄ starts as a
+    /// copy of V.
+    pub fn new(cfg: WmConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut p = ParamStore::new();
+        let encoder = BodyEncoder::new(&mut p, "encoder", &cfg, &mut rng)?;
+        let basis = LocalBasis::new(&mut p, "basis", &cfg, &mut rng)?;
+        let morphology = MorphologyEncoder::new(&mut p, "morphology", &cfg, &mut rng)?;
+        let gates = StateGates::new(&mut p, "gates", &cfg, &mut rng)?;
+        let readout = GlobalReadout::new(&mut p, "readout", &cfg, &mut rng)?;
+        let edge_embedding = ActuatorEdgeEmbedding::new(
+            &mut p,
+            "edge_embedding",
+            cfg.latent_dim,
+            cfg.dims.edge_static,
+            cfg.init_std,
+            &mut rng,
+        )?;
+        let reward = RewardHead::new(&mut p, "reward", &cfg, &mut rng)?;
+        let value = ValueHead::new(&mut p, "value", &cfg, &mut rng)?;
+        let value_target = ValueHead::new(&mut p, "value_target", &cfg, &mut rng)?;
+        let q = (0..cfg.q_ensemble)
+            .map(|k| QHead::new(&mut p, &format!("q{k}"), &cfg, &mut rng))
+            .collect::<Result<Vec<_>>>()?;
+        let policy = EdgePolicy::new(&mut p, "policy", &cfg, &mut rng)?;
+        let observation = ObservationHead::new(&mut p, "observation", &cfg, &mut rng)?;
+        let decoder = ObservationDecoder::new(&mut p, "decoder", &cfg, &mut rng)?;
+        p.copy_values(&value_target.params(), &value.params())?;
+        Ok(Self {
+            cfg,
+            params: p,
+            encoder,
+            basis,
+            morphology,
+            gates,
+            readout,
+            edge_embedding,
+            reward,
+            value,
+            value_target,
+            q,
+            policy,
+            observation,
+            decoder,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &WmConfig {
+        &self.cfg
+    }
+
+    /// The parameter store (borrowed by tapes).
+    pub fn params(&self) -> &ParamStore {
+        &self.params
+    }
+
+    /// The parameter store, mutable (optimizer steps, checkpoint loads).
+    pub fn params_mut(&mut self) -> &mut ParamStore {
+        &mut self.params
+    }
+
+    /// Every trained parameter: all but the target V̄.
+    pub fn trained_params(&self) -> Vec<ParamId> {
+        let target = self.value_target.params();
+        self.params
+            .ids()
+            .into_iter()
+            .filter(|id| !target.contains(id))
+            .collect()
+    }
+
+    /// Soft update of the target value, `V̄ ← (1 − τ) V̄ + τ V`.
+    pub fn update_target(&mut self, tau: f32) -> Result<()> {
+        let (t, s) = (self.value_target.params(), self.value.params());
+        Ok(self.params.polyak_update(&t, &s, tau)?)
+    }
+
+    /// Body tokens `Z = E_φ(x)`.
+    pub fn encode(&self, tape: &mut Tape<'_>, x: &DynamicInput) -> Result<Var> {
+        self.encoder.forward(tape, x)
+    }
+
+    /// `(d_m, w_m, U_m, s_m)`: G_ψ followed by the per-graph QR.
+    pub fn operator_factors(
+        &self,
+        tape: &mut Tape<'_>,
+        s: &StaticInput,
+    ) -> Result<OperatorFactors> {
+        let c = self.morphology.forward(tape, s)?;
+        let u = orthonormal_modes(tape, c.u_tilde, s.topology())?;
+        Ok(OperatorFactors {
+            d: c.d,
+            w: c.w,
+            u,
+            s: c.s,
+        })
+    }
+
+    /// The normalized basis B̄ (Eq. local_basis, then Eq. basis_norm unless ablated). `leak`
+    /// must be given exactly when the config enables `leak_static_into_basis`.
+    pub fn basis_bar(
+        &self,
+        tape: &mut Tape<'_>,
+        z: Var,
+        x: &DynamicInput,
+        leak: Option<&StaticInput>,
+    ) -> Result<Var> {
+        let b = match (self.basis.is_leaky(), leak) {
+            (false, None) => self.basis.forward(tape, z, x)?,
+            (true, Some(s)) => self.basis.forward_leaky(tape, z, x, s)?,
+            (false, Some(_)) => {
+                return Err(input_err(
+                    "basis_bar",
+                    "static attributes given without the leak ablation",
+                ));
+            }
+            (true, None) => {
+                return Err(input_err(
+                    "basis_bar",
+                    "the leak ablation needs the static attributes",
+                ));
+            }
+        };
+        if self.cfg.ablation.no_basis_norm {
+            Ok(b)
+        } else {
+            basis_norm(tape, b, x.topology(), self.cfg.basis_eps)
+        }
+    }
+
+    /// The state-gated operator A_{m,t} for tokens `z` with readout `r`.
+    pub fn gated_operator(
+        &self,
+        tape: &mut Tape<'_>,
+        z: Var,
+        x: &DynamicInput,
+        r: &Readout,
+        f: &OperatorFactors,
+    ) -> Result<StructuredOperator> {
+        let c = GatedCoefficients {
+            d: f.d,
+            w: f.w,
+            s: f.s,
+        };
+        let gated = self.gates.forward(tape, z, x, r.h_g, &c)?;
+        let a = &self.cfg.ablation;
+        Ok(StructuredOperator::new(
+            gated,
+            f.u,
+            !a.no_graph_term,
+            !a.no_low_rank,
+        ))
+    }
+
+    /// One step of Algorithm 1: readout, basis, normalization, gates, operator and
+    /// Eq. (graph_transition). `x` carries the edge features `[q, q̇, a_t]` of this step.
+    pub fn transition(
+        &self,
+        tape: &mut Tape<'_>,
+        z: Var,
+        x: &DynamicInput,
+        f: &OperatorFactors,
+        leak: Option<&StaticInput>,
+    ) -> Result<Transition> {
+        let topo = *x.topology();
+        let readout = self.readout.forward(tape, &topo, z)?;
+        let b_bar = self.basis_bar(tape, z, x, leak)?;
+        let operator = self.gated_operator(tape, z, x, &readout, f)?;
+        let z_next = graph_transition(tape, &topo, z, &operator, b_bar)?;
+        Ok(Transition {
+            z_next,
+            b_bar,
+            operator,
+            readout,
+        })
+    }
+
+    /// The actuated edges' static attributes p_e (G·A × edge_static).
+    pub fn actuator_attributes(&self, tape: &mut Tape<'_>, s: &StaticInput) -> Result<Var> {
+        Ok(tape.gather_rows(s.edge_attributes(), s.topology().actuator_edge)?)
+    }
+
+    /// Checks that a packed topology has the body-type width this model was built for.
+    pub fn check_topology(&self, topo: &PackedTopology) -> Result<()> {
+        if topo.node_type.cols() != self.cfg.dims.body_types {
+            return Err(input_err(
+                "topology",
+                format!(
+                    "{} body types, the model has {}",
+                    topo.node_type.cols(),
+                    self.cfg.dims.body_types
+                ),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,217 @@
+//! Building blocks: `Linear` and the TD-MPC2 MLP (Linear → LayerNorm → Mish hidden layers, a
+//! plain Linear output), registered by path in a [`ParamStore`].
+
+use crate::error::Result;
+use graphop_tensor::{Module, ParamId, ParamStore, Tape, Tensor, Var};
+use rand::Rng;
+
+/// How a module reads its parameters on a tape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamMode {
+    /// Parameters with gradient.
+    Train,
+    /// Parameters as constants (the detached Q and z_e of the TD-MPC2 policy loss).
+    Detached,
+}
+
+fn read(tape: &mut Tape<'_>, id: ParamId, mode: ParamMode) -> Var {
+    match mode {
+        ParamMode::Train => tape.param(id),
+        ParamMode::Detached => tape.param_detached(id),
+    }
+}
+
+/// Affine map `x·W + b`, `W: in × out`, truncated-normal init, zero bias.
+#[derive(Clone, Debug)]
+pub struct Linear {
+    w: ParamId,
+    b: ParamId,
+    in_dim: usize,
+    out_dim: usize,
+}
+
+impl Linear {
+    /// Registers `{name}.weight` and `{name}.bias`.
+    pub fn new<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        out_dim: usize,
+        std: f32,
+        rng: &mut R,
+    ) -> Result<Self> {
+        let w = store.add(
+            format!("{name}.weight"),
+            Tensor::trunc_normal(in_dim, out_dim, std, rng),
+        )?;
+        let b = store.add(format!("{name}.bias"), Tensor::zeros(1, out_dim))?;
+        Ok(Self {
+            w,
+            b,
+            in_dim,
+            out_dim,
+        })
+    }
+
+    /// Registers a Linear whose weight is zero (TD-MPC2 zeroes the last layer of reward and Q).
+    pub fn new_zero(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        out_dim: usize,
+    ) -> Result<Self> {
+        let w = store.add(format!("{name}.weight"), Tensor::zeros(in_dim, out_dim))?;
+        let b = store.add(format!("{name}.bias"), Tensor::zeros(1, out_dim))?;
+        Ok(Self {
+            w,
+            b,
+            in_dim,
+            out_dim,
+        })
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.in_dim
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+
+    /// `x·W + b`.
+    pub fn forward(&self, tape: &mut Tape<'_>, x: Var) -> Result<Var> {
+        self.forward_mode(tape, x, ParamMode::Train)
+    }
+
+    /// `x·W + b` reading the parameters in `mode`.
+    pub fn forward_mode(&self, tape: &mut Tape<'_>, x: Var, mode: ParamMode) -> Result<Var> {
+        let w = read(tape, self.w, mode);
+        let b = read(tape, self.b, mode);
+        Ok(tape.linear(x, w, Some(b))?)
+    }
+}
+
+impl Module for Linear {
+    fn collect_params(&self, out: &mut Vec<ParamId>) {
+        out.extend([self.w, self.b]);
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Hidden {
+    w: ParamId,
+    b: ParamId,
+    gamma: ParamId,
+    beta: ParamId,
+}
+
+/// TD-MPC2's `mlp(in, hidden, out)`: each hidden layer is the fused
+/// Linear → LayerNorm (affine) → Mish block, the output a plain Linear.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    hidden: Vec<Hidden>,
+    out: Linear,
+}
+
+impl Mlp {
+    /// Registers `{name}.layer{k}.{weight,bias,ln_gamma,ln_beta}` for every hidden width and
+    /// `{name}.out.{weight,bias}`.
+    pub fn new<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        std: f32,
+        rng: &mut R,
+    ) -> Result<Self> {
+        Self::build(store, name, in_dim, hidden, out_dim, std, rng, false)
+    }
+
+    /// As [`Mlp::new`] with a zero output weight (reward and Q heads, as in TD-MPC2).
+    pub fn new_zero_out<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        std: f32,
+        rng: &mut R,
+    ) -> Result<Self> {
+        Self::build(store, name, in_dim, hidden, out_dim, std, rng, true)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build<R: Rng + ?Sized>(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        std: f32,
+        rng: &mut R,
+        zero_out: bool,
+    ) -> Result<Self> {
+        let mut layers = Vec::with_capacity(hidden.len());
+        let mut fan_in = in_dim;
+        for (k, &h) in hidden.iter().enumerate() {
+            let p = format!("{name}.layer{k}");
+            layers.push(Hidden {
+                w: store.add(
+                    format!("{p}.weight"),
+                    Tensor::trunc_normal(fan_in, h, std, rng),
+                )?,
+                b: store.add(format!("{p}.bias"), Tensor::zeros(1, h))?,
+                gamma: store.add(format!("{p}.ln_gamma"), Tensor::full(1, h, 1.0))?,
+                beta: store.add(format!("{p}.ln_beta"), Tensor::zeros(1, h))?,
+            });
+            fan_in = h;
+        }
+        let oname = format!("{name}.out");
+        let out = if zero_out {
+            Linear::new_zero(store, &oname, fan_in, out_dim)?
+        } else {
+            Linear::new(store, &oname, fan_in, out_dim, std, rng)?
+        };
+        Ok(Self {
+            hidden: layers,
+            out,
+        })
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.out.out_dim()
+    }
+
+    /// Applies the MLP to each row of `x`.
+    pub fn forward(&self, tape: &mut Tape<'_>, x: Var) -> Result<Var> {
+        self.forward_mode(tape, x, ParamMode::Train)
+    }
+
+    /// Applies the MLP reading the parameters in `mode`.
+    pub fn forward_mode(&self, tape: &mut Tape<'_>, x: Var, mode: ParamMode) -> Result<Var> {
+        let mut h = x;
+        for l in &self.hidden {
+            let (w, b, g, be) = (
+                read(tape, l.w, mode),
+                read(tape, l.b, mode),
+                read(tape, l.gamma, mode),
+                read(tape, l.beta, mode),
+            );
+            h = tape.linear_ln_mish(h, w, Some(b), Some(g), Some(be))?;
+        }
+        self.out.forward_mode(tape, h, mode)
+    }
+}
+
+impl Module for Mlp {
+    fn collect_params(&self, out: &mut Vec<ParamId>) {
+        for l in &self.hidden {
+            out.extend([l.w, l.b, l.gamma, l.beta]);
+        }
+        self.out.collect_params(out);
+    }
+}

@@ -1,0 +1,55 @@
+//! Helpers shared by the unit tests: a seeded Hopper-shaped batch.
+
+use crate::config::WmConfig;
+use crate::graph_input::{DynamicInput, FamilyTopology, PackedTopology, StaticInput};
+use graphop_tensor::{Tape, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Host tensors of one packed batch.
+pub(crate) struct HostBatch {
+    pub topo: FamilyTopology,
+    pub graphs: usize,
+    pub node_x: Tensor,
+    pub edge_x: Tensor,
+    pub node_p: Tensor,
+    pub edge_p: Tensor,
+}
+
+pub(crate) fn uniform(rows: usize, cols: usize, seed: u64) -> Tensor {
+    Tensor::uniform(rows, cols, -1.0, 1.0, &mut ChaCha8Rng::seed_from_u64(seed))
+}
+
+impl HostBatch {
+    /// `graphs` Hopper graphs with uniform random features from `seed`.
+    pub fn hopper(cfg: &WmConfig, graphs: usize, seed: u64) -> Self {
+        let topo = FamilyTopology::hopper();
+        let (n, e) = (topo.n_nodes(), topo.n_joints());
+        Self {
+            node_x: uniform(graphs * n, cfg.dims.node_dynamic, seed),
+            edge_x: uniform(graphs * e, 3, seed + 1),
+            node_p: uniform(graphs * n, cfg.dims.node_static, seed + 2),
+            edge_p: uniform(graphs * e, cfg.dims.edge_static, seed + 3),
+            topo,
+            graphs,
+        }
+    }
+
+    /// Registers the batch on `tape`.
+    pub fn register(
+        &self,
+        tape: &mut Tape<'_>,
+        cfg: &WmConfig,
+    ) -> (PackedTopology, DynamicInput, StaticInput) {
+        let topo =
+            PackedTopology::register(tape, &self.topo, self.graphs, cfg.dims.body_types).unwrap();
+        let nx = tape.constant(&self.node_x);
+        let ex = tape.constant(&self.edge_x);
+        let np = tape.constant(&self.node_p);
+        let ep = tape.constant(&self.edge_p);
+        let dynamic = DynamicInput::new(topo, nx, ex, cfg.dims.node_dynamic).unwrap();
+        let statics =
+            StaticInput::new(topo, np, ep, cfg.dims.node_static, cfg.dims.edge_static).unwrap();
+        (topo, dynamic, statics)
+    }
+}
