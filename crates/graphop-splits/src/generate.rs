@@ -128,6 +128,8 @@ pub struct SplitSet {
     pub exclusion_radius: f64,
     /// The seed it was generated from.
     pub seed: u64,
+    /// The sizes it was generated with.
+    pub spec: SplitSpec,
     /// The body groups of the family.
     pub groups: FamilyGroups,
     /// Every variant, grouped by split in [`Split::ALL`] order.
@@ -495,6 +497,7 @@ pub fn generate(
         family: family.to_string(),
         exclusion_radius: radius,
         seed,
+        spec: *spec,
         groups: groups.clone(),
         variants: b.variants,
     })
@@ -514,175 +517,13 @@ mod tests {
         }
     }
 
-    fn is_latin(table: &SplitTable, set: &SplitSet, split: Split) -> bool {
-        let points: Vec<Point> = set
-            .split(split)
-            .map(|v| table.normalized(v.morphology.multipliers()))
-            .collect();
-        let n = points.len();
-        (0..Quantity::COUNT).all(|k| {
-            let mut strata: Vec<usize> = points
-                .iter()
-                .map(|u| (u[k] * n as f64).floor() as usize)
-                .collect();
-            strata.sort_unstable();
-            strata == (0..n).collect::<Vec<_>>()
-        })
-    }
-
-    fn changed(m: &Multipliers) -> Vec<Quantity> {
-        Quantity::ALL
-            .into_iter()
-            .filter(|&q| m.get(q) != 1.0)
-            .collect()
-    }
-
-    /// Every acceptance property of the issue that does not need MuJoCo.
-    fn check_set(table: &SplitTable, set: &SplitSet, spec: &SplitSpec) {
-        let r = table.exclusion_radius();
-        // Unique ids, equal to the morphology's id.
-        let mut ids: Vec<&str> = set.variants.iter().map(|v| v.id.as_str()).collect();
-        ids.sort_unstable();
-        ids.dedup();
-        assert_eq!(ids.len(), set.variants.len());
-        for v in &set.variants {
-            assert_eq!(v.id, v.morphology.id(&set.family));
-        }
-        // Recorded distances are the brute-force nearest distances.
-        for v in &set.variants {
-            let d = set
-                .split(v.split.training_split())
-                .filter(|t| t.id != v.id)
-                .map(|t| table.distance(&set.groups, &v.morphology, &t.morphology))
-                .fold(f64::INFINITY, f64::min);
-            assert_eq!(v.nearest_train_distance, d, "{}", v.id);
-        }
-
-        // Train: inside the envelope, one point per stratum per dimension.
-        assert_eq!(set.count(Split::Train), spec.train);
-        for v in set.split(Split::Train) {
-            let m = v.morphology.multipliers();
-            for q in Quantity::ALL {
-                assert!(table.quantity(q).envelope.contains(m.get(q)));
-            }
-            assert!(v.morphology.overrides().is_empty());
-        }
-        assert!(is_latin(table, set, Split::Train));
-
-        // Interpolation: values exactly from the listed sets, every listed value as a
-        // one-factor variant, all beyond the exclusion radius.
-        let listed: usize = Quantity::ALL
-            .iter()
-            .map(|&q| table.quantity(q).interpolation.len())
-            .sum();
-        assert_eq!(
-            set.count(Split::Interpolation),
-            listed + spec.interpolation_combinations
-        );
-        for q in Quantity::ALL {
-            for &value in &table.quantity(q).interpolation {
-                let one = Multipliers::one_factor(q, value);
-                assert!(
-                    set.split(Split::Interpolation)
-                        .any(|v| *v.morphology.multipliers() == one),
-                    "{q}={value} missing"
-                );
-            }
-        }
-        for v in set.split(Split::Interpolation) {
-            let m = v.morphology.multipliers();
-            for q in Quantity::ALL {
-                let listed = &table.quantity(q).interpolation;
-                assert!(listed.contains(&m.get(q)) || m.get(q) == 1.0);
-            }
-            assert!(v.nearest_train_distance >= r);
-        }
-
-        // Extrapolation: every changed factor inside a listed range, hence outside the
-        // envelope; one-factor variants on both sides of every quantity.
-        let one_factor = Quantity::COUNT * 2 * spec.extrapolation_per_side;
-        assert_eq!(
-            set.count(Split::Extrapolation),
-            one_factor + spec.extrapolation_multi_factor
-        );
-        for (i, v) in set.split(Split::Extrapolation).enumerate() {
-            let m = v.morphology.multipliers();
-            let c = changed(m);
-            if i < one_factor {
-                assert_eq!(c.len(), 1);
-            } else {
-                assert!(c.len() >= 2);
-            }
-            for q in c {
-                let spec = table.quantity(q);
-                assert!(spec.in_extrapolation(m.get(q)));
-                assert!(!spec.envelope.contains(m.get(q)));
-            }
-        }
-        for q in Quantity::ALL {
-            for side in [Side::Low, Side::High] {
-                let range = table.quantity(q).extrapolation(side);
-                assert!(set.split(Split::Extrapolation).any(|v| {
-                    let m = v.morphology.multipliers();
-                    changed(m) == [q] && range.contains(m.get(q))
-                }));
-            }
-        }
-
-        // Compositions: exactly the table's rows.
-        let compositions: Vec<&Morphology> = set
-            .split(Split::Composition)
-            .map(|v| &v.morphology)
-            .collect();
-        let rows: Vec<&Morphology> = table.compositions().iter().map(|c| &c.morphology).collect();
-        assert_eq!(compositions, rows);
-
-        // Corner split: training avoids every corner and is a Latin hypercube; tests lie in a
-        // corner, beyond the radius, with every single factor value seen in training.
-        assert_eq!(set.count(Split::CornerTrain), spec.corner_train);
-        assert_eq!(set.count(Split::CornerTest), spec.corner_test);
-        assert!(is_latin(table, set, Split::CornerTrain));
-        let train_points: Vec<Point> = set
-            .split(Split::CornerTrain)
-            .map(|v| table.normalized(v.morphology.multipliers()))
-            .collect();
-        for u in &train_points {
-            assert!(table.corners().iter().all(|c| !c.contains(u)));
-        }
-        let n = train_points.len() as f64;
-        for v in set.split(Split::CornerTest) {
-            let u = table.normalized(v.morphology.multipliers());
-            let corner = table
-                .corners()
-                .iter()
-                .find(|c| c.contains(&u))
-                .expect("corner_test point inside a corner");
-            assert!(v.nearest_train_distance >= r);
-            for &(q, _) in &corner.sides {
-                let k = q.index();
-                assert!(
-                    train_points.iter().any(|t| (t[k] - u[k]).abs() <= 1.0 / n),
-                    "{q} value of {} unseen in corner_train",
-                    v.id
-                );
-            }
-        }
-        // Both corners are used.
-        for c in table.corners() {
-            assert!(
-                set.split(Split::CornerTest)
-                    .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
-            );
-        }
-    }
-
     #[test]
     fn every_family_meets_the_acceptance_properties() {
         let table = shipped();
         let spec = small_spec();
         for family in ["hopper", "walker2d", "half_cheetah"] {
             let set = generate(&table, family, &spec, 11).unwrap();
-            check_set(&table, &set, &spec);
+            assert_eq!(crate::audit::audit(&table, &set), Ok(()));
         }
     }
 
@@ -820,7 +661,7 @@ mod tests {
             let table = shipped();
             let spec = SplitSpec { train, corner_train: train, ..small_spec() };
             let set = generate(&table, "walker2d", &spec, seed).unwrap();
-            check_set(&table, &set, &spec);
+            assert_eq!(crate::audit::audit(&table, &set), Ok(()));
         }
     }
 }

@@ -8,9 +8,11 @@
 //! - [`generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
 //!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
 //! - [`manifest`]: the JSON manifest of a split set.
+//! - [`audit`]: an independent check of a split set against the table.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 
+pub mod audit;
 pub mod error;
 pub mod generate;
 pub mod groups;
@@ -24,6 +26,7 @@ pub mod space;
 pub mod table;
 pub mod variant;
 
+pub use audit::audit;
 pub use error::SplitsError;
 pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
