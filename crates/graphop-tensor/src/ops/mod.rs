@@ -200,3 +200,74 @@ pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
         }
     }
 }
+
+#[cfg(test)]
+mod proptests {
+    use crate::gradcheck::{GradCheckConfig, check_gradients};
+    use crate::testutil::rand_t;
+    use crate::{ParamStore, Tape, Workspace};
+    use proptest::prelude::*;
+
+    fn passes<F>(inputs: &[crate::Tensor], f: F) -> Result<(), TestCaseError>
+    where
+        F: Fn(&mut Tape<'_>, &[crate::Var]) -> crate::Result<crate::Var>,
+    {
+        let r = check_gradients(inputs, &GradCheckConfig::default(), f)
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
+        prop_assert!(r.passed(), "{r:?}");
+        Ok(())
+    }
+
+    proptest! {
+        // A fixed seed: every run checks the same shapes, so a failure reproduces.
+        #![proptest_config(ProptestConfig {
+            cases: 24,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x7e45_0e5a),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn matmul_and_linear_over_shapes(m in 1usize..6, k in 1usize..6, n in 1usize..6, seed in 0u64..1000) {
+            let a = rand_t(m, k, -1.0, 1.0, seed);
+            let b = rand_t(k, n, -1.0, 1.0, seed + 1);
+            passes(&[a.clone(), b.clone()], |t, v| t.matmul(v[0], v[1]))?;
+            // Layer norm over n ≥ 4 outputs: with 2 or 3 the normalized values are nearly
+            // constant and jump when two pre-activations come within the finite-difference step.
+            let w = rand_t(k, n + 3, -1.0, 1.0, seed + 3);
+            let bias = rand_t(1, n + 3, -1.0, 1.0, seed + 2);
+            passes(&[a, w, bias], |t, v| t.linear_ln_mish(v[0], v[1], Some(v[2]), None, None))?;
+        }
+
+        #[test]
+        fn broadcast_mul_over_shapes(r in 1usize..5, c in 1usize..5, br in 0usize..2, bc in 0usize..2, seed in 0u64..1000) {
+            let a = rand_t(r, c, -1.0, 1.0, seed);
+            let b = rand_t(if br == 0 { 1 } else { r }, if bc == 0 { 1 } else { c }, -1.0, 1.0, seed + 1);
+            passes(&[a, b], |t, v| t.mul(v[0], v[1]))?;
+        }
+
+        #[test]
+        fn segment_ops_over_random_memberships(seg in proptest::collection::vec(0usize..4, 1..9), c in 1usize..4, seed in 0u64..1000) {
+            let x = rand_t(seg.len(), c, -1.0, 1.0, seed);
+            let s1 = seg.clone();
+            passes(std::slice::from_ref(&x), move |t, v| { let i = t.index(&s1, 4)?; t.segment_mean(v[0], i) })?;
+            let s2 = seg.clone();
+            passes(std::slice::from_ref(&x), move |t, v| { let i = t.index(&s2, 4)?; t.segment_softmax(v[0], i) })?;
+            // Segment sums add up to the total.
+            let store = ParamStore::new();
+            let mut ws = Workspace::new();
+            let mut t = Tape::no_grad(&store, &mut ws);
+            let xv = t.constant(&x);
+            let i = t.index(&seg, 4).unwrap();
+            let s = t.segment_sum(xv, i).unwrap();
+            let (a, b) = (t.sum(s).unwrap(), t.sum(xv).unwrap());
+            prop_assert!((t.scalar(a).unwrap() - t.scalar(b).unwrap()).abs() < 1e-4);
+        }
+
+        #[test]
+        fn thin_qr_over_shapes(groups in 1usize..3, n in 2usize..6, r in 1usize..4, seed in 0u64..1000) {
+            let x = rand_t(groups * n, r, -1.0, 1.0, seed);
+            passes(std::slice::from_ref(&x), move |t, v| t.thin_qr(v[0], n))?;
+        }
+    }
+}

@@ -1,0 +1,234 @@
+//! The MLP step measured by the `mlp_fwd_bwd` bench and `cargo xtask perf mlp`: a 3-layer
+//! MLP 64 → 128 → 128 → 64 (Linear → LayerNorm → Mish hidden layers) trained with MSE and
+//! Adam, next to the same matrix products called directly through faer.
+
+use crate::error::Result;
+use crate::mlp::{Init, Mlp, MlpConfig};
+use crate::ops::matmul::gemm;
+use crate::optim::{Adam, AdamConfig};
+use crate::param::{Gradients, Module, ParamStore};
+use crate::tape::{Tape, Workspace};
+use crate::tensor::Tensor;
+use faer::Par;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Layer widths of the benchmark MLP.
+pub const MLP_DIMS: [usize; 4] = [64, 128, 128, 64];
+
+/// Everything one benchmark step needs, allocated once.
+pub struct MlpStepBench {
+    /// Number of input rows.
+    pub rows: usize,
+    store: ParamStore,
+    mlp: Mlp,
+    opt: Adam,
+    ws: Workspace,
+    grads: Gradients,
+    x: Tensor,
+    target: Tensor,
+    par: Par,
+    // Buffers of the raw-GEMM reference: activations, their gradients, weight gradients.
+    raw: Vec<Vec<f32>>,
+}
+
+impl MlpStepBench {
+    /// A seeded MLP, inputs and targets for `rows` rows; matrix products use `par`.
+    pub fn new(rows: usize, par: Par) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut store = ParamStore::new();
+        let cfg = MlpConfig {
+            dims: MLP_DIMS.to_vec(),
+            init: Init::XavierUniform,
+            zero_output: false,
+        };
+        let mlp = Mlp::new(&mut store, "mlp", &cfg, &mut rng)?;
+        let opt = Adam::new(AdamConfig::adam(3e-4), &store, mlp.params())?;
+        let grads = Gradients::new(&store);
+        let x = Tensor::uniform(rows, MLP_DIMS[0], -1.0, 1.0, &mut rng);
+        let target = Tensor::uniform(rows, MLP_DIMS[3], -1.0, 1.0, &mut rng);
+        let mut ws = Workspace::new();
+        ws.set_parallelism(par);
+        let mut raw: Vec<Vec<f32>> = [64, 128, 128, 64, 128, 128, 64]
+            .iter()
+            .map(|&c| vec![0.5f32; rows * c])
+            .collect();
+        raw.extend(
+            [64 * 128, 128 * 128, 128 * 64]
+                .iter()
+                .map(|&n| vec![0f32; n]),
+        );
+        Ok(Self {
+            rows,
+            store,
+            mlp,
+            opt,
+            ws,
+            grads,
+            x,
+            target,
+            par,
+            raw,
+        })
+    }
+
+    /// One training step: forward, MSE loss, backward, Adam. Returns the loss.
+    pub fn step(&mut self) -> Result<f32> {
+        self.grads.zero();
+        let loss = {
+            let mut t = Tape::new(&self.store, &mut self.ws);
+            let x = t.constant(&self.x);
+            let y = self.mlp.forward(&mut t, x)?;
+            let target = t.constant(&self.target);
+            let loss = t.mse(y, target)?;
+            t.backward(loss, &mut self.grads)?;
+            t.scalar(loss)?
+        };
+        self.opt.step(&mut self.store, &self.grads)?;
+        Ok(loss)
+    }
+
+    /// The no-grad forward; returns the first output entry.
+    pub fn forward(&mut self) -> Result<f32> {
+        let mut t = Tape::no_grad(&self.store, &mut self.ws);
+        let x = t.constant(&self.x);
+        let y = self.mlp.forward(&mut t, x)?;
+        Ok(t.value(y)[0])
+    }
+
+    /// The matrix products of one step called directly (3 forward, 3 weight gradients, 2
+    /// input gradients — the first layer's input needs none).
+    pub fn raw_gemm_step(&mut self) {
+        self.raw_forward();
+        let n = self.rows;
+        let ids = self.mlp.params();
+        let (w1, w2) = (self.store.get(ids[4]).data(), self.store.get(ids[8]).data());
+        let [_, h1, h2, _, g2, g1, gy, dw0, dw1, dw2] = &mut self.raw[..] else {
+            unreachable!("ten raw buffers")
+        };
+        let par = self.par;
+        gemm(
+            dw2,
+            false,
+            true,
+            h2,
+            (n, 128),
+            true,
+            gy,
+            (n, 64),
+            false,
+            par,
+        );
+        gemm(
+            g2,
+            false,
+            true,
+            gy,
+            (n, 64),
+            false,
+            w2,
+            (128, 64),
+            true,
+            par,
+        );
+        gemm(
+            dw1,
+            false,
+            true,
+            h1,
+            (n, 128),
+            true,
+            g2,
+            (n, 128),
+            false,
+            par,
+        );
+        gemm(
+            g1,
+            false,
+            true,
+            g2,
+            (n, 128),
+            false,
+            w1,
+            (128, 128),
+            true,
+            par,
+        );
+        gemm(
+            dw0,
+            false,
+            true,
+            self.x.data(),
+            (n, 64),
+            true,
+            g1,
+            (n, 128),
+            false,
+            par,
+        );
+        std::hint::black_box(&self.raw);
+    }
+
+    /// The 3 forward matrix products called directly.
+    pub fn raw_forward(&mut self) {
+        let n = self.rows;
+        let ids = self.mlp.params();
+        let (w0, w1, w2) = (
+            self.store.get(ids[0]).data(),
+            self.store.get(ids[4]).data(),
+            self.store.get(ids[8]).data(),
+        );
+        let [_, h1, h2, y, ..] = &mut self.raw[..] else {
+            unreachable!("ten raw buffers")
+        };
+        gemm(
+            h1,
+            false,
+            true,
+            self.x.data(),
+            (n, 64),
+            false,
+            w0,
+            (64, 128),
+            false,
+            self.par,
+        );
+        gemm(
+            h2,
+            false,
+            true,
+            h1,
+            (n, 128),
+            false,
+            w1,
+            (128, 128),
+            false,
+            self.par,
+        );
+        gemm(
+            y,
+            false,
+            true,
+            h2,
+            (n, 128),
+            false,
+            w2,
+            (128, 64),
+            false,
+            self.par,
+        );
+        std::hint::black_box(&y);
+    }
+
+    /// Floating-point operations of the forward matrix products.
+    pub fn forward_flops(&self) -> f64 {
+        2.0 * self.rows as f64 * (64.0 * 128.0 + 128.0 * 128.0 + 128.0 * 64.0)
+    }
+
+    /// Floating-point operations of all matrix products of a step.
+    pub fn step_flops(&self) -> f64 {
+        let n = self.rows as f64;
+        self.forward_flops() * 2.0 + 2.0 * n * (128.0 * 128.0 + 128.0 * 64.0)
+    }
+}
