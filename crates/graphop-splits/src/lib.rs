@@ -11,6 +11,24 @@
 //! - [`audit`]: an independent check of a split set against the table.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
+//!
+//! # Usage
+//!
+//! ```
+//! use graphop_splits::{generate, audit, Split, SplitSpec, SplitTable};
+//!
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/splits.toml");
+//! let table = SplitTable::from_path(path)?;
+//! let spec = SplitSpec { lhs_restarts: 2, ..SplitSpec::new(16, 8, 3, 4, 16, 4) };
+//! let set = generate(&table, "hopper", &spec, 0)?;
+//! assert!(audit(&table, &set).is_ok());
+//! let composition = set.split(Split::Composition).next().unwrap();
+//! let edits = composition.edits(&set.groups); // distal link_length 1.25, gear 0.70 on all limbs
+//! assert_eq!(edits.len(), 2);
+//! let json = set.manifest_without_mjcf().to_json();
+//! assert!(json.contains("\"exclusion_radius\": 0.1"));
+//! # Ok::<(), graphop_splits::SplitsError>(())
+//! ```
 
 pub mod audit;
 pub mod error;

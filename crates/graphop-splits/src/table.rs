@@ -494,6 +494,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::groups::BodyGroup;
     use crate::quantity::Multipliers;
+    use proptest::prelude::*;
 
     /// The shipped table text.
     pub(crate) const SHIPPED: &str = include_str!("../../../data/splits.toml");
@@ -710,5 +711,53 @@ pub(crate) mod tests {
         u[Quantity::ActuatorGear.index()] = 0.05;
         u[Quantity::LinkLength.index()] = 1.0 - corner.width;
         assert!(!corner.contains(&u));
+    }
+
+    proptest! {
+        /// A link_length row parses iff it satisfies the documented range rules; otherwise the
+        /// error names a field of that row.
+        #[test]
+        fn quantity_rows_parse_iff_valid(
+            (a, b) in (-0.1f64..0.45, -0.1f64..0.45),
+            fractions in proptest::collection::vec(-0.1f64..1.1, 1..5),
+            (gap_low, len_low) in (-0.05f64..0.2, -0.05f64..0.3),
+            (gap_high, len_high) in (-0.05f64..0.2, -0.05f64..0.3),
+        ) {
+            // Parameterized around a valid row so that both outcomes occur often.
+            let env = (1.0 - a, 1.0 + b);
+            let interp: Vec<f64> = fractions.iter().map(|f| env.0 + f * (env.1 - env.0)).collect();
+            let low = (env.0 - gap_low - len_low, env.0 - gap_low);
+            let high = (env.1 + gap_high, env.1 + gap_high + len_high);
+            let row = format!(
+                "[quantities.link_length]\nenvelope = [{:?}, {:?}]\ninterpolation = {:?}\n\
+                 extrapolation_low = [{:?}, {:?}]\nextrapolation_high = [{:?}, {:?}]\n",
+                env.0, env.1, interp, low.0, low.1, high.0, high.1
+            );
+            let shipped_row = "[quantities.link_length]\nenvelope = [0.80, 1.20]\n\
+                interpolation = [0.85, 0.95, 1.05, 1.15]\nextrapolation_low = [0.60, 0.75]\n\
+                extrapolation_high = [1.25, 1.40]\n";
+            prop_assert!(SHIPPED.contains(shipped_row));
+            let text = SHIPPED.replace(shipped_row, &row);
+            let valid = env.0 < 1.0
+                && 1.0 < env.1
+                && interp.iter().all(|&v| env.0 < v && v < env.1)
+                && interp.windows(2).all(|w| w[0] < w[1])
+                && 0.0 < low.0
+                && low.0 < low.1
+                && low.1 < env.0
+                && high.0 < high.1
+                && high.0 > env.1;
+            match SplitTable::parse(&text, "p.toml") {
+                Ok(t) => {
+                    prop_assert!(valid);
+                    prop_assert_eq!(&t.quantity(Quantity::LinkLength).interpolation, &interp);
+                }
+                Err(SplitsError::Invalid { field, .. }) => {
+                    prop_assert!(!valid);
+                    prop_assert!(field.starts_with("quantities.link_length."), "{}", field);
+                }
+                Err(other) => prop_assert!(false, "unexpected error {}", other),
+            }
+        }
     }
 }
