@@ -20,6 +20,8 @@ mod parse;
 pub mod resolve;
 pub mod tree;
 pub mod value;
+
+pub use edit::{Edit, EditError, Quantity, apply};
 pub mod xml;
 
 pub use error::{Location, MjcfError, Span};

@@ -102,6 +102,9 @@ pub struct ResolvedBody {
     pub joints: Vec<usize>,
     /// Explicit inertial, if present.
     pub inertial: Option<ResolvedInertial>,
+    /// The default class applying to the body's children without their own `class`
+    /// (its `childclass` or the nearest ancestor's; `None` means `main`).
+    pub childclass: Option<String>,
     /// Source position.
     pub span: Span,
 }
@@ -667,6 +670,7 @@ impl Walk<'_> {
                 geoms: Vec::new(),
                 joints: Vec::new(),
                 inertial: None,
+                childclass: None,
                 span: b.span.clone(),
             });
             let cc = b
@@ -677,6 +681,7 @@ impl Walk<'_> {
                 .or(childclass);
             if let Some(c) = cc {
                 self.ctx.class(Some(&Attr::new(c.to_string())), None, at)?;
+                self.bodies[index].childclass = Some(c.to_string());
             }
             self.children(b, p, Some(index), me.map_or(1, |_| depth + 1), cc)?;
         }
