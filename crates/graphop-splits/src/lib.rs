@@ -5,10 +5,10 @@
 //! - [`morphology`]: a variant's multipliers and overrides, its stable id, its MJCF edits.
 //! - [`space`]: the normalized space (envelope onto `[0, 1]`) and distances in it.
 //! - [`lhs`]: maximin Latin-hypercube sampling with constraints.
-//! - [`generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
+//! - [`mod@generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
 //!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
 //! - [`manifest`]: the JSON manifest of a split set.
-//! - [`audit`]: an independent check of a split set against the table.
+//! - [`mod@audit`]: an independent check of a split set against the table.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 //!
