@@ -7,6 +7,8 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod graph;
+
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "graphop developer and benchmark commands")]
 struct Cli {
@@ -15,14 +17,19 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
+    Graph(graph::GraphArgs),
+}
 
 fn main() -> Result<()> {
     let root = workspace_root()?;
     std::env::set_current_dir(&root)
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Graph(args) => graph::run(args),
+    }
 }
 
 /// The workspace root: the parent of this crate's manifest directory.

@@ -1,0 +1,215 @@
+//! `cargo xtask graph <model.xml> [--json]`: the morphology graph of an MJCF model — body
+//! nodes (MuJoCo body order, world excluded), joint edges and actuator edges with their
+//! static attributes — as tables or as JSON.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use graphop_mjcf::Mjcf;
+use graphop_morph::{EDGE_STATIC_NAMES, MorphologyGraph, NODE_STATIC_NAMES};
+use serde::Serialize;
+
+/// Arguments of `cargo xtask graph`.
+#[derive(clap::Args)]
+pub struct GraphArgs {
+    /// MJCF model file, e.g. `data/models/hopper.xml`.
+    pub model: PathBuf,
+    /// Print JSON (keys `nodes`, `joint_edges`, `actuator_edges`, …) instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Static attribute rows with their column names.
+#[derive(Serialize)]
+struct Attributes<'a> {
+    columns: &'a [&'a str],
+    rows: Vec<Vec<f64>>,
+}
+
+#[derive(Serialize)]
+struct GraphJson<'a> {
+    model: Option<&'a str>,
+    nodes: &'a [graphop_morph::BodyNode],
+    joint_edges: &'a [graphop_morph::JointEdge],
+    actuator_edges: &'a [graphop_morph::ActuatorEdge],
+    root_joints: &'a [graphop_morph::RootJoint],
+    /// Oriented incidence matrix, one row per node (+1 parent, −1 child).
+    incidence: Vec<Vec<f64>>,
+    node_static: Attributes<'a>,
+    edge_static: Attributes<'a>,
+}
+
+/// Builds the graph of `args.model` and prints it.
+pub fn run(args: GraphArgs) -> Result<()> {
+    let model = Mjcf::parse_file(&args.model)
+        .with_context(|| format!("cannot read {}", args.model.display()))?;
+    let graph = MorphologyGraph::from_mjcf(&model)
+        .with_context(|| format!("cannot build the graph of {}", args.model.display()))?;
+    let text = if args.json {
+        json(&graph)?
+    } else {
+        tables(&graph)
+    };
+    print!("{text}");
+    Ok(())
+}
+
+fn json(g: &MorphologyGraph) -> Result<String> {
+    let m = g.joint_edges.len();
+    let incidence = g
+        .incidence()
+        .chunks(m.max(1))
+        .take(g.nodes.len())
+        .map(<[f64]>::to_vec)
+        .collect();
+    let doc = GraphJson {
+        model: g.model.as_deref(),
+        nodes: &g.nodes,
+        joint_edges: &g.joint_edges,
+        actuator_edges: &g.actuator_edges,
+        root_joints: &g.root_joints,
+        incidence: if m == 0 {
+            vec![Vec::new(); g.nodes.len()]
+        } else {
+            incidence
+        },
+        node_static: Attributes {
+            columns: &NODE_STATIC_NAMES,
+            rows: g.node_static().iter().map(|r| r.to_vec()).collect(),
+        },
+        edge_static: Attributes {
+            columns: &EDGE_STATIC_NAMES,
+            rows: g.edge_static().iter().map(|r| r.to_vec()).collect(),
+        },
+    };
+    let mut s = serde_json::to_string_pretty(&doc)?;
+    s.push('\n');
+    Ok(s)
+}
+
+fn fmt3(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:.6}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn tables(g: &MorphologyGraph) -> String {
+    let mut out = String::new();
+    let name =
+        |i: Option<usize>| i.map_or_else(|| "world".to_string(), |i| g.nodes[i].name.clone());
+    let _ = writeln!(
+        out,
+        "model {}: {} nodes, {} joint edges, {} actuator edges, {} body types",
+        g.model.as_deref().unwrap_or("-"),
+        g.nodes.len(),
+        g.joint_edges.len(),
+        g.actuator_edges.len(),
+        g.num_body_types
+    );
+    let _ = writeln!(
+        out,
+        "root joints (state of node {}): {}",
+        g.nodes[g.root].name,
+        g.root_joints
+            .iter()
+            .map(|j| format!("{} ({})", j.name, j.kind.keyword()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(out, "\nnodes");
+    let _ = writeln!(
+        out,
+        "{:>3} {:<12} {:<12} {:>4} {:>12} {:<38} {:<9} {:<26} {:>3}/{:<3} {:<26} {}",
+        "#",
+        "name",
+        "parent",
+        "type",
+        "mass",
+        "inertia (principal)",
+        "geom",
+        "size",
+        "ct",
+        "ca",
+        "pos",
+        "quat"
+    );
+    for (i, n) in g.nodes.iter().enumerate() {
+        let (kind, size, ct, ca) = n.geom.as_ref().map_or(("-", String::new(), 0, 0), |geom| {
+            (
+                geom.kind.keyword(),
+                fmt3(&geom.size),
+                geom.contype,
+                geom.conaffinity,
+            )
+        });
+        let _ = writeln!(
+            out,
+            "{i:>3} {:<12} {:<12} {:>4} {:>12.9} {:<38} {:<9} {:<26} {:>3}/{:<3} {:<26} {}",
+            n.name,
+            name(n.parent),
+            n.body_type,
+            n.mass,
+            fmt3(&n.inertia),
+            kind,
+            size,
+            ct,
+            ca,
+            fmt3(&n.pos),
+            fmt3(&n.quat)
+        );
+    }
+    let _ = writeln!(out, "\njoint edges (parent -> child)");
+    let _ = writeln!(
+        out,
+        "{:>3} {:<18} {:<26} {:<6} {:<26} {:<26} {:<22} {:>8} {:>8} {:>9} {:>8}",
+        "#",
+        "joint",
+        "parent -> child",
+        "type",
+        "axis",
+        "origin",
+        "range",
+        "damping",
+        "armature",
+        "stiffness",
+        "actuator"
+    );
+    for (i, e) in g.joint_edges.iter().enumerate() {
+        let act = e
+            .actuator
+            .map_or_else(|| "-".to_string(), |a| a.to_string());
+        let _ = writeln!(
+            out,
+            "{i:>3} {:<18} {:<26} {:<6} {:<26} {:<26} {:<22} {:>8} {:>8} {:>9} {:>8}",
+            e.name,
+            format!("{} -> {}", g.nodes[e.parent].name, g.nodes[e.child].name),
+            e.kind.keyword(),
+            fmt3(&e.axis),
+            fmt3(&e.origin),
+            fmt3(&e.range),
+            e.damping,
+            e.armature,
+            e.stiffness,
+            act
+        );
+    }
+    let _ = writeln!(out, "\nactuator edges");
+    let _ = writeln!(
+        out,
+        "{:>3} {:<12} {:<18} {:>8} {:<20}",
+        "#", "name", "joint edge", "gear", "ctrlrange"
+    );
+    for (i, a) in g.actuator_edges.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "{i:>3} {:<12} {:<18} {:>8} {:<20}",
+            a.name.as_deref().unwrap_or("-"),
+            format!("{} ({})", a.joint_edge, g.joint_edges[a.joint_edge].name),
+            a.gear,
+            fmt3(&a.ctrlrange)
+        );
+    }
+    out
+}
