@@ -1,14 +1,14 @@
 //! The morphology-independent local dynamics basis, Eq. (local_basis):
 //! `B_{t,i} = b_θ(z_{t,i}, Agg_{j∈N(i)}[q, q̇, a]_{ij}, type_i)`.
 //!
-//! The kernel is shared by every body of every morphology. Its only regular input is a
-//! [`DynamicInput`] plus the body tokens; the aggregation is the sum of incident joint-edge
+//! The kernel is shared by every body of every morphology. Its only regular input is
+//! [`DynamicEdges`] plus the body tokens; the aggregation is the sum of incident joint-edge
 //! features. The `leak_static_into_basis` ablation (a negative control) is the one explicit
 //! exception: [`LocalBasis::forward_leaky`] additionally concatenates static node attributes.
 
 use crate::config::WmConfig;
 use crate::error::{Result, input_err};
-use crate::graph_input::{DynamicInput, StaticInput};
+use crate::graph_input::{DynamicEdges, StaticInput};
 use crate::nn::Mlp;
 use graphop_tensor::{Module, ParamId, ParamStore, Tape, Var};
 use rand::Rng;
@@ -52,7 +52,7 @@ impl LocalBasis {
         self.leaky
     }
 
-    fn inputs(tape: &mut Tape<'_>, z: Var, x: &DynamicInput) -> Result<Vec<Var>> {
+    fn inputs(tape: &mut Tape<'_>, z: Var, x: &DynamicEdges) -> Result<Vec<Var>> {
         let topo = *x.topology();
         let ef = x.edge_features();
         let both = tape.concat_rows(&[ef, ef])?;
@@ -62,7 +62,7 @@ impl LocalBasis {
 
     /// The unnormalized basis B (G·N × d) from the body tokens `z` and the dynamic input.
     /// Errors on a basis built for the leak ablation (use [`LocalBasis::forward_leaky`]).
-    pub fn forward(&self, tape: &mut Tape<'_>, z: Var, x: &DynamicInput) -> Result<Var> {
+    pub fn forward(&self, tape: &mut Tape<'_>, z: Var, x: &DynamicEdges) -> Result<Var> {
         if self.leaky {
             return Err(input_err(
                 "local basis",
@@ -80,7 +80,7 @@ impl LocalBasis {
         &self,
         tape: &mut Tape<'_>,
         z: Var,
-        x: &DynamicInput,
+        x: &DynamicEdges,
         leak: &StaticInput,
     ) -> Result<Var> {
         if !self.leaky {
@@ -115,10 +115,12 @@ mod tests {
         let mut ws = Workspace::new();
         let mut tape = Tape::no_grad(model.params(), &mut ws);
         let (topo, dynamic, statics) = batch.register(&mut tape, &cfg);
-        let z = model.encode(&mut tape, &dynamic).unwrap();
+        let z = model.encode_tokens(&mut tape, &dynamic).unwrap();
         let f = model.operator_factors(&mut tape, &statics).unwrap();
         let leak = cfg.ablation.leak_static_into_basis.then_some(&statics);
-        let t = model.transition(&mut tape, z, &dynamic, &f, leak).unwrap();
+        let t = model
+            .transition(&mut tape, z, &dynamic.edges(), &f, leak)
+            .unwrap();
         let a = t.operator.dense(&mut tape, &topo, &batch.topo).unwrap();
         (
             tape.to_tensor(t.b_bar),
@@ -186,10 +188,10 @@ mod tests {
         let mut ws = Workspace::new();
         let mut tape = Tape::no_grad(model.params(), &mut ws);
         let (_, dynamic, statics) = batch.register(&mut tape, &cfg);
-        let z = model.encode(&mut tape, &dynamic).unwrap();
+        let z = model.encode_tokens(&mut tape, &dynamic).unwrap();
         let err = model
             .basis
-            .forward_leaky(&mut tape, z, &dynamic, &statics)
+            .forward_leaky(&mut tape, z, &dynamic.edges(), &statics)
             .unwrap_err();
         assert!(
             err.to_string().contains("without leak_static_into_basis"),
@@ -197,7 +199,7 @@ mod tests {
         );
         assert!(
             model
-                .basis_bar(&mut tape, z, &dynamic, Some(&statics))
+                .basis_bar(&mut tape, z, &dynamic.edges(), Some(&statics))
                 .is_err()
         );
     }

@@ -30,6 +30,23 @@ pub struct FeatureDims {
     pub root_qvel: usize,
 }
 
+impl FeatureDims {
+    /// The widths of graphop-morph's feature schema (`NODE_DYNAMIC_DIM`, `EDGE_DYNAMIC_DIM`,
+    /// `NODE_STATIC_DIM`, `EDGE_STATIC_DIM`) for a family with `body_types` body types and the
+    /// planar root (2 positions without x, 3 velocities).
+    pub fn morph_schema(body_types: usize) -> Self {
+        Self {
+            node_dynamic: graphop_morph::NODE_DYNAMIC_DIM,
+            edge_dynamic: graphop_morph::EDGE_DYNAMIC_DIM,
+            node_static: graphop_morph::NODE_STATIC_DIM,
+            edge_static: graphop_morph::EDGE_STATIC_DIM,
+            body_types,
+            root_qpos: 2,
+            root_qvel: 3,
+        }
+    }
+}
+
 /// Ablation switches (Sec. 4.5 and the benchmark's ablations).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -172,6 +189,14 @@ impl WmConfig {
             },
             ablation: Ablation::default(),
             loss: LossWeights::default(),
+        }
+    }
+
+    /// The `ref` sizes on graphop-morph's feature schema (the widths real datasets have).
+    pub fn reference_on_schema(body_types: usize) -> Self {
+        Self {
+            dims: FeatureDims::morph_schema(body_types),
+            ..Self::reference()
         }
     }
 

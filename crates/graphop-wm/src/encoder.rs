@@ -7,7 +7,7 @@
 use crate::config::WmConfig;
 use crate::error::Result;
 use crate::graph_input::DynamicInput;
-use crate::nn::Mlp;
+use crate::nn::{Mlp, ParamMode};
 use graphop_tensor::{Module, ParamId, ParamStore, Tape, Var};
 use rand::Rng;
 
@@ -43,12 +43,23 @@ impl BodyEncoder {
 
     /// Body tokens Z (G·N × d), each node a product of simplices.
     pub fn forward(&self, tape: &mut Tape<'_>, x: &DynamicInput) -> Result<Var> {
+        self.forward_mode(tape, x, ParamMode::Train)
+    }
+
+    /// Body tokens reading the parameters in `mode` (`Detached` encodes the no-gradient
+    /// consistency targets without recording a backward path).
+    pub fn forward_mode(
+        &self,
+        tape: &mut Tape<'_>,
+        x: &DynamicInput,
+        mode: ParamMode,
+    ) -> Result<Var> {
         let topo = *x.topology();
         let ef = x.edge_features();
         let both = tape.concat_rows(&[ef, ef])?;
         let agg = tape.segment_mean(both, topo.incident)?;
         let inp = tape.concat_cols(&[x.node_features(), agg, topo.node_type])?;
-        let h = self.mlp.forward(tape, inp)?;
+        let h = self.mlp.forward_mode(tape, inp, mode)?;
         Ok(tape.simnorm(h, self.group)?)
     }
 }

@@ -7,7 +7,7 @@
 
 use crate::config::WmConfig;
 use crate::error::Result;
-use crate::graph_input::DynamicInput;
+use crate::graph_input::DynamicEdges;
 use crate::nn::Mlp;
 use graphop_tensor::{Module, ParamId, ParamStore, Tape, Var};
 use rand::Rng;
@@ -62,7 +62,7 @@ impl StateGates {
         &self,
         tape: &mut Tape<'_>,
         z: Var,
-        x: &DynamicInput,
+        x: &DynamicEdges,
         h_g: Var,
         c: &GatedCoefficients,
     ) -> Result<GatedCoefficients> {

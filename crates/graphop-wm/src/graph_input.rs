@@ -340,9 +340,46 @@ impl DynamicInput {
         &self.topo
     }
 
+    /// The joint-edge part.
+    pub fn edges(&self) -> DynamicEdges {
+        DynamicEdges {
+            topo: self.topo,
+            edge_features: self.edge_features,
+        }
+    }
+
     /// x^v, G·N × node_dynamic.
     pub fn node_features(&self) -> Var {
         self.node_features
+    }
+
+    /// x^e = [q, q̇, a], G·E × 3.
+    pub fn edge_features(&self) -> Var {
+        self.edge_features
+    }
+}
+
+/// Dynamic joint-edge features alone (`[q, q̇, a]`): the input of the basis and the gates
+/// inside a latent rollout, where no node observation exists. No static attributes.
+#[derive(Clone, Copy, Debug)]
+pub struct DynamicEdges {
+    topo: PackedTopology,
+    edge_features: Var,
+}
+
+impl DynamicEdges {
+    /// Wraps joint-edge features x^e = [q, q̇, a] (G·E × 3).
+    pub fn new(topo: PackedTopology, edge_features: Var) -> Result<Self> {
+        topo.check("dynamic.edge_features", edge_features, topo.edge_rows(), 3)?;
+        Ok(Self {
+            topo,
+            edge_features,
+        })
+    }
+
+    /// The packed topology.
+    pub fn topology(&self) -> &PackedTopology {
+        &self.topo
     }
 
     /// x^e = [q, q̇, a], G·E × 3.

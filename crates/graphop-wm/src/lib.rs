@@ -19,16 +19,21 @@ pub mod error;
 pub mod gates;
 pub mod graph_input;
 pub mod heads;
+pub mod loss;
 pub mod model;
 pub mod morphology_encoder;
 pub mod nn;
 pub mod operator;
 pub mod qr;
 pub mod readout;
+pub mod world_model;
 
 pub use config::{Ablation, FeatureDims, LossWeights, WmConfig};
 pub use error::{Result, WmError};
 pub use model::GraphOpWm;
+pub use world_model::{
+    Latent, MorphologyBatch, MorphologyContext, ObservationBatch, PolicyOutput, WorldModel,
+};
 
 #[cfg(test)]
 pub(crate) mod testutil;

@@ -10,7 +10,7 @@ use crate::config::WmConfig;
 use crate::encoder::BodyEncoder;
 use crate::error::{Result, input_err};
 use crate::gates::{GatedCoefficients, StateGates};
-use crate::graph_input::{DynamicInput, PackedTopology, StaticInput};
+use crate::graph_input::{DynamicEdges, DynamicInput, PackedTopology, StaticInput};
 use crate::heads::{
     ActuatorEdgeEmbedding, EdgePolicy, ObservationDecoder, ObservationHead, QHead, RewardHead,
     ValueHead,
@@ -50,11 +50,22 @@ pub struct Transition {
     pub readout: Readout,
 }
 
+/// Tape storage reused across calls; a clone starts empty.
+#[derive(Debug, Default)]
+pub(crate) struct Scratch(pub(crate) graphop_tensor::Workspace);
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
 /// GraphOp-WM.
 #[derive(Clone, Debug)]
 pub struct GraphOpWm {
     cfg: WmConfig,
     params: ParamStore,
+    pub(crate) scratch: Scratch,
     /// E_φ.
     pub encoder: BodyEncoder,
     /// b_θ.
@@ -116,6 +127,7 @@ impl GraphOpWm {
         Ok(Self {
             cfg,
             params: p,
+            scratch: Scratch::default(),
             encoder,
             basis,
             morphology,
@@ -164,7 +176,7 @@ impl GraphOpWm {
     }
 
     /// Body tokens `Z = E_φ(x)`.
-    pub fn encode(&self, tape: &mut Tape<'_>, x: &DynamicInput) -> Result<Var> {
+    pub fn encode_tokens(&self, tape: &mut Tape<'_>, x: &DynamicInput) -> Result<Var> {
         self.encoder.forward(tape, x)
     }
 
@@ -190,7 +202,7 @@ impl GraphOpWm {
         &self,
         tape: &mut Tape<'_>,
         z: Var,
-        x: &DynamicInput,
+        x: &DynamicEdges,
         leak: Option<&StaticInput>,
     ) -> Result<Var> {
         let b = match (self.basis.is_leaky(), leak) {
@@ -221,7 +233,7 @@ impl GraphOpWm {
         &self,
         tape: &mut Tape<'_>,
         z: Var,
-        x: &DynamicInput,
+        x: &DynamicEdges,
         r: &Readout,
         f: &OperatorFactors,
     ) -> Result<StructuredOperator> {
@@ -246,7 +258,7 @@ impl GraphOpWm {
         &self,
         tape: &mut Tape<'_>,
         z: Var,
-        x: &DynamicInput,
+        x: &DynamicEdges,
         f: &OperatorFactors,
         leak: Option<&StaticInput>,
     ) -> Result<Transition> {

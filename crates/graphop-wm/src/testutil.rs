@@ -2,6 +2,8 @@
 
 use crate::config::WmConfig;
 use crate::graph_input::{DynamicInput, FamilyTopology, PackedTopology, StaticInput};
+use crate::loss::TrainingBatch;
+use crate::world_model::MorphologyBatch;
 use graphop_tensor::{Tape, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -51,5 +53,50 @@ impl HostBatch {
         let statics =
             StaticInput::new(topo, np, ep, cfg.dims.node_static, cfg.dims.edge_static).unwrap();
         (topo, dynamic, statics)
+    }
+}
+
+/// A random training batch of `graphs` Hopper segments of horizon `h`.
+pub(crate) fn training_batch(cfg: &WmConfig, graphs: usize, h: usize, seed: u64) -> TrainingBatch {
+    let topo = FamilyTopology::hopper();
+    let (n, e, a) = (topo.n_nodes(), topo.n_joints(), topo.n_actuators());
+    let od = cfg.observation_dim(e);
+    let morphology = MorphologyBatch::new(
+        topo,
+        graphs,
+        uniform(graphs * n, cfg.dims.node_static, seed),
+        uniform(graphs * e, cfg.dims.edge_static, seed + 1),
+    )
+    .unwrap();
+    let s = |k: u64| seed.wrapping_mul(31).wrapping_add(k);
+    TrainingBatch {
+        morphology,
+        node_features: (0..=h)
+            .map(|k| uniform(graphs * n, cfg.dims.node_dynamic, s(10 + k as u64)))
+            .collect(),
+        joint_state: (0..=h)
+            .map(|k| uniform(graphs * e, 2, s(30 + k as u64)))
+            .collect(),
+        actions: (0..h)
+            .map(|k| uniform(graphs * a, 1, s(50 + k as u64)))
+            .collect(),
+        rewards: (0..h)
+            .map(|k| uniform(graphs, 1, s(70 + k as u64)))
+            .collect(),
+        terminated: (0..h)
+            .map(|k| {
+                Tensor::from_vec(
+                    graphs,
+                    1,
+                    (0..graphs)
+                        .map(|g| ((g + k) % 5 == 0) as u8 as f32)
+                        .collect(),
+                )
+                .unwrap()
+            })
+            .collect(),
+        observations: (0..=h)
+            .map(|k| uniform(graphs, od, s(90 + k as u64)))
+            .collect(),
     }
 }

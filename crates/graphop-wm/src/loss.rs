@@ -1,0 +1,701 @@
+//! The training objective, Eq. (total_loss):
+//! `L = L_dyn + λ_r L_r + λ_Q L_Q + λ_V L_V + λ_pair L_pair + λ_op L_op`, plus the observation
+//! anchor, the decoder loss and the TD-MPC2 policy loss, so that one backward pass trains
+//! everything (REFERENCE_CONFIG, "Training step").
+//!
+//! - L_dyn: `Σ_h ρ^{h−1} (1/N) ‖Ẑ_{t+h} − Z^tar_{t+h}‖_F²` over a rollout from the encoding of
+//!   the first observation; targets are encodings without gradient.
+//! - Observation anchor and decoder: MSE of the observation head (x^v) and of the decoders
+//!   (gymnasium layout) on every latent of the rollout.
+//! - L_r, L_V, L_Q on `Ẑ_0..H−1` with `y = r + γ(1 − d) V̄(g(Z^tar_{t+1}))`, weighted by ρ^h.
+//! - L_op: `λ_d‖d_{m,t}‖² + λ_w‖w_{m,t}‖² + λ_s‖s_{m,t}‖₁` over the rollout, per graph.
+//! - L_pair, Eq. (pair_loss): teacher-forced on encodings of both morphologies; one basis
+//!   B̄ from the first morphology's state, two operators each with its own gates.
+//! - Policy (TD-MPC2): on detached latents, `ρ^h mean(α |A| log N(u) − Q/S)` with Q, z_e and
+//!   the readout read through detached parameters, so only π receives its gradient.
+
+use crate::error::{Result, input_err};
+use crate::graph_input::{
+    DynamicEdges, DynamicInput, PackedTopology, StaticInput, edge_features_with_actions,
+};
+use crate::heads::EdgePolicy;
+use crate::model::{GraphOpWm, OperatorFactors};
+use crate::nn::ParamMode;
+use crate::operator::StructuredOperator;
+use crate::world_model::MorphologyBatch;
+use graphop_morph::SegmentBatch;
+use graphop_tensor::{Tape, Tensor, Var};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Host tensors of `G` training segments of one family, `H + 1` observations each.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingBatch {
+    /// Static side (segment b is graph b).
+    pub morphology: MorphologyBatch,
+    /// Dynamic node features of each observation (H + 1 tensors of G·N × node_dynamic).
+    pub node_features: Vec<Tensor>,
+    /// `[q, q̇]` of each observation (H + 1 tensors of G·E × 2).
+    pub joint_state: Vec<Tensor>,
+    /// Actions (H tensors of G·A × 1).
+    pub actions: Vec<Tensor>,
+    /// Rewards (H tensors of G × 1).
+    pub rewards: Vec<Tensor>,
+    /// Termination flags as 0 / 1 (H tensors of G × 1).
+    pub terminated: Vec<Tensor>,
+    /// Gymnasium observations (H + 1 tensors of G × obs_dim).
+    pub observations: Vec<Tensor>,
+}
+
+impl TrainingBatch {
+    /// Unpacks a [`SegmentBatch`] (all segments on one family).
+    pub fn from_segments(b: &SegmentBatch) -> Result<Self> {
+        let morphology = MorphologyBatch::of_segments(b)?;
+        let h = b.horizon();
+        let t = b.topology();
+        let (nn, ne, na, g, od) = (
+            t.num_nodes(),
+            t.num_edges(),
+            t.num_actuators(),
+            b.batch_size(),
+            b.obs_dim(),
+        );
+        let nd = b.node_features().len() / ((h + 1) * nn).max(1);
+        let step = |v: &[f32], k: usize, rows: usize, cols: usize| {
+            Tensor::from_slice(rows, cols, &v[k * rows * cols..(k + 1) * rows * cols])
+        };
+        let flags = |k: usize| -> Result<Tensor> {
+            let v = b.terminated()[k * g..(k + 1) * g]
+                .iter()
+                .map(|&d| if d { 1.0 } else { 0.0 })
+                .collect();
+            Ok(Tensor::from_vec(g, 1, v)?)
+        };
+        Ok(Self {
+            morphology,
+            node_features: (0..=h)
+                .map(|k| step(b.node_features(), k, nn, nd))
+                .collect::<std::result::Result<_, _>>()?,
+            joint_state: (0..=h)
+                .map(|k| step(b.edge_state(), k, ne, 2))
+                .collect::<std::result::Result<_, _>>()?,
+            actions: (0..h)
+                .map(|k| step(b.actions(), k, na, 1))
+                .collect::<std::result::Result<_, _>>()?,
+            rewards: (0..h)
+                .map(|k| step(b.rewards(), k, g, 1))
+                .collect::<std::result::Result<_, _>>()?,
+            terminated: (0..h).map(flags).collect::<Result<_>>()?,
+            observations: (0..=h)
+                .map(|k| step(b.observations(), k, g, od))
+                .collect::<std::result::Result<_, _>>()?,
+        })
+    }
+
+    /// Horizon H.
+    pub fn horizon(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Number of segments G.
+    pub fn graphs(&self) -> usize {
+        self.morphology.graphs()
+    }
+
+    fn validate(&self, what: &str) -> Result<()> {
+        let h = self.horizon();
+        if h == 0 {
+            return Err(input_err(what, "horizon must be at least 1"));
+        }
+        let lens = [
+            self.node_features.len(),
+            self.joint_state.len(),
+            self.observations.len(),
+        ];
+        if lens.iter().any(|&l| l != h + 1) || self.rewards.len() != h || self.terminated.len() != h
+        {
+            return Err(input_err(
+                what,
+                format!("inconsistent step counts for horizon {h}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Paired segments (Eq. pair_loss): segment b of `first` and of `second` share start pose and
+/// actions on two morphologies of one family.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingPairs {
+    /// The first morphology of each pair.
+    pub first: TrainingBatch,
+    /// The second morphology of each pair.
+    pub second: TrainingBatch,
+}
+
+/// Scalars that are not learned: the policy-loss Q scale S and the noise seed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossOptions {
+    /// Running Q scale S of the policy loss (TD-MPC2's 5–95 % percentile range, ≥ 1).
+    pub q_scale: f32,
+    /// Seed of the policy's reparameterization noise.
+    pub noise_seed: u64,
+}
+
+impl Default for LossOptions {
+    fn default() -> Self {
+        Self {
+            q_scale: 1.0,
+            noise_seed: 0,
+        }
+    }
+}
+
+/// Value of every term of Eq. (total_loss), unweighted, after a forward pass.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LossTerms {
+    /// The weighted total.
+    pub total: f32,
+    /// L_dyn.
+    pub dynamics: f32,
+    /// Observation anchor.
+    pub observation: f32,
+    /// Decoder loss (gymnasium layout).
+    pub decode: f32,
+    /// L_r.
+    pub reward: f32,
+    /// L_V.
+    pub value: f32,
+    /// L_Q.
+    pub q: f32,
+    /// L_pair (0 without pairs).
+    pub pair: f32,
+    /// L_op (already combining λ_d, λ_w, λ_s).
+    pub op: f32,
+    /// Policy loss.
+    pub policy: f32,
+}
+
+/// The recorded total loss and its terms.
+#[derive(Clone, Debug)]
+pub struct LossOutput {
+    /// The `1 × 1` total to call backward on.
+    pub total: Var,
+    /// Every term's value.
+    pub terms: LossTerms,
+    /// The ensemble-mean Q of the policy's actions at t = 0 (one per segment), for the
+    /// trainer's running scale S.
+    pub policy_q_t0: Vec<f32>,
+}
+
+/// The packed static side of a batch on a tape, with its operator factors.
+struct Bound {
+    topo: PackedTopology,
+    statics: StaticInput,
+    factors: OperatorFactors,
+    p_act: Var,
+}
+
+fn bind(model: &GraphOpWm, tape: &mut Tape<'_>, m: &MorphologyBatch) -> Result<Bound> {
+    let dims = &model.config().dims;
+    let topo = PackedTopology::register(tape, m.family(), m.graphs(), dims.body_types)?;
+    let np = tape.constant(m.node_attributes());
+    let ep = tape.constant(m.edge_attributes());
+    let statics = StaticInput::new(topo, np, ep, dims.node_static, dims.edge_static)?;
+    let factors = model.operator_factors(tape, &statics)?;
+    let p_act = model.actuator_attributes(tape, &statics)?;
+    Ok(Bound {
+        topo,
+        statics,
+        factors,
+        p_act,
+    })
+}
+
+/// Encodes observation `k` of `b` (edge features carry a = 0, as at decision time).
+fn encode_step(
+    model: &GraphOpWm,
+    tape: &mut Tape<'_>,
+    topo: &PackedTopology,
+    b: &TrainingBatch,
+    k: usize,
+    mode: ParamMode,
+) -> Result<Var> {
+    let nx = tape.constant(&b.node_features[k]);
+    let js = tape.constant(&b.joint_state[k]);
+    let zero = tape.full(topo.actuator_rows(), 1, 0.0);
+    let ex = edge_features_with_actions(tape, topo, js, zero)?;
+    let x = DynamicInput::new(*topo, nx, ex, model.config().dims.node_dynamic)?;
+    model.encoder.forward_mode(tape, &x, mode)
+}
+
+/// `‖a − b‖_F² / (G·N)` over packed node rows: the per-graph `(1/N)‖·‖_F²` of L_dyn,
+/// averaged over graphs.
+fn per_node_sq(tape: &mut Tape<'_>, a: Var, b: Var) -> Result<Var> {
+    let d = tape.sub(a, b)?;
+    let sq = tape.square(d)?;
+    let s = tape.sum(sq)?;
+    Ok(tape.scale(s, 1.0 / a.rows().max(1) as f32)?)
+}
+
+/// Accumulates `w · x` into an optional running sum.
+fn acc(tape: &mut Tape<'_>, sum: Option<Var>, x: Var, w: f32) -> Result<Option<Var>> {
+    let wx = tape.scale(x, w)?;
+    Ok(Some(match sum {
+        Some(s) => tape.add(s, wx)?,
+        None => wx,
+    }))
+}
+
+fn value_of(tape: &Tape<'_>, v: Option<Var>) -> f32 {
+    v.map_or(0.0, |v| tape.value(v)[0])
+}
+
+/// The one-basis, two-operator prediction of Eq. (pair_loss) at step `t`: returns
+/// `(B̄, A_{m1} B̄, A_{m2} B̄, A_{m1}, A_{m2})` for encodings `z1`, `z2` of both morphologies.
+#[allow(clippy::too_many_arguments)]
+pub fn paired_deltas(
+    model: &GraphOpWm,
+    tape: &mut Tape<'_>,
+    first: (&PackedTopology, &OperatorFactors, Var, Var),
+    second: (&OperatorFactors, Var, Var),
+    leak: Option<&StaticInput>,
+) -> Result<(Var, Var, Var, StructuredOperator, StructuredOperator)> {
+    let (topo, f1, z1, ex1) = first;
+    let (f2, z2, ex2) = second;
+    let e1 = DynamicEdges::new(*topo, ex1)?;
+    let e2 = DynamicEdges::new(*topo, ex2)?;
+    let b_bar = model.basis_bar(tape, z1, &e1, leak)?;
+    let r1 = model.readout.forward(tape, topo, z1)?;
+    let r2 = model.readout.forward(tape, topo, z2)?;
+    let a1 = model.gated_operator(tape, z1, &e1, &r1, f1)?;
+    let a2 = model.gated_operator(tape, z2, &e2, &r2, f2)?;
+    let d1 = a1.apply(tape, topo, b_bar)?;
+    let d2 = a2.apply(tape, topo, b_bar)?;
+    Ok((b_bar, d1, d2, a1, a2))
+}
+
+/// Eq. (pair_loss) averaged over pairs and the H teacher-forced steps.
+fn pair_loss(model: &GraphOpWm, tape: &mut Tape<'_>, pairs: &TrainingPairs) -> Result<Var> {
+    let (p1, p2) = (&pairs.first, &pairs.second);
+    p1.validate("pairs.first")?;
+    p2.validate("pairs.second")?;
+    if p1.morphology.family() != p2.morphology.family()
+        || p1.graphs() != p2.graphs()
+        || p1.horizon() != p2.horizon()
+    {
+        return Err(input_err(
+            "pairs",
+            "both sides must have the same family, size and horizon",
+        ));
+    }
+    let b1 = bind(model, tape, &p1.morphology)?;
+    let b2 = bind(model, tape, &p2.morphology)?;
+    let h = p1.horizon();
+    let z1: Vec<Var> = (0..=h)
+        .map(|k| encode_step(model, tape, &b1.topo, p1, k, ParamMode::Detached))
+        .collect::<Result<_>>()?;
+    let z2: Vec<Var> = (0..=h)
+        .map(|k| encode_step(model, tape, &b2.topo, p2, k, ParamMode::Detached))
+        .collect::<Result<_>>()?;
+    let leak = model
+        .config()
+        .ablation
+        .leak_static_into_basis
+        .then_some(&b1.statics);
+    let mut sum = None;
+    for t in 0..h {
+        let a = tape.constant(&p1.actions[t]);
+        let js1 = tape.constant(&p1.joint_state[t]);
+        let js2 = tape.constant(&p2.joint_state[t]);
+        let ex1 = edge_features_with_actions(tape, &b1.topo, js1, a)?;
+        let ex2 = edge_features_with_actions(tape, &b2.topo, js2, a)?;
+        let (_, d1, d2, _, _) = paired_deltas(
+            model,
+            tape,
+            (&b1.topo, &b1.factors, z1[t], ex1),
+            (&b2.factors, z2[t], ex2),
+            leak,
+        )?;
+        let t1 = tape.sub(z1[t + 1], z1[t])?;
+        let t2 = tape.sub(z2[t + 1], z2[t])?;
+        let l1 = per_node_sq(tape, d1, t1)?;
+        let l2 = per_node_sq(tape, d2, t2)?;
+        let l = tape.add(l1, l2)?;
+        sum = acc(tape, sum, l, 1.0 / h as f32)?;
+    }
+    Ok(sum.expect("horizon ≥ 1"))
+}
+
+fn standard_normal(rows: usize, seed: u64) -> Tensor {
+    Tensor::normal(rows, 1, 1.0, &mut ChaCha8Rng::seed_from_u64(seed))
+}
+
+/// Records Eq. (total_loss) for `batch` (and `pairs` if given) on a gradient tape.
+pub fn total_loss(
+    model: &GraphOpWm,
+    tape: &mut Tape<'_>,
+    batch: &TrainingBatch,
+    pairs: Option<&TrainingPairs>,
+    opts: &LossOptions,
+) -> Result<LossOutput> {
+    batch.validate("batch")?;
+    let cfg = model.config().clone();
+    let w = &cfg.loss;
+    let (h, g) = (batch.horizon(), batch.graphs());
+    let b = bind(model, tape, &batch.morphology)?;
+    let topo = b.topo;
+    let leak = cfg.ablation.leak_static_into_basis.then_some(&b.statics);
+
+    // Targets without gradient, and the TD targets y_h = r_h + γ(1 − d_h) V̄(g(Z_{h+1})).
+    let z_tar: Vec<Var> = (1..=h)
+        .map(|k| encode_step(model, tape, &topo, batch, k, ParamMode::Detached))
+        .collect::<Result<_>>()?;
+    let mut y = Vec::with_capacity(h);
+    for (k, &zt) in z_tar.iter().enumerate() {
+        let r = model
+            .readout
+            .forward_mode(tape, &topo, zt, ParamMode::Detached)?;
+        let v = model.value_target.forward(tape, r.g, ParamMode::Detached)?;
+        let rew = tape.constant(&batch.rewards[k]);
+        let done = tape.constant(&batch.terminated[k]);
+        let live = tape.scale(done, -w.gamma)?;
+        let live = tape.add_scalar(live, w.gamma)?;
+        let bootstrap = tape.mul(live, v)?;
+        y.push(tape.add(rew, bootstrap)?);
+    }
+
+    // The rollout Ẑ_0..H from the only encoding with gradient.
+    let mut z = encode_step(model, tape, &topo, batch, 0, ParamMode::Train)?;
+    let js0 = tape.constant(&batch.joint_state[0]);
+    let mut latents = vec![z];
+    let (mut l_dyn, mut l_r, mut l_v, mut l_q, mut l_op) = (None, None, None, None, None);
+    let mut rho = 1.0f32;
+    for k in 0..h {
+        let a = tape.constant(&batch.actions[k]);
+        let ex = edge_features_with_actions(tape, &topo, js0, a)?;
+        let edges = DynamicEdges::new(topo, ex)?;
+        let t = model.transition(tape, z, &edges, &b.factors, leak)?;
+        // Reward, V and Q on Ẑ_k with a_k.
+        let ze = model
+            .edge_embedding
+            .forward(tape, &topo, z, b.p_act, ParamMode::Train)?;
+        let r_hat = model.reward.forward(tape, &topo, t.readout.g, z, ze, a)?;
+        let rew = tape.constant(&batch.rewards[k]);
+        let lr = tape.mse(r_hat, rew)?;
+        l_r = acc(tape, l_r, lr, rho / h as f32)?;
+        let v = model.value.forward(tape, t.readout.g, ParamMode::Train)?;
+        let lv = tape.mse(v, y[k])?;
+        l_v = acc(tape, l_v, lv, rho / h as f32)?;
+        for qh in &model.q {
+            let qv = qh.forward(tape, &topo, t.readout.g, ze, a, ParamMode::Train)?;
+            let lq = tape.mse(qv, y[k])?;
+            l_q = acc(tape, l_q, lq, rho / (h * model.q.len()) as f32)?;
+        }
+        // L_op on the gated coefficients of this step.
+        let op = &t.operator;
+        let d2 = tape.square(op.d)?;
+        let d2 = tape.sum(d2)?;
+        let w2 = tape.square(op.w)?;
+        let w2 = tape.sum(w2)?;
+        let s1 = tape.abs(op.s)?;
+        let s1 = tape.sum(s1)?;
+        let mut lo = tape.scale(d2, w.op_d / g as f32)?;
+        lo = acc(tape, Some(lo), w2, w.op_w / g as f32)?.expect("set");
+        lo = acc(tape, Some(lo), s1, w.op_s / g as f32)?.expect("set");
+        l_op = acc(tape, l_op, lo, 1.0 / h as f32)?;
+        // L_dyn.
+        z = t.z_next;
+        let ld = per_node_sq(tape, z, z_tar[k])?;
+        l_dyn = acc(tape, l_dyn, ld, rho)?;
+        latents.push(z);
+        rho *= w.rho;
+    }
+
+    // Observation anchor and decoder on Ẑ_0..H.
+    let (mut l_obs, mut l_dec) = (None, None);
+    for (k, &zk) in latents.iter().enumerate() {
+        let xo = model.observation.forward(tape, zk)?;
+        let xt = tape.constant(&batch.node_features[k]);
+        let lo = tape.mse(xo, xt)?;
+        l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
+        let od = model.decoder.forward(tape, &topo, zk)?;
+        let ot = tape.constant(&batch.observations[k]);
+        if od.shape() != ot.shape() {
+            return Err(input_err(
+                "batch.observations",
+                format!("decoder gives {:?}, data has {:?}", od.shape(), ot.shape()),
+            ));
+        }
+        let ld = tape.mse(od, ot)?;
+        l_dec = acc(tape, l_dec, ld, 1.0 / (h + 1) as f32)?;
+    }
+
+    // Policy loss on detached latents.
+    let mut l_pi = None;
+    let mut policy_q_t0 = Vec::new();
+    let mut rho = 1.0f32;
+    let n_act = topo.actuators as f32;
+    for (k, &zk) in latents.iter().enumerate() {
+        let zs = tape.stop_gradient(zk)?;
+        let r = model
+            .readout
+            .forward_mode(tape, &topo, zs, ParamMode::Detached)?;
+        let p = model.policy.forward(tape, &topo, zs, b.p_act, r.g)?;
+        let eps = tape.constant(&standard_normal(
+            topo.actuator_rows(),
+            opts.noise_seed.wrapping_add(k as u64),
+        ));
+        let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
+        let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
+        let logp = tape.segment_sum(logp, topo.actuator_graph)?;
+        let ze = model
+            .edge_embedding
+            .forward(tape, &topo, zs, b.p_act, ParamMode::Detached)?;
+        let mut q_sum = None;
+        for qh in &model.q {
+            let qv = qh.forward(tape, &topo, r.g, ze, a, ParamMode::Detached)?;
+            q_sum = acc(tape, q_sum, qv, 1.0 / model.q.len() as f32)?;
+        }
+        let q_avg = q_sum.expect("an ensemble has members");
+        if k == 0 {
+            policy_q_t0 = tape.value(q_avg).to_vec();
+        }
+        let ent = tape.scale(logp, w.entropy * n_act)?;
+        let q_scaled = tape.scale(q_avg, 1.0 / opts.q_scale.max(1e-6))?;
+        let per = tape.sub(ent, q_scaled)?;
+        let lp = tape.mean(per)?;
+        l_pi = acc(tape, l_pi, lp, rho / (h + 1) as f32)?;
+        rho *= w.rho;
+    }
+
+    let l_pair = match pairs {
+        Some(p) if cfg.pair_weight() > 0.0 => Some(pair_loss(model, tape, p)?),
+        _ => None,
+    };
+
+    let mut total = None;
+    for (term, weight) in [
+        (l_dyn, w.dynamics),
+        (l_obs, w.observation),
+        (l_dec, w.decode),
+        (l_r, w.reward),
+        (l_v, w.value),
+        (l_q, w.q),
+        (l_pair, cfg.pair_weight()),
+        (l_op, w.op),
+        (l_pi, w.policy),
+    ] {
+        if let Some(t) = term {
+            total = acc(tape, total, t, weight)?;
+        }
+    }
+    let total = total.expect("L_dyn is always present");
+    let terms = LossTerms {
+        total: tape.value(total)[0],
+        dynamics: value_of(tape, l_dyn),
+        observation: value_of(tape, l_obs),
+        decode: value_of(tape, l_dec),
+        reward: value_of(tape, l_r),
+        value: value_of(tape, l_v),
+        q: value_of(tape, l_q),
+        pair: value_of(tape, l_pair),
+        op: value_of(tape, l_op),
+        policy: value_of(tape, l_pi),
+    };
+    Ok(LossOutput {
+        total,
+        terms,
+        policy_q_t0,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::WmConfig;
+    use crate::testutil::{training_batch, uniform};
+    use graphop_tensor::{Adam, AdamConfig, Gradients, Module, Workspace};
+
+    fn pairs(cfg: &WmConfig, g: usize, h: usize) -> TrainingPairs {
+        let first = training_batch(cfg, g, h, 40);
+        let mut second = training_batch(cfg, g, h, 41);
+        second.actions = first.actions.clone();
+        TrainingPairs { first, second }
+    }
+
+    /// Overwrites every parameter with seeded uniform values (zero-initialized output layers
+    /// would otherwise block the gradient of the layers below them on the first step).
+    fn randomize(model: &mut GraphOpWm, seed: u64) {
+        let ids = model.params().ids();
+        for (k, id) in ids.into_iter().enumerate() {
+            let (r, c) = model.params().get(id).shape();
+            *model.params_mut().get_mut(id) = uniform(r, c, seed + k as u64);
+        }
+    }
+
+    #[test]
+    fn one_backward_of_the_total_loss_reaches_every_parameter() {
+        let cfg = WmConfig::tiny();
+        let mut model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+        randomize(&mut model, 1000);
+        let batch = training_batch(&cfg, 3, 3, 1);
+        let p = pairs(&cfg, 2, 3);
+        let mut grads = Gradients::new(model.params());
+        let mut ws = Workspace::new();
+        let mut tape = Tape::new(model.params(), &mut ws);
+        let out = total_loss(&model, &mut tape, &batch, Some(&p), &LossOptions::default()).unwrap();
+        assert!(out.terms.total.is_finite());
+        assert!(out.terms.pair > 0.0);
+        tape.backward(out.total, &mut grads).unwrap();
+        drop(tape);
+        for id in model.trained_params() {
+            let g = grads.get(id).data();
+            assert!(
+                g.iter().all(|v| v.is_finite()),
+                "{}",
+                model.params().name(id)
+            );
+            assert!(
+                g.iter().any(|&v| v != 0.0),
+                "no gradient reached `{}`",
+                model.params().name(id)
+            );
+        }
+        for id in model.value_target.params() {
+            assert!(
+                grads.get(id).data().iter().all(|&v| v == 0.0),
+                "the target V̄ must not be trained"
+            );
+        }
+    }
+
+    #[test]
+    fn untrained_heads_predict_zero_so_the_reward_loss_is_the_mean_square_reward() {
+        let cfg = WmConfig::tiny();
+        let model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+        let batch = training_batch(&cfg, 4, 2, 3);
+        let mut ws = Workspace::new();
+        let mut tape = Tape::no_grad(model.params(), &mut ws);
+        let out = total_loss(&model, &mut tape, &batch, None, &LossOptions::default()).unwrap();
+        let ms = |t: &Tensor| t.data().iter().map(|x| x * x).sum::<f32>() / t.len() as f32;
+        let want = (ms(&batch.rewards[0]) + cfg.loss.rho * ms(&batch.rewards[1])) / 2.0;
+        assert!(
+            (out.terms.reward - want).abs() < 1e-6,
+            "{} vs {want}",
+            out.terms.reward
+        );
+        assert_eq!(out.terms.pair, 0.0);
+    }
+
+    #[test]
+    fn pair_loss_uses_one_basis_for_both_operators() {
+        let cfg = WmConfig::tiny();
+        let mut model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+        randomize(&mut model, 77);
+        let p = pairs(&cfg, 2, 1);
+        let mut ws = Workspace::new();
+        let mut tape = Tape::no_grad(model.params(), &mut ws);
+        let b1 = bind(&model, &mut tape, &p.first.morphology).unwrap();
+        let b2 = bind(&model, &mut tape, &p.second.morphology).unwrap();
+        let z1 = encode_step(
+            &model,
+            &mut tape,
+            &b1.topo,
+            &p.first,
+            0,
+            ParamMode::Detached,
+        )
+        .unwrap();
+        let z2 = encode_step(
+            &model,
+            &mut tape,
+            &b2.topo,
+            &p.second,
+            0,
+            ParamMode::Detached,
+        )
+        .unwrap();
+        let a = tape.constant(&p.first.actions[0]);
+        let js1 = tape.constant(&p.first.joint_state[0]);
+        let js2 = tape.constant(&p.second.joint_state[0]);
+        let ex1 = edge_features_with_actions(&mut tape, &b1.topo, js1, a).unwrap();
+        let ex2 = edge_features_with_actions(&mut tape, &b2.topo, js2, a).unwrap();
+        let (b_bar, d1, d2, a1, a2) = paired_deltas(
+            &model,
+            &mut tape,
+            (&b1.topo, &b1.factors, z1, ex1),
+            (&b2.factors, z2, ex2),
+            None,
+        )
+        .unwrap();
+        // The shared basis is the first morphology's: recomputing it from z1 gives the same
+        // bits; the second morphology's own basis differs.
+        let e1 = DynamicEdges::new(b1.topo, ex1).unwrap();
+        let e2 = DynamicEdges::new(b1.topo, ex2).unwrap();
+        let own1 = model.basis_bar(&mut tape, z1, &e1, None).unwrap();
+        let own2 = model.basis_bar(&mut tape, z2, &e2, None).unwrap();
+        assert_eq!(tape.value(b_bar), tape.value(own1));
+        assert_ne!(tape.value(b_bar), tape.value(own2));
+        // Both predictions are their own operator applied to that one basis.
+        let g = b1.topo.graphs;
+        for (op, d) in [(a1, d1), (a2, d2)] {
+            let dense = op
+                .dense(&mut tape, &b1.topo, p.first.morphology.family())
+                .unwrap();
+            let ab = tape.batched_matmul(dense, false, b_bar, false, g).unwrap();
+            for (x, y) in tape.value(ab).iter().zip(tape.value(d)) {
+                assert!((x - y).abs() < 1e-5);
+            }
+        }
+        // Different operators give different predictions from the same basis.
+        assert_ne!(tape.value(d1), tape.value(d2));
+    }
+
+    #[test]
+    fn no_paired_loss_ablation_drops_the_term() {
+        let mut cfg = WmConfig::tiny();
+        cfg.ablation.no_paired_loss = true;
+        let model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+        let batch = training_batch(&cfg, 2, 2, 3);
+        let p = pairs(&cfg, 2, 2);
+        let mut ws = Workspace::new();
+        let mut tape = Tape::no_grad(model.params(), &mut ws);
+        let out = total_loss(&model, &mut tape, &batch, Some(&p), &LossOptions::default()).unwrap();
+        assert_eq!(out.terms.pair, 0.0);
+    }
+
+    #[test]
+    fn adam_steps_on_a_fixed_batch_lower_the_loss() {
+        let cfg = WmConfig::tiny();
+        let mut model = GraphOpWm::new(cfg.clone(), 9).unwrap();
+        let batch = training_batch(&cfg, 8, 3, 4);
+        let p = pairs(&cfg, 4, 3);
+        let ids = model.trained_params();
+        let mut opt = Adam::new(AdamConfig::adam(3e-3), model.params(), ids.clone()).unwrap();
+        let mut grads = Gradients::new(model.params());
+        let mut ws = Workspace::new();
+        let mut first = None;
+        let mut last = 0.0;
+        for step in 0..60 {
+            grads.zero();
+            {
+                let mut tape = Tape::new(model.params(), &mut ws);
+                let opts = LossOptions {
+                    q_scale: 1.0,
+                    noise_seed: step,
+                };
+                let out = total_loss(&model, &mut tape, &batch, Some(&p), &opts).unwrap();
+                // The policy term is maximized against a moving Q; track the model terms.
+                last = out.terms.total - cfg.loss.policy * out.terms.policy;
+                first.get_or_insert(last);
+                tape.backward(out.total, &mut grads).unwrap();
+            }
+            grads.clip_global_norm(&ids, 20.0);
+            opt.step(model.params_mut(), &grads).unwrap();
+            model.update_target(0.01).unwrap();
+        }
+        let first = first.unwrap();
+        assert!(last < 0.7 * first, "loss {first} -> {last}");
+    }
+}
