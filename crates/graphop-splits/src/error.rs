@@ -109,4 +109,40 @@ pub enum SplitsError {
     /// A manifest is not valid JSON of the manifest schema.
     #[error("manifest JSON: {0}")]
     ManifestJson(#[from] serde_json::Error),
+    /// The canonical MJCF model of a family could not be read, parsed or resolved.
+    #[error("canonical model {origin}: {source}")]
+    Mjcf {
+        /// The model file.
+        origin: String,
+        /// The parser's error, with its position.
+        source: Box<graphop_mjcf::MjcfError>,
+    },
+    /// The body groups of the split table do not match the bodies of the family's model.
+    #[error("{origin}: body groups of family `{family}` (split table): {message}")]
+    GroupMismatch {
+        /// The model file.
+        origin: String,
+        /// The family.
+        family: String,
+        /// The first mismatch.
+        message: String,
+    },
+    /// A variant's edits could not be applied to the canonical model.
+    #[error("variant {id} of family `{family}`: {source}")]
+    Edit {
+        /// The family.
+        family: String,
+        /// The variant id.
+        id: String,
+        /// The edit error.
+        source: Box<graphop_mjcf::EditError>,
+    },
+    /// Writing a file failed.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file being written.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
 }

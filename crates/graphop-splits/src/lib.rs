@@ -8,6 +8,7 @@
 //! - [`mod@generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
 //!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
 //! - [`manifest`]: the JSON manifest of a split set.
+//! - [`family_model`]: the canonical model of a family and the MJCF of each variant.
 //! - [`mod@audit`]: an independent check of a split set against the table.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
@@ -32,6 +33,8 @@
 
 pub mod audit;
 pub mod error;
+pub mod family_model;
+pub mod fsio;
 pub mod generate;
 pub mod groups;
 pub mod lhs;
@@ -46,6 +49,8 @@ pub mod variant;
 
 pub use audit::audit;
 pub use error::SplitsError;
+pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
+pub use fsio::write_atomic;
 pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
 pub use manifest::{Manifest, ManifestVariant, sha256_hex};

@@ -1,0 +1,361 @@
+//! Variant MJCF (paper Section 6, "deterministic MJCF edits"): the canonical model of a
+//! family, checked against the split table's body groups, and each morphology's planned
+//! edits applied to it through graphop-mjcf.
+
+use std::path::{Path, PathBuf};
+
+use graphop_mjcf::{Edit, Mjcf};
+
+use crate::error::SplitsError;
+use crate::fsio::write_atomic;
+use crate::generate::SplitSet;
+use crate::groups::FamilyGroups;
+use crate::manifest::Manifest;
+use crate::morphology::{Morphology, PlannedEdit};
+use crate::quantity::Quantity;
+use crate::table::SplitTable;
+
+/// The canonical MJCF model of one family with the body groups the split table names.
+#[derive(Debug, Clone)]
+pub struct FamilyModel {
+    family: String,
+    origin: String,
+    groups: FamilyGroups,
+    canonical: Mjcf,
+}
+
+fn mjcf_quantity(q: Quantity) -> graphop_mjcf::Quantity {
+    match q {
+        Quantity::LinkLength => graphop_mjcf::Quantity::LinkLength,
+        Quantity::LinkMass => graphop_mjcf::Quantity::LinkMass,
+        Quantity::TorsoMass => graphop_mjcf::Quantity::TorsoMass,
+        Quantity::JointDamping => graphop_mjcf::Quantity::JointDamping,
+        Quantity::ActuatorGear => graphop_mjcf::Quantity::ActuatorGear,
+    }
+}
+
+/// The graphop-mjcf edit of a planned edit.
+pub fn to_mjcf_edit(edit: &PlannedEdit) -> Edit {
+    Edit {
+        quantity: mjcf_quantity(edit.quantity),
+        bodies: edit.bodies.clone(),
+        factor: edit.factor,
+    }
+}
+
+/// The canonical model file of a family: `<models_dir>/<family>.xml`.
+pub fn model_path(models_dir: &Path, family: &str) -> PathBuf {
+    models_dir.join(format!("{family}.xml"))
+}
+
+impl FamilyModel {
+    /// Reads `<models_dir>/<family>.xml` and checks the table's body groups of the family
+    /// against its bodies ([`FamilyGroups::check_bodies`]).
+    pub fn load(
+        table: &SplitTable,
+        family: &str,
+        models_dir: impl AsRef<Path>,
+    ) -> Result<FamilyModel, SplitsError> {
+        let path = model_path(models_dir.as_ref(), family);
+        let origin = path.display().to_string();
+        let canonical = Mjcf::parse_file(&path).map_err(|e| SplitsError::Mjcf {
+            origin: origin.clone(),
+            source: Box::new(e),
+        })?;
+        FamilyModel::new(table, family, canonical, origin)
+    }
+
+    /// Wraps a parsed canonical model (`origin` names it in errors) and checks the groups.
+    pub fn new(
+        table: &SplitTable,
+        family: &str,
+        canonical: Mjcf,
+        origin: String,
+    ) -> Result<FamilyModel, SplitsError> {
+        let groups = table.family(family)?.clone();
+        let resolved = canonical.resolve().map_err(|e| SplitsError::Mjcf {
+            origin: origin.clone(),
+            source: Box::new(e),
+        })?;
+        let bodies: Vec<String> = resolved
+            .bodies
+            .iter()
+            .map(|b| b.name.clone().unwrap_or_else(|| b.path.clone()))
+            .collect();
+        groups
+            .check_bodies(&bodies)
+            .map_err(|message| SplitsError::GroupMismatch {
+                origin: origin.clone(),
+                family: family.to_string(),
+                message,
+            })?;
+        Ok(FamilyModel {
+            family: family.to_string(),
+            origin,
+            groups,
+            canonical,
+        })
+    }
+
+    /// The family name.
+    pub fn family(&self) -> &str {
+        &self.family
+    }
+
+    /// Where the canonical model came from.
+    pub fn origin(&self) -> &str {
+        &self.origin
+    }
+
+    /// The family's body groups.
+    pub fn groups(&self) -> &FamilyGroups {
+        &self.groups
+    }
+
+    /// The canonical model.
+    pub fn canonical(&self) -> &Mjcf {
+        &self.canonical
+    }
+
+    /// The graphop-mjcf edits of a morphology ([`Morphology::edits`], in table order).
+    pub fn edits(&self, morphology: &Morphology) -> Vec<Edit> {
+        morphology
+            .edits(&self.groups)
+            .iter()
+            .map(to_mjcf_edit)
+            .collect()
+    }
+
+    /// The edited model of a morphology.
+    pub fn variant(&self, morphology: &Morphology) -> Result<Mjcf, SplitsError> {
+        graphop_mjcf::apply(&self.canonical, &self.edits(morphology)).map_err(|e| {
+            SplitsError::Edit {
+                family: self.family.clone(),
+                id: morphology.id(&self.family),
+                source: Box::new(e),
+            }
+        })
+    }
+
+    /// The MJCF text of a morphology (graphop-mjcf's deterministic writer).
+    pub fn variant_mjcf(&self, morphology: &Morphology) -> Result<String, SplitsError> {
+        Ok(self.variant(morphology)?.to_mjcf_string())
+    }
+
+    /// The manifest of a split set with every variant's MJCF hashed.
+    pub fn manifest(&self, set: &SplitSet) -> Result<Manifest, SplitsError> {
+        self.check_set(set)?;
+        set.manifest(|v| self.variant_mjcf(&v.morphology))
+    }
+
+    /// Writes `dir/<id>.xml` for every variant and `dir/manifest.json` (the manifest with
+    /// the hashes of exactly the texts written), each atomically. Returns the manifest.
+    pub fn write_variants(&self, set: &SplitSet, dir: &Path) -> Result<Manifest, SplitsError> {
+        self.check_set(set)?;
+        let mut texts = Vec::with_capacity(set.variants.len());
+        let manifest = set.manifest(|v| {
+            let text = self.variant_mjcf(&v.morphology)?;
+            texts.push((v.id.clone(), text.clone()));
+            Ok::<_, SplitsError>(text)
+        })?;
+        for (id, text) in &texts {
+            let path = dir.join(format!("{id}.xml"));
+            write_atomic(&path, text.as_bytes())
+                .map_err(|source| SplitsError::Write { path, source })?;
+        }
+        let path = dir.join("manifest.json");
+        let mut json = manifest.to_json();
+        json.push('\n');
+        write_atomic(&path, json.as_bytes())
+            .map_err(|source| SplitsError::Write { path, source })?;
+        Ok(manifest)
+    }
+
+    fn check_set(&self, set: &SplitSet) -> Result<(), SplitsError> {
+        if set.family != self.family || set.groups != self.groups {
+            return Err(SplitsError::Morphology(format!(
+                "split set of family `{}` used with the model of family `{}`",
+                set.family, self.family
+            )));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::{SplitSpec, generate};
+    use crate::manifest::sha256_hex;
+    use crate::table::tests::shipped;
+    use graphop_sim::Model;
+
+    pub(crate) fn models_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/models")
+    }
+
+    pub(crate) const FAMILIES: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+
+    fn small_spec() -> SplitSpec {
+        SplitSpec {
+            lhs_restarts: 1,
+            lhs_iterations_per_point: 50,
+            ..SplitSpec::new(6, 3, 1, 3, 6, 3)
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-9 * b.abs().max(1e-12)
+    }
+
+    /// Every generated MJCF compiles in MuJoCo, and its compiled arrays show the variant's
+    /// factors relative to the compiled canonical model.
+    #[test]
+    fn compiled_variants_show_their_multipliers() {
+        let table = shipped();
+        for family in FAMILIES {
+            let fm = FamilyModel::load(&table, family, models_dir()).unwrap();
+            let canon = Model::from_xml_str(&fm.canonical().to_mjcf_string()).unwrap();
+            let set = generate(&table, family, &small_spec(), 7).unwrap();
+            let g = fm.groups();
+            let body_of = |m: &Model, name: &str| {
+                (1..m.nbody())
+                    .find(|&b| m.body_name(b) == Some(name))
+                    .unwrap()
+            };
+            for v in &set.variants {
+                let text = fm.variant_mjcf(&v.morphology).unwrap();
+                let m =
+                    Model::from_xml_str(&text).unwrap_or_else(|e| panic!("{family} {}: {e}", v.id));
+                assert_eq!(m.nbody(), canon.nbody());
+                let factor = |q: Quantity, body: &str| v.morphology.factor(g, q, body).unwrap();
+                // Masses: torso and every limb (lengths pin the mass).
+                let torso = body_of(&m, &g.torso);
+                assert!(close(
+                    m.body_mass()[torso],
+                    canon.body_mass()[torso] * factor(Quantity::TorsoMass, &g.torso)
+                ));
+                for limb in &g.limbs {
+                    let b = body_of(&m, limb);
+                    let k = factor(Quantity::LinkMass, limb);
+                    assert!(
+                        close(m.body_mass()[b], canon.body_mass()[b] * k),
+                        "{family} {} {limb}: mass {} vs {} x {k}",
+                        v.id,
+                        m.body_mass()[b],
+                        canon.body_mass()[b]
+                    );
+                }
+                // Damping: limb hinges scaled, the root dofs unchanged.
+                for j in 0..m.njnt() {
+                    let body = m.jnt_bodyid()[j] as usize;
+                    let dof = m.jnt_dofadr()[j] as usize;
+                    let name = m.body_name(body).unwrap();
+                    let k = if body == torso {
+                        1.0
+                    } else {
+                        factor(Quantity::JointDamping, name)
+                    };
+                    assert!(close(m.dof_damping()[dof], canon.dof_damping()[dof] * k));
+                }
+                // Gear of each actuator, by the body of the joint it drives.
+                for a in 0..m.nu() {
+                    let graphop_sim::Transmission::Joint(j) = m.actuator_transmission(a) else {
+                        panic!("actuator {a} is not a joint actuator");
+                    };
+                    let name = m.body_name(m.jnt_bodyid()[j] as usize).unwrap();
+                    let k = factor(Quantity::ActuatorGear, name);
+                    assert!(close(
+                        m.actuator_gear()[a][0],
+                        canon.actuator_gear()[a][0] * k
+                    ));
+                }
+                // Geom half-lengths scale with the link length, radii stay; torso geoms stay.
+                for geom in 0..m.ngeom() {
+                    let body = m.geom_bodyid()[geom] as usize;
+                    if body == 0 {
+                        continue;
+                    }
+                    let name = m.body_name(body).unwrap();
+                    let k = if body == torso {
+                        1.0
+                    } else {
+                        factor(Quantity::LinkLength, name)
+                    };
+                    let (s, c) = (m.geom_size()[geom], canon.geom_size()[geom]);
+                    assert!(close(s[0], c[0]), "{family} {}: radius changed", v.id);
+                    assert!(
+                        close(s[1], c[1] * k),
+                        "{family} {} {name}: half-length {} vs {} x {k}",
+                        v.id,
+                        s[1],
+                        c[1]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn composition_overrides_reach_only_the_distal_links() {
+        let table = shipped();
+        let fm = FamilyModel::load(&table, "walker2d", models_dir()).unwrap();
+        let set = generate(&table, "walker2d", &small_spec(), 3).unwrap();
+        let first = set
+            .split(crate::variant::Split::Composition)
+            .find(|v| !v.morphology.overrides().is_empty())
+            .unwrap();
+        let m = Model::from_xml_str(&fm.variant_mjcf(&first.morphology).unwrap()).unwrap();
+        let canon = Model::from_xml_str(&fm.canonical().to_mjcf_string()).unwrap();
+        let o = first.morphology.overrides()[0];
+        let mut scaled = Vec::new();
+        for geom in 0..m.ngeom() {
+            let (s, c) = (m.geom_size()[geom][1], canon.geom_size()[geom][1]);
+            let s_mass = m.body_mass()[m.geom_bodyid()[geom] as usize];
+            let c_mass = canon.body_mass()[canon.geom_bodyid()[geom] as usize];
+            if !close(s, c) || !close(s_mass, c_mass) {
+                scaled.push(
+                    m.body_name(m.geom_bodyid()[geom] as usize)
+                        .unwrap()
+                        .to_string(),
+                );
+            }
+        }
+        scaled.sort();
+        let mut distal = fm.groups().distal.clone();
+        distal.sort();
+        assert_eq!(scaled, distal, "override {o:?}");
+    }
+
+    #[test]
+    fn written_variants_match_the_manifest() {
+        let table = shipped();
+        let fm = FamilyModel::load(&table, "hopper", models_dir()).unwrap();
+        let set = generate(&table, "hopper", &small_spec(), 1).unwrap();
+        let dir = std::env::temp_dir().join(format!("graphop-variants-{}", std::process::id()));
+        let manifest = fm.write_variants(&set, &dir).unwrap();
+        assert_eq!(manifest, fm.manifest(&set).unwrap());
+        let read =
+            Manifest::from_json(&std::fs::read_to_string(dir.join("manifest.json")).unwrap())
+                .unwrap();
+        assert_eq!(read, manifest);
+        for v in &read.variants {
+            let text = std::fs::read_to_string(dir.join(format!("{}.xml", v.id))).unwrap();
+            assert_eq!(Some(sha256_hex(&text)), v.mjcf_sha256);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+        let other = generate(&table, "walker2d", &small_spec(), 1).unwrap();
+        assert!(fm.manifest(&other).is_err());
+    }
+
+    #[test]
+    fn group_mismatch_is_a_typed_error() {
+        let table = shipped();
+        let hopper = Mjcf::parse_file(&model_path(&models_dir(), "hopper")).unwrap();
+        let err = FamilyModel::new(&table, "walker2d", hopper, "hopper.xml".into()).unwrap_err();
+        assert!(matches!(err, SplitsError::GroupMismatch { .. }), "{err}");
+        assert!(err.to_string().contains("hopper.xml"));
+        let err = FamilyModel::load(&table, "hopper", "/nonexistent").unwrap_err();
+        assert!(matches!(err, SplitsError::Mjcf { .. }), "{err}");
+    }
+}
