@@ -846,10 +846,12 @@ mod tests {
             }
             let (m0, m1) = (masses(&m), masses(&edited));
             prop_assert!((m1[b] - m0[b]).abs() <= 1e-12 * m0[b], "length pins the mass");
-            let lm = apply(&m, &[length.clone(), mass.clone()]).unwrap().to_mjcf_string();
+            let lm_tree = apply(&m, &[length.clone(), mass.clone()]).unwrap();
+            let lm = lm_tree.to_mjcf_string();
             let ml = apply(&m, &[mass, length]).unwrap().to_mjcf_string();
             prop_assert_eq!(&lm, &ml, "mass and length edits commute");
             let reparsed = Mjcf::parse_str(&lm).unwrap();
+            prop_assert_eq!(&reparsed, &lm_tree, "write -> parse is the identity on the edited tree");
             prop_assert_eq!(reparsed.to_mjcf_string(), lm);
         }
     }

@@ -554,6 +554,113 @@ pub(crate) mod tests {
         }
     }
 
+    fn parse_edit(spec: &str) -> graphop_mjcf::Edit {
+        use graphop_mjcf::Quantity;
+        let (head, factor) = spec.rsplit_once(':').unwrap();
+        let (quantity, bodies) = head.split_once('=').unwrap_or((head, ""));
+        let quantity = match quantity {
+            "link_length" => Quantity::LinkLength,
+            "link_mass" => Quantity::LinkMass,
+            "torso_mass" => Quantity::TorsoMass,
+            "joint_damping" => Quantity::JointDamping,
+            "actuator_gear" => Quantity::ActuatorGear,
+            other => panic!("unknown quantity {other}"),
+        };
+        graphop_mjcf::Edit {
+            quantity,
+            bodies: bodies
+                .split(',')
+                .filter(|b| !b.is_empty())
+                .map(str::to_string)
+                .collect(),
+            factor: factor.parse().unwrap(),
+        }
+    }
+
+    /// Edited models, compiled by MuJoCo (testdata/make_edited.py): the graph's recomputed
+    /// masses, inertias, frames, damping and gear agree with the compiler.
+    #[test]
+    fn edited_models_match_mujoco_compiled_values() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/edited");
+        let mut cases = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let c: Value =
+                serde_json::from_str(&std::fs::read_to_string(entry.unwrap().path()).unwrap())
+                    .unwrap();
+            let edits: Vec<_> = c["edits"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| parse_edit(e.as_str().unwrap()))
+                .collect();
+            let name = c["model"].as_str().unwrap();
+            let edited = graphop_mjcf::apply(&canonical(name), &edits).unwrap();
+            let g = MorphologyGraph::from_mjcf(&edited).unwrap();
+            let (mass, inertia, pos) = (
+                floats(&c, "body_mass"),
+                floats(&c, "body_inertia"),
+                floats(&c, "body_pos"),
+            );
+            for (i, node) in g.nodes.iter().enumerate() {
+                let b = i + 1;
+                assert!(
+                    close(node.mass, mass[b], 1e-12),
+                    "{name} {} mass",
+                    node.name
+                );
+                for k in 0..3 {
+                    assert!(
+                        close(node.inertia[k], inertia[3 * b + k], 1e-12),
+                        "{name} {} inertia",
+                        node.name
+                    );
+                    assert!(
+                        (node.pos[k] - pos[3 * b + k]).abs() < 1e-12,
+                        "{name} {} pos",
+                        node.name
+                    );
+                }
+            }
+            let damping = floats(&c, "dof_damping");
+            for e in &g.joint_edges {
+                assert!(
+                    close(e.damping, damping[e.joint_id], 1e-15),
+                    "{name} {} damping",
+                    e.name
+                );
+            }
+            let gear = floats(&c, "actuator_gear");
+            for a in &g.actuator_edges {
+                assert!(close(a.gear, gear[a.actuator_id], 1e-15), "{name} gear");
+            }
+            cases += 1;
+        }
+        assert!(cases >= 4);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+
+        /// A link-mass multiplier k scales the graph's node mass by k (relative 1e-12) and
+        /// leaves every other node's mass bit-identical.
+        #[test]
+        fn mass_multiplier_scales_node_mass(which in 0usize..3, pick in 1usize..7, k in 0.5f64..1.5) {
+            let name = MODELS[which];
+            let model = canonical(name);
+            let g0 = MorphologyGraph::from_mjcf(&model).unwrap();
+            let i = pick % g0.nodes.len();
+            let edit = graphop_mjcf::Edit::new(graphop_mjcf::Quantity::LinkMass, &[g0.nodes[i].name.as_str()], k);
+            let g1 = MorphologyGraph::from_mjcf(&graphop_mjcf::apply(&model, &[edit]).unwrap()).unwrap();
+            for (j, (a, b)) in g0.nodes.iter().zip(&g1.nodes).enumerate() {
+                if j == i {
+                    proptest::prop_assert!((b.mass - k * a.mass).abs() <= 1e-12 * k * a.mass);
+                } else {
+                    proptest::prop_assert_eq!(a.mass, b.mass);
+                }
+            }
+        }
+    }
+
     #[test]
     fn incidence_has_one_parent_and_one_child_per_edge() {
         let g = MorphologyGraph::from_mjcf(&canonical("walker2d")).unwrap();
