@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 mod graph;
+mod splits;
 
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "graphop developer and benchmark commands")]
@@ -20,6 +21,8 @@ struct Cli {
 enum Command {
     /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
     Graph(graph::GraphArgs),
+    /// The morphology split set of a family: table, `--json` manifest, `--write DIR` models.
+    Splits(splits::SplitsArgs),
 }
 
 fn main() -> Result<()> {
@@ -29,6 +32,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Graph(args) => graph::run(args),
+        Command::Splits(args) => splits::run(args),
     }
 }
 

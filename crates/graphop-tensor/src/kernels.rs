@@ -52,6 +52,74 @@ pub fn mish_and_grad(x: f32) -> (f32, f32) {
     (x * t, t + 4.0 * x * e * (e + 1.0) * inv * inv)
 }
 
+/// Sum with eight interleaved accumulators (vectorizes; the order is fixed, so the result
+/// does not depend on the SIMD width of the machine).
+#[inline(always)]
+pub fn sum(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = x.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] += c[i];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for &v in rest {
+        s += v;
+    }
+    s
+}
+
+/// Dot product with eight interleaved accumulators (see [`sum`]).
+#[inline(always)]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (&x, &y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// A loop nest to run under [`simd`]. Implement `run` with `#[inline(always)]` (and call
+/// only `#[inline(always)]` helpers) so that it is compiled inside the feature-enabled
+/// function.
+pub(crate) trait Kernel {
+    /// The result.
+    type Output;
+    /// The loops.
+    fn run(self) -> Self::Output;
+}
+
+struct Dispatch<K>(K);
+
+impl<K: Kernel> pulp::WithSimd for Dispatch<K> {
+    type Output = K::Output;
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> K::Output {
+        self.0.run()
+    }
+}
+
+/// Runs `k` compiled for the best instruction set of this CPU (AVX2+FMA or AVX-512 when
+/// present), so its loops vectorize wider than the x86-64 baseline. Results do not change
+/// with the instruction set: Rust never contracts `a*b + c` into an FMA on its own, and the
+/// reductions use a fixed order.
+#[inline(always)]
+pub(crate) fn simd<K: Kernel>(k: K) -> K::Output {
+    pulp::Arch::new().dispatch(Dispatch(k))
+}
+
 /// `sign(x)·ln(1 + |x|)`, the TD-MPC2 squashing of regression targets.
 pub fn symlog(x: f32) -> f32 {
     x.signum() * x.abs().ln_1p()

@@ -79,6 +79,8 @@ mod testutil;
 pub mod threads;
 
 pub use error::{Result, Shape, TensorError};
+/// faer's parallelism setting, as taken by [`Workspace::set_parallelism`].
+pub use faer::Par;
 pub use mlp::{Init, Linear, Mlp, MlpConfig, NormedLinear};
 pub use ops::{BinaryKind, TwoHot, UnaryKind};
 pub use optim::{Adam, AdamConfig};

@@ -66,43 +66,118 @@ fn col_sums_into(dst: &mut [f32], g: &[f32]) {
     }
 }
 
-/// Normalizes one row in place (returns `rstd`), then applies the affine map and Mish.
-/// With `dmish`, also stores `xhat` in `y` and the Mish derivative.
+/// Adds the bias and layer-normalizes one row in place; returns `rstd`.
 #[inline(always)]
-fn ln_mish_row(
-    y: &mut [f32],
-    out: Option<&mut [f32]>,
-    dmish: Option<&mut [f32]>,
-    gamma: Option<&[f32]>,
-    beta: Option<&[f32]>,
-) -> f32 {
-    let n = y.len() as f32;
-    let mean = y.iter().sum::<f32>() / n;
-    let var = y.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
-    let rstd = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-    for v in y.iter_mut() {
-        *v = (*v - mean) * rstd;
+fn bias_normalize(row: &mut [f32], bias: &[f32]) -> f32 {
+    let cols = row.len();
+    let bias = &bias[..cols];
+    for c in 0..cols {
+        row[c] += bias[c];
     }
-    let affine = |xh: f32, c: usize| -> f32 {
-        let g = gamma.map_or(1.0, |g| g[c]);
-        let b = beta.map_or(0.0, |b| b[c]);
-        xh * g + b
-    };
-    match (out, dmish) {
-        (Some(out), Some(dm)) => {
-            for (c, ((o, d), &xh)) in out.iter_mut().zip(dm.iter_mut()).zip(y.iter()).enumerate() {
-                let (m, dmv) = kernels::mish_and_grad(affine(xh, c));
-                *o = m;
-                *d = dmv;
-            }
-        }
-        _ => {
-            for (c, v) in y.iter_mut().enumerate() {
-                *v = kernels::mish(affine(*v, c));
-            }
-        }
+    let inv_n = 1.0 / cols as f32;
+    let mean = kernels::sum(row) * inv_n;
+    for v in row.iter_mut() {
+        *v -= mean;
+    }
+    let var = kernels::dot(row, row) * inv_n;
+    let rstd = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+    for v in row.iter_mut() {
+        *v *= rstd;
     }
     rstd
+}
+
+/// Adds the bias, layer-normalizes each row of `y` (`cols` wide) and applies the affine map
+/// and Mish. Without `save`, the result replaces `y`. With `save = (out, dmish, rstd)`, `y`
+/// keeps `xhat`, `out` receives the activation, `dmish` its derivative and `rstd` the
+/// reciprocal standard deviation of each row.
+struct LnMishForward<'a> {
+    y: &'a mut [f32],
+    cols: usize,
+    bias: &'a [f32],
+    gamma: &'a [f32],
+    beta: &'a [f32],
+    save: Option<(&'a mut [f32], &'a mut [f32], &'a mut [f32])>,
+}
+
+impl kernels::Kernel for LnMishForward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let cols = self.cols;
+        let (bias, gamma, beta) = (&self.bias[..cols], &self.gamma[..cols], &self.beta[..cols]);
+        match self.save {
+            None => {
+                for row in self.y.chunks_exact_mut(cols) {
+                    bias_normalize(row, bias);
+                    for c in 0..cols {
+                        row[c] = kernels::mish(row[c] * gamma[c] + beta[c]);
+                    }
+                }
+            }
+            Some((out, dm, rstd)) => {
+                for (((row, o), d), r) in self
+                    .y
+                    .chunks_exact_mut(cols)
+                    .zip(out.chunks_exact_mut(cols))
+                    .zip(dm.chunks_exact_mut(cols))
+                    .zip(rstd.iter_mut())
+                {
+                    *r = bias_normalize(row, bias);
+                    let (o, d) = (&mut o[..cols], &mut d[..cols]);
+                    for c in 0..cols {
+                        let (m, dv) = kernels::mish_and_grad(row[c] * gamma[c] + beta[c]);
+                        o[c] = m;
+                        d[c] = dv;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Backward of the normalization and Mish: from the output gradient `g`, writes the gradient
+/// of the pre-normalization activations into `gy` and accumulates dγ, dβ.
+struct LnMishBackward<'a> {
+    g: &'a [f32],
+    xh: &'a [f32],
+    dm: &'a [f32],
+    rstd: &'a [f32],
+    gamma: &'a [f32],
+    gy: &'a mut [f32],
+    ggam: &'a mut [f32],
+    gbet: &'a mut [f32],
+}
+
+impl kernels::Kernel for LnMishBackward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let cols = self.gamma.len();
+        let inv_n = 1.0 / cols as f32;
+        let (gv, ggam, gbet) = (self.gamma, &mut self.ggam[..cols], &mut self.gbet[..cols]);
+        for ((((grow, xrow), drow), out), &rs) in self
+            .g
+            .chunks_exact(cols)
+            .zip(self.xh.chunks_exact(cols))
+            .zip(self.dm.chunks_exact(cols))
+            .zip(self.gy.chunks_exact_mut(cols))
+            .zip(self.rstd)
+        {
+            // out ← gxhat = (g ⊙ mish'(u)) ⊙ γ, accumulating dγ and dβ.
+            for c in 0..cols {
+                let gu = grow[c] * drow[c];
+                ggam[c] += gu * xrow[c];
+                gbet[c] += gu;
+                out[c] = gu * gv[c];
+            }
+            let m1 = kernels::sum(out) * inv_n;
+            let m2 = kernels::dot(out, xrow) * inv_n;
+            for c in 0..cols {
+                out[c] = rs * (out[c] - m1 - xrow[c] * m2);
+            }
+        }
+    }
 }
 
 impl Tape<'_> {
@@ -216,70 +291,73 @@ impl Tape<'_> {
             .into_iter()
             .flatten()
             .any(|v| self.needs(v));
-        if !ng {
-            let mut out = self.take(rc);
-            gemm(
-                &mut out,
-                false,
-                true,
-                self.val(x.idx()),
-                x.shape(),
-                false,
-                self.val(w.idx()),
-                w.shape(),
-                false,
-                par,
-            );
-            let bv = b.map(|b| self.val(b.idx()));
-            let gv = gamma.map(|g| self.val(g.idx()));
-            let be = beta.map(|g| self.val(g.idx()));
-            if cols > 0 {
-                for row in out.chunks_exact_mut(cols) {
-                    if let Some(bv) = bv {
-                        for (o, &b) in row.iter_mut().zip(bv) {
-                            *o += b;
-                        }
-                    }
-                    ln_mish_row(row, None, None, gv, be);
-                }
-            }
-            return Ok(self.push(rows, cols, out, Vec::new(), Op::Constant, false));
-        }
+        // Absent bias / affine parameters act as zeros / ones.
+        let mut defaults = self.take(2 * cols);
+        defaults[..cols].fill(0.0);
+        defaults[cols..].fill(1.0);
         let mut out = self.take(rc);
-        let mut aux = self.take(2 * rc + rows);
+        let mut aux = if ng {
+            self.take(2 * rc + rows)
+        } else {
+            Vec::new()
+        };
         {
-            let (xh, rest) = aux.split_at_mut(rc);
-            let (dm, rstd) = rest.split_at_mut(rc);
-            gemm(
-                xh,
-                false,
-                true,
-                self.val(x.idx()),
-                x.shape(),
-                false,
-                self.val(w.idx()),
-                w.shape(),
-                false,
-                par,
-            );
-            let bv = b.map(|b| self.val(b.idx()));
-            let gv = gamma.map(|g| self.val(g.idx()));
-            let be = beta.map(|g| self.val(g.idx()));
-            if cols > 0 {
-                for (((y, o), d), r) in xh
-                    .chunks_exact_mut(cols)
-                    .zip(out.chunks_exact_mut(cols))
-                    .zip(dm.chunks_exact_mut(cols))
-                    .zip(rstd.iter_mut())
-                {
-                    if let Some(bv) = bv {
-                        for (v, &b) in y.iter_mut().zip(bv) {
-                            *v += b;
-                        }
-                    }
-                    *r = ln_mish_row(y, Some(o), Some(d), gv, be);
+            let (zeros, ones) = defaults.split_at(cols);
+            let bv = b.map_or(zeros, |b| self.val(b.idx()));
+            let gv = gamma.map_or(ones, |g| self.val(g.idx()));
+            let be = beta.map_or(zeros, |g| self.val(g.idx()));
+            let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
+            if cols > 0 && rows > 0 {
+                if ng {
+                    let (xh, rest) = aux.split_at_mut(rc);
+                    let (dm, rstd) = rest.split_at_mut(rc);
+                    gemm(
+                        xh,
+                        false,
+                        true,
+                        xv,
+                        x.shape(),
+                        false,
+                        wv,
+                        w.shape(),
+                        false,
+                        par,
+                    );
+                    kernels::simd(LnMishForward {
+                        y: xh,
+                        cols,
+                        bias: bv,
+                        gamma: gv,
+                        beta: be,
+                        save: Some((&mut out, dm, rstd)),
+                    });
+                } else {
+                    gemm(
+                        &mut out,
+                        false,
+                        true,
+                        xv,
+                        x.shape(),
+                        false,
+                        wv,
+                        w.shape(),
+                        false,
+                        par,
+                    );
+                    kernels::simd(LnMishForward {
+                        y: &mut out,
+                        cols,
+                        bias: bv,
+                        gamma: gv,
+                        beta: be,
+                        save: None,
+                    });
                 }
             }
+        }
+        self.ws.pool.give(defaults);
+        if !ng {
+            return Ok(self.push(rows, cols, out, Vec::new(), Op::Constant, false));
         }
         let op = Op::LinearLnMish {
             x: x.idx(),
@@ -396,35 +474,25 @@ pub(crate) fn backward_linear_ln_mish(
     let rc = rows * cols;
     let (xh, rest) = node.aux.split_at(rc);
     let (dm, rstd) = rest.split_at(rc);
-    let gv = gamma.map(|j| ctx.val(j));
     let mut gy = ctx.scratch(rc);
-    let mut gaff = ctx.scratch(2 * cols);
-    gaff.fill(0.0);
+    // Scratch: γ gradient, β gradient, and ones for an absent γ.
+    let mut gaff = ctx.scratch(3 * cols);
+    gaff[..2 * cols].fill(0.0);
+    gaff[2 * cols..].fill(1.0);
     {
-        let (ggam, gbet) = gaff.split_at_mut(cols);
-        let inv_n = 1.0 / cols as f32;
-        for r in 0..rows {
-            let sl = r * cols..(r + 1) * cols;
-            let (grow, xrow, drow) = (&g[sl.clone()], &xh[sl.clone()], &dm[sl.clone()]);
-            let out = &mut gy[sl];
-            // out ← gu ⊙ γ, with gu = g ⊙ mish'(u).
-            let mut s1 = 0.0f32;
-            let mut s2 = 0.0f32;
-            for c in 0..cols {
-                let gu = grow[c] * drow[c];
-                ggam[c] += gu * xrow[c];
-                gbet[c] += gu;
-                let gxh = gu * gv.map_or(1.0, |gm| gm[c]);
-                out[c] = gxh;
-                s1 += gxh;
-                s2 += gxh * xrow[c];
-            }
-            let (m1, m2) = (s1 * inv_n, s2 * inv_n);
-            let rs = rstd[r];
-            for c in 0..cols {
-                out[c] = rs * (out[c] - m1 - xrow[c] * m2);
-            }
-        }
+        let (acc, ones) = gaff.split_at_mut(2 * cols);
+        let gv: &[f32] = gamma.map_or(&*ones, |j| ctx.val(j));
+        let (ggam, gbet) = acc.split_at_mut(cols);
+        kernels::simd(LnMishBackward {
+            g,
+            xh,
+            dm,
+            rstd,
+            gamma: &gv[..cols],
+            gy: &mut gy,
+            ggam,
+            gbet,
+        });
     }
     if let Some(j) = gamma
         && ctx.needs(j)
