@@ -1,1 +1,33 @@
-//! TD-MPC2-style MPPI planning over graph world models with a per-morphology action dimension.
+//! TD-MPC2-style MPPI planning over graph world models with a per-morphology action
+//! dimension (paper Sec. "Model-Based Control with Variable Graphs").
+//!
+//! - [`model`]: the [`PlanningModel`] trait (encode once, replicate, batched step with
+//!   reward, terminal value, policy prior, optional decoder) and [`KnownReward`];
+//! - [`config`]: [`MppiConfig`] and its `reference()` preset;
+//! - [`mppi`]: the planner [`Mppi`], its warm start and the elite update;
+//! - [`oracle`]: the true simulator as a planning model, for oracle MPPI;
+//! - [`point_mass`]: a known-dynamics test environment and its exact model;
+//! - [`eval`]: episodes under a controller with health termination on, and the return
+//!   normalization between random and oracle.
+//!
+//! The action dimension is read from the model at every call: one planner serves
+//! morphologies with different actuator counts in the same process, without padding.
+
+pub mod config;
+pub mod error;
+pub mod eval;
+pub mod model;
+pub mod mppi;
+pub mod oracle;
+pub mod point_mass;
+
+pub use config::MppiConfig;
+pub use error::{ConfigError, ModelError, PlanError};
+pub use eval::{
+    Controller, Episode, EvaluationEnv, PlannerController, UniformRandom, mean_return,
+    normalized_return, run_episode, run_episodes,
+};
+pub use model::{Decoded, KnownReward, PlanningModel, Rollout, Transition};
+pub use mppi::{ActMode, Mppi, Plan, PlanOptions, Scoring, WarmStart};
+pub use oracle::{OracleController, SimModel, SimState, SimStates};
+pub use point_mass::{PointMassEnv, PointMassModel, PointMassSpec};
