@@ -24,6 +24,25 @@ pub enum WmError {
         /// The parser's message.
         message: String,
     },
+    /// The training-data source failed.
+    #[error("segment source: {0}")]
+    Source(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// A file of a training run that cannot be read or written.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// Training aborted after too many non-finite losses in a row.
+    #[error("training diverged: {in_row} non-finite losses in a row at step {step}")]
+    Diverged {
+        /// Step at which the run stopped.
+        step: u64,
+        /// Consecutive non-finite steps.
+        in_row: u32,
+    },
     /// An input batch inconsistent with the topology or the configuration.
     #[error("{what}: {reason}")]
     Input {
@@ -32,6 +51,13 @@ pub enum WmError {
         /// What is wrong.
         reason: String,
     },
+}
+
+impl WmError {
+    /// Whether this error is a diverged run (too many non-finite losses in a row).
+    pub fn is_diverged(&self) -> bool {
+        matches!(self, Self::Diverged { .. })
+    }
 }
 
 /// Result alias of the crate.

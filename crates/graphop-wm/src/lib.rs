@@ -26,6 +26,7 @@ pub mod nn;
 pub mod operator;
 pub mod qr;
 pub mod readout;
+pub mod trainer;
 pub mod world_model;
 
 pub use config::{Ablation, FeatureDims, LossWeights, WmConfig};

@@ -100,3 +100,88 @@ pub(crate) fn training_batch(cfg: &WmConfig, graphs: usize, h: usize, seed: u64)
             .collect(),
     }
 }
+
+/// A deterministic random [`graphop_morph::SegmentSource`] over two Hopper-shaped
+/// morphologies with graphop-morph's feature widths; `poison` makes every reward NaN.
+pub(crate) struct SyntheticSource {
+    pub statics: Vec<graphop_morph::StaticGraph>,
+    pub poison: bool,
+}
+
+impl SyntheticSource {
+    pub fn new() -> Self {
+        use graphop_morph::{EDGE_STATIC_DIM, NODE_STATIC_DIM, StaticGraph, Topology};
+        let topo = Topology::new(
+            4,
+            vec![(0, 1), (1, 2), (2, 3)],
+            vec![0, 1, 2],
+            0,
+            vec![0, 1, 2, 3],
+            4,
+        )
+        .unwrap();
+        let statics = (0..2)
+            .map(|k| {
+                StaticGraph::new(
+                    topo.clone(),
+                    uniform(4, NODE_STATIC_DIM, k).into_vec(),
+                    uniform(3, EDGE_STATIC_DIM, k + 9).into_vec(),
+                )
+                .unwrap()
+            })
+            .collect();
+        Self {
+            statics,
+            poison: false,
+        }
+    }
+
+    fn segments(&self, seed: u64, b: usize, h: usize, shift: usize) -> graphop_morph::SegmentBatch {
+        use graphop_morph::{NODE_DYNAMIC_DIM, Segment};
+        let segs: Vec<Segment> = (0..b)
+            .map(|i| {
+                let s = seed.wrapping_add(1000 * i as u64);
+                Segment {
+                    graph: (i + shift) % 2,
+                    node_features: uniform(1, (h + 1) * 4 * NODE_DYNAMIC_DIM, s).into_vec(),
+                    edge_state: uniform(1, (h + 1) * 6, s + 1).into_vec(),
+                    actions: uniform(1, h * 3, s + 2).into_vec(),
+                    rewards: if self.poison {
+                        vec![f32::NAN; h]
+                    } else {
+                        uniform(1, h, s + 3).into_vec()
+                    },
+                    terminated: vec![false; h],
+                    healthy: vec![true; h + 1],
+                    observations: uniform(1, (h + 1) * 11, s + 4).into_vec(),
+                }
+            })
+            .collect();
+        graphop_morph::SegmentBatch::from_segments(self.statics.clone(), &segs, h, 11).unwrap()
+    }
+}
+
+impl graphop_morph::SegmentSource for SyntheticSource {
+    type Error = std::convert::Infallible;
+
+    fn next_batch(
+        &mut self,
+        seed: u64,
+        batch_size: usize,
+        horizon: usize,
+    ) -> Result<graphop_morph::SegmentBatch, Self::Error> {
+        Ok(self.segments(seed, batch_size, horizon, 0))
+    }
+
+    fn next_paired_batch(
+        &mut self,
+        seed: u64,
+        batch_size: usize,
+        horizon: usize,
+    ) -> Result<Option<graphop_morph::PairedSegmentBatch>, Self::Error> {
+        Ok(Some(graphop_morph::PairedSegmentBatch {
+            first: self.segments(seed, batch_size, horizon, 0),
+            second: self.segments(seed, batch_size, horizon, 1),
+        }))
+    }
+}
