@@ -121,7 +121,7 @@ fn tables(g: &MorphologyGraph) -> String {
     let _ = writeln!(out, "\nnodes");
     let _ = writeln!(
         out,
-        "{:>3} {:<12} {:<12} {:>4} {:>12} {:<38} {:<9} {:<26} {:>3}/{:<3} {:<26} {}",
+        "{:>3} {:<12} {:<12} {:>4} {:>12} {:<38} {:<9} {:<26} {:>3}/{:<3} {:<26} quat",
         "#",
         "name",
         "parent",
@@ -132,8 +132,7 @@ fn tables(g: &MorphologyGraph) -> String {
         "size",
         "ct",
         "ca",
-        "pos",
-        "quat"
+        "pos"
     );
     for (i, n) in g.nodes.iter().enumerate() {
         let (kind, size, ct, ca) = n.geom.as_ref().map_or(("-", String::new(), 0, 0), |geom| {
