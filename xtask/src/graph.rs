@@ -212,3 +212,40 @@ fn tables(g: &MorphologyGraph) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn graph(name: &str) -> MorphologyGraph {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../data/models")
+            .join(format!("{name}.xml"));
+        MorphologyGraph::from_mjcf(&Mjcf::parse_file(&path).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn json_has_the_documented_keys_and_counts() {
+        for (name, counts) in [
+            ("hopper", (4, 3, 3)),
+            ("walker2d", (7, 6, 6)),
+            ("half_cheetah", (7, 6, 6)),
+        ] {
+            let g = graph(name);
+            let doc: serde_json::Value = serde_json::from_str(&json(&g).unwrap()).unwrap();
+            let len = |k: &str| doc[k].as_array().unwrap().len();
+            assert_eq!(
+                (len("nodes"), len("joint_edges"), len("actuator_edges")),
+                counts,
+                "{name}"
+            );
+            let first = &doc["nodes"][0];
+            assert_eq!(first["name"], "torso");
+            assert_eq!(first["mass"].as_f64().unwrap(), g.nodes[0].mass);
+            assert_eq!(first["inertia"].as_array().unwrap().len(), 3);
+            assert_eq!(len("incidence"), counts.0);
+        }
+        let table = tables(&graph("hopper"));
+        assert!(table.contains("torso -> thigh") && table.contains("actuator edges"));
+    }
+}
