@@ -7,12 +7,15 @@
 //! - [`mppi`]: the planner [`Mppi`], its warm start and the elite update;
 //! - [`oracle`]: the true simulator as a planning model, for oracle MPPI;
 //! - [`point_mass`]: a known-dynamics test environment and its exact model;
+//! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
+//!   per step) over a [`agent::Learner`];
 //! - [`eval`]: episodes under a controller with health termination on, and the return
 //!   normalization between random and oracle.
 //!
 //! The action dimension is read from the model at every call: one planner serves
 //! morphologies with different actuator counts in the same process, without padding.
 
+pub mod agent;
 pub mod config;
 pub mod error;
 pub mod eval;
@@ -21,6 +24,9 @@ pub mod mppi;
 pub mod oracle;
 pub mod point_mass;
 
+pub use agent::{
+    Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode, run_online,
+};
 pub use config::MppiConfig;
 pub use error::{ConfigError, ModelError, PlanError};
 pub use eval::{
