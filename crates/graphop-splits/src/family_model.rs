@@ -183,7 +183,7 @@ impl FamilyModel {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::generate::{SplitSpec, generate};
     use crate::manifest::sha256_hex;

@@ -10,6 +10,8 @@
 //! - [`manifest`]: the JSON manifest of a split set.
 //! - [`family_model`]: the canonical model of a family and the MJCF of each variant.
 //! - [`mod@audit`]: an independent check of a split set against the table.
+//! - [`dataset`]: collection per variant and per pair, safetensors storage, the content-hash
+//!   cache.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 //!
@@ -32,6 +34,7 @@
 //! ```
 
 pub mod audit;
+pub mod dataset;
 pub mod error;
 pub mod family_model;
 pub mod fsio;
@@ -48,6 +51,10 @@ pub mod table;
 pub mod variant;
 
 pub use audit::audit;
+pub use dataset::{
+    CacheStatus, CollectionConfig, DatasetError, DatasetMeta, Datasets, ExplorationPolicy,
+    PairDataset, PreparedVariant, SegmentArrays, VariantDataset, VariantInfo,
+};
 pub use error::SplitsError;
 pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
 pub use fsio::write_atomic;

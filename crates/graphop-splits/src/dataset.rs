@@ -1,0 +1,1516 @@
+//! Datasets of the benchmark: fixed-length segments collected per variant through
+//! graphop-sim with a mix of exploration policies (health termination off, the healthy flag
+//! recorded), paired segments between random pairs of training variants (same normalized
+//! initial pose, same action sequence), stored as safetensors with a JSON metadata header and
+//! a checksum, and cached by the content hash of (MJCF text, collection config, seed).
+//!
+//! File layout (`<dir>/<variant id>.safetensors`, pairs `<dir>/pair_<id a>_<id b>.safetensors`):
+//! per side (no prefix for a variant file, `a/` and `b/` for a pair) the arrays
+//! `node_features` f32 `[S, L+1, N, 14]`, `edge_features` f32 `[S, L+1, E, 3]` (q, q̇,
+//! control), `actions` f64 `[S, L, A]` (normalized), `rewards` f64 `[S, L]`, `healthy` u8
+//! `[S, L+1]`, `qpos` f64 `[S, L+1, nq]`, `qvel` f64 `[S, L+1, nv]`, `observations` f64
+//! `[S, L+1, obs]` (gymnasium), and the static graph `static/node_attrs` f32 `[N, 21]`,
+//! `static/edge_attrs` f32 `[E, 16]`, `static/edges` i64 `[E, 2]` (parent, child),
+//! `static/actuator_edges` i64 `[A]`, `static/node_type` i64 `[N]`, `static/root_and_types`
+//! i64 `[2]`; shared `seeds` u64 `[S]` and `policy` u64 `[S]` (index into the policy mix).
+//! The safetensors metadata holds `graphop.metadata` ([`DatasetMeta`] as JSON) and
+//! `graphop.checksum`: the SHA-256 of the metadata text and of every tensor (name, dtype,
+//! shape, bytes, in name order). A file whose checksum, parse or metadata does not match is
+//! never used: it is regenerated.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use graphop_morph::{
+    EDGE_STATIC_DIM, EDGE_STATIC_NAMES, MorphologyGraph, NODE_STATIC_DIM, NODE_STATIC_NAMES,
+    StaticGraph, Topology,
+};
+use graphop_sim::{
+    EDGE_FEATURE_DIM, EDGE_FEATURE_NAMES, EnvConfig, Model, NODE_FEATURE_DIM, NODE_FEATURE_NAMES,
+    NoiseSpec, PairedJob, RolloutJob, SimError, Task, Trajectory,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use safetensors::{Dtype, SafeTensors};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::error::SplitsError;
+use crate::family_model::FamilyModel;
+use crate::fsio::write_atomic;
+use crate::manifest::sha256_hex;
+use crate::morphology::Override;
+use crate::quantity::Multipliers;
+use crate::variant::{Split, Variant};
+
+/// The format tag of dataset files; part of every cache key.
+pub const FORMAT: &str = "graphop-dataset-v1";
+
+/// Segment collections stop retrying a segment whose simulation diverged after this many
+/// seeds.
+pub const MAX_ATTEMPTS: u64 = 16;
+
+/// Everything that can go wrong collecting, storing or loading datasets.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A dataset file is truncated, corrupted or not a dataset of this format.
+    #[error("{path}: corrupt dataset: {reason}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What failed (parse, checksum, array shape).
+        reason: String,
+    },
+    /// A collection config field is out of range.
+    #[error("collection config field `{field}`: {message}")]
+    Config {
+        /// The field.
+        field: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The split definition or the variant MJCF failed.
+    #[error(transparent)]
+    Splits(#[from] SplitsError),
+    /// The simulator refused a variant or a rollout.
+    #[error("variant {id}: {source}")]
+    Sim {
+        /// The variant id.
+        id: String,
+        /// The simulator's error.
+        source: SimError,
+    },
+    /// The morphology graph of a variant could not be built or does not match the simulator's
+    /// feature layout.
+    #[error("variant {id}: graph: {message}")]
+    Graph {
+        /// The variant id.
+        id: String,
+        /// What failed.
+        message: String,
+    },
+    /// Every seed tried for a segment diverged.
+    #[error("variant {id}: segment {segment} diverged with {attempts} seeds")]
+    Diverged {
+        /// The variant (or pair) id.
+        id: String,
+        /// The segment index.
+        segment: usize,
+        /// Seeds tried.
+        attempts: u64,
+    },
+    /// A request the loaded data cannot serve (empty source, horizon too long, wrong split).
+    #[error("{0}")]
+    Request(String),
+}
+
+/// One exploration policy of the collection mix.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ExplorationPolicy {
+    /// Independent uniform actions in `[-1, 1)`.
+    Uniform,
+    /// Temporally correlated Ornstein–Uhlenbeck noise of stationary std `sigma` and lag-one
+    /// correlation `rho`, clipped to `[-1, 1]`.
+    OrnsteinUhlenbeck {
+        /// Lag-one autocorrelation in `[0, 1)`.
+        rho: f64,
+        /// Stationary standard deviation.
+        sigma: f64,
+    },
+}
+
+impl ExplorationPolicy {
+    /// The graphop-sim noise of this policy.
+    pub fn noise(self) -> NoiseSpec {
+        match self {
+            ExplorationPolicy::Uniform => NoiseSpec::Uniform,
+            ExplorationPolicy::OrnsteinUhlenbeck { rho, sigma } => {
+                NoiseSpec::OrnsteinUhlenbeck { rho, sigma }
+            }
+        }
+    }
+}
+
+/// How datasets are collected (sizes come from the benchmark profile).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectionConfig {
+    /// Segments per variant.
+    pub segments_per_variant: usize,
+    /// Steps (transitions) per segment; each segment has `segment_length + 1` states.
+    pub segment_length: usize,
+    /// The policy mix: segment `i` uses `policies[i % policies.len()]` (repeat an entry to
+    /// weight it).
+    pub policies: Vec<ExplorationPolicy>,
+    /// Random pairs of training variants that get paired segments.
+    pub paired_pairs: usize,
+    /// Paired segments per pair.
+    pub paired_segments_per_pair: usize,
+    /// Seed of every random choice of the collection.
+    pub seed: u64,
+}
+
+impl CollectionConfig {
+    /// A config with the default policy mix: uniform, and OU noise (ρ = 0.9) at σ = 0.25,
+    /// 0.5 and 1.0.
+    pub fn new(
+        segments_per_variant: usize,
+        segment_length: usize,
+        paired_pairs: usize,
+        paired_segments_per_pair: usize,
+        seed: u64,
+    ) -> CollectionConfig {
+        let ou = |sigma| ExplorationPolicy::OrnsteinUhlenbeck { rho: 0.9, sigma };
+        CollectionConfig {
+            segments_per_variant,
+            segment_length,
+            policies: vec![ExplorationPolicy::Uniform, ou(0.25), ou(0.5), ou(1.0)],
+            paired_pairs,
+            paired_segments_per_pair,
+            seed,
+        }
+    }
+
+    /// Parses a TOML config and validates it.
+    pub fn from_toml(text: &str, origin: &str) -> Result<CollectionConfig, DatasetError> {
+        let config: CollectionConfig = toml::from_str(text).map_err(|e| DatasetError::Config {
+            field: "(file)",
+            message: format!("{origin}: {e}"),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), DatasetError> {
+        let fail = |field, message: &str| {
+            Err(DatasetError::Config {
+                field,
+                message: message.to_string(),
+            })
+        };
+        if self.segments_per_variant == 0 {
+            return fail("segments_per_variant", "must be at least 1");
+        }
+        if self.segment_length == 0 {
+            return fail("segment_length", "must be at least 1");
+        }
+        if self.policies.is_empty() {
+            return fail("policies", "must list at least one policy");
+        }
+        for p in &self.policies {
+            if let Err(e) = p.noise().validate() {
+                return fail("policies", &e.to_string());
+            }
+        }
+        if self.paired_pairs > 0 && self.paired_segments_per_pair == 0 {
+            return fail(
+                "paired_segments_per_pair",
+                "must be at least 1 when pairs are asked",
+            );
+        }
+        Ok(())
+    }
+
+    fn env_config() -> EnvConfig {
+        EnvConfig {
+            terminate_when_unhealthy: false,
+            reset_noise: true,
+            max_episode_steps: None,
+            features: true,
+        }
+    }
+}
+
+/// The identity of one variant inside a dataset's metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantInfo {
+    /// The variant id.
+    pub id: String,
+    /// Its split.
+    pub split: Split,
+    /// Its multipliers.
+    pub multipliers: Multipliers,
+    /// Its overrides.
+    pub overrides: Vec<Override>,
+    /// SHA-256 of its MJCF text.
+    pub mjcf_sha256: String,
+}
+
+/// The JSON metadata header of a dataset file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetMeta {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The family.
+    pub family: String,
+    /// One variant (a variant file) or two (a pair file: same starts and actions).
+    pub variants: Vec<VariantInfo>,
+    /// The collection config (its `seed` is the collection seed).
+    pub collection: CollectionConfig,
+    /// The cache key: SHA-256 of the format, the MJCF texts and the collection config.
+    pub cache_key: String,
+    /// Column names of `node_features`.
+    pub node_features: Vec<String>,
+    /// Column names of `edge_features`.
+    pub edge_features: Vec<String>,
+    /// Column names of `static/node_attrs`.
+    pub node_static: Vec<String>,
+    /// Column names of `static/edge_attrs`.
+    pub edge_static: Vec<String>,
+    /// The MuJoCo version the data were simulated with (`mj_version`, e.g. 222).
+    pub mujoco_version: i32,
+}
+
+/// The arrays of S fixed-length segments of one variant, row-major as in the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentArrays {
+    /// Segments S.
+    pub segments: usize,
+    /// Steps per segment L.
+    pub steps: usize,
+    /// Body nodes N.
+    pub n_nodes: usize,
+    /// Joint edges E.
+    pub n_edges: usize,
+    /// Actuators A.
+    pub action_dim: usize,
+    /// gymnasium observation width.
+    pub obs_dim: usize,
+    /// Generalized coordinates.
+    pub nq: usize,
+    /// Degrees of freedom.
+    pub nv: usize,
+    /// `[S, L+1, N, 14]`.
+    pub node_features: Vec<f32>,
+    /// `[S, L+1, E, 3]`.
+    pub edge_features: Vec<f32>,
+    /// `[S, L, A]`.
+    pub actions: Vec<f64>,
+    /// `[S, L]`.
+    pub rewards: Vec<f64>,
+    /// `[S, L+1]`.
+    pub healthy: Vec<bool>,
+    /// `[S, L+1, nq]`.
+    pub qpos: Vec<f64>,
+    /// `[S, L+1, nv]`.
+    pub qvel: Vec<f64>,
+    /// `[S, L+1, obs]`.
+    pub observations: Vec<f64>,
+    /// The variant's static graph.
+    pub statics: StaticGraph,
+}
+
+/// The dataset of one variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VariantDataset {
+    /// The metadata header.
+    pub meta: DatasetMeta,
+    /// The seed of each segment (reset noise and policy).
+    pub seeds: Vec<u64>,
+    /// The policy (index into the mix) of each segment.
+    pub policy: Vec<u64>,
+    /// The segments.
+    pub data: SegmentArrays,
+}
+
+/// Paired segments of two variants: segment `i` of both sides shares its start and actions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairDataset {
+    /// The metadata header (two variants).
+    pub meta: DatasetMeta,
+    /// The shared seed of each segment.
+    pub seeds: Vec<u64>,
+    /// The policy of each segment.
+    pub policy: Vec<u64>,
+    /// First variant's segments.
+    pub first: SegmentArrays,
+    /// Second variant's segments.
+    pub second: SegmentArrays,
+}
+
+/// Whether a dataset came from the cache.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CacheStatus {
+    /// A valid file with matching metadata was reused.
+    Reused,
+    /// No file existed; the data were collected.
+    Collected,
+    /// A file existed but was unusable (the reason); the data were collected again.
+    Regenerated(String),
+}
+
+fn seed_from(parts: &[&[u8]]) -> u64 {
+    let mut h = Sha256::new();
+    for p in parts {
+        h.update((p.len() as u64).to_le_bytes());
+        h.update(p);
+    }
+    let d = h.finalize();
+    u64::from_le_bytes(d[..8].try_into().expect("8 bytes"))
+}
+
+fn cache_key(texts: &[&str], config: &CollectionConfig) -> String {
+    let mut h = Sha256::new();
+    h.update(FORMAT.as_bytes());
+    for t in texts {
+        h.update((t.len() as u64).to_le_bytes());
+        h.update(t.as_bytes());
+    }
+    let json = serde_json::to_string(config).expect("a config always serializes");
+    h.update(json.as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A variant ready for collection: its MJCF, compiled model and static graph.
+#[derive(Debug, Clone)]
+pub struct PreparedVariant {
+    /// The variant's identity.
+    pub info: VariantInfo,
+    /// Its MJCF text.
+    pub mjcf: String,
+    /// The compiled model.
+    pub model: Arc<Model>,
+    /// Its static graph.
+    pub statics: StaticGraph,
+}
+
+impl PreparedVariant {
+    /// Writes the variant's MJCF, compiles it and builds its graph, checking that the graph's
+    /// nodes and edges are the simulator's feature rows in the same order.
+    pub fn new(fm: &FamilyModel, variant: &Variant) -> Result<PreparedVariant, DatasetError> {
+        let edited = fm.variant(&variant.morphology)?;
+        let mjcf = edited.to_mjcf_string();
+        let id = variant.id.clone();
+        let model = Arc::new(
+            Model::from_xml_str(&mjcf).map_err(|source| DatasetError::Sim {
+                id: id.clone(),
+                source,
+            })?,
+        );
+        let graph = MorphologyGraph::from_mjcf(&edited).map_err(|e| DatasetError::Graph {
+            id: id.clone(),
+            message: e.to_string(),
+        })?;
+        let layout =
+            graphop_sim::FeatureLayout::new(&model).map_err(|source| DatasetError::Sim {
+                id: id.clone(),
+                source,
+            })?;
+        let mismatch = |message: String| DatasetError::Graph {
+            id: id.clone(),
+            message,
+        };
+        if graph.nodes.len() != layout.n_nodes() || graph.joint_edges.len() != layout.n_edges() {
+            return Err(mismatch(format!(
+                "graph has {} nodes and {} edges, the simulator {} and {}",
+                graph.nodes.len(),
+                graph.joint_edges.len(),
+                layout.n_nodes(),
+                layout.n_edges()
+            )));
+        }
+        for (i, node) in graph.nodes.iter().enumerate() {
+            if model.body_name(i + 1) != Some(node.name.as_str()) {
+                return Err(mismatch(format!(
+                    "node {i} `{}` is not body {}",
+                    node.name,
+                    i + 1
+                )));
+            }
+        }
+        for (e, (g, s)) in graph.joint_edges.iter().zip(layout.edges()).enumerate() {
+            if g.name != s.name || g.child + 1 != s.child_body {
+                return Err(mismatch(format!(
+                    "edge {e} `{}` is not the simulator's edge `{}`",
+                    g.name, s.name
+                )));
+            }
+        }
+        Ok(PreparedVariant {
+            info: VariantInfo {
+                id,
+                split: variant.split,
+                multipliers: *variant.morphology.multipliers(),
+                overrides: variant.morphology.overrides().to_vec(),
+                mjcf_sha256: sha256_hex(&mjcf),
+            },
+            mjcf,
+            model,
+            statics: StaticGraph::of(&graph),
+        })
+    }
+}
+
+fn meta(family: &str, sides: &[&PreparedVariant], config: &CollectionConfig) -> DatasetMeta {
+    let texts: Vec<&str> = sides.iter().map(|p| p.mjcf.as_str()).collect();
+    let names = |n: &[&str]| n.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    DatasetMeta {
+        format: FORMAT.to_string(),
+        family: family.to_string(),
+        variants: sides.iter().map(|p| p.info.clone()).collect(),
+        collection: config.clone(),
+        cache_key: cache_key(&texts, config),
+        node_features: names(&NODE_FEATURE_NAMES),
+        edge_features: names(&EDGE_FEATURE_NAMES),
+        node_static: names(&NODE_STATIC_NAMES),
+        edge_static: names(&EDGE_STATIC_NAMES),
+        mujoco_version: graphop_sim::runtime::bound_version(),
+    }
+}
+
+// The simulator's feature rows are what graphop-morph's dynamic batches carry. The recorded
+// column names are the simulator's (they describe how the values were computed).
+const _: () = assert!(NODE_FEATURE_DIM == graphop_morph::NODE_DYNAMIC_DIM);
+const _: () = assert!(EDGE_FEATURE_DIM == graphop_morph::EDGE_DYNAMIC_DIM);
+
+impl SegmentArrays {
+    fn from_trajectories(trajs: &[Trajectory], statics: StaticGraph) -> SegmentArrays {
+        let t0 = &trajs[0];
+        let mut s = SegmentArrays {
+            segments: trajs.len(),
+            steps: t0.len(),
+            n_nodes: t0.n_nodes,
+            n_edges: t0.n_edges,
+            action_dim: t0.action_dim,
+            obs_dim: t0.obs_dim,
+            nq: t0.nq,
+            nv: t0.nv,
+            node_features: Vec::new(),
+            edge_features: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            healthy: Vec::new(),
+            qpos: Vec::new(),
+            qvel: Vec::new(),
+            observations: Vec::new(),
+            statics,
+        };
+        // The model computes in single precision; the exact state is kept in qpos/qvel.
+        #[allow(clippy::cast_possible_truncation)]
+        for t in trajs {
+            s.node_features.extend(t.nodes.iter().map(|&v| v as f32));
+            s.edge_features.extend(t.edges.iter().map(|&v| v as f32));
+            s.actions.extend_from_slice(&t.actions);
+            s.rewards.extend_from_slice(&t.rewards);
+            s.healthy.extend_from_slice(&t.healthy);
+            s.qpos.extend_from_slice(&t.qpos);
+            s.qvel.extend_from_slice(&t.qvel);
+            s.observations.extend_from_slice(&t.observations);
+        }
+        s
+    }
+
+    /// Number of states per segment, L + 1.
+    pub fn states(&self) -> usize {
+        self.steps + 1
+    }
+}
+
+fn segment_seed(config: &CollectionConfig, shas: &[&str], segment: usize, attempt: u64) -> u64 {
+    let mut parts: Vec<&[u8]> = vec![b"segment"];
+    let seed = config.seed.to_le_bytes();
+    let seg = (segment as u64).to_le_bytes();
+    let att = attempt.to_le_bytes();
+    parts.push(&seed);
+    for s in shas {
+        parts.push(s.as_bytes());
+    }
+    parts.push(&seg);
+    parts.push(&att);
+    seed_from(&parts)
+}
+
+/// Collects the segments of one variant (in parallel on the current rayon pool; the result
+/// does not depend on the number of threads).
+pub fn collect_variant(
+    task: Task,
+    family: &str,
+    variant: &PreparedVariant,
+    config: &CollectionConfig,
+) -> Result<VariantDataset, DatasetError> {
+    config.validate()?;
+    let sha = variant.info.mjcf_sha256.as_str();
+    let results: Vec<Result<(u64, Trajectory), DatasetError>> = (0..config.segments_per_variant)
+        .into_par_iter()
+        .map(|i| {
+            let policy = config.policies[i % config.policies.len()];
+            for attempt in 0..MAX_ATTEMPTS {
+                let job = RolloutJob {
+                    task,
+                    model: variant.model.clone(),
+                    config: CollectionConfig::env_config(),
+                    seed: segment_seed(config, &[sha], i, attempt),
+                    noise: policy.noise(),
+                    steps: config.segment_length,
+                };
+                let t = job.run().map_err(|source| DatasetError::Sim {
+                    id: variant.info.id.clone(),
+                    source,
+                })?;
+                if !t.diverged && t.len() == config.segment_length {
+                    return Ok((job.seed, t));
+                }
+            }
+            Err(DatasetError::Diverged {
+                id: variant.info.id.clone(),
+                segment: i,
+                attempts: MAX_ATTEMPTS,
+            })
+        })
+        .collect();
+    let mut seeds = Vec::with_capacity(results.len());
+    let mut trajs = Vec::with_capacity(results.len());
+    for r in results {
+        let (s, t) = r?;
+        seeds.push(s);
+        trajs.push(t);
+    }
+    Ok(VariantDataset {
+        meta: meta(family, &[variant], config),
+        seeds,
+        policy: (0..config.segments_per_variant)
+            .map(|i| (i % config.policies.len()) as u64)
+            .collect(),
+        data: SegmentArrays::from_trajectories(&trajs, variant.statics.clone()),
+    })
+}
+
+/// Collects the paired segments of two variants (same reset draws, same actions).
+pub fn collect_pair(
+    task: Task,
+    family: &str,
+    a: &PreparedVariant,
+    b: &PreparedVariant,
+    config: &CollectionConfig,
+) -> Result<PairDataset, DatasetError> {
+    config.validate()?;
+    let shas = [a.info.mjcf_sha256.as_str(), b.info.mjcf_sha256.as_str()];
+    let pair_id = format!("{}_{}", a.info.id, b.info.id);
+    let results: Vec<Result<(u64, Trajectory, Trajectory), DatasetError>> = (0..config
+        .paired_segments_per_pair)
+        .into_par_iter()
+        .map(|i| {
+            let policy = config.policies[i % config.policies.len()];
+            for attempt in 0..MAX_ATTEMPTS {
+                let job = PairedJob {
+                    task,
+                    a: a.model.clone(),
+                    b: b.model.clone(),
+                    config: CollectionConfig::env_config(),
+                    seed: segment_seed(config, &shas, i, attempt),
+                    noise: policy.noise(),
+                    steps: config.segment_length,
+                };
+                let (ta, tb) = job.run().map_err(|source| DatasetError::Sim {
+                    id: pair_id.clone(),
+                    source,
+                })?;
+                let full = |t: &Trajectory| !t.diverged && t.len() == config.segment_length;
+                if full(&ta) && full(&tb) {
+                    return Ok((job.seed, ta, tb));
+                }
+            }
+            Err(DatasetError::Diverged {
+                id: pair_id.clone(),
+                segment: i,
+                attempts: MAX_ATTEMPTS,
+            })
+        })
+        .collect();
+    let (mut seeds, mut ta, mut tb) = (Vec::new(), Vec::new(), Vec::new());
+    for r in results {
+        let (s, x, y) = r?;
+        seeds.push(s);
+        ta.push(x);
+        tb.push(y);
+    }
+    Ok(PairDataset {
+        meta: meta(family, &[a, b], config),
+        seeds,
+        policy: (0..config.paired_segments_per_pair)
+            .map(|i| (i % config.policies.len()) as u64)
+            .collect(),
+        first: SegmentArrays::from_trajectories(&ta, a.statics.clone()),
+        second: SegmentArrays::from_trajectories(&tb, b.statics.clone()),
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// safetensors encoding
+
+struct Array {
+    name: String,
+    dtype: Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+fn f64_bytes(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+fn i64_bytes(v: impl IntoIterator<Item = usize>) -> Vec<u8> {
+    v.into_iter()
+        .flat_map(|x| (x as i64).to_le_bytes())
+        .collect()
+}
+fn u64_bytes(v: &[u64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn push(out: &mut Vec<Array>, name: String, dtype: Dtype, shape: Vec<usize>, bytes: Vec<u8>) {
+    out.push(Array {
+        name,
+        dtype,
+        shape,
+        bytes,
+    });
+}
+
+impl SegmentArrays {
+    fn arrays(&self, prefix: &str, out: &mut Vec<Array>) {
+        let (s, l, k) = (self.segments, self.steps, self.steps + 1);
+        let p = |n: &str| format!("{prefix}{n}");
+        push(
+            out,
+            p("node_features"),
+            Dtype::F32,
+            vec![s, k, self.n_nodes, NODE_FEATURE_DIM],
+            f32_bytes(&self.node_features),
+        );
+        push(
+            out,
+            p("edge_features"),
+            Dtype::F32,
+            vec![s, k, self.n_edges, EDGE_FEATURE_DIM],
+            f32_bytes(&self.edge_features),
+        );
+        push(
+            out,
+            p("actions"),
+            Dtype::F64,
+            vec![s, l, self.action_dim],
+            f64_bytes(&self.actions),
+        );
+        push(
+            out,
+            p("rewards"),
+            Dtype::F64,
+            vec![s, l],
+            f64_bytes(&self.rewards),
+        );
+        push(
+            out,
+            p("healthy"),
+            Dtype::U8,
+            vec![s, k],
+            self.healthy.iter().map(|&h| u8::from(h)).collect(),
+        );
+        push(
+            out,
+            p("qpos"),
+            Dtype::F64,
+            vec![s, k, self.nq],
+            f64_bytes(&self.qpos),
+        );
+        push(
+            out,
+            p("qvel"),
+            Dtype::F64,
+            vec![s, k, self.nv],
+            f64_bytes(&self.qvel),
+        );
+        push(
+            out,
+            p("observations"),
+            Dtype::F64,
+            vec![s, k, self.obs_dim],
+            f64_bytes(&self.observations),
+        );
+        let t = self.statics.topology();
+        push(
+            out,
+            p("static/node_attrs"),
+            Dtype::F32,
+            vec![t.num_nodes(), NODE_STATIC_DIM],
+            f32_bytes(self.statics.node_attrs()),
+        );
+        push(
+            out,
+            p("static/edge_attrs"),
+            Dtype::F32,
+            vec![t.edges().len(), EDGE_STATIC_DIM],
+            f32_bytes(self.statics.edge_attrs()),
+        );
+        push(
+            out,
+            p("static/edges"),
+            Dtype::I64,
+            vec![t.edges().len(), 2],
+            i64_bytes(t.edges().iter().flat_map(|&(a, b)| [a, b])),
+        );
+        push(
+            out,
+            p("static/actuator_edges"),
+            Dtype::I64,
+            vec![t.actuator_edges().len()],
+            i64_bytes(t.actuator_edges().iter().copied()),
+        );
+        push(
+            out,
+            p("static/node_type"),
+            Dtype::I64,
+            vec![t.num_nodes()],
+            i64_bytes(t.node_type().iter().copied()),
+        );
+        push(
+            out,
+            p("static/root_and_types"),
+            Dtype::I64,
+            vec![2],
+            i64_bytes([t.root(), t.num_types()]),
+        );
+    }
+}
+
+fn checksum(meta_json: &str, arrays: &mut [(String, Dtype, Vec<usize>, &[u8])]) -> String {
+    arrays.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut h = Sha256::new();
+    h.update((meta_json.len() as u64).to_le_bytes());
+    h.update(meta_json.as_bytes());
+    for (name, dtype, shape, bytes) in arrays.iter() {
+        h.update((name.len() as u64).to_le_bytes());
+        h.update(name.as_bytes());
+        h.update(format!("{dtype:?}").as_bytes());
+        for d in shape {
+            h.update((*d as u64).to_le_bytes());
+        }
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(bytes);
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+const META_KEY: &str = "graphop.metadata";
+const CHECKSUM_KEY: &str = "graphop.checksum";
+
+fn encode(meta: &DatasetMeta, arrays: Vec<Array>) -> Vec<u8> {
+    let meta_json = serde_json::to_string(meta).expect("metadata always serializes");
+    let mut views: Vec<(String, Dtype, Vec<usize>, &[u8])> = arrays
+        .iter()
+        .map(|a| (a.name.clone(), a.dtype, a.shape.clone(), a.bytes.as_slice()))
+        .collect();
+    let sum = checksum(&meta_json, &mut views);
+    let info = HashMap::from([
+        (META_KEY.to_string(), meta_json),
+        (CHECKSUM_KEY.to_string(), sum),
+    ]);
+    let tensors: Vec<(String, safetensors::tensor::TensorView<'_>)> = arrays
+        .iter()
+        .map(|a| {
+            let view = safetensors::tensor::TensorView::new(a.dtype, a.shape.clone(), &a.bytes)
+                .expect("shapes match the data by construction");
+            (a.name.clone(), view)
+        })
+        .collect();
+    safetensors::serialize(tensors, Some(info)).expect("a dataset always serializes")
+}
+
+/// A parsed, checksum-verified dataset file.
+struct Decoded<'a> {
+    path: PathBuf,
+    meta: DatasetMeta,
+    tensors: SafeTensors<'a>,
+}
+
+fn decode<'a>(path: &Path, bytes: &'a [u8]) -> Result<Decoded<'a>, DatasetError> {
+    let corrupt = |reason: String| DatasetError::Corrupt {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| corrupt(format!("safetensors: {e}")))?;
+    let info = header
+        .metadata()
+        .as_ref()
+        .ok_or_else(|| corrupt("no metadata header".into()))?;
+    let meta_json = info
+        .get(META_KEY)
+        .ok_or_else(|| corrupt(format!("no `{META_KEY}`")))?;
+    let stored = info
+        .get(CHECKSUM_KEY)
+        .ok_or_else(|| corrupt(format!("no `{CHECKSUM_KEY}`")))?;
+    let tensors =
+        SafeTensors::deserialize(bytes).map_err(|e| corrupt(format!("safetensors: {e}")))?;
+    let mut views: Vec<(String, Dtype, Vec<usize>, &[u8])> = tensors
+        .iter()
+        .map(|(n, v)| (n.to_string(), v.dtype(), v.shape().to_vec(), v.data()))
+        .collect();
+    let actual = checksum(meta_json, &mut views);
+    if &actual != stored {
+        return Err(corrupt(format!(
+            "checksum mismatch (stored {stored}, computed {actual})"
+        )));
+    }
+    let meta: DatasetMeta =
+        serde_json::from_str(meta_json).map_err(|e| corrupt(format!("metadata: {e}")))?;
+    if meta.format != FORMAT {
+        return Err(corrupt(format!(
+            "format `{}`, expected `{FORMAT}`",
+            meta.format
+        )));
+    }
+    Ok(Decoded {
+        path: path.to_path_buf(),
+        meta,
+        tensors,
+    })
+}
+
+impl Decoded<'_> {
+    fn corrupt(&self, reason: String) -> DatasetError {
+        DatasetError::Corrupt {
+            path: self.path.clone(),
+            reason,
+        }
+    }
+
+    fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], DatasetError> {
+        let t = self
+            .tensors
+            .tensor(name)
+            .map_err(|e| self.corrupt(format!("tensor `{name}`: {e}")))?;
+        if t.dtype() != dtype || t.shape() != shape {
+            return Err(self.corrupt(format!(
+                "tensor `{name}` is {:?} {:?}, expected {dtype:?} {shape:?}",
+                t.dtype(),
+                t.shape()
+            )));
+        }
+        Ok(t.data())
+    }
+
+    fn shape(&self, name: &str) -> Result<Vec<usize>, DatasetError> {
+        Ok(self
+            .tensors
+            .tensor(name)
+            .map_err(|e| self.corrupt(format!("tensor `{name}`: {e}")))?
+            .shape()
+            .to_vec())
+    }
+
+    fn f32s(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, DatasetError> {
+        Ok(self
+            .raw(name, Dtype::F32, shape)?
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect())
+    }
+    fn f64s(&self, name: &str, shape: &[usize]) -> Result<Vec<f64>, DatasetError> {
+        Ok(self
+            .raw(name, Dtype::F64, shape)?
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect())
+    }
+    fn u64s(&self, name: &str, shape: &[usize]) -> Result<Vec<u64>, DatasetError> {
+        Ok(self
+            .raw(name, Dtype::U64, shape)?
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect())
+    }
+    fn indices(&self, name: &str, shape: &[usize]) -> Result<Vec<usize>, DatasetError> {
+        self.raw(name, Dtype::I64, shape)?
+            .chunks_exact(8)
+            .map(|c| {
+                let v = i64::from_le_bytes(c.try_into().expect("8 bytes"));
+                usize::try_from(v).map_err(|_| self.corrupt(format!("`{name}` holds {v}")))
+            })
+            .collect()
+    }
+
+    fn segments(&self, prefix: &str) -> Result<SegmentArrays, DatasetError> {
+        let p = |n: &str| format!("{prefix}{n}");
+        let nf = self.shape(&p("node_features"))?;
+        let ef = self.shape(&p("edge_features"))?;
+        let act = self.shape(&p("actions"))?;
+        let qp = self.shape(&p("qpos"))?;
+        let qv = self.shape(&p("qvel"))?;
+        let ob = self.shape(&p("observations"))?;
+        let [s, k, n, _] = nf[..] else {
+            return Err(self.corrupt("node_features is not 4-D".into()));
+        };
+        let (Some(&e), Some(&a), Some(&nq), Some(&nv), Some(&od)) =
+            (ef.get(2), act.get(2), qp.get(2), qv.get(2), ob.get(2))
+        else {
+            return Err(self.corrupt("arrays are not 3-D".into()));
+        };
+        if k == 0 {
+            return Err(self.corrupt("segments have no states".into()));
+        }
+        let l = k - 1;
+        let healthy = self.raw(&p("healthy"), Dtype::U8, &[s, k])?;
+        if let Some(bad) = healthy.iter().find(|&&h| h > 1) {
+            return Err(self.corrupt(format!("healthy flag {bad}")));
+        }
+        let edges = self.indices(&p("static/edges"), &[e, 2])?;
+        let rt = self.indices(&p("static/root_and_types"), &[2])?;
+        let topology = Topology::new(
+            n,
+            edges.chunks_exact(2).map(|c| (c[0], c[1])).collect(),
+            self.indices(&p("static/actuator_edges"), &[a])?,
+            rt[0],
+            self.indices(&p("static/node_type"), &[n])?,
+            rt[1],
+        )
+        .map_err(|err| self.corrupt(format!("static graph: {err}")))?;
+        let statics = StaticGraph::new(
+            topology,
+            self.f32s(&p("static/node_attrs"), &[n, NODE_STATIC_DIM])?,
+            self.f32s(&p("static/edge_attrs"), &[e, EDGE_STATIC_DIM])?,
+        )
+        .map_err(|err| self.corrupt(format!("static graph: {err}")))?;
+        Ok(SegmentArrays {
+            segments: s,
+            steps: l,
+            n_nodes: n,
+            n_edges: e,
+            action_dim: a,
+            obs_dim: od,
+            nq,
+            nv,
+            node_features: self.f32s(&p("node_features"), &[s, k, n, NODE_FEATURE_DIM])?,
+            edge_features: self.f32s(&p("edge_features"), &[s, k, e, EDGE_FEATURE_DIM])?,
+            actions: self.f64s(&p("actions"), &[s, l, a])?,
+            rewards: self.f64s(&p("rewards"), &[s, l])?,
+            healthy: healthy.iter().map(|&h| h == 1).collect(),
+            qpos: self.f64s(&p("qpos"), &[s, k, nq])?,
+            qvel: self.f64s(&p("qvel"), &[s, k, nv])?,
+            observations: self.f64s(&p("observations"), &[s, k, od])?,
+            statics,
+        })
+    }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, DatasetError> {
+    std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    write_atomic(path, bytes).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+impl VariantDataset {
+    /// The file bytes (safetensors with metadata and checksum).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut arrays = Vec::new();
+        self.data.arrays("", &mut arrays);
+        let s = self.seeds.len();
+        push(
+            &mut arrays,
+            "seeds".into(),
+            Dtype::U64,
+            vec![s],
+            u64_bytes(&self.seeds),
+        );
+        push(
+            &mut arrays,
+            "policy".into(),
+            Dtype::U64,
+            vec![s],
+            u64_bytes(&self.policy),
+        );
+        encode(&self.meta, arrays)
+    }
+
+    /// Parses and verifies file bytes (`path` names the file in errors).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<VariantDataset, DatasetError> {
+        let d = decode(path, bytes)?;
+        if d.meta.variants.len() != 1 {
+            return Err(d.corrupt("a variant file must name one variant".into()));
+        }
+        let data = d.segments("")?;
+        Ok(VariantDataset {
+            seeds: d.u64s("seeds", &[data.segments])?,
+            policy: d.u64s("policy", &[data.segments])?,
+            meta: d.meta.clone(),
+            data,
+        })
+    }
+
+    /// Writes the file atomically.
+    pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
+        write(path, &self.to_bytes())
+    }
+
+    /// Reads and verifies a file.
+    pub fn load(path: &Path) -> Result<VariantDataset, DatasetError> {
+        VariantDataset::from_bytes(path, &read(path)?)
+    }
+
+    /// The variant's identity.
+    pub fn info(&self) -> &VariantInfo {
+        &self.meta.variants[0]
+    }
+}
+
+impl PairDataset {
+    /// The file bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut arrays = Vec::new();
+        self.first.arrays("a/", &mut arrays);
+        self.second.arrays("b/", &mut arrays);
+        let s = self.seeds.len();
+        push(
+            &mut arrays,
+            "seeds".into(),
+            Dtype::U64,
+            vec![s],
+            u64_bytes(&self.seeds),
+        );
+        push(
+            &mut arrays,
+            "policy".into(),
+            Dtype::U64,
+            vec![s],
+            u64_bytes(&self.policy),
+        );
+        encode(&self.meta, arrays)
+    }
+
+    /// Parses and verifies file bytes.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<PairDataset, DatasetError> {
+        let d = decode(path, bytes)?;
+        if d.meta.variants.len() != 2 {
+            return Err(d.corrupt("a pair file must name two variants".into()));
+        }
+        let first = d.segments("a/")?;
+        let second = d.segments("b/")?;
+        if (first.segments, first.steps, first.action_dim)
+            != (second.segments, second.steps, second.action_dim)
+        {
+            return Err(d.corrupt("the two sides of a pair differ in shape".into()));
+        }
+        Ok(PairDataset {
+            seeds: d.u64s("seeds", &[first.segments])?,
+            policy: d.u64s("policy", &[first.segments])?,
+            meta: d.meta.clone(),
+            first,
+            second,
+        })
+    }
+
+    /// Writes the file atomically.
+    pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
+        write(path, &self.to_bytes())
+    }
+
+    /// Reads and verifies a file.
+    pub fn load(path: &Path) -> Result<PairDataset, DatasetError> {
+        PairDataset::from_bytes(path, &read(path)?)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// the cache
+
+/// The file of a variant's dataset in a cache directory.
+pub fn variant_path(dir: &Path, id: &str) -> PathBuf {
+    dir.join(format!("{id}.safetensors"))
+}
+
+/// The file of a pair's dataset in a cache directory.
+pub fn pair_path(dir: &Path, a: &str, b: &str) -> PathBuf {
+    dir.join(format!("pair_{a}_{b}.safetensors"))
+}
+
+/// Why a cached file cannot be used, or `None` when it can.
+fn unusable<T>(
+    loaded: &Result<T, DatasetError>,
+    meta_of: impl Fn(&T) -> &DatasetMeta,
+    expected: &DatasetMeta,
+) -> Option<String> {
+    match loaded {
+        Err(e) => Some(e.to_string()),
+        Ok(d) if meta_of(d) != expected => Some(format!(
+            "metadata differs (cache key {} vs {})",
+            meta_of(d).cache_key,
+            expected.cache_key
+        )),
+        Ok(_) => None,
+    }
+}
+
+/// The dataset of a variant from the cache directory `dir`: reused when the file parses,
+/// its checksum holds and its metadata equals the expected one (same MJCF, config, seed,
+/// schema, MuJoCo version, split); otherwise collected and written atomically.
+pub fn ensure_variant(
+    dir: &Path,
+    task: Task,
+    family: &str,
+    variant: &PreparedVariant,
+    config: &CollectionConfig,
+) -> Result<(VariantDataset, CacheStatus), DatasetError> {
+    let path = variant_path(dir, &variant.info.id);
+    let expected = meta(family, &[variant], config);
+    let status = if path.exists() {
+        let loaded = VariantDataset::load(&path);
+        match unusable(&loaded, |d| &d.meta, &expected) {
+            None => return Ok((loaded?, CacheStatus::Reused)),
+            Some(reason) => CacheStatus::Regenerated(reason),
+        }
+    } else {
+        CacheStatus::Collected
+    };
+    let data = collect_variant(task, family, variant, config)?;
+    data.save(&path)?;
+    Ok((data, status))
+}
+
+/// The paired dataset of two variants from the cache (as [`ensure_variant`]).
+pub fn ensure_pair(
+    dir: &Path,
+    task: Task,
+    family: &str,
+    a: &PreparedVariant,
+    b: &PreparedVariant,
+    config: &CollectionConfig,
+) -> Result<(PairDataset, CacheStatus), DatasetError> {
+    let path = pair_path(dir, &a.info.id, &b.info.id);
+    let expected = meta(family, &[a, b], config);
+    let status = if path.exists() {
+        let loaded = PairDataset::load(&path);
+        match unusable(&loaded, |d| &d.meta, &expected) {
+            None => return Ok((loaded?, CacheStatus::Reused)),
+            Some(reason) => CacheStatus::Regenerated(reason),
+        }
+    } else {
+        CacheStatus::Collected
+    };
+    let data = collect_pair(task, family, a, b, config)?;
+    data.save(&path)?;
+    Ok((data, status))
+}
+
+/// The random pairs of distinct variants (indices into `count` training variants) that get
+/// paired segments: `config.paired_pairs` draws from the collection seed, without repeats
+/// while distinct pairs remain.
+pub fn plan_pairs(count: usize, config: &CollectionConfig) -> Vec<(usize, usize)> {
+    if count < 2 {
+        return Vec::new();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    rng.set_stream(7);
+    let total = count * (count - 1) / 2;
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    while pairs.len() < config.paired_pairs.min(total) {
+        let a = rng.random_range(0..count);
+        let b = rng.random_range(0..count - 1);
+        let b = if b >= a { b + 1 } else { b };
+        let p = (a.min(b), a.max(b));
+        if !pairs.contains(&p) {
+            pairs.push(p);
+        }
+    }
+    pairs
+}
+
+/// The loaded datasets of some splits of one family.
+#[derive(Debug, Clone, Default)]
+pub struct Datasets {
+    /// One dataset per variant, in split-set order.
+    pub variants: Vec<VariantDataset>,
+    /// Paired datasets between training variants.
+    pub pairs: Vec<PairDataset>,
+    /// Files reused from the cache.
+    pub reused: usize,
+    /// Files collected (absent before).
+    pub collected: usize,
+    /// Files regenerated, with the reason each was unusable.
+    pub regenerated: Vec<(PathBuf, String)>,
+    /// Environment steps simulated by this call (collected and regenerated files).
+    pub simulated_steps: usize,
+}
+
+impl Datasets {
+    /// Ensures the datasets of every variant of `splits` in `set` (and the pairs of its
+    /// training splits among them) under `dir`, in parallel over variants.
+    pub fn ensure(
+        dir: &Path,
+        fm: &FamilyModel,
+        set: &crate::generate::SplitSet,
+        splits: &[Split],
+        config: &CollectionConfig,
+    ) -> Result<Datasets, DatasetError> {
+        config.validate()?;
+        let task: Task = fm
+            .family()
+            .parse()
+            .map_err(|e: graphop_sim::UnknownTask| DatasetError::Request(e.to_string()))?;
+        let chosen: Vec<&Variant> = set
+            .variants
+            .iter()
+            .filter(|v| splits.contains(&v.split))
+            .collect();
+        let prepared: Vec<PreparedVariant> = chosen
+            .par_iter()
+            .map(|v| PreparedVariant::new(fm, v))
+            .collect::<Result<_, _>>()?;
+        let results: Vec<(VariantDataset, CacheStatus)> = prepared
+            .par_iter()
+            .map(|p| ensure_variant(dir, task, fm.family(), p, config))
+            .collect::<Result<_, _>>()?;
+        let mut jobs = Vec::new();
+        for split in splits.iter().filter(|s| s.is_training()) {
+            let members: Vec<&PreparedVariant> =
+                prepared.iter().filter(|p| p.info.split == *split).collect();
+            for (a, b) in plan_pairs(members.len(), config) {
+                jobs.push((members[a], members[b]));
+            }
+        }
+        let pair_results: Vec<(PairDataset, CacheStatus)> = jobs
+            .par_iter()
+            .map(|(a, b)| ensure_pair(dir, task, fm.family(), a, b, config))
+            .collect::<Result<_, _>>()?;
+        let mut out = Datasets::default();
+        let steps = config.segment_length;
+        let mut tally = |status: CacheStatus, path: PathBuf, segments: usize| match status {
+            CacheStatus::Reused => out.reused += 1,
+            CacheStatus::Collected => {
+                out.collected += 1;
+                out.simulated_steps += segments * steps;
+            }
+            CacheStatus::Regenerated(reason) => {
+                out.regenerated.push((path, reason));
+                out.simulated_steps += segments * steps;
+            }
+        };
+        let mut variants = Vec::new();
+        for (d, status) in results {
+            tally(
+                status,
+                variant_path(dir, &d.info().id),
+                config.segments_per_variant,
+            );
+            variants.push(d);
+        }
+        let mut pairs = Vec::new();
+        for (d, status) in pair_results {
+            let path = pair_path(dir, &d.meta.variants[0].id, &d.meta.variants[1].id);
+            tally(status, path, 2 * config.paired_segments_per_pair);
+            pairs.push(d);
+        }
+        out.variants = variants;
+        out.pairs = pairs;
+        Ok(out)
+    }
+
+    /// The datasets of one split.
+    pub fn split(&self, split: Split) -> impl Iterator<Item = &VariantDataset> {
+        self.variants
+            .iter()
+            .filter(move |d| d.info().split == split)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::family_model::tests::models_dir;
+    use crate::generate::{SplitSpec, generate};
+    use crate::table::tests::shipped;
+
+    pub(crate) fn tiny_config() -> CollectionConfig {
+        CollectionConfig::new(3, 6, 2, 2, 11)
+    }
+
+    pub(crate) fn tiny_set(family: &str) -> (FamilyModel, crate::generate::SplitSet) {
+        let table = shipped();
+        let fm = FamilyModel::load(&table, family, models_dir()).unwrap();
+        let spec = SplitSpec {
+            lhs_restarts: 1,
+            lhs_iterations_per_point: 20,
+            ..SplitSpec::new(3, 0, 1, 0, 0, 0)
+        };
+        let set = generate(&table, family, &spec, 5).unwrap();
+        (fm, set)
+    }
+
+    pub(crate) fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("graphop-ds-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn prepared(fm: &FamilyModel, set: &crate::generate::SplitSet, i: usize) -> PreparedVariant {
+        PreparedVariant::new(fm, &set.variants[i]).unwrap()
+    }
+
+    #[test]
+    fn collection_is_deterministic_and_round_trips() {
+        let (fm, set) = tiny_set("hopper");
+        let p = prepared(&fm, &set, 0);
+        let config = tiny_config();
+        let a = collect_variant(Task::Hopper, "hopper", &p, &config).unwrap();
+        let b = collect_variant(Task::Hopper, "hopper", &p, &config).unwrap();
+        assert_eq!(a, b);
+        let d = &a.data;
+        assert_eq!((d.segments, d.steps, d.n_nodes, d.n_edges), (3, 6, 4, 3));
+        assert_eq!(d.node_features.len(), 3 * 7 * 4 * NODE_FEATURE_DIM);
+        assert_eq!(a.policy, [0, 1, 2]);
+        // qpos[1..] and qvel (clipped) are the observation.
+        let obs = &d.observations[..d.obs_dim];
+        assert_eq!(&obs[..d.nq - 1], &d.qpos[1..d.nq]);
+        let back = VariantDataset::from_bytes(Path::new("x"), &a.to_bytes()).unwrap();
+        assert_eq!(back, a);
+        let other = CollectionConfig { seed: 12, ..config };
+        let c = collect_variant(Task::Hopper, "hopper", &p, &other).unwrap();
+        assert_ne!(c.data.actions, a.data.actions);
+        assert_ne!(c.meta.cache_key, a.meta.cache_key);
+    }
+
+    #[test]
+    fn pairs_share_starts_and_actions() {
+        let (fm, set) = tiny_set("walker2d");
+        let (a, b) = (prepared(&fm, &set, 0), prepared(&fm, &set, 1));
+        let pair = collect_pair(Task::Walker2d, "walker2d", &a, &b, &tiny_config()).unwrap();
+        assert_eq!(pair.first.actions, pair.second.actions);
+        assert_ne!(pair.first.qpos, pair.second.qpos);
+        // Same normalized start: the reset offsets from each variant's qpos0 are equal.
+        let (ma, mb) = (a.model.qpos0(), b.model.qpos0());
+        for j in 0..pair.first.nq {
+            let da = pair.first.qpos[j] - ma[j];
+            let db = pair.second.qpos[j] - mb[j];
+            assert!((da - db).abs() < 1e-12, "qpos {j}: {da} vs {db}");
+        }
+        let back = PairDataset::from_bytes(Path::new("p"), &pair.to_bytes()).unwrap();
+        assert_eq!(back, pair);
+        assert_eq!(plan_pairs(3, &tiny_config()).len(), 2);
+        let all = plan_pairs(3, &CollectionConfig::new(1, 1, 10, 1, 0));
+        assert_eq!(all.len(), 3, "at most the distinct pairs");
+    }
+
+    #[test]
+    fn every_bit_flip_and_truncation_is_detected() {
+        let (fm, set) = tiny_set("hopper");
+        let p = prepared(&fm, &set, 0);
+        let config = CollectionConfig::new(1, 2, 0, 0, 3);
+        let bytes = collect_variant(Task::Hopper, "hopper", &p, &config)
+            .unwrap()
+            .to_bytes();
+        let path = Path::new("t.safetensors");
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..400 {
+            let mut bad = bytes.clone();
+            let i = rng.random_range(0..bad.len());
+            bad[i] ^= 1 << rng.random_range(0..8);
+            assert!(
+                VariantDataset::from_bytes(path, &bad).is_err(),
+                "flip at byte {i} of {} went unnoticed",
+                bytes.len()
+            );
+        }
+        for cut in [0, 7, 8, 100, bytes.len() / 2, bytes.len() - 1] {
+            assert!(matches!(
+                VariantDataset::from_bytes(path, &bytes[..cut]),
+                Err(DatasetError::Corrupt { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn cache_reuses_only_matching_files_and_regenerates_broken_ones() {
+        let (fm, set) = tiny_set("hopper");
+        let dir = temp_dir("cache");
+        let config = tiny_config();
+        let splits = [Split::Train];
+        let first = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
+        assert_eq!((first.collected, first.reused), (3 + 2, 0));
+        assert_eq!(first.simulated_steps, (3 * 3 + 2 * 2 * 2) * 6);
+        let again = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
+        assert_eq!((again.collected, again.reused), (0, 5));
+        assert_eq!(again.variants, first.variants);
+        assert_eq!(again.pairs, first.pairs);
+        // Truncate one file, flip a byte of another: both are regenerated, never used.
+        let v0 = variant_path(&dir, &set.variants[0].id);
+        let v1 = variant_path(&dir, &set.variants[1].id);
+        let bytes = std::fs::read(&v0).unwrap();
+        std::fs::write(&v0, &bytes[..bytes.len() - 10]).unwrap();
+        let mut bytes = std::fs::read(&v1).unwrap();
+        let n = bytes.len();
+        bytes[n - 3] ^= 0x10;
+        std::fs::write(&v1, &bytes).unwrap();
+        let repaired = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
+        assert_eq!(repaired.regenerated.len(), 2, "{:?}", repaired.regenerated);
+        assert!(
+            repaired
+                .regenerated
+                .iter()
+                .any(|(_, r)| r.contains("checksum"))
+        );
+        assert_eq!(repaired.variants, first.variants);
+        assert!(VariantDataset::load(&v0).is_ok() && VariantDataset::load(&v1).is_ok());
+        // A different config is a different key: regenerated, not reused.
+        let other = CollectionConfig {
+            segment_length: 5,
+            ..config.clone()
+        };
+        let changed = Datasets::ensure(&dir, &fm, &set, &splits, &other).unwrap();
+        assert_eq!(changed.reused, 0);
+        assert_eq!(changed.regenerated.len(), 5);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn config_is_validated() {
+        let bad = CollectionConfig {
+            policies: vec![],
+            ..tiny_config()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(DatasetError::Config {
+                field: "policies",
+                ..
+            })
+        ));
+        let bad = CollectionConfig {
+            policies: vec![ExplorationPolicy::OrnsteinUhlenbeck {
+                rho: 1.5,
+                sigma: 0.1,
+            }],
+            ..tiny_config()
+        };
+        assert!(bad.validate().is_err());
+        let text = toml::to_string(&tiny_config()).unwrap();
+        assert_eq!(
+            CollectionConfig::from_toml(&text, "c.toml").unwrap(),
+            tiny_config()
+        );
+        let err = CollectionConfig::from_toml("segments_per_variant = 1\nbogus = 2", "c.toml");
+        assert!(matches!(err, Err(DatasetError::Config { .. })));
+    }
+}
