@@ -106,6 +106,19 @@ impl FamilyTopology {
         .expect("hopper is a tree")
     }
 
+    /// HalfCheetah's topology (torso → back thigh → shin → foot and torso → front thigh →
+    /// shin → foot; every hinge actuated; body type = depth in the tree).
+    pub fn half_cheetah() -> Self {
+        Self::new(
+            7,
+            0,
+            vec![0, 1, 2, 3, 1, 2, 3],
+            vec![(0, 1), (1, 2), (2, 3), (0, 4), (4, 5), (5, 6)],
+            (0..6).collect(),
+        )
+        .expect("half_cheetah is a tree")
+    }
+
     /// Number of body nodes N.
     pub fn n_nodes(&self) -> usize {
         self.n_nodes

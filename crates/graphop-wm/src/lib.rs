@@ -24,6 +24,7 @@ pub mod model;
 pub mod morphology_encoder;
 pub mod nn;
 pub mod operator;
+pub mod perf;
 pub mod qr;
 pub mod readout;
 pub mod trainer;

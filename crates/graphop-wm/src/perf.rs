@@ -1,0 +1,144 @@
+//! The timed unit of REFERENCE_CONFIG's "Training step", on seeded synthetic data of the
+//! right shapes: 256 segments of 4 observations and 3 actions plus 64 paired segments, the
+//! full loss, one backward pass, gradient clipping at 20, one Adam step (lr 3e-4) and the
+//! soft update of V̄ (τ = 0.01). Used by the criterion bench and `cargo xtask perf train`.
+
+use crate::config::WmConfig;
+use crate::error::Result;
+use crate::graph_input::FamilyTopology;
+use crate::loss::{LossOptions, TrainingBatch, TrainingPairs, total_loss};
+use crate::model::GraphOpWm;
+use crate::world_model::MorphologyBatch;
+use graphop_tensor::{Adam, AdamConfig, Gradients, Tape, Tensor, Workspace};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// A random training batch of `graphs` segments of horizon `h` on `family`.
+pub fn synthetic_batch(
+    cfg: &WmConfig,
+    family: &FamilyTopology,
+    graphs: usize,
+    h: usize,
+    seed: u64,
+) -> Result<TrainingBatch> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut u = |r: usize, c: usize| Tensor::uniform(r, c, -1.0, 1.0, &mut rng);
+    let (n, e, a) = (family.n_nodes(), family.n_joints(), family.n_actuators());
+    let od = cfg.observation_dim(e);
+    let morphology = MorphologyBatch::new(
+        family.clone(),
+        graphs,
+        u(graphs * n, cfg.dims.node_static),
+        u(graphs * e, cfg.dims.edge_static),
+    )?;
+    Ok(TrainingBatch {
+        morphology,
+        node_features: (0..=h)
+            .map(|_| u(graphs * n, cfg.dims.node_dynamic))
+            .collect(),
+        joint_state: (0..=h).map(|_| u(graphs * e, 2)).collect(),
+        actions: (0..h).map(|_| u(graphs * a, 1)).collect(),
+        rewards: (0..h).map(|_| u(graphs, 1)).collect(),
+        terminated: (0..h).map(|_| Tensor::zeros(graphs, 1)).collect(),
+        observations: (0..=h).map(|_| u(graphs, od)).collect(),
+    })
+}
+
+/// The reference training step, ready to be timed.
+pub struct TrainStepWorkload {
+    model: GraphOpWm,
+    opt: Adam,
+    grads: Gradients,
+    ws: Workspace,
+    batch: TrainingBatch,
+    pairs: TrainingPairs,
+    step: u64,
+}
+
+impl TrainStepWorkload {
+    /// `batch` segments and `paired` pairs of horizon 3 on `family` with model config `cfg`.
+    pub fn new(
+        cfg: WmConfig,
+        family: &FamilyTopology,
+        batch: usize,
+        paired: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        let model = GraphOpWm::new(cfg.clone(), seed)?;
+        let opt = Adam::new(
+            AdamConfig::adam(3e-4),
+            model.params(),
+            model.trained_params(),
+        )?;
+        let grads = Gradients::new(model.params());
+        let first = synthetic_batch(&cfg, family, paired, 3, seed + 2)?;
+        let mut second = synthetic_batch(&cfg, family, paired, 3, seed + 3)?;
+        second.actions = first.actions.clone();
+        Ok(Self {
+            batch: synthetic_batch(&cfg, family, batch, 3, seed + 1)?,
+            pairs: TrainingPairs { first, second },
+            model,
+            opt,
+            grads,
+            ws: Workspace::new(),
+            step: 0,
+        })
+    }
+
+    /// REFERENCE_CONFIG's workload on `family` (256 segments, 64 pairs, the `ref` model on
+    /// graphop-morph's feature widths).
+    pub fn reference(family: &FamilyTopology) -> Result<Self> {
+        Self::new(WmConfig::reference_on_schema(4), family, 256, 64, 0)
+    }
+
+    /// One training step; returns the total loss.
+    pub fn step(&mut self) -> Result<f32> {
+        self.grads.zero();
+        let opts = LossOptions {
+            q_scale: 1.0,
+            noise_seed: self.step,
+        };
+        let total = {
+            let mut tape = Tape::new(self.model.params(), &mut self.ws);
+            let out = total_loss(
+                &self.model,
+                &mut tape,
+                &self.batch,
+                Some(&self.pairs),
+                &opts,
+            )?;
+            tape.backward(out.total, &mut self.grads)?;
+            out.terms.total
+        };
+        let ids = self.opt.params().to_vec();
+        self.grads.clip_global_norm(&ids, 20.0);
+        self.opt.step(self.model.params_mut(), &self.grads)?;
+        self.model.update_target(0.01)?;
+        self.step += 1;
+        Ok(total)
+    }
+
+    /// The model (for parameter counts).
+    pub fn model(&self) -> &GraphOpWm {
+        &self.model
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_workload_steps_on_both_families() {
+        for family in [FamilyTopology::hopper(), FamilyTopology::half_cheetah()] {
+            let cfg = WmConfig {
+                dims: crate::config::FeatureDims::morph_schema(4),
+                ..WmConfig::tiny()
+            };
+            let mut w = TrainStepWorkload::new(cfg, &family, 6, 2, 1).unwrap();
+            let a = w.step().unwrap();
+            let b = w.step().unwrap();
+            assert!(a.is_finite() && b.is_finite() && a != b);
+        }
+    }
+}
