@@ -17,14 +17,8 @@ fn parse_edit(arg: &str) -> Result<Edit, String> {
         .parse()
         .map_err(|_| format!("`{arg}`: factor is not a number"))?;
     let (quantity, bodies) = head.split_once('=').unwrap_or((head, ""));
-    let quantity = match quantity {
-        "link_length" => Quantity::LinkLength,
-        "link_mass" => Quantity::LinkMass,
-        "torso_mass" => Quantity::TorsoMass,
-        "joint_damping" => Quantity::JointDamping,
-        "actuator_gear" => Quantity::ActuatorGear,
-        other => return Err(format!("unknown quantity `{other}`")),
-    };
+    let quantity =
+        Quantity::from_name(quantity).ok_or_else(|| format!("unknown quantity `{quantity}`"))?;
     let bodies = bodies
         .split(',')
         .filter(|b| !b.is_empty())

@@ -48,6 +48,20 @@ pub enum Quantity {
 }
 
 impl Quantity {
+    /// Every quantity, in the order of the paper's Table 1.
+    pub const ALL: [Self; 5] = [
+        Self::LinkLength,
+        Self::LinkMass,
+        Self::TorsoMass,
+        Self::JointDamping,
+        Self::ActuatorGear,
+    ];
+
+    /// The quantity with the given [`Quantity::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|q| q.name() == name)
+    }
+
     /// A short stable name (`link_length`, `link_mass`, `torso_mass`, `joint_damping`,
     /// `actuator_gear`).
     pub fn name(self) -> &'static str {
@@ -684,6 +698,14 @@ mod tests {
             bodies,
             factor,
         }
+    }
+
+    #[test]
+    fn quantity_names_round_trip() {
+        for q in Quantity::ALL {
+            assert_eq!(Quantity::from_name(q.name()), Some(q));
+        }
+        assert_eq!(Quantity::from_name("inertia"), None);
     }
 
     #[test]
