@@ -12,6 +12,7 @@
 //! - [`mod@audit`]: an independent check of a split set against the table.
 //! - [`dataset`]: collection per variant and per pair, safetensors storage, the content-hash
 //!   cache.
+//! - [`source`]: the `SegmentSource` over a training split's datasets, its normalizers.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 //!
@@ -46,6 +47,7 @@ pub mod metrics;
 pub mod morphology;
 pub mod normalizer;
 pub mod quantity;
+pub mod source;
 pub mod space;
 pub mod table;
 pub mod variant;
@@ -68,5 +70,6 @@ pub use metrics::{
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
 pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};
 pub use quantity::{Multipliers, Quantity};
+pub use source::{DatasetNormalizers, DatasetSource};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
 pub use variant::{Split, Variant};
