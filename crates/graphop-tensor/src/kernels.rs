@@ -111,6 +111,28 @@ impl<K: Kernel> pulp::WithSimd for Dispatch<K> {
     }
 }
 
+/// `Σ (a − b)²` accumulated in f64 over four interleaved lanes.
+#[inline(always)]
+pub fn sq_diff_sum_f64(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..4 {
+            let d = (x[i] - y[i]) as f64;
+            acc[i] += d * d;
+        }
+    }
+    let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+    for (&x, &y) in ra.iter().zip(rb) {
+        let d = (x - y) as f64;
+        s += d * d;
+    }
+    s
+}
+
 /// Runs `k` compiled for the best instruction set of this CPU (AVX2+FMA or AVX-512 when
 /// present), so its loops vectorize wider than the x86-64 baseline. Results do not change
 /// with the instruction set: Rust never contracts `a*b + c` into an FMA on its own, and the

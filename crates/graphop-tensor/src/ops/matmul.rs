@@ -57,13 +57,30 @@ fn add_bias_rows(out: &mut [f32], bias: &[f32]) {
     }
 }
 
-fn col_sums_into(dst: &mut [f32], g: &[f32]) {
-    let cols = dst.len();
-    for row in g.chunks_exact(cols) {
-        for (d, &v) in dst.iter_mut().zip(row) {
-            *d += v;
+/// `dst += Σ_rows g` (bias gradients).
+struct ColSums<'a> {
+    dst: &'a mut [f32],
+    g: &'a [f32],
+}
+
+impl kernels::Kernel for ColSums<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let cols = self.dst.len();
+        if cols == 0 {
+            return;
+        }
+        for row in self.g.chunks_exact(cols) {
+            for (d, &v) in self.dst.iter_mut().zip(row) {
+                *d += v;
+            }
         }
     }
+}
+
+fn col_sums_into(dst: &mut [f32], g: &[f32]) {
+    kernels::simd(ColSums { dst, g });
 }
 
 /// Adds the bias and layer-normalizes one row in place; returns `rstd`.
@@ -100,35 +117,52 @@ struct LnMishForward<'a> {
     save: Option<(&'a mut [f32], &'a mut [f32], &'a mut [f32])>,
 }
 
+/// Rows normalized before their Mish pass: the Mish loops of a block then run back to back,
+/// free of the row reductions' dependency chains.
+const LN_BLOCK_ROWS: usize = 16;
+
 impl kernels::Kernel for LnMishForward<'_> {
     type Output = ();
     #[inline(always)]
     fn run(self) {
         let cols = self.cols;
         let (bias, gamma, beta) = (&self.bias[..cols], &self.gamma[..cols], &self.beta[..cols]);
+        let block = LN_BLOCK_ROWS * cols;
         match self.save {
             None => {
-                for row in self.y.chunks_exact_mut(cols) {
-                    bias_normalize(row, bias);
-                    for c in 0..cols {
-                        row[c] = kernels::mish(row[c] * gamma[c] + beta[c]);
+                for yb in self.y.chunks_mut(block) {
+                    for row in yb.chunks_exact_mut(cols) {
+                        bias_normalize(row, bias);
+                    }
+                    for row in yb.chunks_exact_mut(cols) {
+                        for c in 0..cols {
+                            row[c] = kernels::mish(row[c] * gamma[c] + beta[c]);
+                        }
                     }
                 }
             }
             Some((out, dm, rstd)) => {
-                for (((row, o), d), r) in self
+                for (((yb, ob), db), rb) in self
                     .y
-                    .chunks_exact_mut(cols)
-                    .zip(out.chunks_exact_mut(cols))
-                    .zip(dm.chunks_exact_mut(cols))
-                    .zip(rstd.iter_mut())
+                    .chunks_mut(block)
+                    .zip(out.chunks_mut(block))
+                    .zip(dm.chunks_mut(block))
+                    .zip(rstd.chunks_mut(LN_BLOCK_ROWS))
                 {
-                    *r = bias_normalize(row, bias);
-                    let (o, d) = (&mut o[..cols], &mut d[..cols]);
-                    for c in 0..cols {
-                        let (m, dv) = kernels::mish_and_grad(row[c] * gamma[c] + beta[c]);
-                        o[c] = m;
-                        d[c] = dv;
+                    for (row, r) in yb.chunks_exact_mut(cols).zip(rb.iter_mut()) {
+                        *r = bias_normalize(row, bias);
+                    }
+                    for ((row, o), d) in yb
+                        .chunks_exact(cols)
+                        .zip(ob.chunks_exact_mut(cols))
+                        .zip(db.chunks_exact_mut(cols))
+                    {
+                        let (o, d) = (&mut o[..cols], &mut d[..cols]);
+                        for c in 0..cols {
+                            let (m, dv) = kernels::mish_and_grad(row[c] * gamma[c] + beta[c]);
+                            o[c] = m;
+                            d[c] = dv;
+                        }
                     }
                 }
             }
@@ -147,6 +181,7 @@ struct LnMishBackward<'a> {
     gy: &'a mut [f32],
     ggam: &'a mut [f32],
     gbet: &'a mut [f32],
+    gbias: &'a mut [f32],
 }
 
 impl kernels::Kernel for LnMishBackward<'_> {
@@ -155,7 +190,12 @@ impl kernels::Kernel for LnMishBackward<'_> {
     fn run(self) {
         let cols = self.gamma.len();
         let inv_n = 1.0 / cols as f32;
-        let (gv, ggam, gbet) = (self.gamma, &mut self.ggam[..cols], &mut self.gbet[..cols]);
+        let (gv, ggam, gbet, gbias) = (
+            self.gamma,
+            &mut self.ggam[..cols],
+            &mut self.gbet[..cols],
+            &mut self.gbias[..cols],
+        );
         for ((((grow, xrow), drow), out), &rs) in self
             .g
             .chunks_exact(cols)
@@ -174,7 +214,9 @@ impl kernels::Kernel for LnMishBackward<'_> {
             let m1 = kernels::sum(out) * inv_n;
             let m2 = kernels::dot(out, xrow) * inv_n;
             for c in 0..cols {
-                out[c] = rs * (out[c] - m1 - xrow[c] * m2);
+                let v = rs * (out[c] - m1 - xrow[c] * m2);
+                out[c] = v;
+                gbias[c] += v;
             }
         }
     }
@@ -475,14 +517,15 @@ pub(crate) fn backward_linear_ln_mish(
     let (xh, rest) = node.aux.split_at(rc);
     let (dm, rstd) = rest.split_at(rc);
     let mut gy = ctx.scratch(rc);
-    // Scratch: γ gradient, β gradient, and ones for an absent γ.
-    let mut gaff = ctx.scratch(3 * cols);
-    gaff[..2 * cols].fill(0.0);
-    gaff[2 * cols..].fill(1.0);
+    // Scratch: γ, β and bias gradients, then ones for an absent γ.
+    let mut gaff = ctx.scratch(4 * cols);
+    gaff[..3 * cols].fill(0.0);
+    gaff[3 * cols..].fill(1.0);
     {
-        let (acc, ones) = gaff.split_at_mut(2 * cols);
+        let (acc, ones) = gaff.split_at_mut(3 * cols);
         let gv: &[f32] = gamma.map_or(&*ones, |j| ctx.val(j));
-        let (ggam, gbet) = acc.split_at_mut(cols);
+        let (ggam, rest) = acc.split_at_mut(cols);
+        let (gbet, gbias) = rest.split_at_mut(cols);
         kernels::simd(LnMishBackward {
             g,
             xh,
@@ -492,23 +535,19 @@ pub(crate) fn backward_linear_ln_mish(
             gy: &mut gy,
             ggam,
             gbet,
+            gbias,
         });
     }
-    if let Some(j) = gamma
-        && ctx.needs(j)
-    {
-        for (o, &v) in ctx.grad(j).iter_mut().zip(&gaff[..cols]) {
-            *o += v;
+    for (k, j) in [gamma, beta, b].into_iter().enumerate() {
+        if let Some(j) = j
+            && ctx.needs(j)
+        {
+            for (o, &v) in ctx.grad(j).iter_mut().zip(&gaff[k * cols..(k + 1) * cols]) {
+                *o += v;
+            }
         }
     }
-    if let Some(j) = beta
-        && ctx.needs(j)
-    {
-        for (o, &v) in ctx.grad(j).iter_mut().zip(&gaff[cols..]) {
-            *o += v;
-        }
-    }
-    linear_backward_from(ctx, node, &gy, x, w, b);
+    linear_backward_from(ctx, node, &gy, x, w, None);
     ctx.give(gy);
     ctx.give(gaff);
 }
