@@ -5,6 +5,8 @@
 //!   reward, terminal value, policy prior, optional decoder) and [`KnownReward`];
 //! - [`config`]: [`MppiConfig`] and its `reference()` preset;
 //! - [`mppi`]: the planner [`Mppi`], its warm start and the elite update;
+//! - [`known_reward`]: the locomotion rewards on decoded states, for the known-reward
+//!   diagnostic;
 //! - [`oracle`]: the true simulator as a planning model, for oracle MPPI;
 //! - [`point_mass`]: a known-dynamics test environment and its exact model;
 //! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
@@ -19,6 +21,7 @@ pub mod agent;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod known_reward;
 pub mod model;
 pub mod mppi;
 pub mod oracle;
@@ -33,6 +36,7 @@ pub use eval::{
     Controller, Episode, EvaluationEnv, PlannerController, UniformRandom, mean_return,
     normalized_return, run_episode, run_episodes,
 };
+pub use known_reward::{DecodedLayout, TaskReward};
 pub use model::{Decoded, KnownReward, PlanningModel, Rollout, Transition};
 pub use mppi::{ActMode, Mppi, Plan, PlanOptions, Scoring, WarmStart};
 pub use oracle::{OracleController, SimModel, SimState, SimStates};
