@@ -11,6 +11,7 @@
 //! basis take a [`graph_input::DynamicInput`], which has no field for static attributes;
 //! only the morphology encoder takes a [`graph_input::StaticInput`].
 
+pub mod baselines;
 pub mod basis;
 pub mod basis_norm;
 pub mod config;

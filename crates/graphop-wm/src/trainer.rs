@@ -12,14 +12,68 @@
 //! checkpoint, replaced atomically), and `losses.csv` (one row per step).
 
 use crate::error::{Result, WmError};
-use crate::loss::{LossOptions, LossTerms, TrainingBatch, TrainingPairs, total_loss};
+use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs, total_loss};
 use crate::model::GraphOpWm;
 use graphop_morph::SegmentSource;
-use graphop_tensor::{Adam, AdamConfig, Gradients, Tape, Workspace};
+use graphop_tensor::{Adam, AdamConfig, Gradients, ParamId, ParamStore, Tape, Workspace};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// A model the [`Trainer`] can train: GraphOp-WM and every baseline.
+pub trait Trainable {
+    /// The parameter store.
+    fn params(&self) -> &ParamStore;
+    /// The parameter store, mutable.
+    fn params_mut(&mut self) -> &mut ParamStore;
+    /// The parameters the optimizer updates (everything but target networks).
+    fn trained_params(&self) -> Vec<ParamId>;
+    /// Soft update of the target networks.
+    fn update_target(&mut self, tau: f32) -> Result<()>;
+    /// Whether the model uses paired batches (Eq. pair_loss).
+    fn uses_pairs(&self) -> bool;
+    /// Records the full training objective on a gradient tape.
+    fn loss(
+        &self,
+        tape: &mut Tape<'_>,
+        batch: &TrainingBatch,
+        pairs: Option<&TrainingPairs>,
+        opts: &LossOptions,
+    ) -> Result<LossOutput>;
+    /// The model's configuration as JSON (stored in checkpoints).
+    fn config_json(&self) -> String;
+}
+
+impl Trainable for GraphOpWm {
+    fn params(&self) -> &ParamStore {
+        GraphOpWm::params(self)
+    }
+    fn params_mut(&mut self) -> &mut ParamStore {
+        GraphOpWm::params_mut(self)
+    }
+    fn trained_params(&self) -> Vec<ParamId> {
+        GraphOpWm::trained_params(self)
+    }
+    fn update_target(&mut self, tau: f32) -> Result<()> {
+        GraphOpWm::update_target(self, tau)
+    }
+    fn uses_pairs(&self) -> bool {
+        self.config().pair_weight() > 0.0
+    }
+    fn loss(
+        &self,
+        tape: &mut Tape<'_>,
+        batch: &TrainingBatch,
+        pairs: Option<&TrainingPairs>,
+        opts: &LossOptions,
+    ) -> Result<LossOutput> {
+        total_loss(self, tape, batch, pairs, opts)
+    }
+    fn config_json(&self) -> String {
+        serde_json::to_string(self.config()).expect("config serializes")
+    }
+}
 
 /// Settings of a training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -143,10 +197,10 @@ fn io_err(path: &Path, e: std::io::Error) -> WmError {
     }
 }
 
-/// The GraphOp-WM trainer.
-pub struct Trainer {
+/// The trainer of any [`Trainable`] model.
+pub struct Trainer<M: Trainable = GraphOpWm> {
     cfg: TrainConfig,
-    model: GraphOpWm,
+    model: M,
     opt: Adam,
     grads: Gradients,
     ws: Workspace,
@@ -154,10 +208,10 @@ pub struct Trainer {
     dir: PathBuf,
 }
 
-impl Trainer {
+impl<M: Trainable> Trainer<M> {
     /// A trainer for `model` writing to `dir`; resumes from `dir`'s latest checkpoint if there
     /// is one (the model must then have the same parameter names and shapes).
-    pub fn new(model: GraphOpWm, cfg: TrainConfig, dir: &Path) -> Result<Self> {
+    pub fn new(model: M, cfg: TrainConfig, dir: &Path) -> Result<Self> {
         cfg.validate()?;
         std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
         let opt = Adam::new(
@@ -185,12 +239,12 @@ impl Trainer {
     }
 
     /// The model.
-    pub fn model(&self) -> &GraphOpWm {
+    pub fn model(&self) -> &M {
         &self.model
     }
 
     /// Consumes the trainer, returning the model.
-    pub fn into_model(self) -> GraphOpWm {
+    pub fn into_model(self) -> M {
         self.model
     }
 
@@ -218,7 +272,7 @@ impl Trainer {
             .next_batch(step_seed(seed, k, 1), self.cfg.batch_size, self.cfg.horizon)
             .map_err(src)?;
         let batch = TrainingBatch::from_segments(&seg)?;
-        let pairs = if self.cfg.paired_batch_size > 0 && self.model.config().pair_weight() > 0.0 {
+        let pairs = if self.cfg.paired_batch_size > 0 && self.model.uses_pairs() {
             source
                 .next_paired_batch(
                     step_seed(seed, k, 2),
@@ -243,7 +297,7 @@ impl Trainer {
         self.grads.zero();
         let (terms, q0) = {
             let mut tape = Tape::new(self.model.params(), &mut self.ws);
-            let out = total_loss(&self.model, &mut tape, &batch, pairs.as_ref(), &opts)?;
+            let out = self.model.loss(&mut tape, &batch, pairs.as_ref(), &opts)?;
             if out.terms.total.is_finite() {
                 tape.backward(out.total, &mut self.grads)?;
             }
@@ -369,10 +423,7 @@ impl Trainer {
             self.state.nonfinite_in_row.to_string(),
         );
         meta.insert("skipped_total".into(), self.state.skipped_total.to_string());
-        meta.insert(
-            "model_config".into(),
-            serde_json::to_string(self.model.config()).expect("config serializes"),
-        );
+        meta.insert("model_config".into(), self.model.config_json());
         meta.insert(
             "train_config".into(),
             serde_json::to_string(&self.cfg).expect("config serializes"),
@@ -482,7 +533,7 @@ mod tests {
         d
     }
 
-    fn bits(t: &Trainer) -> Vec<u32> {
+    fn bits(t: &Trainer<GraphOpWm>) -> Vec<u32> {
         t.model()
             .params()
             .iter()

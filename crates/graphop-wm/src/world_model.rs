@@ -281,6 +281,9 @@ pub trait WorldModel {
     /// State value V(z) (G × 1).
     fn value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor>;
 
+    /// Target state value V̄(z) (G × 1): the terminal value of the planning objective.
+    fn target_value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor>;
+
     /// Action values of every ensemble member (G × members).
     fn q(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor>;
 
@@ -491,6 +494,15 @@ impl WorldModel for GraphOpWm {
         })
     }
 
+    fn target_value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
+        self.no_grad(|model, tape| {
+            let b = model.bind(tape, ctx, z)?;
+            let r = model.readout.forward(tape, &b.topo, b.z)?;
+            let v = model.value_target.forward(tape, r.g, ParamMode::Train)?;
+            Ok(tape.to_tensor(v))
+        })
+    }
+
     fn q(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check_actions(ctx, actions)?;
         self.no_grad(|model, tape| {
@@ -654,6 +666,11 @@ mod tests {
             "equal actions, equal candidates"
         );
         assert_eq!(model.value(&ctx, &next).unwrap().shape(), (512, 1));
+        assert_eq!(
+            model.target_value(&ctx, &next).unwrap(),
+            model.value(&ctx, &next).unwrap(),
+            "V̄ starts as a copy of V"
+        );
         assert_eq!(
             model.q(&ctx, &next, &actions).unwrap().shape(),
             (512, cfg.q_ensemble)
