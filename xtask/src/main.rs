@@ -7,6 +7,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod export;
 mod graph;
 mod splits;
 
@@ -23,6 +24,8 @@ enum Command {
     Graph(graph::GraphArgs),
     /// The morphology split set of a family: table, `--json` manifest, `--write DIR` models.
     Splits(splits::SplitsArgs),
+    /// Export a split's datasets for Python users (D4RL-style `.npz`).
+    Export(export::ExportArgs),
 }
 
 fn main() -> Result<()> {
@@ -33,6 +36,7 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Graph(args) => graph::run(args),
         Command::Splits(args) => splits::run(args),
+        Command::Export(args) => export::run(args),
     }
 }
 

@@ -2,11 +2,22 @@
 //! the morphology split set of a family (paper Section 6, Table `tab:morphology_splits`) as a
 //! table, as the JSON manifest, or written out as one MJCF file per variant plus
 //! `manifest.json`.
+//!
+//! `--collect` also collects (or reuses from the cache under `--data DIR`) the datasets of
+//! every variant and the paired datasets of the training splits, and writes the train-only
+//! normalizers next to them. `--measure` (with `--family all` for the three families)
+//! collects into a fresh directory and compares the pipeline's step rate with graphop-sim's
+//! raw parallel collection of the same rollouts.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use graphop_splits::{FamilyModel, SplitSet, SplitSpec, SplitTable, audit, generate};
+use graphop_splits::{
+    CollectionConfig, DatasetNormalizers, Datasets, FamilyModel, PreparedVariant, Split, SplitSet,
+    SplitSpec, SplitTable, audit, generate,
+};
 
 /// Which split set to build: table, models, family, sizes and seed.
 #[derive(clap::Args, Clone, Debug)]
@@ -78,12 +89,93 @@ impl SplitSetArgs {
     }
 }
 
+/// How datasets are collected and where they are cached.
+#[derive(clap::Args, Clone, Debug)]
+pub struct CollectArgs {
+    /// Cache directory of the datasets (one subfolder per family).
+    #[arg(long, value_name = "DIR", default_value = "results/datasets")]
+    pub data: PathBuf,
+    /// A `CollectionConfig` TOML file (overrides the size flags below).
+    #[arg(long, value_name = "FILE")]
+    pub collection: Option<PathBuf>,
+    /// Segments per variant.
+    #[arg(long, default_value_t = 32)]
+    pub segments: usize,
+    /// Steps per segment.
+    #[arg(long, default_value_t = 26)]
+    pub segment_length: usize,
+    /// Random pairs of training variants with paired segments.
+    #[arg(long, default_value_t = 8)]
+    pub pairs: usize,
+    /// Paired segments per pair.
+    #[arg(long, default_value_t = 8)]
+    pub pair_segments: usize,
+    /// Seed of the collection.
+    #[arg(long, default_value_t = 0)]
+    pub collection_seed: u64,
+}
+
+impl CollectArgs {
+    /// The collection config: the TOML file if given, else the flags (default policy mix).
+    pub fn config(&self) -> Result<CollectionConfig> {
+        let config = match &self.collection {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read {}", path.display()))?;
+                CollectionConfig::from_toml(&text, &path.display().to_string())?
+            }
+            None => CollectionConfig::new(
+                self.segments,
+                self.segment_length,
+                self.pairs,
+                self.pair_segments,
+                self.collection_seed,
+            ),
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The cache folder of one family.
+    pub fn dir(&self, family: &str) -> PathBuf {
+        self.data.join(family)
+    }
+}
+
+/// Collects (or reuses) the datasets of `splits` and writes the normalizers of the training
+/// splits among them.
+pub fn ensure_datasets(
+    dir: &Path,
+    model: &FamilyModel,
+    set: &SplitSet,
+    splits: &[Split],
+    config: &CollectionConfig,
+) -> Result<Datasets> {
+    let data = Datasets::ensure(dir, model, set, splits, config)?;
+    for (path, reason) in &data.regenerated {
+        eprintln!("regenerated {}: {reason}", path.display());
+    }
+    for &split in splits.iter().filter(|s| s.is_training()) {
+        DatasetNormalizers::fit(data.split(split), split)?.save(dir)?;
+    }
+    Ok(data)
+}
+
 /// Arguments of `cargo xtask splits`.
 #[derive(clap::Args, Debug)]
 pub struct SplitsArgs {
-    /// The split set.
+    /// The split set (`--family all` with `--measure` runs the three families).
     #[command(flatten)]
     pub set: SplitSetArgs,
+    /// Where and how datasets are collected (with `--collect` / `--measure`).
+    #[command(flatten)]
+    pub collect_args: CollectArgs,
+    /// Collect (or reuse) the datasets of every variant under `--data DIR/<family>`.
+    #[arg(long)]
+    pub collect: bool,
+    /// Collect into a fresh directory and compare with graphop-sim's raw parallel rate.
+    #[arg(long)]
+    pub measure: bool,
     /// Print the manifest JSON (with every variant's MJCF SHA-256) instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -92,9 +184,30 @@ pub struct SplitsArgs {
     pub write: Option<PathBuf>,
 }
 
-/// Builds the split set and prints or writes it.
+/// Builds the split set and prints, writes, collects or measures it.
 pub fn run(args: SplitsArgs) -> Result<()> {
+    if args.measure {
+        return measure(&args);
+    }
     let (_, model, set) = args.set.build()?;
+    if args.collect {
+        let config = args.collect_args.config()?;
+        let dir = args.collect_args.dir(&args.set.family);
+        let start = Instant::now();
+        let data = ensure_datasets(&dir, &model, &set, &Split::ALL, &config)?;
+        eprintln!(
+            "{}: {} variant and {} pair datasets in {} ({} reused, {} collected, {} regenerated, {} steps simulated) in {:.2} s",
+            args.set.family,
+            data.variants.len(),
+            data.pairs.len(),
+            dir.display(),
+            data.reused,
+            data.collected,
+            data.regenerated.len(),
+            data.simulated_steps,
+            start.elapsed().as_secs_f64()
+        );
+    }
     if let Some(dir) = &args.write {
         let manifest = model.write_variants(&set, dir)?;
         eprintln!(
@@ -108,5 +221,112 @@ pub fn run(args: SplitsArgs) -> Result<()> {
     } else if args.write.is_none() {
         print!("{}", set.render_table());
     }
+    Ok(())
+}
+
+const FAMILIES: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+
+/// The pipeline (variant MJCF, compile, collect, store) against graphop-sim's raw parallel
+/// collection of the same rollouts on the already compiled models.
+fn measure(args: &SplitsArgs) -> Result<()> {
+    let families: Vec<&str> = match args.set.family.as_str() {
+        "all" => FAMILIES.to_vec(),
+        one => vec![one],
+    };
+    let config = args.collect_args.config()?;
+    let scratch = args
+        .collect_args
+        .data
+        .join(format!("measure-{}", std::process::id()));
+    let threads = std::thread::available_parallelism().map_or(1, usize::from);
+    let (mut pipeline_steps, mut pipeline_secs) = (0usize, 0.0f64);
+    let mut raw_jobs: Vec<graphop_sim::RolloutJob> = Vec::new();
+    let mut raw_paired: Vec<graphop_sim::PairedJob> = Vec::new();
+    let mut sets = Vec::new();
+    for family in &families {
+        let mut set_args = args.set.clone();
+        set_args.family = (*family).to_string();
+        sets.push(set_args.build()?);
+    }
+    for (family, (_, model, set)) in families.iter().zip(&sets) {
+        let dir = scratch.join(family);
+        let start = Instant::now();
+        let data = ensure_datasets(&dir, model, set, &Split::ALL, &config)?;
+        let secs = start.elapsed().as_secs_f64();
+        if data.reused > 0 {
+            bail!("the measurement directory {} was not empty", dir.display());
+        }
+        pipeline_steps += data.simulated_steps;
+        pipeline_secs += secs;
+        println!(
+            "{family}: {} variants, {} pairs, {} steps in {secs:.2} s ({:.0} steps/s)",
+            data.variants.len(),
+            data.pairs.len(),
+            data.simulated_steps,
+            data.simulated_steps as f64 / secs
+        );
+        // The same rollouts for the raw rate: compiled models, same seeds and policies.
+        let task: graphop_sim::Task = family.parse()?;
+        let env = graphop_sim::EnvConfig {
+            terminate_when_unhealthy: false,
+            reset_noise: true,
+            max_episode_steps: None,
+            features: true,
+        };
+        let mut models = std::collections::HashMap::new();
+        for v in &set.variants {
+            let p = PreparedVariant::new(model, v)?;
+            models.insert(v.id.clone(), p.model.clone());
+        }
+        for d in &data.variants {
+            for (i, &seed) in d.seeds.iter().enumerate() {
+                raw_jobs.push(graphop_sim::RolloutJob {
+                    task,
+                    model: Arc::clone(&models[&d.info().id]),
+                    config: env,
+                    seed,
+                    noise: config.policies[d.policy[i] as usize].noise(),
+                    steps: config.segment_length,
+                });
+            }
+        }
+        for p in &data.pairs {
+            for (i, &seed) in p.seeds.iter().enumerate() {
+                raw_paired.push(graphop_sim::PairedJob {
+                    task,
+                    a: Arc::clone(&models[&p.meta.variants[0].id]),
+                    b: Arc::clone(&models[&p.meta.variants[1].id]),
+                    config: env,
+                    seed,
+                    noise: config.policies[p.policy[i] as usize].noise(),
+                    steps: config.segment_length,
+                });
+            }
+        }
+    }
+    let start = Instant::now();
+    let single = graphop_sim::collect(&raw_jobs);
+    let paired = graphop_sim::collect_paired(&raw_paired);
+    let raw_secs = start.elapsed().as_secs_f64();
+    let mut raw_steps = 0;
+    for t in single {
+        raw_steps += t?.len();
+    }
+    for r in paired {
+        let (a, b) = r?;
+        raw_steps += a.len() + b.len();
+    }
+    std::fs::remove_dir_all(&scratch)
+        .with_context(|| format!("cannot remove {}", scratch.display()))?;
+    let pipeline_rate = pipeline_steps as f64 / pipeline_secs;
+    let raw_rate = raw_steps as f64 / raw_secs;
+    println!(
+        "pipeline: {pipeline_steps} steps in {pipeline_secs:.2} s = {pipeline_rate:.0} steps/s \
+         (MJCF edits, compile, graph, collection, safetensors, normalizers)"
+    );
+    println!(
+        "graphop-sim collect (raw, same rollouts, rayon pool on {threads} cores): {raw_steps} steps in {raw_secs:.2} s = {raw_rate:.0} steps/s"
+    );
+    println!("ratio: {:.1} %", 100.0 * pipeline_rate / raw_rate);
     Ok(())
 }

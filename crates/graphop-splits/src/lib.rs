@@ -13,6 +13,7 @@
 //! - [`dataset`]: collection per variant and per pair, safetensors storage, the content-hash
 //!   cache.
 //! - [`source`]: the `SegmentSource` over a training split's datasets, its normalizers.
+//! - [`npz`]: D4RL-style `.npz` export for Python users.
 //! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
 //! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
 //!
@@ -46,6 +47,7 @@ pub mod manifest;
 pub mod metrics;
 pub mod morphology;
 pub mod normalizer;
+pub mod npz;
 pub mod quantity;
 pub mod source;
 pub mod space;
@@ -69,6 +71,7 @@ pub use metrics::{
 };
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
 pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};
+pub use npz::{NpyArray, NpyType, d4rl_arrays, to_npz};
 pub use quantity::{Multipliers, Quantity};
 pub use source::{DatasetNormalizers, DatasetSource};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
