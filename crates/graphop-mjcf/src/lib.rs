@@ -149,6 +149,18 @@ mod tests {
             if let Ok(model) = Mjcf::parse_str(&text) {
                 if let Ok(resolved) = model.resolve() {
                     let _ = inertia::body_mass_properties(&resolved);
+                    let limbs: Vec<String> = resolved
+                        .bodies
+                        .iter()
+                        .filter(|b| b.parent.is_some())
+                        .filter_map(|b| b.name.clone())
+                        .collect();
+                    for quantity in Quantity::ALL {
+                        let bodies = if quantity == Quantity::TorsoMass { Vec::new() } else { limbs.clone() };
+                        if let Ok(edited) = apply(&model, &[Edit { quantity, bodies, factor: 1.1 }]) {
+                            prop_assert!(Mjcf::parse_str(&edited.to_mjcf_string()).is_ok());
+                        }
+                    }
                 }
                 let written = model.to_mjcf_string();
                 let again = Mjcf::parse_str(&written);

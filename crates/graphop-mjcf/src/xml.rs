@@ -100,11 +100,11 @@ pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfEr
             }
             Event::Text(t) => {
                 let content = t.xml10_content();
-                push_text(&mut stack, content.trim()).map_err(|m| xml_error(before, m))?;
+                push_text(&mut stack, &content).map_err(|m| xml_error(before, m))?;
             }
             Event::CData(c) => {
                 let content = c.xml10_content().into_owned();
-                push_text(&mut stack, content.trim()).map_err(|m| xml_error(before, m))?;
+                push_text(&mut stack, &content).map_err(|m| xml_error(before, m))?;
             }
             Event::GeneralRef(r) => {
                 let entity = format!("&{};", &*r);
@@ -131,10 +131,16 @@ fn element_from_tag(
     span: Span,
 ) -> Result<XmlElement, String> {
     let name = start.name().as_ref().to_string();
+    if !is_xml_name(&name) {
+        return Err(format!("invalid element name `{name}`"));
+    }
     let mut attrs = Vec::new();
     for attr in start.attributes() {
         let attr = attr.map_err(|e| format!("in <{name}>: {e}"))?;
         let key = attr.key.as_ref().to_string();
+        if !is_xml_name(&key) {
+            return Err(format!("invalid attribute name `{key}` in <{name}>"));
+        }
         let value = attr
             .normalized_value(XmlVersion::Implicit1_0)
             .map_err(|e| format!("in <{name} {key}>: {e}"))?
@@ -153,8 +159,12 @@ fn element_from_tag(
 fn attach(
     stack: &mut [XmlElement],
     root: &mut Option<XmlElement>,
-    element: XmlElement,
+    mut element: XmlElement,
 ) -> Result<(), String> {
+    let trimmed = element.text.trim();
+    if trimmed.len() != element.text.len() {
+        element.text = trimmed.to_string();
+    }
     match stack.last_mut() {
         Some(parent) => {
             parent.children.push(element);
@@ -168,20 +178,29 @@ fn attach(
     }
 }
 
+/// Appends character data to the open element; text is trimmed when the element closes.
 fn push_text(stack: &mut [XmlElement], text: &str) -> Result<(), String> {
-    if text.is_empty() {
-        return Ok(());
-    }
     match stack.last_mut() {
         Some(parent) => {
-            if !parent.text.is_empty() {
-                parent.text.push(' ');
-            }
             parent.text.push_str(text);
             Ok(())
         }
-        None => Err(format!("text outside the root element: `{text}`")),
+        None if text.trim().is_empty() => Ok(()),
+        None => Err(format!("text outside the root element: `{}`", text.trim())),
     }
+}
+
+/// Whether `name` is an XML name (ASCII subset: letter, `_` or `:` first, then letters,
+/// digits, `_`, `:`, `.`, `-`; any non-ASCII character is accepted).
+fn is_xml_name(name: &str) -> bool {
+    let mut chars = name.chars();
+    let first_ok = chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_' || c == ':' || !c.is_ascii());
+    first_ok
+        && chars.all(|c| {
+            c.is_ascii_alphanumeric() || matches!(c, '_' | ':' | '.' | '-') || !c.is_ascii()
+        })
 }
 
 /// Escapes an attribute value so that reading it back yields exactly `value`
@@ -207,6 +226,7 @@ fn escape_text(value: &str, out: &mut String) {
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),
             '>' => out.push_str("&gt;"),
+            '\r' => out.push_str("&#13;"),
             c => out.push(c),
         }
     }
@@ -285,6 +305,20 @@ mod tests {
         assert!(parse_xml("<a/><b/>", None).is_err());
         assert!(parse_xml("", None).is_err());
         assert!(parse_xml("<a x=\"1\" x=\"2\"/>", None).is_err());
+    }
+
+    #[test]
+    fn regression_text_around_entities_keeps_its_spacing() {
+        let root = parse_xml("<a>x/&gt;y <b/> z</a>", None).unwrap();
+        assert_eq!(root.text, "x/>y  z");
+        assert_eq!(parse_xml(&write_xml(&root), None).unwrap(), root);
+    }
+
+    #[test]
+    fn regression_invalid_names_are_rejected() {
+        assert!(parse_xml("<a><<geom/></a>", None).is_err());
+        assert!(parse_xml("<a 1x=\"2\"/>", None).is_err());
+        assert!(parse_xml("<a><b-c d.e=\"1\"/></a>", None).is_ok());
     }
 
     #[test]
