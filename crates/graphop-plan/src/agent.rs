@@ -176,20 +176,20 @@ pub trait Learner<E: Env>: Controller<E> {
     fn update(&mut self, batch: &[Segment<'_, Self::Stored>]) -> Result<(), PlanError>;
 }
 
-/// Settings of the online loop (TD-MPC2's single-task defaults in brackets).
+/// Settings of the online loop (TD-MPC2's single-task defaults in parentheses).
 #[derive(Clone, Debug, PartialEq)]
 pub struct OnlineConfig {
     /// Environment steps in total.
     pub total_steps: usize,
-    /// Steps of uniform random actions before planning starts [`max(1000, 5·T)`].
+    /// Steps of uniform random actions before planning starts (`max(1000, 5·T)`).
     pub seed_steps: usize,
-    /// Updates per environment step after the seed phase [1].
+    /// Updates per environment step after the seed phase (1).
     pub updates_per_step: usize,
-    /// Segments per update [256].
+    /// Segments per update (256).
     pub batch_size: usize,
-    /// Transitions per segment [3].
+    /// Transitions per segment (3).
     pub horizon: usize,
-    /// Replay capacity in transitions [`min(1e6, total_steps)`].
+    /// Replay capacity in transitions (`min(1e6, total_steps)`).
     pub buffer_capacity: usize,
     /// Root seed of every random choice.
     pub seed: u64,

@@ -12,6 +12,17 @@
 //! MPPI iteration go through a single [`PlanningModel::rollout`] call; its provided
 //! implementation is built from [`PlanningModel::step`], and a model may override it (the
 //! true-simulator oracle does, to run candidates in parallel).
+//!
+//! # Adapting a world model
+//!
+//! A learned world model becomes a `PlanningModel` through a thin adapter bound to one
+//! morphology for an episode: prepare the morphology once (the morphology encoder runs
+//! outside the planning loop), cache its context repeated for the `policy_samples` and the
+//! `samples` candidates, and map `encode` / `replicate` / `step` (reward `r̂(z, a)` then
+//! `z' = d(z, a)`, no termination head: all `false`) / `terminal_value` (`V̄(z)`) /
+//! `sample_policy` (`tanh(μ + σ·ε)` from the edge policy's `(μ, log σ)`) / `decode` (the
+//! observation head) onto the model's no-grad calls. Action rows are in actuator order,
+//! the order of [`graphop_sim::Env::step`]'s action.
 
 use rand_chacha::ChaCha8Rng;
 
@@ -190,5 +201,45 @@ pub trait KnownReward {
 impl<F: Fn(&[f32], &[f32], &[f32]) -> f32> KnownReward for F {
     fn reward(&self, before: &[f32], after: &[f32], action: &[f32]) -> f32 {
         self(before, after, action)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::point_mass::{PointMassModel, PointMassSpec, PointMassStates};
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_provided_rollout_lays_out_steps_then_candidates() {
+        let spec = PointMassSpec::new(vec![1.0]);
+        let mut model = PointMassModel::new(spec.clone());
+        let root = PointMassStates(vec![0.0, 0.0]);
+        // H = 2, n = 2: candidate 0 pushes +1 then 0, candidate 1 pushes -1 then -1.
+        let actions = [1.0, -1.0, 0.0, -1.0];
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let r = model.rollout(&root, &actions, 2, true, &mut rng).unwrap();
+        let (mut p0, mut v0) = ([0.0], [0.0]);
+        let (mut p1, mut v1) = ([0.0], [0.0]);
+        let r00 = spec.advance(&mut p0, &mut v0, &[1.0]) as f32;
+        let r10 = spec.advance(&mut p1, &mut v1, &[-1.0]) as f32;
+        let d1 = [p0[0] as f32, v0[0] as f32, p1[0] as f32, v1[0] as f32];
+        let r01 = spec.advance(&mut p0, &mut v0, &[0.0]) as f32;
+        let r11 = spec.advance(&mut p1, &mut v1, &[-1.0]) as f32;
+        assert_eq!(r.rewards, vec![r00, r10, r01, r11]);
+        assert_eq!(r.terminated, vec![false; 4]);
+        assert_eq!(r.terminal_values, vec![0.0; 2]);
+        let d = r.decoded.unwrap();
+        assert_eq!(d.dim, 2);
+        assert_eq!(d.values.len(), 3 * 2 * 2);
+        assert_eq!(&d.values[..4], &[0.0; 4]);
+        assert_eq!(&d.values[4..8], &d1);
+        assert_eq!(
+            &d.values[8..],
+            &[p0[0] as f32, v0[0] as f32, p1[0] as f32, v1[0] as f32]
+        );
+        let plain = model.rollout(&root, &actions, 2, false, &mut rng).unwrap();
+        assert!(plain.decoded.is_none());
+        assert_eq!(plain.rewards, r.rewards);
     }
 }
