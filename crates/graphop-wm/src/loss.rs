@@ -266,8 +266,8 @@ pub fn paired_deltas(
     let e1 = DynamicEdges::new(*topo, ex1)?;
     let e2 = DynamicEdges::new(*topo, ex2)?;
     let b_bar = model.basis_bar(tape, z1, &e1, leak)?;
-    let r1 = model.readout.forward(tape, topo, z1)?;
-    let r2 = model.readout.forward(tape, topo, z2)?;
+    let r1 = model.heads.readout.forward(tape, topo, z1)?;
+    let r2 = model.heads.readout.forward(tape, topo, z2)?;
     let a1 = model.gated_operator(tape, z1, &e1, &r1, f1)?;
     let a2 = model.gated_operator(tape, z2, &e2, &r2, f2)?;
     let d1 = a1.apply(tape, topo, b_bar)?;
@@ -354,9 +354,13 @@ pub fn total_loss(
     let mut y = Vec::with_capacity(h);
     for (k, &zt) in z_tar.iter().enumerate() {
         let r = model
+            .heads
             .readout
             .forward_mode(tape, &topo, zt, ParamMode::Detached)?;
-        let v = model.value_target.forward(tape, r.g, ParamMode::Detached)?;
+        let v = model
+            .heads
+            .value_target
+            .forward(tape, r.g, ParamMode::Detached)?;
         let rew = tape.constant(&batch.rewards[k]);
         let done = tape.constant(&batch.terminated[k]);
         let live = tape.scale(done, -w.gamma)?;
@@ -378,19 +382,26 @@ pub fn total_loss(
         let t = model.transition(tape, z, &edges, &b.factors, leak)?;
         // Reward, V and Q on Ẑ_k with a_k.
         let ze = model
+            .heads
             .edge_embedding
             .forward(tape, &topo, z, b.p_act, ParamMode::Train)?;
-        let r_hat = model.reward.forward(tape, &topo, t.readout.g, z, ze, a)?;
+        let r_hat = model
+            .heads
+            .reward
+            .forward(tape, &topo, t.readout.g, z, ze, a)?;
         let rew = tape.constant(&batch.rewards[k]);
         let lr = tape.mse(r_hat, rew)?;
         l_r = acc(tape, l_r, lr, rho / h as f32)?;
-        let v = model.value.forward(tape, t.readout.g, ParamMode::Train)?;
+        let v = model
+            .heads
+            .value
+            .forward(tape, t.readout.g, ParamMode::Train)?;
         let lv = tape.mse(v, y[k])?;
         l_v = acc(tape, l_v, lv, rho / h as f32)?;
-        for qh in &model.q {
+        for qh in &model.heads.q {
             let qv = qh.forward(tape, &topo, t.readout.g, ze, a, ParamMode::Train)?;
             let lq = tape.mse(qv, y[k])?;
-            l_q = acc(tape, l_q, lq, rho / (h * model.q.len()) as f32)?;
+            l_q = acc(tape, l_q, lq, rho / (h * model.heads.q.len()) as f32)?;
         }
         // L_op on the gated coefficients of this step.
         let op = &t.operator;
@@ -415,11 +426,11 @@ pub fn total_loss(
     // Observation anchor and decoder on Ẑ_0..H.
     let (mut l_obs, mut l_dec) = (None, None);
     for (k, &zk) in latents.iter().enumerate() {
-        let xo = model.observation.forward(tape, zk)?;
+        let xo = model.heads.observation.forward(tape, zk)?;
         let xt = tape.constant(&batch.node_features[k]);
         let lo = tape.mse(xo, xt)?;
         l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
-        let od = model.decoder.forward(tape, &topo, zk)?;
+        let od = model.heads.decoder.forward(tape, &topo, zk)?;
         let ot = tape.constant(&batch.observations[k]);
         if od.shape() != ot.shape() {
             return Err(input_err(
@@ -439,9 +450,10 @@ pub fn total_loss(
     for (k, &zk) in latents.iter().enumerate() {
         let zs = tape.stop_gradient(zk)?;
         let r = model
+            .heads
             .readout
             .forward_mode(tape, &topo, zs, ParamMode::Detached)?;
-        let p = model.policy.forward(tape, &topo, zs, b.p_act, r.g)?;
+        let p = model.heads.policy.forward(tape, &topo, zs, b.p_act, r.g)?;
         let eps = tape.constant(&standard_normal(
             topo.actuator_rows(),
             opts.noise_seed.wrapping_add(k as u64),
@@ -449,13 +461,15 @@ pub fn total_loss(
         let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
         let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
         let logp = tape.segment_sum(logp, topo.actuator_graph)?;
-        let ze = model
-            .edge_embedding
-            .forward(tape, &topo, zs, b.p_act, ParamMode::Detached)?;
+        let ze =
+            model
+                .heads
+                .edge_embedding
+                .forward(tape, &topo, zs, b.p_act, ParamMode::Detached)?;
         let mut q_sum = None;
-        for qh in &model.q {
+        for qh in &model.heads.q {
             let qv = qh.forward(tape, &topo, r.g, ze, a, ParamMode::Detached)?;
-            q_sum = acc(tape, q_sum, qv, 1.0 / model.q.len() as f32)?;
+            q_sum = acc(tape, q_sum, qv, 1.0 / model.heads.q.len() as f32)?;
         }
         let q_avg = q_sum.expect("an ensemble has members");
         if k == 0 {
@@ -562,7 +576,7 @@ mod tests {
                 model.params().name(id)
             );
         }
-        for id in model.value_target.params() {
+        for id in model.heads.value_target.params() {
             assert!(
                 grads.get(id).data().iter().all(|&v| v == 0.0),
                 "the target V̄ must not be trained"

@@ -11,14 +11,11 @@ use crate::encoder::BodyEncoder;
 use crate::error::{Result, input_err};
 use crate::gates::{GatedCoefficients, StateGates};
 use crate::graph_input::{DynamicEdges, DynamicInput, PackedTopology, StaticInput};
-use crate::heads::{
-    ActuatorEdgeEmbedding, EdgePolicy, ObservationDecoder, ObservationHead, QHead, RewardHead,
-    ValueHead,
-};
+use crate::heads::Heads;
 use crate::morphology_encoder::MorphologyEncoder;
 use crate::operator::{StructuredOperator, graph_transition};
 use crate::qr::orthonormal_modes;
-use crate::readout::{GlobalReadout, Readout};
+use crate::readout::Readout;
 use graphop_tensor::{Module, ParamId, ParamStore, Tape, Var};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -74,24 +71,8 @@ pub struct GraphOpWm {
     pub morphology: MorphologyEncoder,
     /// g_d, g_e, g_s.
     pub gates: StateGates,
-    /// Eq. (global_readout).
-    pub readout: GlobalReadout,
-    /// z_e, shared by reward and Q.
-    pub edge_embedding: ActuatorEdgeEmbedding,
-    /// Eq. (reward).
-    pub reward: RewardHead,
-    /// V.
-    pub value: ValueHead,
-    /// The target V̄ (Polyak copy of V).
-    pub value_target: ValueHead,
-    /// The Q ensemble.
-    pub q: Vec<QHead>,
-    /// Eq. (edge_policy).
-    pub policy: EdgePolicy,
-    /// The observation anchor.
-    pub observation: ObservationHead,
-    /// Decoders to the gymnasium observation layout.
-    pub decoder: ObservationDecoder,
+    /// Readout and heads.
+    pub heads: Heads,
 }
 
 impl GraphOpWm {
@@ -105,25 +86,7 @@ impl GraphOpWm {
         let basis = LocalBasis::new(&mut p, "basis", &cfg, &mut rng)?;
         let morphology = MorphologyEncoder::new(&mut p, "morphology", &cfg, &mut rng)?;
         let gates = StateGates::new(&mut p, "gates", &cfg, &mut rng)?;
-        let readout = GlobalReadout::new(&mut p, "readout", &cfg, &mut rng)?;
-        let edge_embedding = ActuatorEdgeEmbedding::new(
-            &mut p,
-            "edge_embedding",
-            cfg.latent_dim,
-            cfg.dims.edge_static,
-            cfg.init_std,
-            &mut rng,
-        )?;
-        let reward = RewardHead::new(&mut p, "reward", &cfg, &mut rng)?;
-        let value = ValueHead::new(&mut p, "value", &cfg, &mut rng)?;
-        let value_target = ValueHead::new(&mut p, "value_target", &cfg, &mut rng)?;
-        let q = (0..cfg.q_ensemble)
-            .map(|k| QHead::new(&mut p, &format!("q{k}"), &cfg, &mut rng))
-            .collect::<Result<Vec<_>>>()?;
-        let policy = EdgePolicy::new(&mut p, "policy", &cfg, &mut rng)?;
-        let observation = ObservationHead::new(&mut p, "observation", &cfg, &mut rng)?;
-        let decoder = ObservationDecoder::new(&mut p, "decoder", &cfg, &mut rng)?;
-        p.copy_values(&value_target.params(), &value.params())?;
+        let heads = Heads::new(&mut p, &cfg, &mut rng)?;
         Ok(Self {
             cfg,
             params: p,
@@ -132,15 +95,7 @@ impl GraphOpWm {
             basis,
             morphology,
             gates,
-            readout,
-            edge_embedding,
-            reward,
-            value,
-            value_target,
-            q,
-            policy,
-            observation,
-            decoder,
+            heads,
         })
     }
 
@@ -161,7 +116,7 @@ impl GraphOpWm {
 
     /// Every trained parameter: all but the target V̄.
     pub fn trained_params(&self) -> Vec<ParamId> {
-        let target = self.value_target.params();
+        let target = self.heads.value_target.params();
         self.params
             .ids()
             .into_iter()
@@ -171,7 +126,7 @@ impl GraphOpWm {
 
     /// Soft update of the target value, `V̄ ← (1 − τ) V̄ + τ V`.
     pub fn update_target(&mut self, tau: f32) -> Result<()> {
-        let (t, s) = (self.value_target.params(), self.value.params());
+        let (t, s) = (self.heads.value_target.params(), self.heads.value.params());
         Ok(self.params.polyak_update(&t, &s, tau)?)
     }
 
@@ -263,7 +218,7 @@ impl GraphOpWm {
         leak: Option<&StaticInput>,
     ) -> Result<Transition> {
         let topo = *x.topology();
-        let readout = self.readout.forward(tape, &topo, z)?;
+        let readout = self.heads.readout.forward(tape, &topo, z)?;
         let b_bar = self.basis_bar(tape, z, x, leak)?;
         let operator = self.gated_operator(tape, z, x, &readout, f)?;
         let z_next = graph_transition(tape, &topo, z, &operator, b_bar)?;

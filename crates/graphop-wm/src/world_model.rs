@@ -476,11 +476,15 @@ impl WorldModel for GraphOpWm {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
             let a = Self::action_column(tape, actions)?;
-            let r = model.readout.forward(tape, &b.topo, b.z)?;
-            let ze = model
-                .edge_embedding
-                .forward(tape, &b.topo, b.z, b.p_act, ParamMode::Train)?;
-            let rew = model.reward.forward(tape, &b.topo, r.g, b.z, ze, a)?;
+            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
+            let ze = model.heads.edge_embedding.forward(
+                tape,
+                &b.topo,
+                b.z,
+                b.p_act,
+                ParamMode::Train,
+            )?;
+            let rew = model.heads.reward.forward(tape, &b.topo, r.g, b.z, ze, a)?;
             Ok(tape.to_tensor(rew))
         })
     }
@@ -488,8 +492,8 @@ impl WorldModel for GraphOpWm {
     fn value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
-            let r = model.readout.forward(tape, &b.topo, b.z)?;
-            let v = model.value.forward(tape, r.g, ParamMode::Train)?;
+            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
+            let v = model.heads.value.forward(tape, r.g, ParamMode::Train)?;
             Ok(tape.to_tensor(v))
         })
     }
@@ -497,8 +501,11 @@ impl WorldModel for GraphOpWm {
     fn target_value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
-            let r = model.readout.forward(tape, &b.topo, b.z)?;
-            let v = model.value_target.forward(tape, r.g, ParamMode::Train)?;
+            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
+            let v = model
+                .heads
+                .value_target
+                .forward(tape, r.g, ParamMode::Train)?;
             Ok(tape.to_tensor(v))
         })
     }
@@ -508,11 +515,16 @@ impl WorldModel for GraphOpWm {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
             let a = Self::action_column(tape, actions)?;
-            let r = model.readout.forward(tape, &b.topo, b.z)?;
-            let ze = model
-                .edge_embedding
-                .forward(tape, &b.topo, b.z, b.p_act, ParamMode::Train)?;
+            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
+            let ze = model.heads.edge_embedding.forward(
+                tape,
+                &b.topo,
+                b.z,
+                b.p_act,
+                ParamMode::Train,
+            )?;
             let qs = model
+                .heads
                 .q
                 .iter()
                 .map(|q| q.forward(tape, &b.topo, r.g, ze, a, ParamMode::Train))
@@ -526,8 +538,11 @@ impl WorldModel for GraphOpWm {
         let g = z.graphs;
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
-            let r = model.readout.forward(tape, &b.topo, b.z)?;
-            let p = model.policy.forward(tape, &b.topo, b.z, b.p_act, r.g)?;
+            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
+            let p = model
+                .heads
+                .policy
+                .forward(tape, &b.topo, b.z, b.p_act, r.g)?;
             let a = b.topo.actuators;
             Ok(PolicyOutput {
                 mean: Tensor::from_slice(g, a, tape.value(p.mean))?,
@@ -539,7 +554,7 @@ impl WorldModel for GraphOpWm {
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
-            let o = model.decoder.forward(tape, &b.topo, b.z)?;
+            let o = model.heads.decoder.forward(tape, &b.topo, b.z)?;
             Ok(tape.to_tensor(o))
         })
     }
