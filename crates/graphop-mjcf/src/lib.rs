@@ -12,6 +12,8 @@
 //! * [`inertia`] computes geom and body masses and inertias exactly as MuJoCo compiles them.
 //! * [`edit`] holds the deterministic morphology edits of the benchmark (paper Section 6).
 
+#![warn(missing_docs)]
+
 pub mod edit;
 pub mod error;
 pub mod frame;

@@ -14,6 +14,8 @@
 //! assert_eq!((g.nodes.len(), g.joint_edges.len(), g.actuator_edges.len()), (2, 1, 1));
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod batch;
 pub mod graph;
 pub mod schema;
