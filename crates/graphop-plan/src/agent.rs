@@ -195,6 +195,30 @@ pub struct OnlineConfig {
     pub seed: u64,
 }
 
+impl OnlineConfig {
+    /// Checks the sizes the loop needs (a batch, a segment length, room for a segment).
+    pub fn validate(&self) -> Result<(), PlanError> {
+        let bad =
+            |name: &'static str, reason: String| Err(PlanError::InvalidArgument { name, reason });
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1".into());
+        }
+        if self.horizon == 0 {
+            return bad("horizon", "must be at least 1".into());
+        }
+        if self.buffer_capacity < self.horizon {
+            return bad(
+                "buffer_capacity",
+                format!(
+                    "{} transitions cannot hold a segment of {}",
+                    self.buffer_capacity, self.horizon
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// What the online loop did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OnlineReport {
@@ -216,6 +240,7 @@ pub fn run_online<E: Env, L: Learner<E>>(
     learner: &mut L,
     config: &OnlineConfig,
 ) -> Result<(OnlineReport, ReplayBuffer<L::Stored>), PlanError> {
+    config.validate()?;
     if envs.is_empty() {
         return Err(PlanError::InvalidArgument {
             name: "envs",
@@ -420,5 +445,22 @@ mod tests {
             .unwrap()
             .0;
         assert_eq!(first, report, "seeded");
+        let bad = OnlineConfig {
+            batch_size: 0,
+            ..config.clone()
+        };
+        assert!(matches!(
+            run_online(&mut envs, &mut Counting::default(), &bad),
+            Err(PlanError::InvalidArgument {
+                name: "batch_size",
+                ..
+            })
+        ));
+        // Seed steps that end before any episode finished: sampling fails loudly.
+        let early = OnlineConfig {
+            seed_steps: 5,
+            ..config
+        };
+        assert!(run_online(&mut envs, &mut Counting::default(), &early).is_err());
     }
 }
