@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod export;
 mod graph;
+mod perf;
 mod splits;
 
 #[derive(Parser)]
@@ -22,6 +23,8 @@ struct Cli {
 enum Command {
     /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
     Graph(graph::GraphArgs),
+    /// Speed measurements (`perf mlp`: the tensor core's MLP step against raw GEMM).
+    Perf(perf::PerfArgs),
     /// The morphology split set of a family: table, `--json` manifest, `--write DIR` models.
     Splits(splits::SplitsArgs),
     /// Export a split's datasets for Python users (D4RL-style `.npz`).
@@ -35,6 +38,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Graph(args) => graph::run(args),
+        Command::Perf(args) => perf::run(args),
         Command::Splits(args) => splits::run(args),
         Command::Export(args) => export::run(args),
     }

@@ -1,0 +1,123 @@
+//! `cargo xtask perf …`: speed measurements of the project's hot paths, printed for
+//! side-by-side comparison with other implementations. `perf mlp` times the tensor core on
+//! the MLP of `graphop_tensor::perf` (64 → 128 → 128 → 64, LayerNorm + Mish hidden layers).
+
+use anyhow::{Context, Result, bail};
+use graphop_tensor::Par;
+use graphop_tensor::perf::MlpStepBench;
+use std::time::Instant;
+
+/// Arguments of `cargo xtask perf`.
+#[derive(clap::Args, Debug)]
+pub struct PerfArgs {
+    #[command(subcommand)]
+    command: PerfCommand,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum PerfCommand {
+    /// One MLP training step (forward + backward + Adam), the no-grad forward, and the same
+    /// matrix products called directly through faer; medians after warm-up.
+    Mlp(MlpArgs),
+}
+
+/// Arguments of `cargo xtask perf mlp`.
+#[derive(clap::Args, Debug)]
+struct MlpArgs {
+    /// Rows of the input batch.
+    #[arg(long, default_value_t = 4096)]
+    rows: usize,
+    /// Threads (rayon pool and faer's matrix products); default: GRAPHOP_THREADS or all cores.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Untimed repetitions before measuring.
+    #[arg(long, default_value_t = 20)]
+    warmup: usize,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 100)]
+    iters: usize,
+    /// Print one JSON object {"rows","threads","step_ms","forward_ms","raw_gemm_ms"}.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs a `perf` subcommand.
+pub fn run(args: PerfArgs) -> Result<()> {
+    match args.command {
+        PerfCommand::Mlp(a) => mlp(a),
+    }
+}
+
+/// Median wall time of `f` in milliseconds over `iters` calls after `warmup` calls.
+fn median_ms(warmup: usize, iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    for _ in 0..warmup {
+        f()?;
+    }
+    let mut t = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+fn mlp(a: MlpArgs) -> Result<()> {
+    if a.rows == 0 || a.iters == 0 {
+        bail!("--rows and --iters must be positive");
+    }
+    let threads = match a.threads {
+        Some(n) => n,
+        None => graphop_tensor::threads::threads_from_env()?,
+    };
+    graphop_tensor::threads::init_thread_pool(threads)?;
+    let par = if threads == 1 {
+        Par::Seq
+    } else {
+        Par::rayon(threads)
+    };
+    let mut b = MlpStepBench::new(a.rows, par).context("setting up the MLP bench")?;
+    let step_ms = median_ms(a.warmup, a.iters, || b.step().map(drop).map_err(Into::into))?;
+    let forward_ms = median_ms(a.warmup, a.iters, || {
+        b.forward().map(drop).map_err(Into::into)
+    })?;
+    let raw_gemm_ms = median_ms(a.warmup, a.iters, || {
+        b.raw_gemm_step();
+        Ok(())
+    })?;
+    let raw_forward_ms = median_ms(a.warmup, a.iters, || {
+        b.raw_forward();
+        Ok(())
+    })?;
+    if a.json {
+        // Keys in the documented order (serde_json's map would sort them).
+        let num = |v: f64| serde_json::Value::from(v).to_string();
+        println!(
+            "{{\"rows\":{},\"threads\":{threads},\"step_ms\":{},\"forward_ms\":{},\"raw_gemm_ms\":{}}}",
+            a.rows,
+            num(step_ms),
+            num(forward_ms),
+            num(raw_gemm_ms)
+        );
+    } else {
+        let gf = |flops: f64, ms: f64| flops / (ms * 1e6);
+        println!(
+            "MLP 64-128-128-64 (LayerNorm + Mish), {} rows, {threads} thread(s)",
+            a.rows
+        );
+        println!(
+            "  step (fwd+bwd+Adam) {step_ms:8.3} ms  {:6.1} GFLOP/s   raw GEMM {raw_gemm_ms:8.3} ms  {:6.1} GFLOP/s   ratio {:.2}",
+            gf(b.step_flops(), step_ms),
+            gf(b.step_flops(), raw_gemm_ms),
+            step_ms / raw_gemm_ms
+        );
+        println!(
+            "  no-grad forward     {forward_ms:8.3} ms  {:6.1} GFLOP/s   raw GEMM {raw_forward_ms:8.3} ms  {:6.1} GFLOP/s   ratio {:.2}",
+            gf(b.forward_flops(), forward_ms),
+            gf(b.forward_flops(), raw_forward_ms),
+            forward_ms / raw_forward_ms
+        );
+    }
+    Ok(())
+}
