@@ -551,6 +551,46 @@ impl WorldModel for GraphOpWm {
         })
     }
 
+    /// One tape for both: the readout of Z_t feeds the gate g_s and the reward head.
+    fn step(
+        &mut self,
+        ctx: &MorphologyContext,
+        z: &Latent,
+        actions: &Tensor,
+    ) -> Result<(Latent, Tensor)> {
+        Self::check_actions(ctx, actions)?;
+        let (tokens, r) = self.no_grad(|model, tape| {
+            let b = model.bind(tape, ctx, z)?;
+            let a = Self::action_column(tape, actions)?;
+            let ex = edge_features_with_actions(tape, &b.topo, b.joint_state, a)?;
+            let x = DynamicEdges::new(b.topo, ex)?;
+            let leak = model
+                .config()
+                .ablation
+                .leak_static_into_basis
+                .then_some(&b.statics);
+            let t = model.transition(tape, b.z, &x, &b.factors, leak)?;
+            let ze = model.heads.edge_embedding.forward(
+                tape,
+                &b.topo,
+                b.z,
+                b.p_act,
+                ParamMode::Train,
+            )?;
+            let rew = model
+                .heads
+                .reward
+                .forward(tape, &b.topo, t.readout.g, b.z, ze, a)?;
+            Ok((tape.to_tensor(t.z_next), tape.to_tensor(rew)))
+        })?;
+        let next = Latent {
+            graphs: z.graphs,
+            tokens,
+            joint_state: z.joint_state.clone(),
+        };
+        Ok((next, r))
+    }
+
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
@@ -672,6 +712,12 @@ mod tests {
         actions.data_mut()[3..6].copy_from_slice(&[0.1, -0.2, 0.3]);
         actions.data_mut()[6..9].copy_from_slice(&[0.1, -0.2, 0.3]);
         let (next, r) = model.step(&ctx, &z, &actions).unwrap();
+        assert_eq!(
+            next,
+            model.next(&ctx, &z, &actions).unwrap(),
+            "the fused step equals next"
+        );
+        assert_eq!(r, model.reward(&ctx, &z, &actions).unwrap(), "and reward");
         assert_eq!(next.tokens.shape(), (512 * 4, cfg.latent_dim));
         assert_eq!(r.shape(), (512, 1));
         let d = cfg.latent_dim;
