@@ -57,7 +57,9 @@ impl Mjcf {
         if let Some(f) = file.and_then(|f| f.canonicalize().ok()) {
             stack.push(f);
         }
-        expand_includes(&mut root, "", folder.as_deref(), &mut stack)?;
+        if has_include(&root) {
+            expand_includes(&mut root, "", folder.as_deref(), &mut stack)?;
+        }
         let model = mjcf_from_xml(&root)?;
         validate(&model)?;
         Ok(model)
@@ -70,15 +72,20 @@ impl Mjcf {
     }
 }
 
+fn has_include(element: &XmlElement) -> bool {
+    element
+        .children
+        .iter()
+        .any(|c| c.name == "include" || has_include(c))
+}
+
 fn expand_includes(
     element: &mut XmlElement,
     path: &str,
     folder: Option<&Path>,
     stack: &mut Vec<PathBuf>,
 ) -> Result<(), MjcfError> {
-    if !element.children.iter().any(|c| c.name == "include")
-        && element.children.iter().all(|c| c.children.is_empty())
-    {
+    if !has_include(element) {
         return Ok(());
     }
     let paths = child_paths(path, &element.children);
@@ -277,26 +284,41 @@ fn body_child_paths(body: &Body, path: &str) -> Vec<String> {
 
 /// `tag[name]`, `tag[i]` (1-based, when the tag repeats) or `tag`, joined under `parent`.
 pub(crate) fn label_paths(parent: &str, labels: &[(String, Option<String>)]) -> Vec<String> {
-    let mut counts: HashMap<&str, usize> = HashMap::new();
+    // Few distinct tags per element: linear scans beat hashing here.
+    let mut counts: Vec<(&str, usize, usize)> = Vec::new();
     for (tag, _) in labels {
-        *counts.entry(tag.as_str()).or_default() += 1;
+        match counts.iter_mut().find(|(t, _, _)| *t == tag.as_str()) {
+            Some(entry) => entry.1 += 1,
+            None => counts.push((tag.as_str(), 1, 0)),
+        }
     }
-    let mut seen: HashMap<&str, usize> = HashMap::new();
     labels
         .iter()
         .map(|(tag, name)| {
-            let index = seen.entry(tag.as_str()).or_default();
-            *index += 1;
-            let label = match name {
-                Some(n) => format!("{tag}[{n}]"),
-                None if counts[tag.as_str()] > 1 => format!("{tag}[{index}]"),
-                None => tag.clone(),
+            let Some(entry) = counts.iter_mut().find(|(t, _, _)| *t == tag.as_str()) else {
+                unreachable!("every tag was counted above")
             };
-            if parent.is_empty() {
-                label
-            } else {
-                format!("{parent}/{label}")
+            entry.2 += 1;
+            let mut out = String::with_capacity(parent.len() + tag.len() + 16);
+            if !parent.is_empty() {
+                out.push_str(parent);
+                out.push('/');
             }
+            out.push_str(tag);
+            match name {
+                Some(n) => {
+                    out.push('[');
+                    out.push_str(n);
+                    out.push(']');
+                }
+                None if entry.1 > 1 => {
+                    out.push('[');
+                    out.push_str(&entry.2.to_string());
+                    out.push(']');
+                }
+                None => {}
+            }
+            out
         })
         .collect()
 }
