@@ -9,6 +9,8 @@
 //!   diagnostic;
 //! - [`oracle`]: the true simulator as a planning model, for oracle MPPI;
 //! - [`point_mass`]: a known-dynamics test environment and its exact model;
+//! - [`wm_planner`]: any `graphop_wm::WorldModel` bound to one morphology as a
+//!   [`PlanningModel`] ([`WorldModelPlanner`]);
 //! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
 //!   per step) over a [`agent::Learner`];
 //! - [`eval`]: episodes under a controller with health termination on, and the return
@@ -26,6 +28,7 @@ pub mod model;
 pub mod mppi;
 pub mod oracle;
 pub mod point_mass;
+pub mod wm_planner;
 
 pub use agent::{
     Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode, run_online,
@@ -41,3 +44,4 @@ pub use model::{Decoded, KnownReward, PlanningModel, Rollout, Transition};
 pub use mppi::{ActMode, Mppi, Plan, PlanOptions, Scoring, WarmStart};
 pub use oracle::{OracleController, SimModel, SimState, SimStates};
 pub use point_mass::{PointMassEnv, PointMassModel, PointMassSpec};
+pub use wm_planner::{TerminalValue, WorldModelPlanner};
