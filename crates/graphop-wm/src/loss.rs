@@ -18,7 +18,7 @@ use crate::error::{Result, input_err};
 use crate::graph_input::{
     DynamicEdges, DynamicInput, PackedTopology, StaticInput, edge_features_with_actions,
 };
-use crate::heads::EdgePolicy;
+use crate::heads::{EdgePolicy, Heads};
 use crate::model::{GraphOpWm, OperatorFactors};
 use crate::nn::ParamMode;
 use crate::operator::StructuredOperator;
@@ -331,6 +331,194 @@ fn standard_normal(rows: usize, seed: u64) -> Tensor {
     Tensor::normal(rows, 1, 1.0, &mut ChaCha8Rng::seed_from_u64(seed))
 }
 
+/// TD targets `y_h = r_h + γ(1 − d_h) V̄(g(Z^tar_{h+1}))` (constants) for targets `z_tar`.
+pub(crate) fn td_targets(
+    heads: &Heads,
+    gamma: f32,
+    tape: &mut Tape<'_>,
+    topo: &PackedTopology,
+    batch: &TrainingBatch,
+    z_tar: &[Var],
+) -> Result<Vec<Var>> {
+    let mut y = Vec::with_capacity(z_tar.len());
+    for (k, &zt) in z_tar.iter().enumerate() {
+        let r = heads
+            .readout
+            .forward_mode(tape, topo, zt, ParamMode::Detached)?;
+        let v = heads.value_target.forward(tape, r.g, ParamMode::Detached)?;
+        let rew = tape.constant(&batch.rewards[k]);
+        let done = tape.constant(&batch.terminated[k]);
+        let live = tape.scale(done, -gamma)?;
+        let live = tape.add_scalar(live, gamma)?;
+        let bootstrap = tape.mul(live, v)?;
+        y.push(tape.add(rew, bootstrap)?);
+    }
+    Ok(y)
+}
+
+/// A latent rollout of a graph model: `Ẑ_0..H` and the readouts `g_0..H−1` of `Ẑ_0..H−1`.
+pub(crate) struct GraphRollout {
+    pub latents: Vec<Var>,
+    pub readouts: Vec<Var>,
+}
+
+/// The head terms of Eq. (total_loss) on a rollout (each `None` when absent).
+pub(crate) struct HeadLosses {
+    pub reward: Option<Var>,
+    pub value: Option<Var>,
+    pub q: Option<Var>,
+    pub observation: Option<Var>,
+    pub decode: Option<Var>,
+    pub policy: Option<Var>,
+    pub policy_q_t0: Vec<f32>,
+}
+
+/// Reward, V and Q on `Ẑ_0..H−1` (ρ-weighted), observation anchor and decoder on `Ẑ_0..H`,
+/// and the TD-MPC2 policy loss on the detached `Ẑ_0..H`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn head_losses(
+    heads: &Heads,
+    w: &crate::config::LossWeights,
+    tape: &mut Tape<'_>,
+    topo: &PackedTopology,
+    batch: &TrainingBatch,
+    p_act: Var,
+    roll: &GraphRollout,
+    y: &[Var],
+    opts: &LossOptions,
+) -> Result<HeadLosses> {
+    let h = batch.horizon();
+    let (mut l_r, mut l_v, mut l_q) = (None, None, None);
+    let mut rho = 1.0f32;
+    for k in 0..h {
+        let (z, g) = (roll.latents[k], roll.readouts[k]);
+        let a = tape.constant(&batch.actions[k]);
+        let ze = heads
+            .edge_embedding
+            .forward(tape, topo, z, p_act, ParamMode::Train)?;
+        let r_hat = heads.reward.forward(tape, topo, g, z, ze, a)?;
+        let rew = tape.constant(&batch.rewards[k]);
+        let lr = tape.mse(r_hat, rew)?;
+        l_r = acc(tape, l_r, lr, rho / h as f32)?;
+        let v = heads.value.forward(tape, g, ParamMode::Train)?;
+        let lv = tape.mse(v, y[k])?;
+        l_v = acc(tape, l_v, lv, rho / h as f32)?;
+        for qh in &heads.q {
+            let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Train)?;
+            let lq = tape.mse(qv, y[k])?;
+            l_q = acc(tape, l_q, lq, rho / (h * heads.q.len()) as f32)?;
+        }
+        rho *= w.rho;
+    }
+    let (mut l_obs, mut l_dec) = (None, None);
+    for (k, &zk) in roll.latents.iter().enumerate() {
+        let xo = heads.observation.forward(tape, zk)?;
+        let xt = tape.constant(&batch.node_features[k]);
+        let lo = tape.mse(xo, xt)?;
+        l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
+        let od = heads.decoder.forward(tape, topo, zk)?;
+        let ot = tape.constant(&batch.observations[k]);
+        if od.shape() != ot.shape() {
+            return Err(input_err(
+                "batch.observations",
+                format!("decoder gives {:?}, data has {:?}", od.shape(), ot.shape()),
+            ));
+        }
+        let ld = tape.mse(od, ot)?;
+        l_dec = acc(tape, l_dec, ld, 1.0 / (h + 1) as f32)?;
+    }
+    let mut l_pi = None;
+    let mut policy_q_t0 = Vec::new();
+    let mut rho = 1.0f32;
+    let n_act = topo.actuators as f32;
+    for (k, &zk) in roll.latents.iter().enumerate() {
+        let zs = tape.stop_gradient(zk)?;
+        let r = heads
+            .readout
+            .forward_mode(tape, topo, zs, ParamMode::Detached)?;
+        let p = heads.policy.forward(tape, topo, zs, p_act, r.g)?;
+        let eps = tape.constant(&standard_normal(
+            topo.actuator_rows(),
+            opts.noise_seed.wrapping_add(k as u64),
+        ));
+        let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
+        let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
+        let logp = tape.segment_sum(logp, topo.actuator_graph)?;
+        let ze = heads
+            .edge_embedding
+            .forward(tape, topo, zs, p_act, ParamMode::Detached)?;
+        let mut q_sum = None;
+        for qh in &heads.q {
+            let qv = qh.forward(tape, topo, r.g, ze, a, ParamMode::Detached)?;
+            q_sum = acc(tape, q_sum, qv, 1.0 / heads.q.len() as f32)?;
+        }
+        let q_avg = q_sum.expect("an ensemble has members");
+        if k == 0 {
+            policy_q_t0 = tape.value(q_avg).to_vec();
+        }
+        let ent = tape.scale(logp, w.entropy * n_act)?;
+        let q_scaled = tape.scale(q_avg, 1.0 / opts.q_scale.max(1e-6))?;
+        let per = tape.sub(ent, q_scaled)?;
+        let lp = tape.mean(per)?;
+        l_pi = acc(tape, l_pi, lp, rho / (h + 1) as f32)?;
+        rho *= w.rho;
+    }
+    Ok(HeadLosses {
+        reward: l_r,
+        value: l_v,
+        q: l_q,
+        observation: l_obs,
+        decode: l_dec,
+        policy: l_pi,
+        policy_q_t0,
+    })
+}
+
+/// Weighted sum of every present term and their values.
+pub(crate) fn combine(
+    tape: &mut Tape<'_>,
+    w: &crate::config::LossWeights,
+    l_dyn: Var,
+    heads: HeadLosses,
+    pair: (Option<Var>, f32),
+    op: Option<Var>,
+) -> Result<LossOutput> {
+    let mut total = None;
+    for (term, weight) in [
+        (Some(l_dyn), w.dynamics),
+        (heads.observation, w.observation),
+        (heads.decode, w.decode),
+        (heads.reward, w.reward),
+        (heads.value, w.value),
+        (heads.q, w.q),
+        (pair.0, pair.1),
+        (op, w.op),
+        (heads.policy, w.policy),
+    ] {
+        if let Some(t) = term {
+            total = acc(tape, total, t, weight)?;
+        }
+    }
+    let total = total.expect("L_dyn is always present");
+    let terms = LossTerms {
+        total: tape.value(total)[0],
+        dynamics: tape.value(l_dyn)[0],
+        observation: value_of(tape, heads.observation),
+        decode: value_of(tape, heads.decode),
+        reward: value_of(tape, heads.reward),
+        value: value_of(tape, heads.value),
+        q: value_of(tape, heads.q),
+        pair: value_of(tape, pair.0),
+        op: value_of(tape, op),
+        policy: value_of(tape, heads.policy),
+    };
+    Ok(LossOutput {
+        total,
+        terms,
+        policy_q_t0: heads.policy_q_t0,
+    })
+}
+
 /// Records Eq. (total_loss) for `batch` (and `pairs` if given) on a gradient tape.
 pub fn total_loss(
     model: &GraphOpWm,
@@ -347,63 +535,27 @@ pub fn total_loss(
     let topo = b.topo;
     let leak = cfg.ablation.leak_static_into_basis.then_some(&b.statics);
 
-    // Targets without gradient, and the TD targets y_h = r_h + γ(1 − d_h) V̄(g(Z_{h+1})).
+    // Targets without gradient and the TD targets.
     let z_tar: Vec<Var> = (1..=h)
         .map(|k| encode_step(model, tape, &topo, batch, k, ParamMode::Detached))
         .collect::<Result<_>>()?;
-    let mut y = Vec::with_capacity(h);
-    for (k, &zt) in z_tar.iter().enumerate() {
-        let r = model
-            .heads
-            .readout
-            .forward_mode(tape, &topo, zt, ParamMode::Detached)?;
-        let v = model
-            .heads
-            .value_target
-            .forward(tape, r.g, ParamMode::Detached)?;
-        let rew = tape.constant(&batch.rewards[k]);
-        let done = tape.constant(&batch.terminated[k]);
-        let live = tape.scale(done, -w.gamma)?;
-        let live = tape.add_scalar(live, w.gamma)?;
-        let bootstrap = tape.mul(live, v)?;
-        y.push(tape.add(rew, bootstrap)?);
-    }
+    let y = td_targets(&model.heads, w.gamma, tape, &topo, batch, &z_tar)?;
 
-    // The rollout Ẑ_0..H from the only encoding with gradient.
+    // The rollout Ẑ_0..H from the only encoding with gradient, L_dyn and L_op.
     let mut z = encode_step(model, tape, &topo, batch, 0, ParamMode::Train)?;
     let js0 = tape.constant(&batch.joint_state[0]);
-    let mut latents = vec![z];
-    let (mut l_dyn, mut l_r, mut l_v, mut l_q, mut l_op) = (None, None, None, None, None);
+    let mut roll = GraphRollout {
+        latents: vec![z],
+        readouts: Vec::with_capacity(h),
+    };
+    let (mut l_dyn, mut l_op) = (None, None);
     let mut rho = 1.0f32;
-    for k in 0..h {
+    for (k, &zt) in z_tar.iter().enumerate() {
         let a = tape.constant(&batch.actions[k]);
         let ex = edge_features_with_actions(tape, &topo, js0, a)?;
         let edges = DynamicEdges::new(topo, ex)?;
         let t = model.transition(tape, z, &edges, &b.factors, leak)?;
-        // Reward, V and Q on Ẑ_k with a_k.
-        let ze = model
-            .heads
-            .edge_embedding
-            .forward(tape, &topo, z, b.p_act, ParamMode::Train)?;
-        let r_hat = model
-            .heads
-            .reward
-            .forward(tape, &topo, t.readout.g, z, ze, a)?;
-        let rew = tape.constant(&batch.rewards[k]);
-        let lr = tape.mse(r_hat, rew)?;
-        l_r = acc(tape, l_r, lr, rho / h as f32)?;
-        let v = model
-            .heads
-            .value
-            .forward(tape, t.readout.g, ParamMode::Train)?;
-        let lv = tape.mse(v, y[k])?;
-        l_v = acc(tape, l_v, lv, rho / h as f32)?;
-        for qh in &model.heads.q {
-            let qv = qh.forward(tape, &topo, t.readout.g, ze, a, ParamMode::Train)?;
-            let lq = tape.mse(qv, y[k])?;
-            l_q = acc(tape, l_q, lq, rho / (h * model.heads.q.len()) as f32)?;
-        }
-        // L_op on the gated coefficients of this step.
+        roll.readouts.push(t.readout.g);
         let op = &t.operator;
         let d2 = tape.square(op.d)?;
         let d2 = tape.sum(d2)?;
@@ -415,113 +567,35 @@ pub fn total_loss(
         lo = acc(tape, Some(lo), w2, w.op_w / g as f32)?.expect("set");
         lo = acc(tape, Some(lo), s1, w.op_s / g as f32)?.expect("set");
         l_op = acc(tape, l_op, lo, 1.0 / h as f32)?;
-        // L_dyn.
         z = t.z_next;
-        let ld = per_node_sq(tape, z, z_tar[k])?;
+        let ld = per_node_sq(tape, z, zt)?;
         l_dyn = acc(tape, l_dyn, ld, rho)?;
-        latents.push(z);
+        roll.latents.push(z);
         rho *= w.rho;
     }
-
-    // Observation anchor and decoder on Ẑ_0..H.
-    let (mut l_obs, mut l_dec) = (None, None);
-    for (k, &zk) in latents.iter().enumerate() {
-        let xo = model.heads.observation.forward(tape, zk)?;
-        let xt = tape.constant(&batch.node_features[k]);
-        let lo = tape.mse(xo, xt)?;
-        l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
-        let od = model.heads.decoder.forward(tape, &topo, zk)?;
-        let ot = tape.constant(&batch.observations[k]);
-        if od.shape() != ot.shape() {
-            return Err(input_err(
-                "batch.observations",
-                format!("decoder gives {:?}, data has {:?}", od.shape(), ot.shape()),
-            ));
-        }
-        let ld = tape.mse(od, ot)?;
-        l_dec = acc(tape, l_dec, ld, 1.0 / (h + 1) as f32)?;
-    }
-
-    // Policy loss on detached latents.
-    let mut l_pi = None;
-    let mut policy_q_t0 = Vec::new();
-    let mut rho = 1.0f32;
-    let n_act = topo.actuators as f32;
-    for (k, &zk) in latents.iter().enumerate() {
-        let zs = tape.stop_gradient(zk)?;
-        let r = model
-            .heads
-            .readout
-            .forward_mode(tape, &topo, zs, ParamMode::Detached)?;
-        let p = model.heads.policy.forward(tape, &topo, zs, b.p_act, r.g)?;
-        let eps = tape.constant(&standard_normal(
-            topo.actuator_rows(),
-            opts.noise_seed.wrapping_add(k as u64),
-        ));
-        let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
-        let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
-        let logp = tape.segment_sum(logp, topo.actuator_graph)?;
-        let ze =
-            model
-                .heads
-                .edge_embedding
-                .forward(tape, &topo, zs, b.p_act, ParamMode::Detached)?;
-        let mut q_sum = None;
-        for qh in &model.heads.q {
-            let qv = qh.forward(tape, &topo, r.g, ze, a, ParamMode::Detached)?;
-            q_sum = acc(tape, q_sum, qv, 1.0 / model.heads.q.len() as f32)?;
-        }
-        let q_avg = q_sum.expect("an ensemble has members");
-        if k == 0 {
-            policy_q_t0 = tape.value(q_avg).to_vec();
-        }
-        let ent = tape.scale(logp, w.entropy * n_act)?;
-        let q_scaled = tape.scale(q_avg, 1.0 / opts.q_scale.max(1e-6))?;
-        let per = tape.sub(ent, q_scaled)?;
-        let lp = tape.mean(per)?;
-        l_pi = acc(tape, l_pi, lp, rho / (h + 1) as f32)?;
-        rho *= w.rho;
-    }
-
+    let heads = head_losses(
+        &model.heads,
+        w,
+        tape,
+        &topo,
+        batch,
+        b.p_act,
+        &roll,
+        &y,
+        opts,
+    )?;
     let l_pair = match pairs {
         Some(p) if cfg.pair_weight() > 0.0 => Some(pair_loss(model, tape, p)?),
         _ => None,
     };
-
-    let mut total = None;
-    for (term, weight) in [
-        (l_dyn, w.dynamics),
-        (l_obs, w.observation),
-        (l_dec, w.decode),
-        (l_r, w.reward),
-        (l_v, w.value),
-        (l_q, w.q),
+    combine(
+        tape,
+        w,
+        l_dyn.expect("horizon ≥ 1"),
+        heads,
         (l_pair, cfg.pair_weight()),
-        (l_op, w.op),
-        (l_pi, w.policy),
-    ] {
-        if let Some(t) = term {
-            total = acc(tape, total, t, weight)?;
-        }
-    }
-    let total = total.expect("L_dyn is always present");
-    let terms = LossTerms {
-        total: tape.value(total)[0],
-        dynamics: value_of(tape, l_dyn),
-        observation: value_of(tape, l_obs),
-        decode: value_of(tape, l_dec),
-        reward: value_of(tape, l_r),
-        value: value_of(tape, l_v),
-        q: value_of(tape, l_q),
-        pair: value_of(tape, l_pair),
-        op: value_of(tape, l_op),
-        policy: value_of(tape, l_pi),
-    };
-    Ok(LossOutput {
-        total,
-        terms,
-        policy_q_t0,
-    })
+        l_op,
+    )
 }
 
 #[cfg(test)]
