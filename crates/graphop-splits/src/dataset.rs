@@ -649,6 +649,51 @@ pub fn collect_pair(
     })
 }
 
+/// The graphop-sim jobs that reproduce a variant's stored segments (its recorded seeds and
+/// policies on the compiled model): running them gives the same trajectories.
+pub fn rollout_jobs(
+    task: Task,
+    variant: &PreparedVariant,
+    data: &VariantDataset,
+) -> Vec<RolloutJob> {
+    let config = &data.meta.collection;
+    data.seeds
+        .iter()
+        .zip(&data.policy)
+        .map(|(&seed, &policy)| RolloutJob {
+            task,
+            model: variant.model.clone(),
+            config: CollectionConfig::env_config(),
+            seed,
+            noise: config.policies[policy as usize].noise(),
+            steps: config.segment_length,
+        })
+        .collect()
+}
+
+/// The graphop-sim jobs that reproduce a pair's stored segments.
+pub fn paired_jobs(
+    task: Task,
+    a: &PreparedVariant,
+    b: &PreparedVariant,
+    data: &PairDataset,
+) -> Vec<PairedJob> {
+    let config = &data.meta.collection;
+    data.seeds
+        .iter()
+        .zip(&data.policy)
+        .map(|(&seed, &policy)| PairedJob {
+            task,
+            a: a.model.clone(),
+            b: b.model.clone(),
+            config: CollectionConfig::env_config(),
+            seed,
+            noise: config.policies[policy as usize].noise(),
+            steps: config.segment_length,
+        })
+        .collect()
+}
+
 // ---------------------------------------------------------------------------------------
 // safetensors encoding
 
@@ -1386,6 +1431,15 @@ pub(crate) mod tests {
         assert_eq!(&obs[..d.nq - 1], &d.qpos[1..d.nq]);
         let back = VariantDataset::from_bytes(Path::new("x"), &a.to_bytes()).unwrap();
         assert_eq!(back, a);
+        // The recorded seeds and policies reproduce the stored segments.
+        let replayed: Vec<Trajectory> = graphop_sim::collect(&rollout_jobs(Task::Hopper, &p, &a))
+            .into_iter()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(
+            SegmentArrays::from_trajectories(&replayed, p.statics.clone()),
+            a.data
+        );
         let other = CollectionConfig { seed: 12, ..config };
         let c = collect_variant(Task::Hopper, "hopper", &p, &other).unwrap();
         assert_ne!(c.data.actions, a.data.actions);
@@ -1408,6 +1462,17 @@ pub(crate) mod tests {
         }
         let back = PairDataset::from_bytes(Path::new("p"), &pair.to_bytes()).unwrap();
         assert_eq!(back, pair);
+        let replayed = graphop_sim::collect_paired(&paired_jobs(Task::Walker2d, &a, &b, &pair));
+        let (ra, rb): (Vec<Trajectory>, Vec<Trajectory>) =
+            replayed.into_iter().map(Result::unwrap).unzip();
+        assert_eq!(
+            SegmentArrays::from_trajectories(&ra, a.statics.clone()),
+            pair.first
+        );
+        assert_eq!(
+            SegmentArrays::from_trajectories(&rb, b.statics.clone()),
+            pair.second
+        );
         assert_eq!(plan_pairs(3, &tiny_config()).len(), 2);
         let all = plan_pairs(3, &CollectionConfig::new(1, 1, 10, 1, 0));
         assert_eq!(all.len(), 3, "at most the distinct pairs");

@@ -57,7 +57,8 @@ pub mod variant;
 pub use audit::audit;
 pub use dataset::{
     CacheStatus, CollectionConfig, DatasetError, DatasetMeta, Datasets, ExplorationPolicy,
-    PairDataset, PreparedVariant, SegmentArrays, VariantDataset, VariantInfo,
+    PairDataset, PreparedVariant, SegmentArrays, VariantDataset, VariantInfo, paired_jobs,
+    rollout_jobs,
 };
 pub use error::SplitsError;
 pub use family_model::{FamilyModel, model_path, to_mjcf_edit};

@@ -390,7 +390,7 @@ pub(crate) fn head_losses(
     let h = batch.horizon();
     let (mut l_r, mut l_v, mut l_q) = (None, None, None);
     let mut rho = 1.0f32;
-    for k in 0..h {
+    for (k, &yk) in y.iter().enumerate().take(h) {
         let (z, g) = (roll.latents[k], roll.readouts[k]);
         let a = tape.constant(&batch.actions[k]);
         let ze = heads
@@ -401,11 +401,11 @@ pub(crate) fn head_losses(
         let lr = tape.mse(r_hat, rew)?;
         l_r = acc(tape, l_r, lr, rho / h as f32)?;
         let v = heads.value.forward(tape, g, ParamMode::Train)?;
-        let lv = tape.mse(v, y[k])?;
+        let lv = tape.mse(v, yk)?;
         l_v = acc(tape, l_v, lv, rho / h as f32)?;
         for qh in &heads.q {
             let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Train)?;
-            let lq = tape.mse(qv, y[k])?;
+            let lq = tape.mse(qv, yk)?;
             l_q = acc(tape, l_q, lq, rho / (h * heads.q.len()) as f32)?;
         }
         rho *= w.rho;
