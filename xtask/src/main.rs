@@ -13,7 +13,10 @@ mod perf;
 mod splits;
 
 #[derive(Parser)]
-#[command(name = "cargo xtask", about = "graphop developer and benchmark commands")]
+#[command(
+    name = "cargo xtask",
+    about = "graphop developer and benchmark commands"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
