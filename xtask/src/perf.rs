@@ -7,6 +7,9 @@ use graphop_tensor::Par;
 use graphop_tensor::perf::MlpStepBench;
 use std::time::Instant;
 
+#[path = "perf_plan.rs"]
+mod perf_plan;
+
 /// Arguments of `cargo xtask perf`.
 #[derive(clap::Args, Debug)]
 pub struct PerfArgs {
@@ -19,6 +22,8 @@ enum PerfCommand {
     /// One MLP training step (forward + backward + Adam), the no-grad forward, and the same
     /// matrix products called directly through faer; medians after warm-up.
     Mlp(MlpArgs),
+    /// The planning step of REFERENCE_CONFIG.md on GraphOp-WM (median ms, threads, GFLOP/s).
+    Plan(perf_plan::PlanArgs),
 }
 
 /// Arguments of `cargo xtask perf mlp`.
@@ -45,6 +50,7 @@ struct MlpArgs {
 pub fn run(args: PerfArgs) -> Result<()> {
     match args.command {
         PerfCommand::Mlp(a) => mlp(a),
+        PerfCommand::Plan(a) => perf_plan::run(a),
     }
 }
 

@@ -13,6 +13,8 @@
 //!   [`PlanningModel`] ([`WorldModelPlanner`]);
 //! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
 //!   per step) over a [`agent::Learner`];
+//! - [`perf`]: the reference planning step on GraphOp-WM as a timed workload, and its
+//!   FLOP count;
 //! - [`eval`]: episodes under a controller with health termination on, and the return
 //!   normalization between random and oracle.
 //!
@@ -27,6 +29,7 @@ pub mod known_reward;
 pub mod model;
 pub mod mppi;
 pub mod oracle;
+pub mod perf;
 pub mod point_mass;
 pub mod wm_planner;
 

@@ -1,0 +1,115 @@
+//! `cargo xtask perf plan`: the planning step of `REFERENCE_CONFIG.md` on GraphOp-WM
+//! (`graphop_plan::perf::PlanStepWorkload`): median wall time of one MPPI decision after
+//! warm-up, the thread count, and GFLOP/s from the matrix-product FLOPs of one call
+//! (`graphop_plan::perf::plan_call_flops`, which documents what is counted).
+
+use anyhow::{Context, Result, bail};
+use graphop_plan::MppiConfig;
+use graphop_plan::perf::PlanStepWorkload;
+use graphop_wm::WmConfig;
+use graphop_wm::graph_input::FamilyTopology;
+use std::time::Instant;
+
+/// The robot family of the timed graph.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    /// 4 bodies, 3 actuated hinges.
+    Hopper,
+    /// 7 bodies, 6 actuated hinges.
+    #[value(name = "half_cheetah")]
+    HalfCheetah,
+}
+
+/// Arguments of `cargo xtask perf plan`.
+#[derive(clap::Args, Debug)]
+pub struct PlanArgs {
+    /// GraphOp-WM configuration: `ref` (REFERENCE_CONFIG.md) or a TOML file of a `WmConfig`.
+    #[arg(long, default_value = "ref")]
+    config: String,
+    /// Family of the planned-for graph.
+    #[arg(long, value_enum, default_value_t = Family::Hopper)]
+    family: Family,
+    /// Untimed planning calls before measuring.
+    #[arg(long, default_value_t = 5)]
+    warmup: usize,
+    /// Timed planning calls (the median is reported).
+    #[arg(long, default_value_t = 30)]
+    iters: usize,
+    /// Seed of the model's initialization, the random graph and observation, and the planner.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON object {"plan_ms_median","threads","gflops"}.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Threads the timed work runs on: GraphOp-WM's no-grad passes use its own workspace, whose
+/// matrix products run sequentially (`Par::Seq`, no setter), and the planner adds no
+/// parallelism of its own.
+const PLAN_THREADS: usize = 1;
+
+fn load_config(name: &str) -> Result<WmConfig> {
+    if name == "ref" {
+        return Ok(WmConfig::reference());
+    }
+    let text = std::fs::read_to_string(name)
+        .with_context(|| format!("--config {name}: neither `ref` nor a readable file"))?;
+    Ok(WmConfig::from_toml_str(&text, name)?)
+}
+
+/// Runs `cargo xtask perf plan`.
+pub fn run(args: PlanArgs) -> Result<()> {
+    if args.iters == 0 {
+        bail!("--iters must be positive");
+    }
+    let cfg = load_config(&args.config)?;
+    let family = match args.family {
+        Family::Hopper => FamilyTopology::hopper(),
+        Family::HalfCheetah => FamilyTopology::half_cheetah(),
+    };
+    let mppi = MppiConfig::reference();
+    let mut workload = PlanStepWorkload::new(cfg, &family, mppi.clone(), args.seed)?;
+    let flops = workload.flops();
+    let mut bound = workload.bind()?;
+    for _ in 0..args.warmup {
+        bound.plan()?;
+    }
+    let mut times = Vec::with_capacity(args.iters);
+    for _ in 0..args.iters {
+        let start = Instant::now();
+        bound.plan()?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let gflops = flops / (median * 1e6);
+    if args.json {
+        // Keys in the documented order (serde_json's map would sort them).
+        let num = |v: f64| serde_json::Value::from(v).to_string();
+        println!(
+            "{{\"plan_ms_median\":{},\"threads\":{PLAN_THREADS},\"gflops\":{}}}",
+            num(median),
+            num(gflops)
+        );
+    } else {
+        println!(
+            "GraphOp-WM `{}` planning step, {:?} ({} actuators): H {}, {} iterations, {} samples, {} elites, {} policy samples",
+            args.config,
+            args.family,
+            family.n_actuators(),
+            mppi.horizon,
+            mppi.iterations,
+            mppi.samples,
+            mppi.elites,
+            mppi.policy_samples
+        );
+        println!(
+            "  median {median:.3} ms over {} calls (min {:.3}, max {:.3}), {PLAN_THREADS} thread(s), {:.3} GFLOP per call, {gflops:.2} GFLOP/s",
+            args.iters,
+            times[0],
+            times[times.len() - 1],
+            flops / 1e9
+        );
+    }
+    Ok(())
+}
