@@ -1,0 +1,162 @@
+//! Open-loop H-step prediction error of a world model on one variant's dataset, through the
+//! `WorldModel` trait only: encode the first observation of each rollout, roll the latent
+//! under the recorded actions, decode every latent to the gymnasium observation layout, and
+//! score with graphop-splits' `h_step_errors` (each dimension divided by its training-split
+//! std).
+
+use anyhow::{Context, Result, ensure};
+use graphop_morph::{Segment, SegmentBatch};
+use graphop_sim::{EDGE_FEATURE_DIM, NODE_FEATURE_DIM, Task};
+use graphop_splits::{HorizonError, Rollouts, SegmentArrays, VariantDataset, h_step_errors};
+use graphop_tensor::Tensor;
+use graphop_wm::{MorphologyBatch, ObservationBatch, WorldModel};
+
+/// Segment `index` of `arrays` from step 0 over `horizon` steps, on graph 0.
+#[allow(clippy::cast_possible_truncation)] // the models compute in f32
+fn segment(task: Task, arrays: &SegmentArrays, index: usize, horizon: usize) -> Segment {
+    let spec = task.spec();
+    let (k, n, e, a, od) = (
+        arrays.states(),
+        arrays.n_nodes,
+        arrays.n_edges,
+        arrays.action_dim,
+        arrays.obs_dim,
+    );
+    let mut node_features = Vec::with_capacity((horizon + 1) * n * NODE_FEATURE_DIM);
+    let mut edge_state = Vec::with_capacity((horizon + 1) * e * 2);
+    let mut observations = Vec::with_capacity((horizon + 1) * od);
+    let mut healthy = Vec::with_capacity(horizon + 1);
+    for t in 0..=horizon {
+        let r = index * k + t;
+        node_features.extend_from_slice(
+            &arrays.node_features[r * n * NODE_FEATURE_DIM..(r + 1) * n * NODE_FEATURE_DIM],
+        );
+        for edge in arrays.edge_features[r * e * EDGE_FEATURE_DIM..(r + 1) * e * EDGE_FEATURE_DIM]
+            .chunks_exact(EDGE_FEATURE_DIM)
+        {
+            edge_state.extend_from_slice(&edge[..2]);
+        }
+        observations.extend(
+            arrays.observations[r * od..(r + 1) * od]
+                .iter()
+                .map(|&v| v as f32),
+        );
+        healthy.push(arrays.healthy[r]);
+    }
+    let mut actions = Vec::with_capacity(horizon * a);
+    let mut rewards = Vec::with_capacity(horizon);
+    for t in 0..horizon {
+        let s = index * arrays.steps + t;
+        actions.extend(arrays.actions[s * a..(s + 1) * a].iter().map(|&v| v as f32));
+        rewards.push(arrays.rewards[s] as f32);
+    }
+    let terminated = healthy[1..]
+        .iter()
+        .map(|&h| spec.terminated(h, true))
+        .collect();
+    Segment {
+        graph: 0,
+        node_features,
+        edge_state,
+        actions,
+        rewards,
+        terminated,
+        healthy,
+        observations,
+    }
+}
+
+/// The true observations `1..=horizon` of the first `segments` segments (`segments × horizon ×
+/// obs_dim`).
+fn truth(arrays: &SegmentArrays, segments: usize, horizon: usize) -> Vec<f64> {
+    let (k, od) = (arrays.states(), arrays.obs_dim);
+    let mut out = Vec::with_capacity(segments * horizon * od);
+    for s in 0..segments {
+        for t in 1..=horizon {
+            let r = s * k + t;
+            out.extend_from_slice(&arrays.observations[r * od..(r + 1) * od]);
+        }
+    }
+    out
+}
+
+/// The rollouts a model predicts for the first `segments` segments of `dataset`.
+pub fn predict(
+    model: &mut dyn WorldModel,
+    task: Task,
+    dataset: &VariantDataset,
+    segments: usize,
+    horizon: usize,
+) -> Result<Vec<f64>> {
+    let arrays = &dataset.data;
+    ensure!(
+        segments <= arrays.segments && horizon <= arrays.steps,
+        "dataset of {} has {} segments of {} steps, evaluation asks {segments} of {horizon}",
+        dataset.info().id,
+        arrays.segments,
+        arrays.steps
+    );
+    let segs: Vec<Segment> = (0..segments)
+        .map(|s| segment(task, arrays, s, horizon))
+        .collect();
+    let batch =
+        SegmentBatch::from_segments(vec![arrays.statics.clone()], &segs, horizon, arrays.obs_dim)
+            .context("packing the evaluation batch")?;
+    let morphology = MorphologyBatch::of_segments(&batch)?;
+    let ctx = model.prepare(&morphology)?;
+    let obs = ObservationBatch::of_segments(&batch, 0)?;
+    let mut z = model.encode(&ctx, &obs)?;
+    let (g, a, od) = (segments, arrays.action_dim, arrays.obs_dim);
+    let mut steps: Vec<Vec<f32>> = Vec::with_capacity(horizon);
+    for t in 0..horizon {
+        let actions = Tensor::from_slice(g, a, &batch.actions()[t * g * a..(t + 1) * g * a])?;
+        z = model.next(&ctx, &z, &actions)?;
+        let decoded = model.decode(&ctx, &z)?;
+        ensure!(
+            decoded.shape() == (g, od),
+            "model {} decodes to [{} x {}], expected [{g} x {od}]",
+            model.name(),
+            decoded.rows(),
+            decoded.cols()
+        );
+        steps.push(decoded.data().to_vec());
+    }
+    let mut out = Vec::with_capacity(g * horizon * od);
+    for s in 0..g {
+        for step in &steps {
+            out.extend(step[s * od..(s + 1) * od].iter().map(|&v| f64::from(v)));
+        }
+    }
+    Ok(out)
+}
+
+/// The "no change" reference: every future observation predicted equal to the first.
+pub fn no_change(dataset: &VariantDataset, segments: usize, horizon: usize) -> Vec<f64> {
+    let arrays = &dataset.data;
+    let (k, od) = (arrays.states(), arrays.obs_dim);
+    let mut out = Vec::with_capacity(segments * horizon * od);
+    for s in 0..segments {
+        let r = s * k;
+        for _ in 0..horizon {
+            out.extend_from_slice(&arrays.observations[r * od..(r + 1) * od]);
+        }
+    }
+    out
+}
+
+/// H-step errors of `predicted` rollouts against the dataset's recorded ones.
+pub fn score(
+    predicted: &[f64],
+    dataset: &VariantDataset,
+    segments: usize,
+    horizon: usize,
+    std: &[f64],
+    horizons: &[usize],
+) -> Result<Vec<HorizonError>> {
+    let od = dataset.data.obs_dim;
+    let true_rollouts = truth(&dataset.data, segments, horizon);
+    let p = Rollouts::new(predicted, segments, horizon, od)?;
+    let t = Rollouts::new(&true_rollouts, segments, horizon, od)?;
+    h_step_errors(&p, &t, std, horizons)
+        .with_context(|| format!("scoring variant {}", dataset.info().id))
+}

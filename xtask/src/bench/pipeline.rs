@@ -1,0 +1,524 @@
+//! The stages of `bench-splits` for one family: splits → MJCF variants → datasets (cached by
+//! content hash) → train-only normalizers → training of every model × seed (checkpointed,
+//! resumed) → evaluation of every model on every split.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use graphop_sim::Task;
+use graphop_splits::{
+    DatasetNormalizers, DatasetSource, Datasets, FamilyModel, Manifest, Split, SplitSet,
+    SplitTable, VariantDataset, generate, sha256_hex, write_atomic,
+};
+use graphop_wm::baselines::{GnnWm, MlpWm, MlpWmConfig};
+use graphop_wm::trainer::{TrainConfig, Trainable, Trainer};
+use graphop_wm::{FeatureDims, GraphOpWm, WmConfig, WorldModel};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::csv::Row;
+use super::evaluate;
+use super::profile::{ModelKind, ModelSpec, Profile};
+
+/// Name of the "predict no change" reference in the results.
+pub const NO_CHANGE: &str = "no-change";
+
+/// The prepared data of one family.
+pub struct FamilyData {
+    /// Family name.
+    pub family: String,
+    /// The task of the family.
+    pub task: Task,
+    /// The (subsampled) split set.
+    pub set: SplitSet,
+    /// The manifest with MJCF hashes.
+    pub manifest: Manifest,
+    /// Datasets of every variant and training pair.
+    pub datasets: Datasets,
+    /// Normalizers per training split present.
+    pub normalizers: Vec<DatasetNormalizers>,
+}
+
+/// Keeps at most `max` variants of each test split (evenly spaced); 0 keeps all.
+fn subsample(set: &mut SplitSet, max: usize) {
+    if max == 0 {
+        return;
+    }
+    let mut kept = Vec::with_capacity(set.variants.len());
+    for split in Split::ALL {
+        let members: Vec<_> = set.split(split).cloned().collect();
+        if split.is_training() || members.len() <= max {
+            kept.extend(members);
+            continue;
+        }
+        for i in 0..max {
+            kept.push(members[i * members.len() / max].clone());
+        }
+    }
+    set.variants = kept;
+}
+
+/// The training splits a split set needs (train, and corner_train when present).
+pub fn training_splits(set: &SplitSet) -> Vec<Split> {
+    Split::ALL
+        .into_iter()
+        .filter(|s| s.is_training() && set.count(*s) > 0)
+        .collect()
+}
+
+/// Splits, MJCF variants (written to `out/mjcf/<family>/`), datasets (cached under
+/// `out/data/<family>/`) and normalizers of one family.
+pub fn prepare_family(
+    profile: &Profile,
+    table: &SplitTable,
+    family: &str,
+    out: &Path,
+    timings: &mut super::Timings,
+) -> Result<FamilyData> {
+    let t0 = std::time::Instant::now();
+    let task: Task = family
+        .parse()
+        .map_err(|e: graphop_sim::UnknownTask| anyhow::anyhow!("{e}"))?;
+    let mut set = generate(table, family, &profile.splits, profile.split_seed)
+        .with_context(|| format!("generating the splits of {family}"))?;
+    subsample(&mut set, profile.max_test_variants_per_split);
+    let fm = FamilyModel::load(table, family, "data/models")?;
+    let mjcf_dir = out.join("mjcf").join(family);
+    let manifest = fm
+        .write_variants(&set, &mjcf_dir)
+        .with_context(|| format!("writing the MJCF variants of {family}"))?;
+    timings.add("splits+mjcf", t0.elapsed());
+    tracing::info!(
+        family,
+        variants = set.variants.len(),
+        "split set generated, MJCF written"
+    );
+
+    let t0 = std::time::Instant::now();
+    let data_dir = out.join("data").join(family);
+    std::fs::create_dir_all(&data_dir)?;
+    let splits: Vec<Split> = Split::ALL.to_vec();
+    let bar = spinner(format!(
+        "{family}: datasets of {} variants",
+        set.variants.len()
+    ));
+    let datasets = Datasets::ensure(&data_dir, &fm, &set, &splits, &profile.collection)
+        .with_context(|| format!("collecting the datasets of {family}"))?;
+    bar.finish_and_clear();
+    for (path, reason) in &datasets.regenerated {
+        tracing::warn!(path = %path.display(), reason, "dataset regenerated");
+    }
+    tracing::info!(
+        family,
+        reused = datasets.reused,
+        collected = datasets.collected,
+        regenerated = datasets.regenerated.len(),
+        simulated_steps = datasets.simulated_steps,
+        "datasets ready"
+    );
+    timings.add("data", t0.elapsed());
+
+    let t0 = std::time::Instant::now();
+    let mut normalizers = Vec::new();
+    for split in training_splits(&set) {
+        let n = DatasetNormalizers::fit(datasets.variants.iter(), split)
+            .with_context(|| format!("fitting the {split} normalizers of {family}"))?;
+        n.save(&data_dir)?;
+        normalizers.push(n);
+    }
+    timings.add("normalizers", t0.elapsed());
+    Ok(FamilyData {
+        family: family.to_string(),
+        task,
+        set,
+        manifest,
+        datasets,
+        normalizers,
+    })
+}
+
+fn spinner(message: String) -> ProgressBar {
+    let bar = ProgressBar::new_spinner();
+    bar.set_message(message);
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
+}
+
+/// Shapes a model needs from the family's graphs.
+struct FamilyShapes {
+    body_types: usize,
+    obs_dim: usize,
+    action_dim: usize,
+    context_dim: usize,
+}
+
+fn shapes(data: &FamilyData) -> Result<FamilyShapes> {
+    let d = data.datasets.variants.first().context("no datasets")?;
+    let statics = &d.data.statics;
+    Ok(FamilyShapes {
+        body_types: statics.topology().num_types(),
+        obs_dim: d.data.obs_dim,
+        action_dim: d.data.action_dim,
+        context_dim: statics.node_attrs().len() + statics.edge_attrs().len(),
+    })
+}
+
+/// A model of the profile, built for a family.
+enum Built {
+    Graphop(Box<GraphOpWm>),
+    Gnn(Box<GnnWm>),
+    Mlp(Box<MlpWm>),
+}
+
+fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
+    let field = |e: graphop_wm::WmError| anyhow::anyhow!("model `{}`: {e}", spec.name);
+    Ok(match spec.kind {
+        ModelKind::Graphop | ModelKind::Gnn => {
+            let small = spec.morph_dim.unwrap_or(spec.hidden_dim);
+            let base = WmConfig::reference();
+            let cfg = WmConfig {
+                latent_dim: spec.latent_dim,
+                hidden_dim: spec.hidden_dim,
+                morph_dim: small,
+                small_hidden_dim: small,
+                rank: spec.rank.unwrap_or(base.rank),
+                simnorm_group: spec.simnorm_group,
+                init_std: spec.init_std,
+                dims: FeatureDims::morph_schema(s.body_types),
+                ablation: spec.ablation.clone(),
+                ..base
+            };
+            cfg.validate().map_err(field)?;
+            if spec.kind == ModelKind::Gnn {
+                Built::Gnn(Box::new(GnnWm::new(cfg, seed).map_err(field)?))
+            } else {
+                Built::Graphop(Box::new(GraphOpWm::new(cfg, seed).map_err(field)?))
+            }
+        }
+        ModelKind::Mlp | ModelKind::MlpContext => {
+            let context = if spec.kind == ModelKind::MlpContext {
+                s.context_dim
+            } else {
+                0
+            };
+            let cfg = MlpWmConfig {
+                latent_dim: spec.latent_dim,
+                hidden_dim: spec.hidden_dim,
+                simnorm_group: spec.simnorm_group,
+                init_std: spec.init_std,
+                ..MlpWmConfig::for_family(s.obs_dim, s.action_dim, context)
+            };
+            Built::Mlp(Box::new(MlpWm::new(cfg, seed).map_err(field)?))
+        }
+    })
+}
+
+/// Mixes a seed with a stream label (SplitMix64 finalizer over FNV-1a of the label).
+pub fn derive_seed(seed: u64, label: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in label.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = seed ^ h;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One training run: a model, a seed and a training split of a family.
+pub struct Cell<'a> {
+    /// The family's data.
+    pub data: &'a FamilyData,
+    /// The training split.
+    pub training: Split,
+    /// The model.
+    pub spec: &'a ModelSpec,
+    /// The seed.
+    pub seed: u64,
+}
+
+impl Cell<'_> {
+    fn label(&self) -> String {
+        format!(
+            "{}/{}/{}/seed-{}",
+            self.data.family, self.training, self.spec.name, self.seed
+        )
+    }
+
+    fn run_dir(&self, out: &Path) -> PathBuf {
+        out.join("runs").join(self.label())
+    }
+
+    /// Content key of the run: model spec, training budget, family and the cache keys of the
+    /// training datasets. A run directory with another key is stale and restarted.
+    fn key(&self, profile: &Profile) -> String {
+        let mut text = serde_json::to_string(self.spec).expect("spec serializes");
+        text.push_str(&serde_json::to_string(&profile.train).expect("train serializes"));
+        text.push_str(&self.label());
+        for d in self.data.datasets.split(self.training) {
+            text.push_str(&d.meta.cache_key);
+        }
+        for p in &self.data.datasets.pairs {
+            text.push_str(&p.meta.cache_key);
+        }
+        sha256_hex(&text)
+    }
+}
+
+fn train_config(profile: &Profile, cell: &Cell<'_>) -> TrainConfig {
+    let t = &profile.train;
+    TrainConfig {
+        steps: t.steps,
+        batch_size: t.batch_size,
+        paired_batch_size: t.paired_batch_size,
+        horizon: t.horizon,
+        lr: t.lr,
+        checkpoint_every: t.checkpoint_every,
+        seed: derive_seed(cell.seed, &format!("train/{}", cell.label())),
+        ..TrainConfig::default()
+    }
+}
+
+fn train_model<M: Trainable>(
+    model: M,
+    cfg: TrainConfig,
+    dir: &Path,
+    source: &mut DatasetSource,
+    label: &str,
+) -> Result<M> {
+    let mut trainer = Trainer::new(model, cfg.clone(), dir)
+        .with_context(|| format!("{label}: cannot start or resume training"))?;
+    if trainer.finished() {
+        tracing::info!(
+            label,
+            steps = trainer.step_count(),
+            "training reused (finished checkpoint)"
+        );
+        return Ok(trainer.into_model());
+    }
+    let start = trainer.step_count();
+    if start > 0 {
+        tracing::info!(label, step = start, "training resumed");
+    }
+    let bar = ProgressBar::new(cfg.steps);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} loss {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    bar.set_position(start);
+    trainer
+        .run(source, |r| {
+            bar.set_position(r.step);
+            if r.step % 10 == 0 {
+                bar.set_message(format!("{:.4}", r.terms.total));
+            }
+        })
+        .with_context(|| format!("{label}: training failed"))?;
+    bar.finish_and_clear();
+    if trainer.skipped_total() > 0 {
+        tracing::warn!(
+            label,
+            skipped = trainer.skipped_total(),
+            "non-finite steps were skipped"
+        );
+    }
+    Ok(trainer.into_model())
+}
+
+/// Trains (or resumes, or reuses) the cell's model, then evaluates it on every split whose
+/// training split is the cell's; evaluation rows are cached under `out/eval/` by content key.
+pub fn run_cell(
+    profile: &Profile,
+    cell: &Cell<'_>,
+    out: &Path,
+    timings: &mut super::Timings,
+) -> Result<Vec<Row>> {
+    let label = cell.label();
+    let dir = cell.run_dir(out);
+    let key = cell.key(profile);
+    let key_path = dir.join("key.txt");
+    let eval_path = out.join("eval").join(format!("{label}.csv"));
+    let eval_key = sha256_hex(&format!(
+        "{key}{}{}",
+        serde_json::to_string(&profile.eval).expect("eval serializes"),
+        eval_splits(cell)
+            .iter()
+            .map(|d| d.meta.cache_key.as_str())
+            .collect::<String>()
+    ));
+    if let Some(rows) = cached_rows(&eval_path, &eval_key)? {
+        tracing::info!(label, "evaluation reused");
+        return Ok(rows);
+    }
+    match std::fs::read_to_string(&key_path) {
+        Ok(k) if k.trim() == key => {}
+        Ok(_) => {
+            tracing::warn!(
+                label,
+                "run directory has another content key: restarting it"
+            );
+            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+        }
+        Err(_) if dir.exists() => {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+        }
+        Err(_) => {}
+    }
+    std::fs::create_dir_all(&dir)?;
+    write_atomic(&key_path, format!("{key}\n").as_bytes())?;
+
+    let t0 = std::time::Instant::now();
+    let shapes = shapes(cell.data)?;
+    let init_seed = derive_seed(cell.seed, &format!("init/{label}"));
+    let mut source = DatasetSource::new(&cell.data.datasets, cell.training, cell.data.task)?;
+    let cfg = train_config(profile, cell);
+    let mut model: Box<dyn WorldModel> = match build(cell.spec, &shapes, init_seed)? {
+        Built::Graphop(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
+        Built::Gnn(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
+        Built::Mlp(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
+    };
+    timings.add("train", t0.elapsed());
+
+    let t0 = std::time::Instant::now();
+    let rows = evaluate_cell(profile, cell, model.as_mut())?;
+    write_rows(&eval_path, &eval_key, &rows)?;
+    timings.add("eval", t0.elapsed());
+    Ok(rows)
+}
+
+/// The datasets a cell is evaluated on: every variant whose split trains on the cell's split.
+fn eval_splits<'a>(cell: &Cell<'a>) -> Vec<&'a VariantDataset> {
+    cell.data
+        .datasets
+        .variants
+        .iter()
+        .filter(|d| d.info().split.training_split() == cell.training)
+        .collect()
+}
+
+fn normalizer(data: &FamilyData, training: Split) -> Result<&DatasetNormalizers> {
+    data.normalizers
+        .iter()
+        .find(|n| n.split == training)
+        .with_context(|| format!("no {training} normalizers for {}", data.family))
+}
+
+fn evaluate_cell(
+    profile: &Profile,
+    cell: &Cell<'_>,
+    model: &mut dyn WorldModel,
+) -> Result<Vec<Row>> {
+    let std = normalizer(cell.data, cell.training)?.observation.scales();
+    let (segments, horizon) = (profile.eval.segments_per_variant, profile.max_horizon());
+    let datasets = eval_splits(cell);
+    let bar = ProgressBar::new(datasets.len() as u64);
+    bar.set_prefix(format!("eval {}", cell.label()));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len}").expect("valid template"),
+    );
+    let mut rows = Vec::new();
+    for d in datasets {
+        let predicted = evaluate::predict(model, cell.data.task, d, segments, horizon)
+            .with_context(|| format!("{}: predicting variant {}", cell.label(), d.info().id))?;
+        for e in evaluate::score(
+            &predicted,
+            d,
+            segments,
+            horizon,
+            &std,
+            &profile.eval.horizons,
+        )? {
+            rows.push(row(
+                cell.data,
+                d,
+                &cell.spec.name,
+                cell.seed,
+                e.horizon,
+                e.nmse,
+            ));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(rows)
+}
+
+fn row(
+    data: &FamilyData,
+    d: &VariantDataset,
+    model: &str,
+    seed: u64,
+    horizon: usize,
+    value: f64,
+) -> Row {
+    Row {
+        family: data.family.clone(),
+        split: d.info().split.to_string(),
+        variant: d.info().id.clone(),
+        model: model.to_string(),
+        seed,
+        metric: "nmse".into(),
+        horizon,
+        value,
+    }
+}
+
+/// Rows of the "predict no change" reference on every split (one seed: the first).
+pub fn no_change_rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
+    let (segments, horizon) = (profile.eval.segments_per_variant, profile.max_horizon());
+    let mut rows = Vec::new();
+    for d in &data.datasets.variants {
+        let std = normalizer(data, d.info().split.training_split())?
+            .observation
+            .scales();
+        let predicted = evaluate::no_change(d, segments, horizon);
+        for e in evaluate::score(
+            &predicted,
+            d,
+            segments,
+            horizon,
+            &std,
+            &profile.eval.horizons,
+        )? {
+            rows.push(row(data, d, NO_CHANGE, profile.seeds[0], e.horizon, e.nmse));
+        }
+    }
+    Ok(rows)
+}
+
+fn cached_rows(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(None);
+    };
+    let Some((first, rest)) = text.split_once('\n') else {
+        return Ok(None);
+    };
+    if first != format!("# key={key}") {
+        return Ok(None);
+    }
+    match super::csv::parse(rest, &path.display().to_string()) {
+        Ok(rows) => Ok(Some(rows)),
+        Err(e) => {
+            tracing::warn!(path = %path.display(), error = %e, "unreadable evaluation cache: recomputing");
+            Ok(None)
+        }
+    }
+}
+
+fn write_rows(path: &Path, key: &str, rows: &[Row]) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let text = format!("# key={key}\n{}", super::csv::render(rows));
+    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Fails when a training split has no data (nothing to train on).
+pub fn check_training(data: &FamilyData) -> Result<()> {
+    if data.datasets.split(Split::Train).next().is_none() {
+        bail!("{}: no training datasets", data.family);
+    }
+    Ok(())
+}

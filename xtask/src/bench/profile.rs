@@ -1,0 +1,364 @@
+//! Benchmark profiles (`data/profiles/{smoke,quick,paper}.toml`): what `bench-splits` runs.
+//!
+//! Unknown keys are rejected by serde; [`Profile::validate`] checks every range and names the
+//! offending field.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use graphop_splits::{CollectionConfig, HORIZONS, SplitSpec};
+use graphop_wm::Ablation;
+use serde::{Deserialize, Serialize};
+
+/// The families the benchmark knows.
+pub const FAMILIES: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+
+/// A benchmark profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// Profile name; results go to `results/<name>/`.
+    pub name: String,
+    /// Seed of the split generation (the collection seed lives in `collection`).
+    pub split_seed: u64,
+    /// Families to run (`hopper`, `walker2d`, `half_cheetah`).
+    pub families: Vec<String>,
+    /// Training seeds of every model.
+    pub seeds: Vec<u64>,
+    /// Split sizes (graphop-splits `SplitSpec`).
+    pub splits: SplitSpec,
+    /// At most this many variants of each test split are kept (evenly spaced in generation
+    /// order); training splits are never subsampled. 0 keeps every variant.
+    pub max_test_variants_per_split: usize,
+    /// Dataset collection (graphop-splits `CollectionConfig`).
+    pub collection: CollectionConfig,
+    /// Training budget shared by every model.
+    pub train: TrainSection,
+    /// Models to train and evaluate; each entry is one model kind with its sizes.
+    pub models: Vec<ModelSpec>,
+    /// Evaluation settings.
+    pub eval: EvalSection,
+}
+
+/// Training settings shared by every model and seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSection {
+    /// Optimizer steps.
+    pub steps: u64,
+    /// Segments per batch.
+    pub batch_size: usize,
+    /// Paired segments per batch (0 disables the paired loss).
+    pub paired_batch_size: usize,
+    /// Training horizon H_train.
+    pub horizon: usize,
+    /// Adam learning rate.
+    pub lr: f32,
+    /// Checkpoint every this many steps.
+    pub checkpoint_every: u64,
+}
+
+/// Evaluation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSection {
+    /// Prediction horizons (a subset of 1, 5, 10, 25).
+    pub horizons: Vec<usize>,
+    /// Open-loop rollouts per variant (the first segments of its dataset, from step 0).
+    pub segments_per_variant: usize,
+    /// Planning episodes per variant (graphop-plan); the runner supports 0 only so far.
+    pub planning_episodes: usize,
+}
+
+/// The kinds of world model the runner can build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// GraphOp-WM (graphop-wm `GraphOpWm`).
+    Graphop,
+    /// The interaction-network graph baseline with static attributes as inputs
+    /// (graphop-wm `GnnWm`).
+    Gnn,
+    /// The flat TD-MPC2-style MLP world model.
+    Mlp,
+    /// The MLP with the flat static-attribute vector as context.
+    MlpContext,
+}
+
+/// One model of the profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Name used in results (`graphop`, `mlp-context`, `graphop-no-low-rank`, …).
+    pub name: String,
+    /// The model kind.
+    pub kind: ModelKind,
+    /// Latent width.
+    pub latent_dim: usize,
+    /// Hidden width.
+    pub hidden_dim: usize,
+    /// Width of the morphology encoder and small heads (graph kinds only).
+    #[serde(default)]
+    pub morph_dim: Option<usize>,
+    /// Rank r of the nonlocal modes (graph kinds only).
+    #[serde(default)]
+    pub rank: Option<usize>,
+    /// SimNorm group size.
+    pub simnorm_group: usize,
+    /// Std of the truncated-normal initializer.
+    pub init_std: f32,
+    /// Ablation switches (graphop only).
+    #[serde(default)]
+    pub ablation: Ablation,
+}
+
+/// Where a profile name or path points: `smoke` → `data/profiles/smoke.toml`.
+pub fn resolve(name_or_path: &str) -> PathBuf {
+    let p = Path::new(name_or_path);
+    if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        Path::new("data/profiles").join(format!("{name_or_path}.toml"))
+    }
+}
+
+impl Profile {
+    /// Reads and validates a profile file.
+    pub fn load(path: &Path) -> Result<Profile> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read profile {}", path.display()))?;
+        Profile::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates a profile; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Profile> {
+        let profile: Profile =
+            toml::from_str(text).with_context(|| format!("{origin}: invalid profile"))?;
+        profile
+            .validate()
+            .with_context(|| format!("{origin}: invalid profile"))?;
+        Ok(profile)
+    }
+
+    /// Range checks of every field (errors name the field).
+    pub fn validate(&self) -> Result<()> {
+        if self.name.is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            bail!(
+                "field `name`: must be non-empty ASCII letters, digits, `-` or `_`, got {:?}",
+                self.name
+            );
+        }
+        if self.families.is_empty() {
+            bail!("field `families`: must list at least one family");
+        }
+        for (i, f) in self.families.iter().enumerate() {
+            if !FAMILIES.contains(&f.as_str()) {
+                bail!("field `families[{i}]`: unknown family {f:?} (expected one of {FAMILIES:?})");
+            }
+            if self.families[..i].contains(f) {
+                bail!("field `families[{i}]`: {f:?} listed twice");
+            }
+        }
+        if self.seeds.is_empty() {
+            bail!("field `seeds`: must list at least one seed");
+        }
+        for (i, s) in self.seeds.iter().enumerate() {
+            if self.seeds[..i].contains(s) {
+                bail!("field `seeds[{i}]`: seed {s} listed twice");
+            }
+        }
+        self.collection
+            .validate()
+            .map_err(|e| anyhow::anyhow!("field `collection`: {e}"))?;
+        let t = &self.train;
+        if t.steps == 0 {
+            bail!("field `train.steps`: must be at least 1");
+        }
+        if t.batch_size == 0 {
+            bail!("field `train.batch_size`: must be at least 1");
+        }
+        if t.horizon == 0 || t.horizon > self.collection.segment_length {
+            bail!(
+                "field `train.horizon`: must lie in 1..={} (the collection's segment_length), got {}",
+                self.collection.segment_length,
+                t.horizon
+            );
+        }
+        if !(t.lr > 0.0 && t.lr.is_finite() && t.lr < 1.0) {
+            bail!("field `train.lr`: must lie in (0, 1), got {}", t.lr);
+        }
+        if t.checkpoint_every == 0 {
+            bail!("field `train.checkpoint_every`: must be at least 1");
+        }
+        if self.models.is_empty() {
+            bail!("field `models`: must list at least one model");
+        }
+        for (i, m) in self.models.iter().enumerate() {
+            let field = |f: &str| format!("models[{i}].{f}");
+            if m.name.is_empty()
+                || !m
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                bail!(
+                    "field `{}`: must be non-empty ASCII letters, digits, `-` or `_`",
+                    field("name")
+                );
+            }
+            if self.models[..i].iter().any(|o| o.name == m.name) {
+                bail!("field `{}`: model {:?} listed twice", field("name"), m.name);
+            }
+            for (f, v) in [
+                ("latent_dim", m.latent_dim),
+                ("hidden_dim", m.hidden_dim),
+                ("simnorm_group", m.simnorm_group),
+            ] {
+                if v == 0 {
+                    bail!("field `{}`: must be at least 1", field(f));
+                }
+            }
+            if !m.latent_dim.is_multiple_of(m.simnorm_group) {
+                bail!(
+                    "field `{}`: {} does not divide latent_dim {}",
+                    field("simnorm_group"),
+                    m.simnorm_group,
+                    m.latent_dim
+                );
+            }
+            if !(m.init_std > 0.0 && m.init_std.is_finite()) {
+                bail!(
+                    "field `{}`: must be positive, got {}",
+                    field("init_std"),
+                    m.init_std
+                );
+            }
+            let graph_only =
+                m.morph_dim.is_some() || m.rank.is_some() || m.ablation != Ablation::default();
+            match m.kind {
+                ModelKind::Gnn if m.ablation != Ablation::default() => {
+                    bail!(
+                        "field `{}`: ablation applies to kind `graphop` only",
+                        field("ablation")
+                    );
+                }
+                ModelKind::Graphop | ModelKind::Gnn => {
+                    if m.morph_dim == Some(0) {
+                        bail!("field `{}`: must be at least 1", field("morph_dim"));
+                    }
+                    if m.rank == Some(0) {
+                        bail!("field `{}`: must be at least 1", field("rank"));
+                    }
+                }
+                ModelKind::Mlp | ModelKind::MlpContext if graph_only => {
+                    bail!(
+                        "field `{}`: morph_dim, rank and ablation apply to the graph kinds only",
+                        field("kind")
+                    );
+                }
+                ModelKind::Mlp | ModelKind::MlpContext => {}
+            }
+        }
+        let e = &self.eval;
+        if e.horizons.is_empty() {
+            bail!("field `eval.horizons`: must list at least one horizon");
+        }
+        for (i, h) in e.horizons.iter().enumerate() {
+            if !HORIZONS.contains(h) {
+                bail!(
+                    "field `eval.horizons[{i}]`: {h} is not one of the benchmark horizons {HORIZONS:?}"
+                );
+            }
+            if e.horizons[..i].iter().any(|p| p >= h) {
+                bail!("field `eval.horizons[{i}]`: horizons must be strictly increasing");
+            }
+            if *h > self.collection.segment_length {
+                bail!(
+                    "field `eval.horizons[{i}]`: {h} exceeds the collection's segment_length {}",
+                    self.collection.segment_length
+                );
+            }
+        }
+        if e.segments_per_variant == 0
+            || e.segments_per_variant > self.collection.segments_per_variant
+        {
+            bail!(
+                "field `eval.segments_per_variant`: must lie in 1..={} (the collection's segments_per_variant), got {}",
+                self.collection.segments_per_variant,
+                e.segments_per_variant
+            );
+        }
+        if e.planning_episodes != 0 {
+            bail!(
+                "field `eval.planning_episodes`: planning evaluation is not wired into bench-splits yet; set it to 0"
+            );
+        }
+        Ok(())
+    }
+
+    /// The largest evaluation horizon.
+    pub fn max_horizon(&self) -> usize {
+        *self
+            .eval
+            .horizons
+            .last()
+            .expect("validated: at least one horizon")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> String {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../data/profiles/{name}.toml"));
+        std::fs::read_to_string(path).unwrap()
+    }
+
+    #[test]
+    fn shipped_profiles_parse_and_validate() {
+        for name in ["smoke", "quick", "paper"] {
+            let p = Profile::parse(&shipped(name), name).unwrap();
+            assert_eq!(p.name, name);
+        }
+    }
+
+    #[test]
+    fn unknown_key_is_rejected() {
+        let text = shipped("smoke").replace("split_seed", "split_seed_typo");
+        let err = format!("{:#}", Profile::parse(&text, "smoke").unwrap_err());
+        assert!(err.contains("split_seed_typo"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_fields_are_named() {
+        let base = Profile::parse(&shipped("smoke"), "smoke").unwrap();
+        let mut p = base.clone();
+        p.eval.horizons = vec![1, 7];
+        assert!(format!("{:#}", p.validate().unwrap_err()).contains("eval.horizons[1]"));
+        let mut p = base.clone();
+        p.families.push("ant".into());
+        assert!(format!("{:#}", p.validate().unwrap_err()).contains("families[1]"));
+        let mut p = base.clone();
+        p.train.horizon = p.collection.segment_length + 1;
+        assert!(format!("{:#}", p.validate().unwrap_err()).contains("train.horizon"));
+        let mut p = base.clone();
+        p.models[0].simnorm_group = 3;
+        assert!(format!("{:#}", p.validate().unwrap_err()).contains("models[0].simnorm_group"));
+        let mut p = base;
+        p.seeds = vec![1, 1];
+        assert!(format!("{:#}", p.validate().unwrap_err()).contains("seeds[1]"));
+    }
+
+    #[test]
+    fn names_resolve_to_profile_files() {
+        assert_eq!(resolve("smoke"), Path::new("data/profiles/smoke.toml"));
+        assert_eq!(resolve("tests/x.toml"), Path::new("tests/x.toml"));
+    }
+}
