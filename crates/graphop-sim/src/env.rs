@@ -610,6 +610,32 @@ mod tests {
     }
 
     #[test]
+    fn features_do_not_change_long_trajectories_of_any_task() {
+        for task in Task::ALL {
+            let xml = canonical_xml(&format!("{}.xml", task.name()));
+            let cfg = |features| EnvConfig {
+                terminate_when_unhealthy: false,
+                features,
+                ..EnvConfig::gymnasium(task)
+            };
+            let mut with = LocomotionEnv::from_mjcf(task, &xml, cfg(true)).unwrap();
+            let mut without = LocomotionEnv::from_mjcf(task, &xml, cfg(false)).unwrap();
+            with.reset(1);
+            without.reset(1);
+            let mut s = SplitMix64(3);
+            for t in 0..1000 {
+                let a: Vec<f64> = (0..with.action_dim()).map(|_| s.next_action()).collect();
+                let x = with.step(&a).unwrap();
+                let y = without.step(&a).unwrap();
+                assert_eq!(
+                    x.observation.vector, y.observation.vector,
+                    "{task} step {t}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn features_describe_the_state_after_the_step() {
         let xml = canonical_xml("walker2d.xml");
         let mut env =
