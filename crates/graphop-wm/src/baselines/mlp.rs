@@ -53,12 +53,14 @@ pub struct MlpWmConfig {
 }
 
 impl MlpWmConfig {
-    /// TD-MPC2-like sizes for a family: latent 256, hidden 256, 2 Q members; `context_dim`
-    /// 0 gives `mlp`, the flat static-attribute width gives `mlp-context`.
+    /// TD-MPC2-shaped networks (2 hidden layers, 2 Q members) sized to GraphOp-WM's
+    /// parameter budget at `ref` (latent 128, hidden 128: about 0.25–0.3 M parameters against
+    /// GraphOp-WM's 0.28 M); `context_dim` 0 gives `mlp`, the flat static-attribute width
+    /// gives `mlp-context`.
     pub fn for_family(obs_dim: usize, action_dim: usize, context_dim: usize) -> Self {
         Self {
-            latent_dim: 256,
-            hidden_dim: 256,
+            latent_dim: 128,
+            hidden_dim: 128,
             simnorm_group: 8,
             q_ensemble: 2,
             obs_dim,
