@@ -10,13 +10,12 @@
 //! raw parallel collection of the same rollouts.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use graphop_splits::{
     CollectionConfig, DatasetNormalizers, Datasets, FamilyModel, PreparedVariant, Split, SplitSet,
-    SplitSpec, SplitTable, audit, generate,
+    SplitSpec, SplitTable, audit, generate, paired_jobs, rollout_jobs,
 };
 
 /// Which split set to build: table, models, family, sizes and seed.
@@ -267,41 +266,20 @@ fn measure(args: &SplitsArgs) -> Result<()> {
         );
         // The same rollouts for the raw rate: compiled models, same seeds and policies.
         let task: graphop_sim::Task = family.parse()?;
-        let env = graphop_sim::EnvConfig {
-            terminate_when_unhealthy: false,
-            reset_noise: true,
-            max_episode_steps: None,
-            features: true,
-        };
-        let mut models = std::collections::HashMap::new();
-        for v in &set.variants {
-            let p = PreparedVariant::new(model, v)?;
-            models.insert(v.id.clone(), p.model.clone());
-        }
+        let prepared: Vec<PreparedVariant> = set
+            .variants
+            .iter()
+            .map(|v| PreparedVariant::new(model, v))
+            .collect::<Result<_, _>>()?;
+        let by_id = |id: &str| prepared.iter().find(|p| p.info.id == id);
         for d in &data.variants {
-            for (i, &seed) in d.seeds.iter().enumerate() {
-                raw_jobs.push(graphop_sim::RolloutJob {
-                    task,
-                    model: Arc::clone(&models[&d.info().id]),
-                    config: env,
-                    seed,
-                    noise: config.policies[d.policy[i] as usize].noise(),
-                    steps: config.segment_length,
-                });
-            }
+            let p = by_id(&d.info().id).context("a dataset of an unknown variant")?;
+            raw_jobs.extend(rollout_jobs(task, p, d));
         }
-        for p in &data.pairs {
-            for (i, &seed) in p.seeds.iter().enumerate() {
-                raw_paired.push(graphop_sim::PairedJob {
-                    task,
-                    a: Arc::clone(&models[&p.meta.variants[0].id]),
-                    b: Arc::clone(&models[&p.meta.variants[1].id]),
-                    config: env,
-                    seed,
-                    noise: config.policies[p.policy[i] as usize].noise(),
-                    steps: config.segment_length,
-                });
-            }
+        for d in &data.pairs {
+            let a = by_id(&d.meta.variants[0].id).context("a pair of an unknown variant")?;
+            let b = by_id(&d.meta.variants[1].id).context("a pair of an unknown variant")?;
+            raw_paired.extend(paired_jobs(task, a, b, d));
         }
     }
     let start = Instant::now();

@@ -39,7 +39,7 @@ use sha2::{Digest, Sha256};
 
 use crate::error::SplitsError;
 use crate::family_model::FamilyModel;
-use crate::fsio::write_atomic;
+use crate::fsio::write_atomic_with;
 use crate::manifest::sha256_hex;
 use crate::morphology::Override;
 use crate::quantity::Multipliers;
@@ -1062,7 +1062,9 @@ fn read(path: &Path) -> Result<Vec<u8>, DatasetError> {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    write_atomic(path, bytes).map_err(|source| DatasetError::Io {
+    // Not flushed to disk: a file torn by a system crash fails its checksum and is collected
+    // again, and skipping the flush keeps the pipeline at the simulator's rate.
+    write_atomic_with(path, bytes, false).map_err(|source| DatasetError::Io {
         path: path.to_path_buf(),
         source,
     })

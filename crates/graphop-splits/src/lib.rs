@@ -62,7 +62,7 @@ pub use dataset::{
 };
 pub use error::SplitsError;
 pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
-pub use fsio::write_atomic;
+pub use fsio::{write_atomic, write_atomic_with};
 pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
 pub use manifest::{Manifest, ManifestVariant, sha256_hex};
