@@ -7,10 +7,10 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-mod bench;
 mod export;
 mod graph;
 mod perf;
+mod rollout;
 mod splits;
 
 #[derive(Parser)]
@@ -25,14 +25,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The benchmark end to end: splits, data, training, evaluation, report (`results/<profile>/`).
-    BenchSplits(bench::BenchArgs),
-    /// Regenerate `report.md` and figures of a results directory from its `metrics.csv`.
-    Report(bench::ReportArgs),
     /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
     Graph(graph::GraphArgs),
     /// Speed measurements (`perf mlp`: the tensor core's MLP step against raw GEMM).
     Perf(perf::PerfArgs),
+    /// Replay a CSV of actions on a task and print qpos/qvel/reward per step (gymnasium check).
+    Rollout(rollout::RolloutArgs),
     /// The morphology split set of a family: table, `--json` manifest, `--write DIR` models.
     Splits(splits::SplitsArgs),
     /// Export a split's datasets for Python users (D4RL-style `.npz`).
@@ -45,10 +43,9 @@ fn main() -> Result<()> {
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
     let cli = Cli::parse();
     match cli.command {
-        Command::BenchSplits(args) => bench::run(args),
-        Command::Report(args) => bench::run_report(args),
         Command::Graph(args) => graph::run(args),
         Command::Perf(args) => perf::run(args),
+        Command::Rollout(args) => rollout::run(args),
         Command::Splits(args) => splits::run(args),
         Command::Export(args) => export::run(args),
     }
