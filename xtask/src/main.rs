@@ -7,6 +7,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod export;
 mod graph;
 mod perf;
@@ -25,6 +26,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The benchmark end to end: splits, data, training, evaluation, report (`results/<profile>/`).
+    BenchSplits(bench::BenchArgs),
+    /// Regenerate `report.md` and figures of a results directory from its `metrics.csv`.
+    Report(bench::ReportArgs),
     /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
     Graph(graph::GraphArgs),
     /// Speed measurements (`perf mlp`: the tensor core's MLP step against raw GEMM).
@@ -43,6 +48,8 @@ fn main() -> Result<()> {
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
     let cli = Cli::parse();
     match cli.command {
+        Command::BenchSplits(args) => bench::run(args),
+        Command::Report(args) => bench::run_report(args),
         Command::Graph(args) => graph::run(args),
         Command::Perf(args) => perf::run(args),
         Command::Rollout(args) => rollout::run(args),
