@@ -30,6 +30,8 @@
 //! | Eq. (pair_loss) | [`loss::paired_deltas`] | `pair_loss_uses_one_basis_for_both_operators` |
 //! | Eq. (total_loss), L_dyn, L_V, L_op | [`loss::total_loss`] | `one_backward_of_the_total_loss_reaches_every_parameter`, `adam_steps_on_a_fixed_batch_lower_the_loss` |
 
+#![warn(missing_docs)]
+
 pub mod baselines;
 pub mod basis;
 pub mod basis_norm;
