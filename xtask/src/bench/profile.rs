@@ -316,8 +316,14 @@ mod tests {
     use super::*;
 
     fn shipped(name: &str) -> String {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../data/profiles/{name}.toml"));
+        // xtask's own tests run from xtask/, tests/bench_smoke.rs from the workspace root.
+        let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let root = if manifest.join("data/profiles").is_dir() {
+            manifest
+        } else {
+            manifest.parent().unwrap()
+        };
+        let path = root.join(format!("data/profiles/{name}.toml"));
         std::fs::read_to_string(path).unwrap()
     }
 

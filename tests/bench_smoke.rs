@@ -1,0 +1,88 @@
+//! End to end: the `bench-splits` pipeline (xtask's `bench` module, compiled into this test)
+//! on a tiny profile writes a `metrics.csv` with a row for every (family, split, model), a
+//! rerun in the same directory reuses every finished stage and reproduces it byte for byte,
+//! and a run from scratch in another directory does too. `report` regenerates `report.md`
+//! from `metrics.csv` alone.
+
+#[allow(dead_code)]
+#[path = "../xtask/src/bench/mod.rs"]
+mod bench;
+
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir =
+        std::env::temp_dir().join(format!("graphop-bench-smoke-{}-{name}", std::process::id()));
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
+    let profile =
+        bench::profile::Profile::load(std::path::Path::new("tests/bench_tiny.toml")).unwrap();
+    let (a, b) = (scratch("a"), scratch("b"));
+
+    bench::run_profile(&profile, &a).unwrap();
+    let first = std::fs::read(a.join("metrics.csv")).unwrap();
+    let rows = bench::csv::parse(std::str::from_utf8(&first).unwrap(), "metrics.csv").unwrap();
+
+    let cells: BTreeSet<(String, String, String)> = rows
+        .iter()
+        .map(|r| (r.family.clone(), r.split.clone(), r.model.clone()))
+        .collect();
+    let mut models: Vec<String> = profile.models.iter().map(|m| m.name.clone()).collect();
+    models.push(bench::pipeline::NO_CHANGE.to_string());
+    for family in &profile.families {
+        for split in graphop_splits::Split::ALL {
+            for model in &models {
+                let key = (family.clone(), split.to_string(), model.clone());
+                assert!(cells.contains(&key), "no metrics row for {key:?}");
+            }
+        }
+    }
+    for r in &rows {
+        assert!(r.value.is_finite() && r.value >= 0.0, "{r:?}");
+        assert!(profile.eval.horizons.contains(&r.horizon), "{r:?}");
+    }
+    for file in ["manifest.json", "report.md"] {
+        assert!(a.join(file).is_file(), "{file} missing");
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("manifest.json")).unwrap()).unwrap();
+    assert!(
+        manifest["families"]["hopper"]["splits"]["variants"]
+            .as_array()
+            .is_some_and(|v| !v.is_empty())
+    );
+
+    // Rerun in place: every stage is reused, the file is identical.
+    bench::run_profile(&profile, &a).unwrap();
+    assert_eq!(
+        std::fs::read(a.join("metrics.csv")).unwrap(),
+        first,
+        "rerun changed metrics.csv"
+    );
+
+    // From scratch elsewhere: identical bytes.
+    bench::run_profile(&profile, &b).unwrap();
+    assert_eq!(
+        std::fs::read(b.join("metrics.csv")).unwrap(),
+        first,
+        "fresh run differs"
+    );
+
+    // The report from metrics.csv alone equals the pipeline's.
+    let report = std::fs::read(a.join("report.md")).unwrap();
+    std::fs::remove_file(a.join("report.md")).unwrap();
+    bench::report::write(&a, &rows).unwrap();
+    let regenerated = std::fs::read_to_string(a.join("report.md")).unwrap();
+    let original = String::from_utf8(report).unwrap();
+    assert_eq!(regenerated, original);
+
+    std::fs::remove_dir_all(&a).unwrap();
+    std::fs::remove_dir_all(&b).unwrap();
+}
