@@ -1,6 +1,7 @@
 //! `cargo xtask perf plan`: the planning step of `REFERENCE_CONFIG.md` on GraphOp-WM
 //! (`graphop_plan::perf::PlanStepWorkload`): median wall time of one MPPI decision after
-//! warm-up, the thread count, and GFLOP/s from the matrix-product FLOPs of one call
+//! warm-up, the thread count (GraphOp-WM's matrix products run sequentially, so threads are
+//! model copies planning contiguous chunks of the candidates), and GFLOP/s from the matrix-product FLOPs of one call
 //! (`graphop_plan::perf::plan_call_flops`, which documents what is counted).
 
 use anyhow::{Context, Result, bail};
@@ -35,6 +36,10 @@ pub struct PlanArgs {
     /// Timed planning calls (the median is reported).
     #[arg(long, default_value_t = 30)]
     iters: usize,
+    /// Threads: rayon's global pool, and as many model copies splitting the candidates;
+    /// default GRAPHOP_THREADS or all cores (1: one batch on one model, no copies).
+    #[arg(long)]
+    threads: Option<usize>,
     /// Seed of the model's initialization, the random graph and observation, and the planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -42,11 +47,6 @@ pub struct PlanArgs {
     #[arg(long)]
     json: bool,
 }
-
-/// Threads the timed work runs on: GraphOp-WM's no-grad passes use its own workspace, whose
-/// matrix products run sequentially (`Par::Seq`, no setter), and the planner adds no
-/// parallelism of its own.
-const PLAN_THREADS: usize = 1;
 
 fn load_config(name: &str) -> Result<WmConfig> {
     if name == "ref" {
@@ -62,6 +62,11 @@ pub fn run(args: PlanArgs) -> Result<()> {
     if args.iters == 0 {
         bail!("--iters must be positive");
     }
+    let threads = match args.threads {
+        Some(n) => n,
+        None => graphop_tensor::threads::threads_from_env()?,
+    };
+    graphop_tensor::threads::init_thread_pool(threads)?;
     let cfg = load_config(&args.config)?;
     let family = match args.family {
         Family::Hopper => FamilyTopology::hopper(),
@@ -70,7 +75,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let mppi = MppiConfig::reference();
     let mut workload = PlanStepWorkload::new(cfg, &family, mppi.clone(), args.seed)?;
     let flops = workload.flops();
-    let mut bound = workload.bind()?;
+    let mut bound = workload.bind(threads)?;
     for _ in 0..args.warmup {
         bound.plan()?;
     }
@@ -87,7 +92,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         // Keys in the documented order (serde_json's map would sort them).
         let num = |v: f64| serde_json::Value::from(v).to_string();
         println!(
-            "{{\"plan_ms_median\":{},\"threads\":{PLAN_THREADS},\"gflops\":{}}}",
+            "{{\"plan_ms_median\":{},\"threads\":{threads},\"gflops\":{}}}",
             num(median),
             num(gflops)
         );
@@ -104,7 +109,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
             mppi.policy_samples
         );
         println!(
-            "  median {median:.3} ms over {} calls (min {:.3}, max {:.3}), {PLAN_THREADS} thread(s), {:.3} GFLOP per call, {gflops:.2} GFLOP/s",
+            "  median {median:.3} ms over {} calls (min {:.3}, max {:.3}), {threads} thread(s), {:.3} GFLOP per call, {gflops:.2} GFLOP/s",
             args.iters,
             times[0],
             times[times.len() - 1],

@@ -11,6 +11,8 @@
 //! - [`point_mass`]: a known-dynamics test environment and its exact model;
 //! - [`wm_planner`]: any `graphop_wm::WorldModel` bound to one morphology as a
 //!   [`PlanningModel`] ([`WorldModelPlanner`]);
+//! - [`wm_parallel`]: the same with the candidates split over model copies on rayon
+//!   workers ([`ParallelWorldModelPlanner`]);
 //! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
 //!   per step) over a [`agent::Learner`];
 //! - [`perf`]: the reference planning step on GraphOp-WM as a timed workload, and its
@@ -31,6 +33,7 @@ pub mod mppi;
 pub mod oracle;
 pub mod perf;
 pub mod point_mass;
+pub mod wm_parallel;
 pub mod wm_planner;
 
 pub use agent::{
@@ -47,4 +50,5 @@ pub use model::{Decoded, KnownReward, PlanningModel, Rollout, Transition};
 pub use mppi::{ActMode, Mppi, Plan, PlanOptions, Scoring, WarmStart};
 pub use oracle::{OracleController, SimModel, SimState, SimStates};
 pub use point_mass::{PointMassEnv, PointMassModel, PointMassSpec};
+pub use wm_parallel::ParallelWorldModelPlanner;
 pub use wm_planner::{TerminalValue, WorldModelPlanner};

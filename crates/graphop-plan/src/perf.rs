@@ -10,6 +10,7 @@
 use crate::config::MppiConfig;
 use crate::error::PlanError;
 use crate::mppi::{Mppi, Plan, PlanOptions, WarmStart};
+use crate::wm_parallel::ParallelWorldModelPlanner;
 use crate::wm_planner::WorldModelPlanner;
 use graphop_tensor::Tensor;
 use graphop_wm::graph_input::FamilyTopology;
@@ -134,11 +135,29 @@ impl PlanStepWorkload {
     }
 
     /// The episode-level binding (outside the timed step): prepares the morphology and
-    /// repeats its context for the planner's batch sizes.
-    pub fn bind(&mut self) -> Result<BoundPlanStep<'_>, PlanError> {
-        let planner =
-            WorldModelPlanner::for_config(&mut self.model, &self.morphology, self.mppi.config())
-                .map_err(|e| PlanError::model("prepare", e))?;
+    /// repeats its context for the planner's batch sizes; with `workers > 1` the candidates
+    /// are split over that many model copies ([`ParallelWorldModelPlanner`], rayon's global
+    /// pool), otherwise one [`WorldModelPlanner`] plans them in one batch.
+    pub fn bind(&mut self, workers: usize) -> Result<BoundPlanStep<'_>, PlanError> {
+        let prepare = |e| PlanError::model("prepare", e);
+        let c = self.mppi.config();
+        let planner = if workers > 1 {
+            Adapter::Parallel(
+                ParallelWorldModelPlanner::new(
+                    &self.model,
+                    &self.morphology,
+                    c.samples,
+                    c.policy_samples,
+                    workers,
+                )
+                .map_err(prepare)?,
+            )
+        } else {
+            Adapter::Single(
+                WorldModelPlanner::for_config(&mut self.model, &self.morphology, c)
+                    .map_err(prepare)?,
+            )
+        };
         Ok(BoundPlanStep {
             planner,
             observation: &self.observation,
@@ -155,7 +174,7 @@ impl PlanStepWorkload {
 
 /// A [`PlanStepWorkload`] bound for an episode: [`BoundPlanStep::plan`] is the timed unit.
 pub struct BoundPlanStep<'w> {
-    planner: WorldModelPlanner<'w, GraphOpWm>,
+    planner: Adapter<'w>,
     observation: &'w ObservationBatch,
     mppi: &'w mut Mppi,
     warm: &'w mut WarmStart,
@@ -164,13 +183,18 @@ pub struct BoundPlanStep<'w> {
 impl BoundPlanStep<'_> {
     /// One planning call from the current observation, warm-started from the previous one.
     pub fn plan(&mut self) -> Result<Plan, PlanError> {
-        self.mppi.plan(
-            &mut self.planner,
-            self.observation,
-            self.warm,
-            &PlanOptions::eval(),
-        )
+        let options = PlanOptions::eval();
+        match &mut self.planner {
+            Adapter::Single(p) => self.mppi.plan(p, self.observation, self.warm, &options),
+            Adapter::Parallel(p) => self.mppi.plan(p, self.observation, self.warm, &options),
+        }
     }
+}
+
+/// The adapter a [`BoundPlanStep`] plans through.
+enum Adapter<'w> {
+    Single(WorldModelPlanner<'w, GraphOpWm>),
+    Parallel(ParallelWorldModelPlanner<GraphOpWm>),
 }
 
 #[cfg(test)]
@@ -212,9 +236,11 @@ mod tests {
             (FamilyTopology::half_cheetah(), 6),
         ] {
             let mut w = PlanStepWorkload::new(cfg.clone(), &family, m.clone(), 1).unwrap();
-            let mut bound = w.bind().unwrap();
-            assert_eq!(bound.plan().unwrap().action.len(), a);
-            assert_eq!(bound.plan().unwrap().mean.len(), 3 * a);
+            for workers in [1, 2] {
+                let mut bound = w.bind(workers).unwrap();
+                assert_eq!(bound.plan().unwrap().action.len(), a);
+                assert_eq!(bound.plan().unwrap().mean.len(), 3 * a);
+            }
         }
     }
 }

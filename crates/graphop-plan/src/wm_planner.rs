@@ -119,6 +119,32 @@ impl<'m, M: WorldModel + ?Sized> WorldModelPlanner<'m, M> {
         self
     }
 
+    /// An adapter over `model` with contexts prepared earlier (the first one of one graph),
+    /// for planners that move the contexts between model copies.
+    pub(crate) fn from_parts(
+        model: &'m mut M,
+        contexts: Vec<MorphologyContext>,
+        action_dim: usize,
+        terminal: TerminalValue,
+    ) -> Self {
+        Self {
+            model,
+            contexts,
+            action_dim,
+            terminal,
+        }
+    }
+
+    /// The cached contexts, giving the model borrow back.
+    pub(crate) fn into_contexts(self) -> Vec<MorphologyContext> {
+        self.contexts
+    }
+
+    /// The terminal value in use.
+    pub fn terminal_value_head(&self) -> TerminalValue {
+        self.terminal
+    }
+
     /// The bound model.
     pub fn model(&mut self) -> &mut M {
         self.model
