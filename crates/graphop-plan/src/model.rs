@@ -15,14 +15,16 @@
 //!
 //! # Adapting a world model
 //!
-//! A learned world model becomes a `PlanningModel` through a thin adapter bound to one
-//! morphology for an episode: prepare the morphology once (the morphology encoder runs
-//! outside the planning loop), cache its context repeated for the `policy_samples` and the
-//! `samples` candidates, and map `encode` / `replicate` / `step` (reward `r̂(z, a)` then
-//! `z' = d(z, a)`, no termination head: all `false`) / `terminal_value` (`V̄(z)`) /
-//! `sample_policy` (`tanh(μ + σ·ε)` from the edge policy's `(μ, log σ)`) / `decode` (the
-//! observation head) onto the model's no-grad calls. Action rows are in actuator order,
-//! the order of [`graphop_sim::Env::step`]'s action.
+//! A learned `graphop_wm::WorldModel` becomes a `PlanningModel` through
+//! [`crate::WorldModelPlanner`], bound to one morphology for an episode: it prepares the
+//! morphology once (the morphology encoder runs outside the planning loop), caches its
+//! context repeated for the `policy_samples` and the `samples` candidates, and maps
+//! `encode` / `replicate` / `step` (reward `r̂(z, a)` then `z' = d(z, a)`, no termination
+//! head: all `false`) / `terminal_value` (`V(z)` or `V̄(z)`) / `sample_policy`
+//! (`tanh(μ + σ·ε)` from the edge policy's `(μ, log σ)`) / `decode` (the observation head)
+//! onto the model's no-grad calls. [`crate::ParallelWorldModelPlanner`] splits the
+//! candidates over model copies. Action rows are in actuator order, the order of
+//! [`graphop_sim::Env::step`]'s action.
 
 use rand_chacha::ChaCha8Rng;
 

@@ -2,7 +2,7 @@
 //! (horizon 3, 6 iterations, 512 samples, 64 elites, 24 policy samples, warm-started from
 //! the previous call) from one current observation, through [`WorldModelPlanner`]. The
 //! morphology is prepared once at construction (once per episode, as fixed there); every
-//! [`PlanStepWorkload::plan`] encodes the observation, rolls the policy prior and runs the
+//! [`BoundPlanStep::plan`] encodes the observation, rolls the policy prior and runs the
 //! 6 × 3 batched candidate steps and 6 terminal values. Used by `cargo xtask perf plan`.
 //!
 //! [`plan_call_flops`] counts the matrix-product FLOPs of one call for GFLOP/s figures.
