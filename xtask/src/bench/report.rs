@@ -84,7 +84,9 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
          the 95 % interval is a percentile stratified bootstrap ({REPLICATES} replicates) with \
          variants as strata and seeds resampled within each variant (rliable). `ratio` is the \
          model's IQM divided by the IQM of `{REFERENCE_MODEL}` at the same horizon (< 1: \
-         better). `{}` predicts every future observation equal to the first one.\n",
+         better). `{}` predicts every future observation equal to the first one. With a \
+         single seed an interval has zero width: the variants are fixed strata and only \
+         seeds are resampled.\n",
         super::pipeline::NO_CHANGE
     )?;
     writeln!(
