@@ -109,13 +109,10 @@ pub const NODE_DYNAMIC: [Column; 14] = [
         "pos_x_rel_root",
         "body position minus root body position, world x (m)",
     ),
+    col("pos_y", "body position, world y (m)"),
     col(
-        "pos_y_rel_root",
-        "body position minus root body position, world y (m)",
-    ),
-    col(
-        "pos_z_rel_root",
-        "body position minus root body position, world z (m)",
+        "pos_z",
+        "body position, world z (m): height above the floor",
     ),
     col("quat_w", "body orientation in the world, quaternion w"),
     col("quat_x", "body orientation in the world, quaternion x"),
