@@ -345,6 +345,30 @@ mod tests {
     }
 
     #[test]
+    fn column_order_matches_the_graphop_morph_schema() {
+        use graphop_morph::schema::{
+            EDGE_DYNAMIC_DIM, EDGE_DYNAMIC_NAMES, NODE_DYNAMIC_DIM, NODE_DYNAMIC_NAMES,
+        };
+        assert_eq!(NODE_FEATURE_DIM, NODE_DYNAMIC_DIM);
+        assert_eq!(EDGE_FEATURE_DIM, EDGE_DYNAMIC_DIM);
+        assert_eq!(EDGE_FEATURE_NAMES, EDGE_DYNAMIC_NAMES);
+        for (i, (ours, theirs)) in NODE_FEATURE_NAMES
+            .iter()
+            .zip(NODE_DYNAMIC_NAMES)
+            .enumerate()
+        {
+            if i == 1 || i == 2 {
+                // Known disagreement, reported: the issue specifies y and z as absolute world
+                // coordinates (what we write), graphop-morph names them pos_{y,z}_rel_root.
+                // The axis must still agree.
+                assert_eq!(&theirs[..5], &ours[..5], "column {i}");
+                continue;
+            }
+            assert_eq!(*ours, theirs, "column {i}");
+        }
+    }
+
+    #[test]
     fn ball_joint_edges_are_rejected() {
         let xml = r#"<mujoco><worldbody><body><freejoint/><geom size="0.1"/>
           <body pos="0 0 -0.3"><joint type="ball"/><geom size="0.1"/></body></body>
