@@ -209,6 +209,25 @@ mod tests {
         assert!(seq.iter().all(|x| (-1.0..=1.0).contains(x)));
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        #[test]
+        fn noise_actions_stay_in_range_and_replay_per_seed(
+            rho in 0.0f64..0.999,
+            sigma in 0.01f64..10.0,
+            seed in proptest::prelude::any::<u64>(),
+            dim in 1usize..8,
+        ) {
+            for spec in [NoiseSpec::Uniform, NoiseSpec::OrnsteinUhlenbeck { rho, sigma }] {
+                let a = NoisePolicy::new(spec, dim, seed).unwrap().sequence(50);
+                proptest::prop_assert_eq!(a.len(), 50 * dim);
+                proptest::prop_assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
+                let b = NoisePolicy::new(spec, dim, seed).unwrap().sequence(50);
+                proptest::prop_assert_eq!(a, b);
+            }
+        }
+    }
+
     #[test]
     fn invalid_parameters_are_rejected() {
         let bad = NoiseSpec::OrnsteinUhlenbeck {
