@@ -352,20 +352,7 @@ mod tests {
         assert_eq!(NODE_FEATURE_DIM, NODE_DYNAMIC_DIM);
         assert_eq!(EDGE_FEATURE_DIM, EDGE_DYNAMIC_DIM);
         assert_eq!(EDGE_FEATURE_NAMES, EDGE_DYNAMIC_NAMES);
-        for (i, (ours, theirs)) in NODE_FEATURE_NAMES
-            .iter()
-            .zip(NODE_DYNAMIC_NAMES)
-            .enumerate()
-        {
-            if i == 1 || i == 2 {
-                // Known disagreement, reported: the issue specifies y and z as absolute world
-                // coordinates (what we write), graphop-morph names them pos_{y,z}_rel_root.
-                // The axis must still agree.
-                assert_eq!(&theirs[..5], &ours[..5], "column {i}");
-                continue;
-            }
-            assert_eq!(*ours, theirs, "column {i}");
-        }
+        assert_eq!(NODE_FEATURE_NAMES, NODE_DYNAMIC_NAMES);
     }
 
     #[test]
