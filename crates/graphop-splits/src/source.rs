@@ -31,10 +31,11 @@ pub struct DatasetSource {
     pairs: Vec<PairDataset>,
 }
 
-/// One segment `[start, start + horizon]` of `arrays`, as graphop-morph's [`Segment`] of
-/// graph `graph`.
+/// One segment `[start, start + horizon]` of stored segment `index` of `arrays`, as
+/// graphop-morph's [`Segment`] of graph `graph` (the training batches and the benchmark's
+/// open-loop evaluation both cut their segments here).
 #[allow(clippy::cast_possible_truncation)] // the model computes in f32
-fn segment(
+pub fn segment(
     spec: &TaskSpec,
     arrays: &SegmentArrays,
     index: usize,

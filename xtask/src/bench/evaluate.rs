@@ -6,64 +6,14 @@
 
 use anyhow::{Context, Result, ensure};
 use graphop_morph::{Segment, SegmentBatch};
-use graphop_sim::{EDGE_FEATURE_DIM, NODE_FEATURE_DIM, Task};
+use graphop_sim::Task;
 use graphop_splits::{HorizonError, Rollouts, SegmentArrays, VariantDataset, h_step_errors};
 use graphop_tensor::Tensor;
 use graphop_wm::{MorphologyBatch, ObservationBatch, WorldModel};
 
 /// Segment `index` of `arrays` from step 0 over `horizon` steps, on graph 0.
-#[allow(clippy::cast_possible_truncation)] // the models compute in f32
 fn segment(task: Task, arrays: &SegmentArrays, index: usize, horizon: usize) -> Segment {
-    let spec = task.spec();
-    let (k, n, e, a, od) = (
-        arrays.states(),
-        arrays.n_nodes,
-        arrays.n_edges,
-        arrays.action_dim,
-        arrays.obs_dim,
-    );
-    let mut node_features = Vec::with_capacity((horizon + 1) * n * NODE_FEATURE_DIM);
-    let mut edge_state = Vec::with_capacity((horizon + 1) * e * 2);
-    let mut observations = Vec::with_capacity((horizon + 1) * od);
-    let mut healthy = Vec::with_capacity(horizon + 1);
-    for t in 0..=horizon {
-        let r = index * k + t;
-        node_features.extend_from_slice(
-            &arrays.node_features[r * n * NODE_FEATURE_DIM..(r + 1) * n * NODE_FEATURE_DIM],
-        );
-        for edge in arrays.edge_features[r * e * EDGE_FEATURE_DIM..(r + 1) * e * EDGE_FEATURE_DIM]
-            .chunks_exact(EDGE_FEATURE_DIM)
-        {
-            edge_state.extend_from_slice(&edge[..2]);
-        }
-        observations.extend(
-            arrays.observations[r * od..(r + 1) * od]
-                .iter()
-                .map(|&v| v as f32),
-        );
-        healthy.push(arrays.healthy[r]);
-    }
-    let mut actions = Vec::with_capacity(horizon * a);
-    let mut rewards = Vec::with_capacity(horizon);
-    for t in 0..horizon {
-        let s = index * arrays.steps + t;
-        actions.extend(arrays.actions[s * a..(s + 1) * a].iter().map(|&v| v as f32));
-        rewards.push(arrays.rewards[s] as f32);
-    }
-    let terminated = healthy[1..]
-        .iter()
-        .map(|&h| spec.terminated(h, true))
-        .collect();
-    Segment {
-        graph: 0,
-        node_features,
-        edge_state,
-        actions,
-        rewards,
-        terminated,
-        healthy,
-        observations,
-    }
+    graphop_splits::source::segment(&task.spec(), arrays, index, 0, horizon, 0)
 }
 
 /// The true observations `1..=horizon` of the first `segments` segments (`segments × horizon ×
