@@ -9,6 +9,8 @@ use std::time::Instant;
 
 #[path = "perf_plan.rs"]
 mod perf_plan;
+#[path = "perf_train.rs"]
+mod perf_train;
 
 /// Arguments of `cargo xtask perf`.
 #[derive(clap::Args, Debug)]
@@ -24,6 +26,8 @@ enum PerfCommand {
     Mlp(MlpArgs),
     /// The planning step of REFERENCE_CONFIG.md on GraphOp-WM (median ms, threads, GFLOP/s).
     Plan(perf_plan::PlanArgs),
+    /// The training step of REFERENCE_CONFIG.md on GraphOp-WM (steps/s, median ms, threads).
+    Train(perf_train::TrainArgs),
 }
 
 /// Arguments of `cargo xtask perf mlp`.
@@ -51,6 +55,7 @@ pub fn run(args: PerfArgs) -> Result<()> {
     match args.command {
         PerfCommand::Mlp(a) => mlp(a),
         PerfCommand::Plan(a) => perf_plan::run(a),
+        PerfCommand::Train(a) => perf_train::run(a),
     }
 }
 
