@@ -13,6 +13,7 @@ mod graph;
 mod perf;
 mod rollout;
 mod splits;
+mod train;
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +41,8 @@ enum Command {
     Splits(splits::SplitsArgs),
     /// Export a split's datasets for Python users (D4RL-style `.npz`).
     Export(export::ExportArgs),
+    /// One training run of a profile's model on a family's `train` split, checkpointed.
+    Train(train::TrainArgs),
 }
 
 fn main() -> Result<()> {
@@ -55,6 +58,7 @@ fn main() -> Result<()> {
         Command::Rollout(args) => rollout::run(args),
         Command::Splits(args) => splits::run(args),
         Command::Export(args) => export::run(args),
+        Command::Train(args) => train::run(args),
     }
 }
 

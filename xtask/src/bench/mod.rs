@@ -63,7 +63,8 @@ impl Timings {
     }
 }
 
-fn init_tracing() {
+/// Logs through `tracing` to stderr (`RUST_LOG` filters; default `info`).
+pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
