@@ -1070,26 +1070,30 @@ fn write(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
     })
 }
 
+/// Appends the per-segment seeds and policy indices that variant and pair files both store.
+fn push_provenance(arrays: &mut Vec<Array>, seeds: &[u64], policy: &[u64]) {
+    push(
+        arrays,
+        "seeds".into(),
+        Dtype::U64,
+        vec![seeds.len()],
+        u64_bytes(seeds),
+    );
+    push(
+        arrays,
+        "policy".into(),
+        Dtype::U64,
+        vec![policy.len()],
+        u64_bytes(policy),
+    );
+}
+
 impl VariantDataset {
     /// The file bytes (safetensors with metadata and checksum).
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut arrays = Vec::new();
         self.data.arrays("", &mut arrays);
-        let s = self.seeds.len();
-        push(
-            &mut arrays,
-            "seeds".into(),
-            Dtype::U64,
-            vec![s],
-            u64_bytes(&self.seeds),
-        );
-        push(
-            &mut arrays,
-            "policy".into(),
-            Dtype::U64,
-            vec![s],
-            u64_bytes(&self.policy),
-        );
+        push_provenance(&mut arrays, &self.seeds, &self.policy);
         encode(&self.meta, arrays)
     }
 
@@ -1130,21 +1134,7 @@ impl PairDataset {
         let mut arrays = Vec::new();
         self.first.arrays("a/", &mut arrays);
         self.second.arrays("b/", &mut arrays);
-        let s = self.seeds.len();
-        push(
-            &mut arrays,
-            "seeds".into(),
-            Dtype::U64,
-            vec![s],
-            u64_bytes(&self.seeds),
-        );
-        push(
-            &mut arrays,
-            "policy".into(),
-            Dtype::U64,
-            vec![s],
-            u64_bytes(&self.policy),
-        );
+        push_provenance(&mut arrays, &self.seeds, &self.policy);
         encode(&self.meta, arrays)
     }
 

@@ -31,8 +31,11 @@ pub trait Trainable {
     fn trained_params(&self) -> Vec<ParamId>;
     /// Soft update of the target networks.
     fn update_target(&mut self, tau: f32) -> Result<()>;
-    /// Whether the model uses paired batches (Eq. pair_loss).
-    fn uses_pairs(&self) -> bool;
+    /// Whether the model uses paired batches (Eq. pair_loss); models without an operator
+    /// to pair (the baselines) keep the default `false`.
+    fn uses_pairs(&self) -> bool {
+        false
+    }
     /// Records the full training objective on a gradient tape.
     fn loss(
         &self,

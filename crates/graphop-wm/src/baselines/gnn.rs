@@ -282,9 +282,6 @@ impl Trainable for GnnWm {
         let (t, s) = (self.heads.value_target.params(), self.heads.value.params());
         Ok(self.params.polyak_update(&t, &s, tau)?)
     }
-    fn uses_pairs(&self) -> bool {
-        false
-    }
     fn loss(
         &self,
         tape: &mut Tape<'_>,

@@ -443,9 +443,6 @@ impl Trainable for MlpWm {
         let (t, s) = (self.value_target.params(), self.value.params());
         Ok(self.params.polyak_update(&t, &s, tau)?)
     }
-    fn uses_pairs(&self) -> bool {
-        false
-    }
     fn loss(
         &self,
         tape: &mut Tape<'_>,
