@@ -102,6 +102,74 @@ pub struct Contact {
     pub excluded: bool,
 }
 
+/// Everything of an `mjData` that MuJoCo 2.2.2 reads when it continues a simulation: with
+/// this restored into a `Data` of the same model, the following steps are bit-identical to
+/// those of the original.
+///
+/// MuJoCo 2.2 has no `mj_getState`; this is the list of its state and input fields: time,
+/// `qpos`, `qvel`, `act`, the constraint solver's warm start `qacc_warmstart` (without it
+/// the next constraint solution differs in the last bits), the inputs `ctrl`,
+/// `qfrc_applied`, `xfrc_applied`, `mocap_pos`, `mocap_quat` and the user array `userdata`.
+/// Everything else in `mjData` is recomputed from these by every step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct State {
+    /// Simulation time.
+    pub time: f64,
+    /// Generalized coordinates (nq).
+    pub qpos: Vec<f64>,
+    /// Generalized velocities (nv).
+    pub qvel: Vec<f64>,
+    /// Actuator activations (na).
+    pub act: Vec<f64>,
+    /// The constraint solver's warm start: the accelerations of the last solve (nv).
+    pub qacc_warmstart: Vec<f64>,
+    /// Controls (nu).
+    pub ctrl: Vec<f64>,
+    /// Applied generalized forces (nv).
+    pub qfrc_applied: Vec<f64>,
+    /// Applied Cartesian body forces (nbody × 6).
+    pub xfrc_applied: Vec<f64>,
+    /// Mocap body positions (nmocap × 3).
+    pub mocap_pos: Vec<f64>,
+    /// Mocap body orientations (nmocap × 4).
+    pub mocap_quat: Vec<f64>,
+    /// User data (nuserdata).
+    pub userdata: Vec<f64>,
+}
+
+impl State {
+    /// The arrays in the order of `Data::state_sizes`.
+    fn fields(&self) -> [&Vec<f64>; 10] {
+        [
+            &self.qpos,
+            &self.qvel,
+            &self.act,
+            &self.qacc_warmstart,
+            &self.ctrl,
+            &self.qfrc_applied,
+            &self.xfrc_applied,
+            &self.mocap_pos,
+            &self.mocap_quat,
+            &self.userdata,
+        ]
+    }
+
+    fn fields_mut(&mut self) -> [&mut Vec<f64>; 10] {
+        [
+            &mut self.qpos,
+            &mut self.qvel,
+            &mut self.act,
+            &mut self.qacc_warmstart,
+            &mut self.ctrl,
+            &mut self.qfrc_applied,
+            &mut self.xfrc_applied,
+            &mut self.mocap_pos,
+            &mut self.mocap_quat,
+            &mut self.userdata,
+        ]
+    }
+}
+
 /// The state and all intermediate quantities of one simulation of a [`Model`].
 ///
 /// Owns an `Arc` of its model, so the pairing cannot be broken. `Send` (move it to a worker)
@@ -109,6 +177,9 @@ pub struct Contact {
 pub struct Data {
     ptr: NonNull<sys::mjData>,
     model: Arc<Model>,
+    /// `mj_step1` has run on the current state and nothing changed it since, so the next
+    /// physics step may start with `mj_step2` (see [`Data::step_refreshed`]).
+    step1_done: bool,
 }
 
 // SAFETY: an mjData is a heap block owned by this wrapper and only accessed through &self /
@@ -140,15 +211,20 @@ impl Data {
         // stored next to it). mj_makeData returns null on allocation failure.
         let ptr = unsafe { sys::mj_makeData(model.raw()) };
         let ptr = NonNull::new(ptr).ok_or(crate::SimError::Allocation)?;
-        Ok(Data { ptr, model })
+        Ok(Data {
+            ptr,
+            model,
+            step1_done: false,
+        })
     }
 
     /// An independent copy of this state (`mj_copyData`), sharing the model.
     pub fn try_clone(&self) -> Result<Data, crate::SimError> {
-        let copy = Data::new(self.model.clone())?;
+        let mut copy = Data::new(self.model.clone())?;
         // SAFETY: both are valid mjData of the same model (same allocation sizes);
         // mj_copyData copies every array and scalar field from self into copy.
         unsafe { sys::mj_copyData(copy.ptr.as_ptr(), self.model.raw(), self.ptr.as_ptr()) };
+        copy.step1_done = self.step1_done;
         Ok(copy)
     }
 
@@ -190,6 +266,78 @@ impl Data {
         self.array(ptr.cast::<[f64; K]>(), n)
     }
 
+    /// The lengths of [`State`]'s arrays for this model, in field order after `time`.
+    fn state_sizes(&self) -> [(&'static str, *mut f64, usize); 10] {
+        let (d, m) = (self.d(), &self.model);
+        [
+            ("qpos", d.qpos, m.nq()),
+            ("qvel", d.qvel, m.nv()),
+            ("act", d.act, m.na()),
+            ("qacc_warmstart", d.qacc_warmstart, m.nv()),
+            ("ctrl", d.ctrl, m.nu()),
+            ("qfrc_applied", d.qfrc_applied, m.nv()),
+            ("xfrc_applied", d.xfrc_applied, 6 * m.nbody()),
+            ("mocap_pos", d.mocap_pos, 3 * m.nmocap()),
+            ("mocap_quat", d.mocap_quat, 4 * m.nmocap()),
+            ("userdata", d.userdata, m.nuserdata()),
+        ]
+    }
+
+    /// A copy of the simulation state ([`State`]).
+    pub fn state(&self) -> State {
+        let mut state = State::default();
+        self.state_into(&mut state);
+        state
+    }
+
+    /// Copies the simulation state into `state`, reusing its allocations.
+    pub fn state_into(&self, state: &mut State) {
+        state.time = self.time();
+        for ((_, ptr, n), dst) in self.state_sizes().into_iter().zip(state.fields_mut()) {
+            dst.clear();
+            dst.extend_from_slice(self.array(ptr.cast_const(), n));
+        }
+    }
+
+    /// Writes a [`State`] taken from a `Data` of the same model (no `mj_resetData`: every
+    /// state field is overwritten, everything else is derived by the next step). Call
+    /// [`Data::forward`] or [`Data::refresh_kinematics`] afterwards if the derived
+    /// quantities (poses, contacts) are read before stepping; `forward` overwrites the warm
+    /// start, so restore `qacc_warmstart` after it (as [`Data::restore`] does).
+    ///
+    /// Errors: [`SimError::StateDim`](crate::SimError::StateDim) naming the first field
+    /// whose length differs from this model's; nothing is written then.
+    pub fn set_state(&mut self, state: &State) -> Result<(), crate::SimError> {
+        let sizes = self.state_sizes();
+        for ((field, _, n), src) in sizes.iter().zip(state.fields()) {
+            if src.len() != *n {
+                return Err(crate::SimError::StateDim {
+                    field,
+                    expected: *n,
+                    got: src.len(),
+                });
+            }
+        }
+        self.step1_done = false;
+        self.d_mut().time = state.time;
+        for ((_, ptr, n), src) in sizes.into_iter().zip(state.fields()) {
+            self.array_mut(ptr, n).copy_from_slice(src);
+        }
+        Ok(())
+    }
+
+    /// Restores a [`State`] and recomputes every derived quantity for it (`mj_forward`),
+    /// keeping the restored warm start: the next steps continue the original trajectory bit
+    /// for bit, and poses, velocities and contacts describe the restored state.
+    pub fn restore(&mut self, state: &State) -> Result<(), crate::SimError> {
+        self.set_state(state)?;
+        self.forward();
+        let (ptr, n) = (self.d().qacc_warmstart, self.model.nv());
+        self.array_mut(ptr, n)
+            .copy_from_slice(&state.qacc_warmstart);
+        Ok(())
+    }
+
     /// Simulation time in seconds.
     pub fn time(&self) -> f64 {
         self.d().time
@@ -201,6 +349,7 @@ impl Data {
     /// Generalized coordinates, writable (call [`Data::forward`] afterwards to update the
     /// derived quantities).
     pub fn qpos_mut(&mut self) -> &mut [f64] {
+        self.step1_done = false;
         let (p, n) = (self.d().qpos, self.model.nq());
         self.array_mut(p, n)
     }
@@ -210,6 +359,7 @@ impl Data {
     }
     /// Generalized velocities, writable.
     pub fn qvel_mut(&mut self) -> &mut [f64] {
+        self.step1_done = false;
         let (p, n) = (self.d().qvel, self.model.nv());
         self.array_mut(p, n)
     }
@@ -297,18 +447,63 @@ impl Data {
     /// silently reset the state: the caller must treat the trajectory as ended.
     pub fn step(&mut self, substeps: usize) -> WarningCounts {
         self.clear_warnings();
+        self.mj_steps(substeps);
+        self.warnings()
+    }
+
+    /// `substeps` plain calls of `mj_step`.
+    fn mj_steps(&mut self, substeps: usize) {
+        if substeps > 0 {
+            self.step1_done = false;
+        }
         for _ in 0..substeps {
             // SAFETY: model and data are valid and belong together (Data holds the Arc of
             // its Model); &mut self gives exclusive access to the data. mj_step handles
             // non-finite state by resetting with a warning instead of calling mju_error.
             unsafe { sys::mj_step(self.model.raw(), self.ptr.as_ptr()) };
         }
+    }
+
+    /// [`Data::step`] followed by [`Data::refresh_kinematics`]: the same trajectory, and
+    /// afterwards body poses, com quantities, velocities and contacts describe the new state.
+    ///
+    /// With the Euler integrator the refresh costs nothing: the step ends with `mj_step1`
+    /// (position and velocity stages of the new state, MuJoCo's state checks) and the next
+    /// call starts with the matching `mj_step2`, a split that MuJoCo documents as equivalent
+    /// to `mj_step` for Euler (bit-identical here, see the tests). Other integrators (RK4)
+    /// pay one kinematics + collision pass. Warnings of the closing `mj_step1` (a bad new
+    /// state) are reported by this call.
+    pub fn step_refreshed(&mut self, substeps: usize) -> WarningCounts {
+        self.clear_warnings();
+        if substeps == 0 {
+            self.refresh_kinematics();
+            return self.warnings();
+        }
+        if self.model.integrator() != sys::mjINT_EULER as i32 {
+            self.mj_steps(substeps);
+            self.refresh_kinematics();
+            return self.warnings();
+        }
+        let (m, d) = (self.model.raw(), self.ptr.as_ptr());
+        let mut remaining = substeps;
+        if self.step1_done {
+            // SAFETY: as in `mj_steps`; mj_step1 ran on this very state (the flag is
+            // cleared by every writer of qpos/qvel/state), so mj_step2 completes that step.
+            unsafe { sys::mj_step2(m, d) };
+            remaining -= 1;
+        }
+        self.mj_steps(remaining);
+        // SAFETY: as in `mj_steps`; mj_step1 only computes the position- and
+        // velocity-dependent quantities (and checks qpos/qvel) of the current state.
+        unsafe { sys::mj_step1(m, d) };
+        self.step1_done = true;
         self.warnings()
     }
 
     /// Recomputes every derived quantity from the current qpos/qvel/ctrl (`mj_forward`);
     /// the state itself is unchanged.
     pub fn forward(&mut self) {
+        self.step1_done = false;
         // SAFETY: as in `step`; mj_forward does not integrate.
         unsafe { sys::mj_forward(self.model.raw(), self.ptr.as_ptr()) }
     }
@@ -342,6 +537,7 @@ impl Data {
     /// Resets to the model's reference state (`mj_resetData`: qpos0, zero velocity,
     /// controls, time and warning counters).
     pub fn reset(&mut self) {
+        self.step1_done = false;
         // SAFETY: as in `step`.
         unsafe { sys::mj_resetData(self.model.raw(), self.ptr.as_ptr()) }
     }
@@ -455,6 +651,121 @@ mod tests {
         assert_eq!(d.ctrl().len(), 1);
         assert_eq!(d.act().len(), 0);
         assert!(d.body_velocity_world(3).is_none());
+    }
+
+    fn cheetah() -> Data {
+        let xml = crate::model::tests::canonical_xml("half_cheetah.xml");
+        Data::new(Arc::new(Model::from_xml_str(&xml).unwrap())).unwrap()
+    }
+
+    /// Deterministic pseudo-random controls in [-1, 1].
+    fn controls(step: usize, nu: usize) -> Vec<f64> {
+        (0..nu)
+            .map(|i| ((step * 7 + i * 13) as f64 * 0.618).sin())
+            .collect()
+    }
+
+    #[test]
+    fn step_refreshed_is_step_then_refresh_bit_for_bit() {
+        // Euler (HalfCheetah: the deferred mj_step1/mj_step2 split) and RK4 (Hopper).
+        let hopper = crate::model::tests::canonical_xml("hopper.xml");
+        let hopper = Data::new(Arc::new(Model::from_xml_str(&hopper).unwrap())).unwrap();
+        for (mut a, substeps) in [(cheetah(), 5), (hopper, 4)] {
+            let euler = a.model().integrator() == sys::mjINT_EULER as i32;
+            let mut b = a.try_clone().unwrap();
+            let nu = a.model().nu();
+            let mut contacts_seen = false;
+            for t in 0..300 {
+                let u = controls(t, nu);
+                a.ctrl_mut().copy_from_slice(&u);
+                b.ctrl_mut().copy_from_slice(&u);
+                let wa = a.step(substeps);
+                a.refresh_kinematics();
+                let wb = b.step_refreshed(substeps);
+                assert_eq!(wa, wb);
+                assert_eq!(b.step1_done, euler);
+                assert_eq!(a.state(), b.state(), "step {t}");
+                assert_eq!(a.xpos(), b.xpos());
+                assert_eq!(a.xquat(), b.xquat());
+                assert_eq!(a.cvel(), b.cvel());
+                assert_eq!(a.subtree_com(), b.subtree_com());
+                let (ca, cb): (Vec<_>, Vec<_>) = (a.contacts().collect(), b.contacts().collect());
+                assert_eq!(ca, cb);
+                contacts_seen |= !ca.is_empty();
+            }
+            assert!(contacts_seen, "the comparison must cover contact states");
+        }
+    }
+
+    #[test]
+    fn writing_the_state_cancels_the_deferred_step() {
+        let mut a = cheetah();
+        let mut b = a.try_clone().unwrap();
+        a.step_refreshed(5);
+        b.step(5);
+        a.qvel_mut()[3] = 0.5;
+        b.qvel_mut()[3] = 0.5;
+        assert!(!a.step1_done);
+        a.step_refreshed(5);
+        b.step(5);
+        assert_eq!(a.state(), b.state());
+    }
+
+    #[test]
+    fn restored_state_continues_bit_for_bit() {
+        let mut a = cheetah();
+        let nu = a.model().nu();
+        for t in 0..50 {
+            a.ctrl_mut().copy_from_slice(&controls(t, nu));
+            a.step(5);
+        }
+        let saved = a.state();
+        assert_eq!(saved.qacc_warmstart.len(), 9);
+        assert!(saved.qacc_warmstart.iter().any(|&v| v != 0.0));
+        // Into a fresh Data of the same model, and back into the original after moving on.
+        let mut b = Data::new(a.model().clone()).unwrap();
+        b.restore(&saved).unwrap();
+        let run = |d: &mut Data| -> Vec<State> {
+            (50..90)
+                .map(|t| {
+                    d.ctrl_mut().copy_from_slice(&controls(t, nu));
+                    d.step(5);
+                    d.state()
+                })
+                .collect()
+        };
+        let want = run(&mut a);
+        assert_eq!(run(&mut b), want);
+        a.restore(&saved).unwrap();
+        assert_eq!(a.time(), saved.time);
+        assert_eq!(run(&mut a), want);
+    }
+
+    #[test]
+    fn state_of_the_wrong_model_is_a_typed_error() {
+        let mut d = pendulum();
+        let before = d.state();
+        let mut other = cheetah().state();
+        other.time = 3.0;
+        assert!(matches!(
+            d.set_state(&other),
+            Err(crate::SimError::StateDim {
+                field: "qpos",
+                expected: 2,
+                got: 9
+            })
+        ));
+        assert_eq!(d.state(), before, "nothing is written on error");
+        let mut short = before.clone();
+        short.xfrc_applied.pop();
+        assert!(matches!(
+            d.restore(&short),
+            Err(crate::SimError::StateDim {
+                field: "xfrc_applied",
+                expected: 18,
+                got: 17
+            })
+        ));
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! reset noise off, the environment starts exactly at `qpos0` with zero velocity and
 //! reproduces gymnasium's trajectories bit for bit.
 
-use crate::data::{Data, WarningCounts};
+use crate::data::{Data, State, WarningCounts};
 use crate::error::SimError;
 use crate::features::FeatureLayout;
 use crate::model::{JointType, Model, Transmission};
@@ -65,8 +65,9 @@ pub struct Step {
     pub truncated: bool,
     /// The new state is healthy (always recorded, also with health termination off).
     pub healthy: bool,
-    /// MuJoCo reported a state-resetting warning or the state is not finite: the episode
-    /// ends and the new state is not physical.
+    /// MuJoCo reported a state-resetting warning, or the new state fails MuJoCo's own test
+    /// (NaN, infinite or beyond `mjMAXVAL` = 1e10): the episode ends and the new state is not
+    /// physical.
     pub diverged: bool,
     /// MuJoCo warnings raised during the step's physics substeps.
     pub warnings: WarningCounts,
@@ -155,6 +156,20 @@ impl ResetNoise {
         };
         ResetNoise { qpos, qvel }
     }
+}
+
+/// An exact copy of an environment's state in mid-episode ([`LocomotionEnv::snapshot`]):
+/// MuJoCo's full [`State`] (including the solver warm start) and the episode's step count
+/// and end flag. Restoring it ([`LocomotionEnv::restore`]) into an environment of the same
+/// compiled model and configuration continues the episode bit for bit.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Snapshot {
+    /// MuJoCo's state.
+    pub state: State,
+    /// Steps taken in the episode (for the time limit).
+    pub elapsed: usize,
+    /// Whether the episode had ended.
+    pub done: bool,
 }
 
 /// Hopper, Walker2d or HalfCheetah on any MJCF variant of the family, with gymnasium v5
@@ -285,6 +300,33 @@ impl LocomotionEnv {
         Ok(self.observation())
     }
 
+    /// An exact copy of the current state and episode progress.
+    pub fn snapshot(&self) -> Snapshot {
+        let mut snapshot = Snapshot::default();
+        self.snapshot_into(&mut snapshot);
+        snapshot
+    }
+
+    /// [`LocomotionEnv::snapshot`] into an existing snapshot, reusing its allocations.
+    pub fn snapshot_into(&self, snapshot: &mut Snapshot) {
+        self.data.state_into(&mut snapshot.state);
+        snapshot.elapsed = self.elapsed;
+        snapshot.done = self.done;
+    }
+
+    /// Continues from a snapshot of an environment with the same compiled model (or of this
+    /// one): writes MuJoCo's full state — no `mj_resetData`, the warm start kept — and the
+    /// episode progress, and returns the observation of the restored state. Stepping from
+    /// here reproduces the original continuation bit for bit (qpos, qvel, reward, features).
+    ///
+    /// Errors: [`SimError::StateDim`] when the snapshot's arrays do not fit this model.
+    pub fn restore(&mut self, snapshot: &Snapshot) -> Result<Observation, SimError> {
+        self.data.restore(&snapshot.state)?;
+        self.elapsed = snapshot.elapsed;
+        self.done = snapshot.done;
+        Ok(self.observation())
+    }
+
     /// Whether the current state is healthy under the task's rule.
     pub fn is_healthy(&self) -> bool {
         self.spec.is_healthy(self.data.qpos(), self.data.qvel())
@@ -349,12 +391,20 @@ impl Env for LocomotionEnv {
         }
         self.apply_action(action)?;
         let x_before = self.data.qpos()[0];
-        let warnings = self.data.step(self.spec.frame_skip);
-        if self.config.features {
-            self.data.refresh_kinematics();
-        }
+        let warnings = if self.config.features {
+            // The features read poses, velocities and contacts of the new state.
+            self.data.step_refreshed(self.spec.frame_skip)
+        } else {
+            self.data.step(self.spec.frame_skip)
+        };
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
-        let diverged = warnings.diverged() || !qpos.iter().chain(qvel).all(|v| v.is_finite());
+        // MuJoCo's own test of a bad state (`mj_checkPos`/`mj_checkVel`: NaN, infinite or
+        // beyond mjMAXVAL), applied right away rather than at the next physics step.
+        let diverged = warnings.diverged()
+            || !qpos
+                .iter()
+                .chain(qvel)
+                .all(|v| v.abs() <= mujoco_sys::mjMAXVAL);
         let x_after = qpos[0];
         let healthy = self.spec.is_healthy(qpos, qvel);
         let terms = self
@@ -816,6 +866,107 @@ mod tests {
             matches!(err, SimError::IncompatibleModel { task: "hopper", .. }),
             "{err}"
         );
+    }
+
+    /// qpos, qvel, reward and observation (features included) of `steps` steps.
+    type Record = Vec<(Vec<f64>, Vec<f64>, f64, Observation)>;
+
+    fn record(env: &mut LocomotionEnv, actions: &mut SplitMix64, steps: usize) -> Record {
+        (0..steps)
+            .map(|_| {
+                let a: Vec<f64> = (0..env.action_dim())
+                    .map(|_| actions.next_action())
+                    .collect();
+                let s = env.step(&a).unwrap();
+                assert!(!s.diverged);
+                let d = env.data();
+                (
+                    d.qpos().to_vec(),
+                    d.qvel().to_vec(),
+                    s.reward,
+                    s.observation,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn snapshot_restore_continues_bit_for_bit() {
+        for task in Task::ALL {
+            let xml = canonical_xml(&format!("{}.xml", task.name()));
+            let cfg = EnvConfig {
+                terminate_when_unhealthy: false,
+                ..EnvConfig::gymnasium(task)
+            };
+            let mut env = LocomotionEnv::from_mjcf(task, &xml, cfg).unwrap();
+            env.reset(4);
+            let mut actions = SplitMix64(9);
+            record(&mut env, &mut actions, 60);
+            let snap = env.snapshot();
+            assert_eq!(snap.elapsed, 60);
+            let continuation = actions.0;
+            let want = record(&mut env, &mut actions, 50);
+            // Back into the same environment, after it has moved on.
+            let obs = env.restore(&snap).unwrap();
+            assert_eq!(obs.vector.len(), env.observation_dim());
+            assert_eq!(env.elapsed_steps(), 60);
+            assert_eq!(
+                record(&mut env, &mut SplitMix64(continuation), 50),
+                want,
+                "{task}"
+            );
+            // Into a second environment of the same model.
+            let mut other = LocomotionEnv::new(task, env.model().clone(), cfg).unwrap();
+            other.reset(77);
+            other.restore(&snap).unwrap();
+            assert_eq!(
+                record(&mut other, &mut SplitMix64(continuation), 50),
+                want,
+                "{task}"
+            );
+            // Control: restoring only qpos and qvel (gymnasium's set_state) loses the solver
+            // warm start, which changes this Walker2d continuation (for these Hopper and
+            // HalfCheetah states the solver happens to land on the same bits).
+            if task == Task::Walker2d {
+                let (q, v) = (snap.state.qpos.clone(), snap.state.qvel.clone());
+                other.reset_to_state(&q, &v).unwrap();
+                let got = record(&mut other, &mut SplitMix64(continuation), 50);
+                assert_ne!(got, want, "the warm start is part of the state");
+            }
+        }
+    }
+
+    #[test]
+    fn snapshot_keeps_the_episode_end_and_time_limit() {
+        let xml = canonical_xml("hopper.xml");
+        let cfg = EnvConfig {
+            max_episode_steps: Some(5),
+            ..no_noise(Task::Hopper)
+        };
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, cfg).unwrap();
+        env.reset(0);
+        for _ in 0..4 {
+            env.step(&[0.1; 3]).unwrap();
+        }
+        let before_limit = env.snapshot();
+        assert!(env.step(&[0.1; 3]).unwrap().truncated);
+        let over = env.snapshot();
+        assert!(over.done);
+        env.restore(&before_limit).unwrap();
+        assert!(env.step(&[0.1; 3]).unwrap().truncated);
+        env.reset(0);
+        env.restore(&over).unwrap();
+        assert!(matches!(env.step(&[0.1; 3]), Err(SimError::EpisodeOver)));
+        let walker = LocomotionEnv::from_mjcf(
+            Task::Walker2d,
+            &canonical_xml("walker2d.xml"),
+            no_noise(Task::Walker2d),
+        )
+        .unwrap();
+        assert!(matches!(
+            env.restore(&walker.snapshot()),
+            Err(SimError::StateDim { field: "qpos", .. })
+        ));
     }
 
     #[test]

@@ -19,8 +19,10 @@
 //!   a geom of the body and a geom of the world body (the floor), else 0. MuJoCo lists a
 //!   contact once the geoms are closer than their margin.
 //!
-//! All quantities must describe the current state: after `mj_step` the environment calls
-//! [`crate::Data::refresh_kinematics`] before reading them.
+//! All quantities must describe the current state: after `mj_step` MuJoCo's derived arrays
+//! describe the state before the last integration, so the environment steps with
+//! [`crate::Data::step_refreshed`] (free with the Euler integrator, one kinematics + collision
+//! pass otherwise) before reading them.
 
 use crate::data::Data;
 use crate::error::SimError;

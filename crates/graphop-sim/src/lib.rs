@@ -23,8 +23,8 @@ pub mod rollout;
 pub mod runtime;
 pub mod task;
 
-pub use data::{Contact, Data, SimWarning, WarningCounts};
-pub use env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Step, StepInfo};
+pub use data::{Contact, Data, SimWarning, State, WarningCounts};
+pub use env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Snapshot, Step, StepInfo};
 pub use error::SimError;
 pub use features::{
     EDGE_FEATURE_DIM, EDGE_FEATURE_NAMES, FeatureLayout, JointEdge, NODE_FEATURE_DIM,

@@ -229,6 +229,14 @@ impl Model {
     pub fn na(&self) -> usize {
         self.m().na as usize
     }
+    /// Number of mocap bodies.
+    pub fn nmocap(&self) -> usize {
+        self.m().nmocap as usize
+    }
+    /// Length of the user data array of `mjData`.
+    pub fn nuserdata(&self) -> usize {
+        self.m().nuserdata as usize
+    }
     /// Number of bodies, including the world body 0.
     pub fn nbody(&self) -> usize {
         self.m().nbody as usize
