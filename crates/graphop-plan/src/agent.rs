@@ -4,18 +4,39 @@
 //! `updates_per_step` updates per environment step. One morphology per episode, drawn from
 //! a mixture of environments.
 //!
-//! Every random choice (environment of an episode, reset seeds, seed-step actions, segment
-//! sampling) descends from [`OnlineConfig::seed`].
+//! Every random choice of the loop (environment and reset seed of an episode, seed-step
+//! actions) is a pure function of [`OnlineConfig::seed`] and a counter (the episode number,
+//! the step number), so the loop's random state is its counters; the learner draws its
+//! segments and planner noise the same way (see [`Learner`]).
+//!
+//! # Checkpoints
+//!
+//! With [`OnlineConfig::checkpoint`] set, the loop writes its state every `every`
+//! environment steps (and after the last one): `online-<step>.json` (written under a
+//! temporary name and renamed) holds the step and episode counters, the finished episodes'
+//! statistics, the replay buffer, the running episode (its reset seed, the actions taken so
+//! far and what was stored) and the learner's in-episode state; then the learner writes its
+//! own checkpoint ([`Learner::save_checkpoint`]: model, optimizer, target networks). The two
+//! newest loop files are kept, so a kill between the two writes leaves a loop state that
+//! matches the learner's last checkpoint by its update count. Restarted with the same
+//! configuration, [`run_online`] resumes from the newest matching state: it replays the
+//! running episode's actions from its reset seed (the simulator is deterministic), checks
+//! that the replay reproduces the stored observation, and continues, ending bit-identical
+//! to a run that was never interrupted.
 
 use crate::error::PlanError;
 use crate::eval::Controller;
 use graphop_sim::{Env, Observation};
+use graphop_wm::trainer::step_seed;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
 
 /// One finished episode: `T + 1` stored observations, `T` actions and rewards.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StoredEpisode<O> {
     /// Index of the environment (morphology) of the mixture it ran in.
     pub env_index: usize,
@@ -61,7 +82,7 @@ pub struct Segment<'a, O> {
 }
 
 /// Finished episodes, oldest evicted first once more than `capacity` transitions are held.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReplayBuffer<O> {
     episodes: VecDeque<StoredEpisode<O>>,
     capacity: usize,
@@ -163,20 +184,57 @@ impl<O> ReplayBuffer<O> {
 }
 
 /// A learning agent as the online loop sees it: it stores observations in its own form
-/// (e.g. the observation plus the morphology's identity), acts (planning with its current
-/// model), and updates from sampled segments.
+/// (e.g. the morphology's dynamic features and health flag), acts (planning with its current
+/// model), updates from segments it samples from the replay buffer, and checkpoints itself.
+///
+/// For a resumable loop the learner's random state must be a function of what it is told
+/// and what it checkpoints: the loop calls [`Learner::begin_step`] with the step number
+/// before every action, and a learner derives its segment draws from its update count.
 pub trait Learner<E: Env>: Controller<E> {
     /// What the replay buffer stores per step.
-    type Stored;
+    type Stored: Clone + PartialEq + Serialize + DeserializeOwned;
 
     /// The stored form of an observation of `env`.
     fn store(&self, env: &E, observation: &Observation) -> Self::Stored;
 
-    /// One gradient update on a batch of segments.
-    fn update(&mut self, batch: &[Segment<'_, Self::Stored>]) -> Result<(), PlanError>;
+    /// Called with the (0-based) environment step before its action is chosen.
+    fn begin_step(&mut self, _step: usize) {}
+
+    /// One gradient update on segments the learner draws from `buffer`.
+    fn update(&mut self, buffer: &ReplayBuffer<Self::Stored>) -> Result<(), PlanError>;
+
+    /// Updates performed so far (after a resume: those of the restored checkpoint).
+    fn updates(&self) -> u64;
+
+    /// Writes the learner's checkpoint (parameters, optimizer, target networks) atomically;
+    /// a learner without persistent state does nothing.
+    fn save_checkpoint(&mut self) -> Result<(), PlanError> {
+        Ok(())
+    }
+
+    /// State that lives within an episode (e.g. the planner's warm start), saved with the
+    /// loop's checkpoint.
+    fn episode_state(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+
+    /// Restores [`Learner::episode_state`] on resume.
+    fn restore_episode_state(&mut self, _state: &serde_json::Value) -> Result<(), PlanError> {
+        Ok(())
+    }
 }
 
-/// Settings of the online loop (TD-MPC2's single-task defaults in parentheses).
+/// Where and how often the online loop checkpoints.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Checkpointing {
+    /// Directory of the loop's `online-<step>.json` files.
+    pub dir: PathBuf,
+    /// Checkpoint after every this many environment steps (and after the last one).
+    pub every: usize,
+}
+
+/// Settings of the online loop (TD-MPC2's single-task defaults in parentheses). The batch
+/// size and segment length of the updates belong to the learner.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OnlineConfig {
     /// Environment steps in total.
@@ -185,56 +243,218 @@ pub struct OnlineConfig {
     pub seed_steps: usize,
     /// Updates per environment step after the seed phase (1).
     pub updates_per_step: usize,
-    /// Segments per update (256).
-    pub batch_size: usize,
-    /// Transitions per segment (3).
-    pub horizon: usize,
     /// Replay capacity in transitions (`min(1e6, total_steps)`).
     pub buffer_capacity: usize,
     /// Root seed of every random choice.
     pub seed: u64,
+    /// Periodic checkpoints and resume (`None`: neither).
+    pub checkpoint: Option<Checkpointing>,
 }
 
 impl OnlineConfig {
-    /// Checks the sizes the loop needs (a batch, a segment length, room for a segment).
+    /// Checks the sizes the loop needs.
     pub fn validate(&self) -> Result<(), PlanError> {
         let bad =
             |name: &'static str, reason: String| Err(PlanError::InvalidArgument { name, reason });
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1".into());
+        if self.buffer_capacity == 0 {
+            return bad("buffer_capacity", "must be at least 1".into());
         }
-        if self.horizon == 0 {
-            return bad("horizon", "must be at least 1".into());
-        }
-        if self.buffer_capacity < self.horizon {
-            return bad(
-                "buffer_capacity",
-                format!(
-                    "{} transitions cannot hold a segment of {}",
-                    self.buffer_capacity, self.horizon
-                ),
-            );
+        if let Some(c) = &self.checkpoint
+            && c.every == 0
+        {
+            return bad("checkpoint.every", "must be at least 1".into());
         }
         Ok(())
+    }
+
+    /// The settings that must not change between a run and its resume, as text.
+    fn fingerprint(&self) -> String {
+        format!(
+            "total_steps={} seed_steps={} updates_per_step={} buffer_capacity={} seed={}",
+            self.total_steps,
+            self.seed_steps,
+            self.updates_per_step,
+            self.buffer_capacity,
+            self.seed
+        )
     }
 }
 
 /// What the online loop did.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OnlineReport {
     /// Finished episodes, in order: environment index, return and length.
     pub episodes: Vec<(usize, f64, usize)>,
     /// Updates performed.
     pub updates: usize,
+    /// The environment step the run resumed at (0 for a fresh run).
+    pub resumed_at: usize,
+}
+
+/// Random stream ids of the loop's seeds.
+const STREAM_EPISODE: u64 = 11;
+const STREAM_SEED_ACTION: u64 = 12;
+
+/// The episode running at a checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Running<S> {
+    reset_seed: u64,
+    episode: StoredEpisode<S>,
+    ret: f64,
+}
+
+/// Everything of the loop a checkpoint holds (as read back).
+#[derive(Clone, Debug, Deserialize)]
+struct LoopState<S> {
+    config: String,
+    step: usize,
+    episodes_started: u64,
+    learner_updates: u64,
+    report: OnlineReport,
+    buffer: ReplayBuffer<S>,
+    running: Option<Running<S>>,
+    learner: serde_json::Value,
+}
+
+/// [`LoopState`] as written, borrowing the loop's state.
+#[derive(Serialize)]
+struct LoopStateRef<'a, S> {
+    config: &'a str,
+    step: usize,
+    episodes_started: u64,
+    learner_updates: u64,
+    report: &'a OnlineReport,
+    buffer: &'a ReplayBuffer<S>,
+    running: Option<Running<&'a S>>,
+    learner: serde_json::Value,
+}
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> PlanError {
+    PlanError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// The loop checkpoints in `dir`, newest first.
+fn loop_files(dir: &Path) -> Result<Vec<(usize, PathBuf)>, PlanError> {
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| io_error(dir, e))? {
+        let path = entry.map_err(|e| io_error(dir, e))?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if let Some(step) = name
+            .strip_prefix("online-")
+            .and_then(|n| n.strip_suffix(".json"))
+            .and_then(|n| n.parse::<usize>().ok())
+        {
+            files.push((step, path));
+        }
+    }
+    files.sort_by_key(|f| std::cmp::Reverse(f.0));
+    Ok(files)
+}
+
+fn write_loop_state<S: Serialize>(
+    dir: &Path,
+    state: &LoopStateRef<'_, S>,
+) -> Result<(), PlanError> {
+    std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
+    let path = dir.join(format!("online-{:09}.json", state.step));
+    let tmp = dir.join(format!("online-{:09}.json.tmp", state.step));
+    let text = serde_json::to_vec(state).map_err(|e| io_error(&path, e))?;
+    std::fs::write(&tmp, text).map_err(|e| io_error(&tmp, e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| io_error(&path, e))
+}
+
+/// Removes all but the two newest loop checkpoints.
+fn prune_loop_files(dir: &Path) -> Result<(), PlanError> {
+    for (_, path) in loop_files(dir)?.into_iter().skip(2) {
+        std::fs::remove_file(&path).map_err(|e| io_error(&path, e))?;
+    }
+    Ok(())
+}
+
+/// The newest loop checkpoint whose update count equals `updates`, if any; an error if
+/// checkpoints exist but none matches (or the configuration changed).
+fn find_loop_state<S: DeserializeOwned>(
+    dir: &Path,
+    updates: u64,
+    config: &str,
+) -> Result<Option<LoopState<S>>, PlanError> {
+    let files = loop_files(dir)?;
+    for (_, path) in &files {
+        let text = std::fs::read(path).map_err(|e| io_error(path, e))?;
+        let state: LoopState<S> = serde_json::from_slice(&text).map_err(|e| io_error(path, e))?;
+        if state.config != config {
+            return Err(io_error(
+                path,
+                format!(
+                    "written by a run with `{}`, this run has `{config}`",
+                    state.config
+                ),
+            ));
+        }
+        if state.learner_updates == updates {
+            return Ok(Some(state));
+        }
+    }
+    if files.is_empty() && updates == 0 {
+        return Ok(None);
+    }
+    Err(io_error(
+        dir,
+        format!(
+            "no loop checkpoint matches the learner's {updates} updates ({} loop files)",
+            files.len()
+        ),
+    ))
+}
+
+/// Replays a running episode's actions from its reset seed and returns the observation it
+/// reached, checking it against the stored one.
+fn replay<E: Env, L: Learner<E>>(
+    env: &mut E,
+    learner: &mut L,
+    running: &Running<L::Stored>,
+) -> Result<Observation, PlanError> {
+    let mut obs = env.reset(running.reset_seed);
+    learner.begin_episode(env, &obs)?;
+    let ep = &running.episode;
+    let mut action = vec![0.0; ep.action_dim];
+    for (t, row) in ep.actions.chunks_exact(ep.action_dim.max(1)).enumerate() {
+        for (a, &x) in action.iter_mut().zip(row) {
+            *a = f64::from(x);
+        }
+        let step = env.step(&action)?;
+        if step.done() {
+            return Err(PlanError::InvalidArgument {
+                name: "checkpoint",
+                reason: format!("the replayed running episode ended early, at step {t}"),
+            });
+        }
+        obs = step.observation;
+    }
+    if ep.observations.last() != Some(&learner.store(env, &obs)) {
+        return Err(PlanError::InvalidArgument {
+            name: "checkpoint",
+            reason: "replaying the running episode does not reproduce its stored observation"
+                .into(),
+        });
+    }
+    Ok(obs)
 }
 
 /// Runs TD-MPC2's online loop for `config.total_steps` environment steps over the
-/// environment mixture `envs` (one uniformly drawn environment per episode).
+/// environment mixture `envs` (one uniformly drawn environment per episode), resuming from
+/// the newest matching checkpoint when [`OnlineConfig::checkpoint`] is set.
 ///
 /// At step `seed_steps` it performs `seed_steps` updates in a row, then `updates_per_step`
-/// after every later step; sampling fails (an error, not a skip) while the buffer holds no
-/// segment, so the seed steps must let at least one long enough episode finish. Episodes enter the
-/// buffer when they finish; an unfinished last episode is dropped.
+/// after every later step; the learner fails (an error, not a skip) while the buffer holds
+/// no segment, so the seed steps must let at least one long enough episode finish. Episodes
+/// enter the buffer when they finish; an unfinished last episode is dropped.
 pub fn run_online<E: Env, L: Learner<E>>(
     envs: &mut [E],
     learner: &mut L,
@@ -247,22 +467,65 @@ pub fn run_online<E: Env, L: Learner<E>>(
             reason: "the mixture needs at least one environment".into(),
         });
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut sample_rng = ChaCha8Rng::seed_from_u64(config.seed);
-    sample_rng.set_stream(1);
-    let mut buffer = ReplayBuffer::new(config.buffer_capacity);
-    let mut report = OnlineReport {
-        episodes: Vec::new(),
-        updates: 0,
+    let fingerprint = config.fingerprint();
+    let resumed = match &config.checkpoint {
+        Some(c) => find_loop_state::<L::Stored>(&c.dir, learner.updates(), &fingerprint)?,
+        None => None,
     };
-    let mut current: Option<(usize, Observation, StoredEpisode<L::Stored>, f64)> = None;
+    let (mut step0, mut episodes_started, mut report, mut buffer, mut current) = match resumed {
+        None => (
+            0,
+            0u64,
+            OnlineReport {
+                episodes: Vec::new(),
+                updates: 0,
+                resumed_at: 0,
+            },
+            ReplayBuffer::new(config.buffer_capacity),
+            None,
+        ),
+        Some(state) => {
+            let current = match state.running {
+                None => None,
+                Some(r) => {
+                    let k = r.episode.env_index;
+                    if k >= envs.len() {
+                        return Err(PlanError::InvalidArgument {
+                            name: "checkpoint",
+                            reason: format!("environment {k} of a mixture of {}", envs.len()),
+                        });
+                    }
+                    let obs = replay(&mut envs[k], learner, &r)?;
+                    learner.restore_episode_state(&state.learner)?;
+                    Some((k, obs, r.episode, r.ret, r.reset_seed))
+                }
+            };
+            let mut report = state.report;
+            report.resumed_at = state.step;
+            (
+                state.step,
+                state.episodes_started,
+                report,
+                state.buffer,
+                current,
+            )
+        }
+    };
     let mut action = Vec::new();
-    for step in 0..config.total_steps {
-        let (k, obs, episode, ret) = match current.take() {
+    while step0 < config.total_steps {
+        let step = step0;
+        let (k, obs, mut episode, ret, reset_seed) = match current.take() {
             Some(c) => c,
             None => {
+                let mut rng = ChaCha8Rng::seed_from_u64(step_seed(
+                    config.seed,
+                    episodes_started,
+                    STREAM_EPISODE,
+                ));
+                episodes_started += 1;
                 let k = rng.random_range(0..envs.len());
-                let obs = envs[k].reset(rng.random());
+                let reset_seed: u64 = rng.random();
+                let obs = envs[k].reset(reset_seed);
                 learner.begin_episode(&envs[k], &obs)?;
                 let episode = StoredEpisode {
                     env_index: k,
@@ -272,18 +535,25 @@ pub fn run_online<E: Env, L: Learner<E>>(
                     rewards: Vec::new(),
                     terminated: false,
                 };
-                (k, obs, episode, 0.0)
+                (k, obs, episode, 0.0, reset_seed)
             }
         };
-        let mut episode = episode;
         let env = &mut envs[k];
         action.resize(env.action_dim(), 0.0);
+        learner.begin_step(step);
         if step < config.seed_steps {
+            // Drawn in f32, the precision actions are stored in, so a replay is exact.
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(step_seed(config.seed, step as u64, STREAM_SEED_ACTION));
             for a in action.iter_mut() {
-                *a = rng.random_range(-1.0..1.0);
+                *a = f64::from(rng.random_range(-1.0f32..1.0));
             }
         } else {
             learner.act(env, &obs, &mut action)?;
+            // Planned actions are f32; keep the executed action exactly representable.
+            for a in action.iter_mut() {
+                *a = f64::from(*a as f32);
+            }
         }
         let result = env.step(&action)?;
         episode.actions.extend(action.iter().map(|&a| a as f32));
@@ -297,7 +567,7 @@ pub fn run_online<E: Env, L: Learner<E>>(
             report.episodes.push((k, ret, episode.len()));
             buffer.push(episode)?;
         } else {
-            current = Some((k, result.observation, episode, ret));
+            current = Some((k, result.observation, episode, ret, reset_seed));
         }
         if step >= config.seed_steps {
             let n = if step == config.seed_steps {
@@ -306,10 +576,38 @@ pub fn run_online<E: Env, L: Learner<E>>(
                 config.updates_per_step
             };
             for _ in 0..n {
-                let batch = buffer.sample(config.batch_size, config.horizon, &mut sample_rng)?;
-                learner.update(&batch)?;
+                learner.update(&buffer)?;
                 report.updates += 1;
             }
+        }
+        step0 += 1;
+        if let Some(c) = &config.checkpoint
+            && (step0.is_multiple_of(c.every) || step0 == config.total_steps)
+        {
+            let state = LoopStateRef {
+                config: &fingerprint,
+                step: step0,
+                episodes_started,
+                learner_updates: learner.updates(),
+                report: &report,
+                buffer: &buffer,
+                running: current.as_ref().map(|(_, _, e, r, s)| Running {
+                    reset_seed: *s,
+                    episode: StoredEpisode {
+                        env_index: e.env_index,
+                        action_dim: e.action_dim,
+                        observations: e.observations.iter().collect(),
+                        actions: e.actions.clone(),
+                        rewards: e.rewards.clone(),
+                        terminated: e.terminated,
+                    },
+                    ret: *r,
+                }),
+                learner: learner.episode_state(),
+            };
+            write_loop_state(&c.dir, &state)?;
+            learner.save_checkpoint()?;
+            prune_loop_files(&c.dir)?;
         }
     }
     Ok((report, buffer))
@@ -407,10 +705,15 @@ mod tests {
         fn store(&self, _env: &PointMassEnv, observation: &Observation) -> Vec<f64> {
             observation.vector.clone()
         }
-        fn update(&mut self, batch: &[Segment<'_, Vec<f64>>]) -> Result<(), PlanError> {
+        fn update(&mut self, buffer: &ReplayBuffer<Vec<f64>>) -> Result<(), PlanError> {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.updates as u64);
+            let batch = buffer.sample(8, 3, &mut rng)?;
             self.updates += 1;
             self.batch_dims.extend(batch.iter().map(|s| s.action_dim));
             Ok(())
+        }
+        fn updates(&self) -> u64 {
+            self.updates as u64
         }
     }
 
@@ -427,10 +730,9 @@ mod tests {
             total_steps: 100,
             seed_steps: 30,
             updates_per_step: 2,
-            batch_size: 8,
-            horizon: 3,
             buffer_capacity: 1000,
             seed: 4,
+            checkpoint: None,
         };
         let mut learner = Counting::default();
         let (report, buffer) = run_online(&mut envs, &mut learner, &config).unwrap();
@@ -446,13 +748,13 @@ mod tests {
             .0;
         assert_eq!(first, report, "seeded");
         let bad = OnlineConfig {
-            batch_size: 0,
+            buffer_capacity: 0,
             ..config.clone()
         };
         assert!(matches!(
             run_online(&mut envs, &mut Counting::default(), &bad),
             Err(PlanError::InvalidArgument {
-                name: "batch_size",
+                name: "buffer_capacity",
                 ..
             })
         ));

@@ -85,6 +85,17 @@ pub enum PlanError {
     /// An evaluation was asked to run with health termination switched off.
     #[error("evaluation requires health termination on (EnvConfig::terminate_when_unhealthy)")]
     HealthTerminationOff,
+    /// A checkpoint could not be written or read, or does not fit this run.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The file or directory.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The world model's training failed.
+    #[error("training: {0}")]
+    Train(#[source] graphop_wm::WmError),
     /// An argument out of range (e.g. an empty list of seeds).
     #[error("invalid argument {name}: {reason}")]
     InvalidArgument {

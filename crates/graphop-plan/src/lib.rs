@@ -13,8 +13,10 @@
 //!   [`PlanningModel`] ([`WorldModelPlanner`]);
 //! - [`wm_parallel`]: the same with the candidates split over model copies on rayon
 //!   workers ([`ParallelWorldModelPlanner`]);
-//! - [`agent`]: the online loop skeleton (replay buffer of segments, seed steps, updates
-//!   per step) over a [`agent::Learner`];
+//! - [`agent`]: the online loop (replay buffer of segments, seed steps, updates per step,
+//!   checkpoints and bit-identical resume) over a [`agent::Learner`];
+//! - [`online_agent`]: the TD-MPC2-style [`OnlineAgent`] over a graph world model, trained
+//!   with graphop-wm's trainer through [`ReplaySource`];
 //! - [`perf`]: the reference planning step on GraphOp-WM as a timed workload, and its
 //!   FLOP count;
 //! - [`eval`]: episodes under a controller with health termination on, and the return
@@ -30,6 +32,7 @@ pub mod eval;
 pub mod known_reward;
 pub mod model;
 pub mod mppi;
+pub mod online_agent;
 pub mod oracle;
 pub mod perf;
 pub mod point_mass;
@@ -37,7 +40,8 @@ pub mod wm_parallel;
 pub mod wm_planner;
 
 pub use agent::{
-    Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode, run_online,
+    Checkpointing, Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode,
+    run_online,
 };
 pub use config::MppiConfig;
 pub use error::{ConfigError, ModelError, PlanError};
@@ -48,6 +52,9 @@ pub use eval::{
 pub use known_reward::{DecodedLayout, TaskReward};
 pub use model::{Decoded, KnownReward, PlanningModel, Rollout, Transition};
 pub use mppi::{ActMode, Mppi, Plan, PlanOptions, Scoring, WarmStart};
+pub use online_agent::{
+    AgentConfig, MorphologyEnv, OnlineAgent, ReplaySource, StepRecord, observation_batch,
+};
 pub use oracle::{OracleController, SimModel, SimState, SimStates};
 pub use point_mass::{PointMassEnv, PointMassModel, PointMassSpec};
 pub use wm_parallel::ParallelWorldModelPlanner;

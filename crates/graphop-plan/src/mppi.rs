@@ -126,6 +126,35 @@ impl WarmStart {
         }
     }
 
+    /// The stored plan as `(horizon, action_dim, mean)`, for checkpointing a running
+    /// episode.
+    pub fn parts(&self) -> Option<(usize, usize, &[f32])> {
+        self.stored
+            .as_ref()
+            .map(|s| (s.horizon, s.action_dim, s.mean.as_slice()))
+    }
+
+    /// A warm start holding `mean` (`horizon × action_dim`), as [`WarmStart::parts`]
+    /// returned it.
+    pub fn from_parts(
+        horizon: usize,
+        action_dim: usize,
+        mean: Vec<f32>,
+    ) -> Result<WarmStart, PlanError> {
+        if mean.len() != horizon * action_dim {
+            return Err(PlanError::InvalidArgument {
+                name: "warm start",
+                reason: format!(
+                    "{} values for a horizon of {horizon} and {action_dim} actuators",
+                    mean.len()
+                ),
+            });
+        }
+        let mut warm = WarmStart::new();
+        warm.store(horizon, action_dim, mean);
+        Ok(warm)
+    }
+
     fn store(&mut self, horizon: usize, action_dim: usize, mean: Vec<f32>) {
         self.stored = Some(StoredMean {
             horizon,
@@ -328,6 +357,12 @@ impl Mppi {
     /// The configuration.
     pub fn config(&self) -> &MppiConfig {
         &self.config
+    }
+
+    /// Restarts the random stream at `ChaCha8Rng::seed_from_u64(seed)` (an agent reseeds
+    /// per decision, so that its random state is a function of the step it is at).
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
     /// Plans one action for the current observation of `model`'s morphology, updating
