@@ -970,6 +970,30 @@ mod tests {
     }
 
     #[test]
+    fn nan_state_ends_the_episode_with_a_flag() {
+        for (field, index) in [("qpos", 3), ("qvel", 1)] {
+            let xml = canonical_xml("walker2d.xml");
+            let mut env =
+                LocomotionEnv::from_mjcf(Task::Walker2d, &xml, no_noise(Task::Walker2d)).unwrap();
+            let mut q = env.model().qpos0().to_vec();
+            let mut v = vec![0.0; 9];
+            match field {
+                "qpos" => q[index] = f64::NAN,
+                _ => v[index] = f64::NAN,
+            }
+            env.reset_to_state(&q, &v).unwrap();
+            let s = env.step(&[0.0; 6]).unwrap();
+            assert!(s.diverged && s.done(), "{field}: {:?}", s.warnings);
+            assert!(s.warnings.diverged());
+            assert!(
+                s.reward.is_finite(),
+                "MuJoCo reset the state; no NaN leaks out"
+            );
+            assert!(matches!(env.step(&[0.0; 6]), Err(SimError::EpisodeOver)));
+        }
+    }
+
+    #[test]
     fn divergence_ends_the_episode_with_a_flag() {
         let xml = canonical_xml("hopper.xml");
         let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();

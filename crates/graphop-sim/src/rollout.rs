@@ -512,6 +512,23 @@ mod tests {
     }
 
     #[test]
+    fn divergence_ends_the_trajectory_at_the_last_good_state() {
+        // Absurd motor gears: the accelerations exceed MuJoCo's limit and it resets the
+        // state (a bad-qacc warning) — the trajectory must stop with the flag, not record
+        // the reset state as if it were physics.
+        let xml = canonical_xml("hopper.xml").replace("gear=\"200.0\"", "gear=\"1e14\"");
+        let model = Arc::new(Model::from_xml_str(&xml).unwrap());
+        let mut env = LocomotionEnv::new(Task::Hopper, model, segments(Task::Hopper)).unwrap();
+        let mut policy = ReplayPolicy::new(vec![1.0, -1.0, 1.0], 3);
+        let t = rollout(&mut env, 0, &mut policy, 10).unwrap();
+        assert!(t.diverged && !t.terminated && !t.truncated);
+        assert!(t.warnings.diverged(), "{:?}", t.warnings);
+        assert!(t.len() < 10);
+        assert_eq!(t.qpos.len(), (t.len() + 1) * t.nq);
+        assert!(t.qpos.iter().chain(&t.qvel).all(|v| v.is_finite()));
+    }
+
+    #[test]
     fn parallel_collection_is_independent_of_the_thread_count() {
         let (jobs, paired) = jobs();
         let run = |threads: usize| {

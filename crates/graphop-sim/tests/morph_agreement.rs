@@ -98,3 +98,71 @@ fn edited_variants_agree_with_mujoco() {
         }
     }
 }
+
+/// `got == k · want` to 1e-12 relative (exact zero stays zero).
+fn scaled(got: f64, want: f64, k: f64) -> bool {
+    (got - k * want).abs() <= 1e-12 * (k * want).abs()
+}
+
+#[test]
+fn each_edit_shows_up_in_the_compiled_model_and_only_where_it_should() {
+    for name in MODELS {
+        let base = canonical(name);
+        let graph = MorphologyGraph::from_mjcf(&base).expect("graph");
+        let limbs = limbs(&graph);
+        let limbs: Vec<&str> = limbs.iter().map(String::as_str).collect();
+        let distal = *limbs.last().expect("a limb");
+        let compile = |edits: &[Edit]| {
+            let edited = apply(&base, edits).expect("edit applies");
+            Model::from_xml_str(&edited.to_mjcf_string()).expect("compiles")
+        };
+        let m0 = compile(&[]);
+        let (k_mass, k_damp, k_gear, k_len) = (1.25, 1.5, 0.8, 1.1);
+
+        let m = compile(&[Edit::new(Quantity::TorsoMass, &[], k_mass)]);
+        for b in 1..m0.nbody() {
+            let k = if b == 1 { k_mass } else { 1.0 };
+            assert!(
+                scaled(m.body_mass()[b], m0.body_mass()[b], k),
+                "{name}: torso mass edit, body {b}"
+            );
+        }
+
+        let m = compile(&[Edit::new(Quantity::JointDamping, &limbs, k_damp)]);
+        assert!(
+            m0.dof_damping()[3..].iter().any(|&d| d > 0.0),
+            "{name}: damped limbs"
+        );
+        for (dof, (&got, &want)) in m.dof_damping().iter().zip(m0.dof_damping()).enumerate() {
+            // dofs 0..3 are the root's rootx, rootz, rooty: never edited.
+            let k = if dof < 3 { 1.0 } else { k_damp };
+            assert!(
+                scaled(got, want, k),
+                "{name}: damping of dof {dof}: {got} vs {want}"
+            );
+        }
+
+        let m = compile(&[Edit::new(Quantity::ActuatorGear, &limbs, k_gear)]);
+        assert_eq!(m.nu(), m0.nu());
+        for a in 0..m0.nu() {
+            let (got, want) = (m.actuator_gear()[a][0], m0.actuator_gear()[a][0]);
+            assert!(scaled(got, want, k_gear), "{name}: gear of actuator {a}");
+        }
+
+        let m = compile(&[Edit::new(Quantity::LinkLength, &[distal], k_len)]);
+        let distal_body = (1..m0.nbody())
+            .find(|&b| m0.body_name(b) == Some(distal))
+            .expect("distal body");
+        let mut changed = 0;
+        for g in 0..m0.ngeom() {
+            let (got, want) = (m.geom_size()[g], m0.geom_size()[g]);
+            if m0.geom_bodyid()[g] as usize == distal_body {
+                assert_ne!(got, want, "{name}: geom {g} of the edited link");
+                changed += 1;
+            } else {
+                assert_eq!(got, want, "{name}: geom {g} of another body");
+            }
+        }
+        assert!(changed > 0, "{name}: the edited link has geoms");
+    }
+}
