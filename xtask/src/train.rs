@@ -3,7 +3,8 @@
 //! (cached by content hash, as in `bench-splits`), the named model is trained on the `train`
 //! split with a progress bar, checkpointed atomically and resumed when interrupted, its loss
 //! log written as CSV next to the checkpoints, and evaluated on every split trained on
-//! `train`. The held-out 1-step error is printed beside that of predicting no change.
+//! `train`. The held-out error at every evaluation horizon is printed beside that of
+//! predicting no change.
 
 use std::path::{Path, PathBuf};
 
@@ -77,16 +78,18 @@ pub fn run(args: TrainArgs) -> Result<()> {
         args.seed,
         out.join("runs").display()
     );
-    println!("held-out 1-step nmse (mean over variants): model vs no change");
+    println!("held-out H-step nmse (mean over variants): model vs no change (ratio)");
     for split in [
         Split::Interpolation,
         Split::Extrapolation,
         Split::Composition,
     ] {
-        let model = mean_at(&rows, split, 1);
-        let none = mean_at(&reference, split, 1);
-        if let (Some(m), Some(n)) = (model, none) {
-            println!("  {split:<14} {m:.5} vs {n:.5}");
+        for &h in &profile.eval.horizons {
+            let model = mean_at(&rows, split, h);
+            let none = mean_at(&reference, split, h);
+            if let (Some(m), Some(n)) = (model, none) {
+                println!("  {split:<14} H={h:<3} {m:.5} vs {n:.5} ({:.3}x)", m / n);
+            }
         }
     }
     println!("{}", timings.summary());

@@ -76,8 +76,13 @@ pub struct LossWeights {
     pub dynamics: f32,
     /// Weight of the observation anchor (observation head on every latent of the rollout).
     pub observation: f32,
-    /// Weight of the decoder loss (gymnasium observation layout) on every latent.
+    /// Weight of the decoder loss (gymnasium observation layout): the increment term
+    /// `D(Ẑ_{t+h}) − D(Z_t)` against `o_{t+h} − o_t` plus `decode_absolute` times the
+    /// absolute term on every latent.
     pub decode: f32,
+    /// Relative weight of the absolute decoder term `D(Ẑ_{t+h})` against `o_{t+h}`.
+    #[serde(default = "default_decode_absolute")]
+    pub decode_absolute: f32,
     /// λ_r.
     pub reward: f32,
     /// λ_V.
@@ -100,6 +105,10 @@ pub struct LossWeights {
     pub entropy: f32,
 }
 
+fn default_decode_absolute() -> f32 {
+    0.1
+}
+
 impl Default for LossWeights {
     fn default() -> Self {
         Self {
@@ -108,6 +117,7 @@ impl Default for LossWeights {
             dynamics: 1.0,
             observation: 1.0,
             decode: 1.0,
+            decode_absolute: default_decode_absolute(),
             reward: 0.5,
             value: 0.1,
             q: 0.1,
@@ -312,6 +322,7 @@ impl WmConfig {
             ("loss.dynamics", l.dynamics),
             ("loss.observation", l.observation),
             ("loss.decode", l.decode),
+            ("loss.decode_absolute", l.decode_absolute),
             ("loss.reward", l.reward),
             ("loss.value", l.value),
             ("loss.q", l.q),

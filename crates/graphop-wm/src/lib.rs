@@ -45,6 +45,7 @@ pub mod loss;
 pub mod model;
 pub mod morphology_encoder;
 pub mod nn;
+pub mod normalization;
 pub mod operator;
 pub mod perf;
 pub mod qr;

@@ -5,8 +5,10 @@
 //!
 //! - L_dyn: `Σ_h ρ^{h−1} (1/N) ‖Ẑ_{t+h} − Z^tar_{t+h}‖_F²` over a rollout from the encoding of
 //!   the first observation; targets are encodings without gradient.
-//! - Observation anchor and decoder: MSE of the observation head (x^v) and of the decoders
-//!   (gymnasium layout) on every latent of the rollout.
+//! - Observation anchor and decoder: MSE of the observation head (x^v) on every latent of the
+//!   rollout; the decoders (gymnasium layout) are anchored on increments (`decoder_loss`).
+//! - Every input and target is standardized by the model's train-only statistics
+//!   ([`crate::normalization`]) before the objective is recorded.
 //! - L_r, L_V, L_Q on `Ẑ_0..H−1` with `y = r + γ(1 − d) V̄(g(Z^tar_{t+1}))`, weighted by ρ^h.
 //! - L_op: `λ_d‖d_{m,t}‖² + λ_w‖w_{m,t}‖² + λ_s‖s_{m,t}‖₁` over the rollout, per graph.
 //! - L_pair, Eq. (pair_loss): teacher-forced on encodings of both morphologies; one basis
@@ -373,6 +375,69 @@ pub(crate) struct HeadLosses {
     pub policy_q_t0: Vec<f32>,
 }
 
+/// The increment-anchored decoder loss on decoded latents `D_0..H` (standardized gymnasium
+/// layout) of a standardized `batch`:
+/// `(1/H) Σ_{h=1..H} mean(((D_h − D_0) − (o_h − o_0)) / (h·s))² + λ_abs (1/(H+1)) Σ_h mean(D_h − o_h)²`,
+/// with `s` the per-column RMS of one-step increments in standardized units (`inc_scale`).
+/// The increment term makes the decoder exact where the benchmark scores it — the change of
+/// the observation predicted from the current one (`o_t + D(Ẑ_{t+h}) − D(Z_t)`) — instead of
+/// flooring the error at the decoder's reconstruction error; the absolute term keeps
+/// `D` anchored to the observation itself.
+pub(crate) fn decoder_loss(
+    tape: &mut Tape<'_>,
+    decoded: &[Var],
+    batch: &TrainingBatch,
+    inc_scale: &[f32],
+    absolute: f32,
+) -> Result<Var> {
+    let h = batch.horizon();
+    if decoded.len() != h + 1 {
+        return Err(input_err(
+            "decoder loss",
+            format!("{} decoded latents for horizon {h}", decoded.len()),
+        ));
+    }
+    let od = batch.observations[0].cols();
+    if decoded[0].shape() != batch.observations[0].shape() || inc_scale.len() != od {
+        return Err(input_err(
+            "batch.observations",
+            format!(
+                "decoder gives {:?}, data has {:?}",
+                decoded[0].shape(),
+                batch.observations[0].shape()
+            ),
+        ));
+    }
+    let mut sum = None;
+    let o0 = &batch.observations[0];
+    for k in 1..=h {
+        let ok = &batch.observations[k];
+        let inc: Vec<f32> = ok
+            .data()
+            .iter()
+            .zip(o0.data())
+            .map(|(a, b)| a - b)
+            .collect();
+        let target = tape.constant_from(o0.rows(), od, &inc)?;
+        let inv: Vec<f32> = inc_scale.iter().map(|s| 1.0 / (k as f32 * s)).collect();
+        let inv = tape.constant_from(1, od, &inv)?;
+        let pred = tape.sub(decoded[k], decoded[0])?;
+        let r = tape.sub(pred, target)?;
+        let r = tape.mul(r, inv)?;
+        let sq = tape.square(r)?;
+        let l = tape.mean(sq)?;
+        sum = acc(tape, sum, l, 1.0 / h as f32)?;
+    }
+    if absolute > 0.0 {
+        for (k, &dk) in decoded.iter().enumerate() {
+            let ot = tape.constant(&batch.observations[k]);
+            let l = tape.mse(dk, ot)?;
+            sum = acc(tape, sum, l, absolute / (h + 1) as f32)?;
+        }
+    }
+    Ok(sum.expect("horizon ≥ 1"))
+}
+
 /// Reward, V and Q on `Ẑ_0..H−1` (ρ-weighted), observation anchor and decoder on `Ẑ_0..H`,
 /// and the TD-MPC2 policy loss on the detached `Ẑ_0..H`.
 #[allow(clippy::too_many_arguments)]
@@ -386,6 +451,7 @@ pub(crate) fn head_losses(
     roll: &GraphRollout,
     y: &[Var],
     opts: &LossOptions,
+    inc_scale: &[f32],
 ) -> Result<HeadLosses> {
     let h = batch.horizon();
     let (mut l_r, mut l_v, mut l_q) = (None, None, None);
@@ -410,23 +476,22 @@ pub(crate) fn head_losses(
         }
         rho *= w.rho;
     }
-    let (mut l_obs, mut l_dec) = (None, None);
+    let mut l_obs = None;
+    let mut decoded = Vec::with_capacity(h + 1);
     for (k, &zk) in roll.latents.iter().enumerate() {
         let xo = heads.observation.forward(tape, zk)?;
         let xt = tape.constant(&batch.node_features[k]);
         let lo = tape.mse(xo, xt)?;
         l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
-        let od = heads.decoder.forward(tape, topo, zk)?;
-        let ot = tape.constant(&batch.observations[k]);
-        if od.shape() != ot.shape() {
-            return Err(input_err(
-                "batch.observations",
-                format!("decoder gives {:?}, data has {:?}", od.shape(), ot.shape()),
-            ));
-        }
-        let ld = tape.mse(od, ot)?;
-        l_dec = acc(tape, l_dec, ld, 1.0 / (h + 1) as f32)?;
+        decoded.push(heads.decoder.forward(tape, topo, zk)?);
     }
+    let l_dec = Some(decoder_loss(
+        tape,
+        &decoded,
+        batch,
+        inc_scale,
+        w.decode_absolute,
+    )?);
     let mut l_pi = None;
     let mut policy_q_t0 = Vec::new();
     let mut rho = 1.0f32;
@@ -528,6 +593,13 @@ pub fn total_loss(
     opts: &LossOptions,
 ) -> Result<LossOutput> {
     batch.validate("batch")?;
+    let norm = &model.normalization;
+    let normalized = norm.training_batch(model.params(), batch)?;
+    let batch = &normalized;
+    let pairs = pairs
+        .map(|p| norm.training_pairs(model.params(), p))
+        .transpose()?;
+    let inc_scale = norm.increment_scale(model.params(), batch.observations[0].cols())?;
     let cfg = model.config().clone();
     let w = &cfg.loss;
     let (h, g) = (batch.horizon(), batch.graphs());
@@ -583,8 +655,9 @@ pub fn total_loss(
         &roll,
         &y,
         opts,
+        &inc_scale,
     )?;
-    let l_pair = match pairs {
+    let l_pair = match &pairs {
         Some(p) if cfg.pair_weight() > 0.0 => Some(pair_loss(model, tape, p)?),
         _ => None,
     };

@@ -2,7 +2,8 @@
 //!
 //! Every parameter lives in one [`ParamStore`] under the component's name (`encoder.*`,
 //! `basis.*`, `morphology.*`, `gates.*`, `readout.*`, `edge_embedding.*`, `reward.*`,
-//! `value.*`, `value_target.*`, `q{k}.*`, `policy.*`, `observation.*`, `decoder.*`).
+//! `value.*`, `value_target.*`, `q{k}.*`, `policy.*`, `observation.*`, `decoder.*`, and the
+//! untrained feature statistics `norm.*`).
 
 use crate::basis::LocalBasis;
 use crate::basis_norm::basis_norm;
@@ -13,6 +14,7 @@ use crate::gates::{GatedCoefficients, StateGates};
 use crate::graph_input::{DynamicEdges, DynamicInput, PackedTopology, StaticInput};
 use crate::heads::Heads;
 use crate::morphology_encoder::MorphologyEncoder;
+use crate::normalization::Normalization;
 use crate::operator::{StructuredOperator, graph_transition};
 use crate::qr::orthonormal_modes;
 use crate::readout::Readout;
@@ -73,6 +75,8 @@ pub struct GraphOpWm {
     pub gates: StateGates,
     /// Readout and heads.
     pub heads: Heads,
+    /// Train-only feature statistics (`norm.*`, not trained).
+    pub normalization: Normalization,
 }
 
 impl GraphOpWm {
@@ -87,6 +91,16 @@ impl GraphOpWm {
         let morphology = MorphologyEncoder::new(&mut p, "morphology", &cfg, &mut rng)?;
         let gates = StateGates::new(&mut p, "gates", &cfg, &mut rng)?;
         let heads = Heads::new(&mut p, &cfg, &mut rng)?;
+        let d = &cfg.dims;
+        let normalization = Normalization::new(
+            &mut p,
+            "norm",
+            d.node_dynamic,
+            d.node_static,
+            d.edge_static,
+            d.root_qpos,
+            d.root_qvel,
+        )?;
         Ok(Self {
             cfg,
             params: p,
@@ -96,6 +110,7 @@ impl GraphOpWm {
             morphology,
             gates,
             heads,
+            normalization,
         })
     }
 
@@ -114,13 +129,14 @@ impl GraphOpWm {
         &mut self.params
     }
 
-    /// Every trained parameter: all but the target V̄.
+    /// Every trained parameter: all but the target V̄ and the normalization statistics.
     pub fn trained_params(&self) -> Vec<ParamId> {
-        let target = self.heads.value_target.params();
+        let mut fixed = self.heads.value_target.params();
+        fixed.extend(self.normalization.params());
         self.params
             .ids()
             .into_iter()
-            .filter(|id| !target.contains(id))
+            .filter(|id| !fixed.contains(id))
             .collect()
     }
 

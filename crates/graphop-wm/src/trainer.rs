@@ -14,7 +14,7 @@
 use crate::error::{Result, WmError};
 use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs, total_loss};
 use crate::model::GraphOpWm;
-use graphop_morph::SegmentSource;
+use graphop_morph::{SegmentBatch, SegmentSource};
 use graphop_tensor::{Adam, AdamConfig, Gradients, ParamId, ParamStore, Tape, Workspace};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -46,6 +46,9 @@ pub trait Trainable {
     ) -> Result<LossOutput>;
     /// The model's configuration as JSON (stored in checkpoints).
     fn config_json(&self) -> String;
+    /// Fits the model's feature statistics ([`crate::normalization`]) on training batches;
+    /// the trainer calls it once before the first step of a fresh run.
+    fn fit_normalization(&mut self, batches: &[SegmentBatch]) -> Result<()>;
 }
 
 impl Trainable for GraphOpWm {
@@ -76,6 +79,10 @@ impl Trainable for GraphOpWm {
     fn config_json(&self) -> String {
         serde_json::to_string(self.config()).expect("config serializes")
     }
+    fn fit_normalization(&mut self, batches: &[SegmentBatch]) -> Result<()> {
+        let n = self.normalization.clone();
+        n.fit(self.params_mut(), batches)
+    }
 }
 
 /// Settings of a training run.
@@ -104,6 +111,15 @@ pub struct TrainConfig {
     pub max_nonfinite_in_row: u32,
     /// Seed of every random choice of the run.
     pub seed: u64,
+    /// Batches drawn from the source to fit the model's feature statistics before the
+    /// first step of a fresh run (0 keeps the model's statistics, e.g. when continuing to
+    /// train a model whose statistics are already fitted).
+    #[serde(default = "default_normalization_batches")]
+    pub normalization_batches: usize,
+}
+
+fn default_normalization_batches() -> usize {
+    16
 }
 
 impl Default for TrainConfig {
@@ -120,6 +136,7 @@ impl Default for TrainConfig {
             checkpoint_every: 1000,
             max_nonfinite_in_row: 10,
             seed: 0,
+            normalization_batches: default_normalization_batches(),
         }
     }
 }
@@ -266,9 +283,31 @@ impl<M: Trainable> Trainer<M> {
         self.state.skipped_total
     }
 
-    /// One optimizer step on a batch drawn from `source`.
+    /// Fits the model's feature statistics on `normalization_batches` batches of the source
+    /// (their seeds are a function of the run seed, so a restarted run refits the same).
+    fn fit_normalization<S: SegmentSource>(&mut self, source: &mut S) -> Result<()> {
+        let src = |e: S::Error| WmError::Source(Box::new(e));
+        let batches = (0..self.cfg.normalization_batches as u64)
+            .map(|j| {
+                source
+                    .next_batch(
+                        step_seed(self.cfg.seed, j, 4),
+                        self.cfg.batch_size,
+                        self.cfg.horizon,
+                    )
+                    .map_err(src)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.model.fit_normalization(&batches)
+    }
+
+    /// One optimizer step on a batch drawn from `source` (the first step of a fresh run
+    /// fits the feature statistics first).
     pub fn step<S: SegmentSource>(&mut self, source: &mut S) -> Result<StepReport> {
         let k = self.state.step;
+        if k == 0 && self.cfg.normalization_batches > 0 {
+            self.fit_normalization(source)?;
+        }
         let seed = self.cfg.seed;
         let src = |e: S::Error| WmError::Source(Box::new(e));
         let seg = source
@@ -592,13 +631,29 @@ mod tests {
             ..train_cfg(10)
         };
         let mut t = Trainer::new(GraphOpWm::new(model_cfg(), 3).unwrap(), cfg, &dir).unwrap();
-        let before = bits(&t);
+        // The first step fits the feature statistics (finite: only rewards are poisoned);
+        // the trained parameters must stay untouched by skipped steps.
+        let trained = |t: &Trainer<GraphOpWm>| -> Vec<u32> {
+            let m = t.model();
+            m.trained_params()
+                .into_iter()
+                .flat_map(|id| {
+                    m.params()
+                        .get(id)
+                        .data()
+                        .iter()
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        };
+        let before = trained(&t);
         for k in 1..=2 {
             let r = t.step(&mut src).unwrap();
             assert!(r.skipped && r.step == k);
         }
         assert_eq!(
-            bits(&t),
+            trained(&t),
             before,
             "skipped steps leave the parameters untouched"
         );

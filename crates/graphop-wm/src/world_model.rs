@@ -4,7 +4,10 @@
 //! A batch is `G` graphs of one family. [`WorldModel::prepare`] turns their static side into
 //! a [`MorphologyContext`] (GraphOp-WM runs G_ψ and the QR there, once); the planner prepares
 //! one graph per episode and [`MorphologyContext::repeat`]s it over its candidates, so the
-//! morphology encoder never runs inside the planning loop. Latents are host tensors; every
+//! morphology encoder never runs inside the planning loop. Every model standardizes what it
+//! reads with its train-only statistics ([`crate::normalization`]) inside `prepare` and
+//! `encode` (a context and a latent hold standardized values) and `decode` returns raw
+//! gymnasium units. Latents are host tensors; every
 //! call runs on a no-grad tape. Actions are `G × A` (one row of actuator commands per graph).
 
 use crate::error::{Result, input_err};
@@ -322,6 +325,14 @@ struct Bound {
     joint_state: Var,
 }
 
+/// What [`GraphOpWm::action_heads_input`] binds for the reward and Q heads.
+struct ActionHeadsInput {
+    bound: Bound,
+    g: Var,
+    ze: Var,
+    a: Var,
+}
+
 impl GraphOpWm {
     fn check_actions(ctx: &MorphologyContext, actions: &Tensor) -> Result<()> {
         let (g, a) = (ctx.graphs(), ctx.morphology.family.n_actuators());
@@ -386,6 +397,29 @@ impl GraphOpWm {
         out
     }
 
+    /// The inputs shared by the action-conditioned heads (reward and Q): the bound batch,
+    /// the readout `g` of the latent, the actuator-edge embedding `z_e` and the actions as a
+    /// column.
+    fn action_heads_input(
+        &self,
+        tape: &mut Tape<'_>,
+        ctx: &MorphologyContext,
+        z: &Latent,
+        actions: &Tensor,
+    ) -> Result<ActionHeadsInput> {
+        let bound = self.bind(tape, ctx, z)?;
+        let a = Self::action_column(tape, actions)?;
+        let g = self.heads.readout.forward(tape, &bound.topo, bound.z)?.g;
+        let ze = self.heads.edge_embedding.forward(
+            tape,
+            &bound.topo,
+            bound.z,
+            bound.p_act,
+            ParamMode::Train,
+        )?;
+        Ok(ActionHeadsInput { bound, g, ze, a })
+    }
+
     fn action_column(tape: &mut Tape<'_>, actions: &Tensor) -> Result<Var> {
         tape.constant_from(actions.len(), 1, actions.data())
             .map_err(Into::into)
@@ -405,6 +439,7 @@ impl WorldModel for GraphOpWm {
     }
 
     fn prepare(&mut self, morphology: &MorphologyBatch) -> Result<MorphologyContext> {
+        let morphology = &self.normalization.morphology(self.params(), morphology)?;
         let cache = self.no_grad(|m, tape| {
             let dims = &m.config().dims;
             let topo = PackedTopology::register(
@@ -431,6 +466,7 @@ impl WorldModel for GraphOpWm {
 
     fn encode(&mut self, ctx: &MorphologyContext, obs: &ObservationBatch) -> Result<Latent> {
         let m = &ctx.morphology;
+        let obs = &self.normalization.observation_batch(self.params(), obs)?;
         let tokens = self.no_grad(|model, tape| {
             let dims = &model.config().dims;
             let topo = PackedTopology::register(tape, &m.family, m.graphs, dims.body_types)?;
@@ -474,17 +510,11 @@ impl WorldModel for GraphOpWm {
     fn reward(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check_actions(ctx, actions)?;
         self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
-            let a = Self::action_column(tape, actions)?;
-            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
-            let ze = model.heads.edge_embedding.forward(
-                tape,
-                &b.topo,
-                b.z,
-                b.p_act,
-                ParamMode::Train,
-            )?;
-            let rew = model.heads.reward.forward(tape, &b.topo, r.g, b.z, ze, a)?;
+            let h = model.action_heads_input(tape, ctx, z, actions)?;
+            let rew = model
+                .heads
+                .reward
+                .forward(tape, &h.bound.topo, h.g, h.bound.z, h.ze, h.a)?;
             Ok(tape.to_tensor(rew))
         })
     }
@@ -513,21 +543,12 @@ impl WorldModel for GraphOpWm {
     fn q(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check_actions(ctx, actions)?;
         self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
-            let a = Self::action_column(tape, actions)?;
-            let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
-            let ze = model.heads.edge_embedding.forward(
-                tape,
-                &b.topo,
-                b.z,
-                b.p_act,
-                ParamMode::Train,
-            )?;
+            let h = model.action_heads_input(tape, ctx, z, actions)?;
             let qs = model
                 .heads
                 .q
                 .iter()
-                .map(|q| q.forward(tape, &b.topo, r.g, ze, a, ParamMode::Train))
+                .map(|q| q.forward(tape, &h.bound.topo, h.g, h.ze, h.a, ParamMode::Train))
                 .collect::<Result<Vec<_>>>()?;
             let all = tape.concat_cols(&qs)?;
             Ok(tape.to_tensor(all))
@@ -592,11 +613,13 @@ impl WorldModel for GraphOpWm {
     }
 
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
-        self.no_grad(|model, tape| {
+        let o = self.no_grad(|model, tape| {
             let b = model.bind(tape, ctx, z)?;
             let o = model.heads.decoder.forward(tape, &b.topo, b.z)?;
             Ok(tape.to_tensor(o))
-        })
+        })?;
+        self.normalization
+            .denormalize_observations(self.params(), &o)
     }
 }
 

@@ -1,8 +1,10 @@
 //! Open-loop H-step prediction error of a world model on one variant's dataset, through the
-//! `WorldModel` trait only: encode the first observation of each rollout, roll the latent
-//! under the recorded actions, decode every latent to the gymnasium observation layout, and
-//! score with graphop-splits' `h_step_errors` (each dimension divided by its training-split
-//! std).
+//! `WorldModel` trait only: encode the first observation `o_0` of each rollout, roll the
+//! latent under the recorded actions, and predict every future observation as the decoded
+//! change added to the observed start, `ô_h = o_0 + D(ẑ_h) − D(z_0)` (the same for every
+//! model; the decoders are trained on exactly these increments, so the prediction is not
+//! floored by the decoder's reconstruction error of `o_0`). Scored with graphop-splits'
+//! `h_step_errors` (each dimension divided by its training-split std).
 
 use anyhow::{Context, Result, ensure};
 use graphop_morph::{Segment, SegmentBatch};
@@ -57,6 +59,15 @@ pub fn predict(
     let obs = ObservationBatch::of_segments(&batch, 0)?;
     let mut z = model.encode(&ctx, &obs)?;
     let (g, a, od) = (segments, arrays.action_dim, arrays.obs_dim);
+    let start = model.decode(&ctx, &z)?;
+    ensure!(
+        start.shape() == (g, od),
+        "model {} decodes to [{} x {}], expected [{g} x {od}]",
+        model.name(),
+        start.rows(),
+        start.cols()
+    );
+    // The decoded change D(ẑ_t) − D(z_0) of every step.
     let mut steps: Vec<Vec<f32>> = Vec::with_capacity(horizon);
     for t in 0..horizon {
         let actions = Tensor::from_slice(g, a, &batch.actions()[t * g * a..(t + 1) * g * a])?;
@@ -69,12 +80,27 @@ pub fn predict(
             decoded.rows(),
             decoded.cols()
         );
-        steps.push(decoded.data().to_vec());
+        steps.push(
+            decoded
+                .data()
+                .iter()
+                .zip(start.data())
+                .map(|(d, d0)| d - d0)
+                .collect(),
+        );
     }
+    // ô_h = o_0 + (D(ẑ_h) − D(z_0)), with o_0 the recorded start in f64.
+    let k = arrays.states();
     let mut out = Vec::with_capacity(g * horizon * od);
     for s in 0..g {
+        let o0 = &arrays.observations[s * k * od..(s * k + 1) * od];
         for step in &steps {
-            out.extend(step[s * od..(s + 1) * od].iter().map(|&v| f64::from(v)));
+            out.extend(
+                step[s * od..(s + 1) * od]
+                    .iter()
+                    .zip(o0)
+                    .map(|(&inc, &o)| o + f64::from(inc)),
+            );
         }
     }
     Ok(out)

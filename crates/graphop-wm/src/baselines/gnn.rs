@@ -18,6 +18,7 @@ use crate::loss::{
 };
 use crate::model::Scratch;
 use crate::nn::{Mlp, ParamMode};
+use crate::normalization::Normalization;
 use crate::trainer::Trainable;
 use crate::world_model::{
     Latent, MorphologyBatch, MorphologyContext, ObservationBatch, PolicyOutput, WorldModel,
@@ -37,6 +38,8 @@ pub struct GnnWm {
     node_mlps: Vec<Mlp>,
     /// Readout and heads (as in GraphOp-WM).
     pub heads: Heads,
+    /// Train-only feature statistics (`norm.*`, not trained).
+    pub normalization: Normalization,
 }
 
 /// A packed batch on a tape: topology, static attributes, actuated edges' attributes.
@@ -86,6 +89,15 @@ impl GnnWm {
             )?);
         }
         let heads = Heads::new(&mut p, &cfg, &mut rng)?;
+        let normalization = Normalization::new(
+            &mut p,
+            "norm",
+            dims.node_dynamic,
+            dims.node_static,
+            dims.edge_static,
+            dims.root_qpos,
+            dims.root_qvel,
+        )?;
         Ok(Self {
             cfg,
             params: p,
@@ -94,6 +106,7 @@ impl GnnWm {
             edge_mlps,
             node_mlps,
             heads,
+            normalization,
         })
     }
 
@@ -154,6 +167,11 @@ impl GnnWm {
         batch: &TrainingBatch,
         opts: &LossOptions,
     ) -> Result<LossOutput> {
+        let normalized = self.normalization.training_batch(&self.params, batch)?;
+        let batch = &normalized;
+        let inc_scale = self
+            .normalization
+            .increment_scale(&self.params, batch.observations[0].cols())?;
         let w = &self.cfg.loss;
         let h = batch.horizon();
         let b = self.bind(tape, &batch.morphology)?;
@@ -204,6 +222,7 @@ impl GnnWm {
             &roll,
             &y,
             opts,
+            &inc_scale,
         )?;
         combine(
             tape,
@@ -249,6 +268,25 @@ impl GnnWm {
         Ok(())
     }
 
+    /// The inputs of the action-conditioned heads (reward and Q): bound batch, tokens,
+    /// readout `g`, actuator-edge embedding `z_e` and the actions as a column.
+    fn action_heads_input(
+        &self,
+        tape: &mut Tape<'_>,
+        ctx: &MorphologyContext,
+        z: &Latent,
+        actions: &Tensor,
+    ) -> Result<(Bound, Var, Var, Var, Var)> {
+        let (b, zv, _) = self.bind_latent(tape, ctx, z)?;
+        let a = tape.constant_from(actions.len(), 1, actions.data())?;
+        let g = self.heads.readout.forward(tape, &b.topo, zv)?.g;
+        let ze = self
+            .heads
+            .edge_embedding
+            .forward(tape, &b.topo, zv, b.p_act, ParamMode::Train)?;
+        Ok((b, zv, g, ze, a))
+    }
+
     /// Binds a context and a latent; returns (bound batch, tokens, joint state).
     fn bind_latent(
         &self,
@@ -271,7 +309,8 @@ impl Trainable for GnnWm {
         &mut self.params
     }
     fn trained_params(&self) -> Vec<ParamId> {
-        let t = self.heads.value_target.params();
+        let mut t = self.heads.value_target.params();
+        t.extend(self.normalization.params());
         self.params
             .ids()
             .into_iter()
@@ -294,6 +333,9 @@ impl Trainable for GnnWm {
     fn config_json(&self) -> String {
         serde_json::to_string(&self.cfg).expect("config serializes")
     }
+    fn fit_normalization(&mut self, batches: &[graphop_morph::SegmentBatch]) -> Result<()> {
+        self.normalization.fit(&mut self.params, batches)
+    }
 }
 
 impl WorldModel for GnnWm {
@@ -309,10 +351,12 @@ impl WorldModel for GnnWm {
     }
 
     fn prepare(&mut self, morphology: &MorphologyBatch) -> Result<MorphologyContext> {
-        Ok(MorphologyContext::new(morphology.clone(), Vec::new()))
+        let m = self.normalization.morphology(&self.params, morphology)?;
+        Ok(MorphologyContext::new(m, Vec::new()))
     }
 
     fn encode(&mut self, ctx: &MorphologyContext, obs: &ObservationBatch) -> Result<Latent> {
+        let obs = &self.normalization.observation_batch(&self.params, obs)?;
         let tokens = self.no_grad(|m, tape| {
             let b = m.bind(tape, ctx.morphology())?;
             let (nx, js) = (
@@ -347,14 +391,8 @@ impl WorldModel for GnnWm {
     fn reward(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check(ctx, z, Some(actions))?;
         self.no_grad(|m, tape| {
-            let (b, zv, _) = m.bind_latent(tape, ctx, z)?;
-            let a = tape.constant_from(actions.len(), 1, actions.data())?;
-            let r = m.heads.readout.forward(tape, &b.topo, zv)?;
-            let ze =
-                m.heads
-                    .edge_embedding
-                    .forward(tape, &b.topo, zv, b.p_act, ParamMode::Train)?;
-            let rew = m.heads.reward.forward(tape, &b.topo, r.g, zv, ze, a)?;
+            let (b, zv, g, ze, a) = m.action_heads_input(tape, ctx, z, actions)?;
+            let rew = m.heads.reward.forward(tape, &b.topo, g, zv, ze, a)?;
             Ok(tape.to_tensor(rew))
         })
     }
@@ -382,18 +420,12 @@ impl WorldModel for GnnWm {
     fn q(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check(ctx, z, Some(actions))?;
         self.no_grad(|m, tape| {
-            let (b, zv, _) = m.bind_latent(tape, ctx, z)?;
-            let a = tape.constant_from(actions.len(), 1, actions.data())?;
-            let r = m.heads.readout.forward(tape, &b.topo, zv)?;
-            let ze =
-                m.heads
-                    .edge_embedding
-                    .forward(tape, &b.topo, zv, b.p_act, ParamMode::Train)?;
+            let (b, _, g, ze, a) = m.action_heads_input(tape, ctx, z, actions)?;
             let qs = m
                 .heads
                 .q
                 .iter()
-                .map(|q| q.forward(tape, &b.topo, r.g, ze, a, ParamMode::Train))
+                .map(|q| q.forward(tape, &b.topo, g, ze, a, ParamMode::Train))
                 .collect::<Result<Vec<_>>>()?;
             let all = tape.concat_cols(&qs)?;
             Ok(tape.to_tensor(all))
@@ -416,11 +448,13 @@ impl WorldModel for GnnWm {
 
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         Self::check(ctx, z, None)?;
-        self.no_grad(|m, tape| {
+        let out = self.no_grad(|m, tape| {
             let (b, zv, _) = m.bind_latent(tape, ctx, z)?;
             let out = m.heads.decoder.forward(tape, &b.topo, zv)?;
             Ok(tape.to_tensor(out))
-        })
+        })?;
+        self.normalization
+            .denormalize_observations(&self.params, &out)
     }
 }
 

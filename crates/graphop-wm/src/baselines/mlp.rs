@@ -12,8 +12,10 @@
 
 use crate::config::LossWeights;
 use crate::error::{Result, WmError, input_err};
+use crate::loss::decoder_loss;
 use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs};
 use crate::nn::{Mlp, ParamMode};
+use crate::normalization::Normalization;
 use crate::trainer::Trainable;
 use crate::world_model::{
     Latent, MorphologyBatch, MorphologyContext, ObservationBatch, PolicyOutput, WorldModel,
@@ -117,6 +119,8 @@ pub struct MlpWm {
     q: Vec<Mlp>,
     policy: Mlp,
     decoder: Mlp,
+    /// Train-only feature statistics (`norm.*`, not trained).
+    pub normalization: Normalization,
     ws: Workspace,
 }
 
@@ -147,6 +151,16 @@ impl MlpWm {
         let policy = Mlp::new(&mut p, "policy", d + c, &[h, h], 2 * a, s, &mut rng)?;
         let decoder = Mlp::new(&mut p, "decoder", d, &[h], cfg.obs_dim, s, &mut rng)?;
         p.copy_values(&value_target.params(), &value.params())?;
+        // The planar root of the gymnasium layout: z and pitch, then ẋ, ż and the pitch rate.
+        let normalization = Normalization::new(
+            &mut p,
+            "norm",
+            graphop_morph::NODE_DYNAMIC_DIM,
+            graphop_morph::NODE_STATIC_DIM,
+            graphop_morph::EDGE_STATIC_DIM,
+            2,
+            3,
+        )?;
         Ok(Self {
             cfg,
             params: p,
@@ -158,6 +172,7 @@ impl MlpWm {
             q,
             policy,
             decoder,
+            normalization,
             ws: Workspace::new(),
         })
     }
@@ -175,7 +190,8 @@ impl MlpWm {
         })
     }
 
-    /// The flat context (G × context_dim) of a morphology batch, `None` for `mlp`.
+    /// The flat context (G × context_dim) of a morphology batch with standardized
+    /// attributes, `None` for `mlp`.
     fn context_tensor(&self, m: &MorphologyBatch) -> Result<Option<Tensor>> {
         if self.cfg.context_dim == 0 {
             return Ok(None);
@@ -252,6 +268,19 @@ impl MlpWm {
         batch: &TrainingBatch,
         opts: &LossOptions,
     ) -> Result<LossOutput> {
+        let normalized = TrainingBatch {
+            morphology: self.standardized_morphology(&batch.morphology)?,
+            observations: batch
+                .observations
+                .iter()
+                .map(|o| self.normalization.observations(&self.params, o))
+                .collect::<Result<_>>()?,
+            ..batch.clone()
+        };
+        let batch = &normalized;
+        let inc_scale = self
+            .normalization
+            .increment_scale(&self.params, self.cfg.obs_dim)?;
         let w = &self.cfg.loss;
         let (h, g, na) = (batch.horizon(), batch.graphs(), self.cfg.action_dim);
         let nodes = batch.morphology.family().n_nodes() as f32;
@@ -317,14 +346,16 @@ impl MlpWm {
             latents.push(z);
             rho *= w.rho;
         }
+        let decoded = latents
+            .iter()
+            .map(|&zk| self.decoder.forward(tape, zk))
+            .collect::<Result<Vec<_>>>()?;
+        let lo = decoder_loss(tape, &decoded, batch, &inc_scale, w.decode_absolute)?;
+        sums[1] = tape.value(lo)[0];
+        add(tape, &mut total, lo, w.decode)?;
         let mut rho = 1.0f32;
         let mut policy_q_t0 = Vec::new();
         for (k, &zk) in latents.iter().enumerate() {
-            let od = self.decoder.forward(tape, zk)?;
-            let ot = tape.constant(Self::flat_obs(batch, k));
-            let lo = tape.mse(od, ot)?;
-            sums[1] += tape.value(lo)[0] / (h + 1) as f32;
-            add(tape, &mut total, lo, w.decode / (h + 1) as f32)?;
             // Policy loss on the detached latent, Q read through detached parameters.
             let zs = tape.stop_gradient(zk)?;
             let (mean, log_std) = self.policy_var(tape, zs, ctx)?;
@@ -380,6 +411,14 @@ impl MlpWm {
         })
     }
 
+    /// The static side standardized (only `mlp-context` reads it; `mlp` keeps it as is).
+    fn standardized_morphology(&self, m: &MorphologyBatch) -> Result<MorphologyBatch> {
+        if self.cfg.context_dim == 0 {
+            return Ok(m.clone());
+        }
+        self.normalization.morphology(&self.params, m)
+    }
+
     fn no_grad<T>(&mut self, f: impl FnOnce(&Self, &mut Tape<'_>) -> Result<T>) -> Result<T> {
         let mut ws = std::mem::take(&mut self.ws);
         let out = {
@@ -432,7 +471,8 @@ impl Trainable for MlpWm {
         &mut self.params
     }
     fn trained_params(&self) -> Vec<ParamId> {
-        let t = self.value_target.params();
+        let mut t = self.value_target.params();
+        t.extend(self.normalization.params());
         self.params
             .ids()
             .into_iter()
@@ -455,6 +495,9 @@ impl Trainable for MlpWm {
     fn config_json(&self) -> String {
         serde_json::to_string(&self.cfg).expect("config serializes")
     }
+    fn fit_normalization(&mut self, batches: &[graphop_morph::SegmentBatch]) -> Result<()> {
+        self.normalization.fit(&mut self.params, batches)
+    }
 }
 
 impl WorldModel for MlpWm {
@@ -474,8 +517,9 @@ impl WorldModel for MlpWm {
     }
 
     fn prepare(&mut self, morphology: &MorphologyBatch) -> Result<MorphologyContext> {
-        let cache = self.context_tensor(morphology)?.into_iter().collect();
-        Ok(MorphologyContext::new(morphology.clone(), cache))
+        let m = self.standardized_morphology(morphology)?;
+        let cache = self.context_tensor(&m)?.into_iter().collect();
+        Ok(MorphologyContext::new(m, cache))
     }
 
     fn encode(&mut self, ctx: &MorphologyContext, obs: &ObservationBatch) -> Result<Latent> {
@@ -496,6 +540,7 @@ impl WorldModel for MlpWm {
                 ),
             ));
         }
+        let flat = &self.normalization.observations(&self.params, flat)?;
         let tokens = self.no_grad(|m, tape| {
             let c = m.bind_ctx(tape, ctx);
             let o = tape.constant(flat);
@@ -586,11 +631,13 @@ impl WorldModel for MlpWm {
 
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
         self.check(ctx, z, None)?;
-        self.no_grad(|m, tape| {
+        let o = self.no_grad(|m, tape| {
             let zv = tape.constant(&z.tokens);
             let o = m.decoder.forward(tape, zv)?;
             Ok(tape.to_tensor(o))
-        })
+        })?;
+        self.normalization
+            .denormalize_observations(&self.params, &o)
     }
 }
 
