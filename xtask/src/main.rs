@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod export;
 mod graph;
+mod online;
 mod perf;
 mod rollout;
 mod splits;
@@ -43,6 +44,9 @@ enum Command {
     Export(export::ExportArgs),
     /// One training run of a profile's model on a family's `train` split, checkpointed.
     Train(train::TrainArgs),
+    /// TD-MPC2-style online training of GraphOp-WM on a family's training morphologies, then
+    /// zero-shot planning on the interpolation split beside a random policy.
+    Online(online::OnlineArgs),
 }
 
 fn main() -> Result<()> {
@@ -59,6 +63,7 @@ fn main() -> Result<()> {
         Command::Splits(args) => splits::run(args),
         Command::Export(args) => export::run(args),
         Command::Train(args) => train::run(args),
+        Command::Online(args) => online::run(args),
     }
 }
 

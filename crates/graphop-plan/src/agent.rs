@@ -460,6 +460,17 @@ pub fn run_online<E: Env, L: Learner<E>>(
     learner: &mut L,
     config: &OnlineConfig,
 ) -> Result<(OnlineReport, ReplayBuffer<L::Stored>), PlanError> {
+    run_online_with(envs, learner, config, |_, _| {})
+}
+
+/// [`run_online`], calling `on_step(steps_done, report)` after every environment step (for
+/// progress display; also once at the start with the resumed step count).
+pub fn run_online_with<E: Env, L: Learner<E>>(
+    envs: &mut [E],
+    learner: &mut L,
+    config: &OnlineConfig,
+    mut on_step: impl FnMut(usize, &OnlineReport),
+) -> Result<(OnlineReport, ReplayBuffer<L::Stored>), PlanError> {
     config.validate()?;
     if envs.is_empty() {
         return Err(PlanError::InvalidArgument {
@@ -512,6 +523,7 @@ pub fn run_online<E: Env, L: Learner<E>>(
         }
     };
     let mut action = Vec::new();
+    on_step(step0, &report);
     while step0 < config.total_steps {
         let step = step0;
         let (k, obs, mut episode, ret, reset_seed) = match current.take() {
@@ -581,6 +593,7 @@ pub fn run_online<E: Env, L: Learner<E>>(
             }
         }
         step0 += 1;
+        on_step(step0, &report);
         if let Some(c) = &config.checkpoint
             && (step0.is_multiple_of(c.every) || step0 == config.total_steps)
         {

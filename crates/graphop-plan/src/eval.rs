@@ -43,7 +43,7 @@ pub trait Controller<E: ?Sized> {
 }
 
 /// The outcome of one episode.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Episode {
     /// The seed of the reset.
     pub seed: u64,

@@ -41,7 +41,7 @@ pub mod wm_planner;
 
 pub use agent::{
     Checkpointing, Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode,
-    run_online,
+    run_online, run_online_with,
 };
 pub use config::MppiConfig;
 pub use error::{ConfigError, ModelError, PlanError};
