@@ -5,7 +5,8 @@
 //! machine where other processes come and go the variants see different load. Here the
 //! variants run in alternation — round after round, one episode of each — and each is
 //! summarized by its fastest episode (the one least disturbed by other processes) and by its
-//! median. Every episode simulates the same states as in `env_step`: the canonical model from
+//! median, both in wall time and in the thread's own on-CPU time (which excludes the time
+//! other processes held the core). Every episode simulates the same states as in `env_step`: the canonical model from
 //! `qpos0`, one recorded action sequence of [`EPISODE`] environment steps, no termination;
 //! the set-up asserts bit-identical final states.
 //!
@@ -56,36 +57,63 @@ fn overhead(task: Task, rounds: usize) {
         let got = (env.data().qpos().to_vec(), env.data().qvel().to_vec());
         assert_eq!(got, want, "{task}: final state differs from the raw loop");
     }
-    let mut times = [Vec::new(), Vec::new(), Vec::new()];
+    // Wall time and the thread's own on-CPU time of every episode, variants in alternation.
+    let mut wall = [Vec::new(), Vec::new(), Vec::new()];
+    let mut cpu = [Vec::new(), Vec::new(), Vec::new()];
     for _ in 0..rounds {
-        let t = Instant::now();
-        raw.episode(black_box(&actions), nu, frame_skip);
-        times[0].push(t.elapsed());
-        let t = Instant::now();
-        black_box(env_episode(&mut obs_env, black_box(&actions)));
-        times[1].push(t.elapsed());
-        let t = Instant::now();
-        black_box(env_episode(&mut feat_env, black_box(&actions)));
-        times[2].push(t.elapsed());
+        for (variant, (w, c)) in wall.iter_mut().zip(cpu.iter_mut()).enumerate() {
+            let (t, c0) = (Instant::now(), thread_cpu_time());
+            match variant {
+                0 => raw.episode(black_box(&actions), nu, frame_skip),
+                1 => {
+                    black_box(env_episode(&mut obs_env, black_box(&actions)));
+                }
+                _ => {
+                    black_box(env_episode(&mut feat_env, black_box(&actions)));
+                }
+            }
+            c.push(thread_cpu_time() - c0);
+            w.push(t.elapsed());
+        }
     }
-    let [(raw_min, raw_med), (obs_min, obs_med), (feat_min, feat_med)] =
-        times.map(|mut t| min_median(&mut t));
+    let cpu = cpu.map(|mut t| min_median(&mut t));
+    let wall = wall.map(|mut t| min_median(&mut t));
     let ratio = |env: Duration, raw: Duration| 100.0 * raw.as_secs_f64() / env.as_secs_f64();
+    let summary = |(min, med): (Duration, Duration)| {
+        format!("{:.1} | {:.1}", us_per_step(min), us_per_step(med))
+    };
     println!(
-        "{:<12} µs/env step (min | median of {rounds}): raw {:.1} | {:.1}; env obs {:.1} | {:.1} \
-         ({:.1} % | {:.1} % of raw rate); env features {:.1} | {:.1} ({:.1} % | {:.1} %)",
+        "{:<12} on-CPU µs/env step (min | median of {rounds}): raw {}; env obs {} ({:.1} % | \
+         {:.1} % of the raw rate); env features {} ({:.1} % | {:.1} %); wall min: raw {:.1}, \
+         obs {:.1} ({:.1} %), features {:.1} ({:.1} %)",
         task.name(),
-        us_per_step(raw_min),
-        us_per_step(raw_med),
-        us_per_step(obs_min),
-        us_per_step(obs_med),
-        ratio(obs_min, raw_min),
-        ratio(obs_med, raw_med),
-        us_per_step(feat_min),
-        us_per_step(feat_med),
-        ratio(feat_min, raw_min),
-        ratio(feat_med, raw_med),
+        summary(cpu[0]),
+        summary(cpu[1]),
+        ratio(cpu[1].0, cpu[0].0),
+        ratio(cpu[1].1, cpu[0].1),
+        summary(cpu[2]),
+        ratio(cpu[2].0, cpu[0].0),
+        ratio(cpu[2].1, cpu[0].1),
+        us_per_step(wall[0].0),
+        us_per_step(wall[1].0),
+        ratio(wall[1].0, wall[0].0),
+        us_per_step(wall[2].0),
+        ratio(wall[2].0, wall[0].0),
     );
+}
+
+/// On-CPU time of the calling thread so far (the scheduler's `sum_exec_runtime`, from
+/// `/proc/thread-self/schedstat`): unlike wall time, it does not grow while other processes
+/// hold the core.
+fn thread_cpu_time() -> Duration {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat")
+        .expect("Linux /proc/thread-self/schedstat");
+    let ns = text
+        .split_whitespace()
+        .next()
+        .and_then(|f| f.parse().ok())
+        .expect("schedstat starts with the on-CPU nanoseconds");
+    Duration::from_nanos(ns)
 }
 
 fn parallel(rounds: usize) {
