@@ -1,8 +1,10 @@
 //! End to end: the `bench-splits` pipeline (xtask's `bench` module, compiled into this test)
-//! on a tiny profile writes a `metrics.csv` with a row for every (family, split, model), a
-//! rerun in the same directory reuses every finished stage and reproduces it byte for byte,
-//! and a run from scratch in another directory does too. `report` regenerates `report.md`
-//! from `metrics.csv` alone.
+//! on a tiny profile writes a `metrics.csv` with prediction-error and planning-return rows for
+//! every (family, split, model) — the random policy's on every split, the oracle's on its
+//! splits — a rerun in the same directory reuses every finished stage and reproduces it byte
+//! for byte, and running every unit separately (as `bench-cell` does, in reverse order) into
+//! another directory and merging (as `report` does) gives the same bytes too. `report`
+//! regenerates `report.md` from `metrics.csv` alone.
 
 #[allow(dead_code)]
 #[path = "../xtask/src/bench/mod.rs"]
@@ -44,9 +46,49 @@ fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
             }
         }
     }
+    // Planning returns: every trained model and the random policy on every split, the
+    // oracle on its splits, one row per planned variant.
+    let planning = &profile.planning;
+    assert!(planning.episodes > 0 && planning.oracle_episodes > 0);
+    let returns: BTreeSet<(String, String, String)> = rows
+        .iter()
+        .filter(|r| r.metric == bench::planning::RETURN)
+        .map(|r| (r.family.clone(), r.split.clone(), r.model.clone()))
+        .collect();
+    let mut planners: Vec<String> = profile.models.iter().map(|m| m.name.clone()).collect();
+    planners.push(bench::planning::RANDOM.to_string());
+    for family in &profile.families {
+        for split in graphop_splits::Split::ALL {
+            for model in &planners {
+                let key = (family.clone(), split.to_string(), model.clone());
+                assert!(returns.contains(&key), "no planning return for {key:?}");
+            }
+            let oracle = (family.clone(), split.to_string(), "oracle".to_string());
+            assert_eq!(
+                returns.contains(&oracle),
+                planning.oracle_splits.contains(&split),
+                "{oracle:?}"
+            );
+        }
+    }
     for r in &rows {
-        assert!(r.value.is_finite() && r.value >= 0.0, "{r:?}");
-        assert!(profile.eval.horizons.contains(&r.horizon), "{r:?}");
+        assert!(r.value.is_finite(), "{r:?}");
+        match r.metric.as_str() {
+            "nmse" => {
+                assert!(r.value >= 0.0, "{r:?}");
+                assert!(profile.eval.horizons.contains(&r.horizon), "{r:?}");
+            }
+            "episode_length" => {
+                assert_eq!(r.horizon, 0, "{r:?}");
+                assert!(
+                    r.value >= 1.0 && r.value <= planning.max_steps as f64,
+                    "{r:?}"
+                );
+            }
+            "return" | "return_normalized" => assert_eq!(r.horizon, 0, "{r:?}"),
+            // The rows of other stages (diagnostics, multipliers) are checked by their modules.
+            _ => {}
+        }
     }
     for file in ["manifest.json", "report.md"] {
         assert!(a.join(file).is_file(), "{file} missing");
@@ -67,12 +109,26 @@ fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
         "rerun changed metrics.csv"
     );
 
-    // From scratch elsewhere: identical bytes.
-    bench::run_profile(&profile, &b).unwrap();
+    // From scratch elsewhere, one unit at a time in reverse order (what the cells of a Slurm
+    // array do), then the merge of `report`: identical bytes.
+    use bench::slurm::{Unit, finish, run_unit};
+    for family in profile.families.iter().rev() {
+        run_unit(&profile, family, &Unit::Reference, &b).unwrap();
+        for spec in profile.models.iter().rev() {
+            for &seed in profile.seeds.iter().rev() {
+                let unit = Unit::Cell {
+                    model: spec.name.clone(),
+                    seed,
+                };
+                run_unit(&profile, family, &unit, &b).unwrap();
+            }
+        }
+    }
+    finish(&b).unwrap();
     assert_eq!(
         std::fs::read(b.join("metrics.csv")).unwrap(),
         first,
-        "fresh run differs"
+        "separate cells merged differ from bench-splits"
     );
 
     // The report from metrics.csv alone equals the pipeline's.

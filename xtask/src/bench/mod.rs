@@ -4,21 +4,28 @@
 //! regenerates `report.md` and the figures from `metrics.csv` alone.
 //!
 //! Every stage is resumable: datasets are reused by content hash (graphop-splits' cache),
-//! training resumes from its last atomic checkpoint, evaluation rows are cached per run under
-//! a content key, and every output file is written atomically.
+//! training resumes from its last atomic checkpoint, evaluation and planning rows are cached
+//! per run under a content key, and every output file is written atomically.
+//!
+//! The rows of each cell (family × model × seed) and of each family's references go to part
+//! files under `<out>/parts/`, which [`slurm::finish`] merges into `metrics.csv`; `cargo
+//! xtask bench-cell` computes one of them alone, and `--emit-slurm DIR` writes a Slurm job
+//! array that runs them all on a cluster ([`slurm`]).
 
 pub mod csv;
 pub mod evaluate;
 pub mod figures;
 pub mod pipeline;
+pub mod planning;
 pub mod profile;
 pub mod report;
+pub mod slurm;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use graphop_splits::{SplitTable, write_atomic};
+use graphop_splits::SplitTable;
 
 use profile::Profile;
 
@@ -31,6 +38,10 @@ pub struct BenchArgs {
     /// Output directory (default `results/<profile name>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Do not run: write a Slurm job array (one task per family × model × seed, see
+    /// `docs/benchmark.md`) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub emit_slurm: Option<PathBuf>,
 }
 
 /// Arguments of `report`.
@@ -81,6 +92,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let out = args
         .out
         .unwrap_or_else(|| Path::new("results").join(&profile.name));
+    if let Some(dir) = &args.emit_slurm {
+        let files = slurm::emit(&profile, &args.profile, &out, dir)?;
+        println!(
+            "bench-splits {}: Slurm job array in {} ({} files); submit with {}",
+            profile.name,
+            dir.display(),
+            files.len(),
+            dir.join("submit.sh").display()
+        );
+        return Ok(());
+    }
     let start = std::time::Instant::now();
     let timings = run_profile(&profile, &out)?;
     println!(
@@ -93,75 +115,37 @@ pub fn run(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs every stage of `profile` into `out` and returns the stage wall times.
+/// Runs every stage of `profile` into `out` and returns the stage wall times: each family's
+/// data, then every cell and the family's references into their part files, then the merge.
 pub fn run_profile(profile: &Profile, out: &Path) -> Result<Timings> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    slurm::record_profile(profile, out, true)?;
     let mut timings = Timings::default();
     let table = SplitTable::from_path("data/splits.toml")?;
-    let mut rows = Vec::new();
-    let mut families = serde_json::Map::new();
-    let mut mujoco_version = None;
     for family in &profile.families {
         let data = pipeline::prepare_family(profile, &table, family, out, &mut timings)?;
         pipeline::check_training(&data)?;
-        mujoco_version = data
-            .datasets
-            .variants
-            .first()
-            .map(|d| d.meta.mujoco_version);
-        for training in pipeline::training_splits(&data.set) {
-            for spec in &profile.models {
-                for &seed in &profile.seeds {
-                    let cell = pipeline::Cell {
-                        data: &data,
-                        training,
-                        spec,
-                        seed,
-                    };
-                    rows.extend(pipeline::run_cell(profile, &cell, out, &mut timings)?);
-                }
+        slurm::write_family_part(&data, out)?;
+        for spec in &profile.models {
+            for &seed in &profile.seeds {
+                let rows = slurm::cell_rows(profile, &data, spec, seed, out, &mut timings)?;
+                slurm::write_part(
+                    &slurm::cell_part(out, family, &spec.name, seed),
+                    profile,
+                    &rows,
+                )?;
             }
         }
-        let t0 = std::time::Instant::now();
-        rows.extend(pipeline::no_change_rows(profile, &data)?);
-        timings.add("eval", t0.elapsed());
-        families.insert(family.clone(), family_manifest(&data)?);
+        let rows = slurm::reference_rows(profile, &data, out, &mut timings)?;
+        slurm::write_part(&slurm::reference_part(out, family), profile, &rows)?;
     }
     let t0 = std::time::Instant::now();
-    let manifest = serde_json::json!({
-        "profile": profile,
-        "git_revision": git_revision(),
-        "mujoco_version": mujoco_version,
-        "seeds": profile.seeds,
-        "families": families,
-    });
-    let mut text = serde_json::to_string_pretty(&manifest)?;
-    text.push('\n');
-    write_atomic(&out.join("manifest.json"), text.as_bytes())?;
-    write_atomic(&out.join("metrics.csv"), csv::render(&rows).as_bytes())?;
-    report::write(out, &rows)?;
+    slurm::finish(out)?;
     timings.add("report", t0.elapsed());
     Ok(timings)
 }
 
-fn family_manifest(data: &pipeline::FamilyData) -> Result<serde_json::Value> {
-    let splits: serde_json::Value = serde_json::from_str(&data.manifest.to_json())?;
-    let datasets: Vec<serde_json::Value> = data
-        .datasets
-        .variants
-        .iter()
-        .map(|d| serde_json::json!({"id": d.info().id, "split": d.info().split.to_string(), "cache_key": d.meta.cache_key}))
-        .chain(data.datasets.pairs.iter().map(|p| {
-            serde_json::json!({
-                "pair": [p.meta.variants[0].id, p.meta.variants[1].id],
-                "cache_key": p.meta.cache_key,
-            })
-        }))
-        .collect();
-    Ok(serde_json::json!({"splits": splits, "datasets": datasets}))
-}
-
-fn git_revision() -> String {
+pub(crate) fn git_revision() -> String {
     std::process::Command::new("git")
         .args(["rev-parse", "HEAD"])
         .output()
@@ -172,9 +156,17 @@ fn git_revision() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// `cargo xtask report DIR`.
+/// `cargo xtask report DIR` (a directory with `parts/` is merged into `metrics.csv` first).
 pub fn run_report(args: ReportArgs) -> Result<()> {
     init_tracing();
+    if slurm::has_parts(&args.dir) {
+        slurm::finish(&args.dir)?;
+        println!(
+            "report: merged parts into {}",
+            args.dir.join("metrics.csv").display()
+        );
+        return Ok(());
+    }
     let rows = csv::read(&args.dir.join("metrics.csv"))?;
     report::write(&args.dir, &rows)?;
     println!("report: {}", args.dir.join("report.md").display());

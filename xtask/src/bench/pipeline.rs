@@ -1,6 +1,7 @@
 //! The stages of `bench-splits` for one family: splits → MJCF variants → datasets (cached by
 //! content hash) → train-only normalizers → training of every model × seed (checkpointed,
-//! resumed) → evaluation of every model on every split.
+//! resumed) → evaluation of every model on every split (open-loop prediction here, planning
+//! returns in [`super::planning`]).
 
 use std::path::{Path, PathBuf};
 
@@ -36,6 +37,8 @@ pub struct FamilyData {
     pub datasets: Datasets,
     /// Normalizers per training split present.
     pub normalizers: Vec<DatasetNormalizers>,
+    /// The canonical model and its edits (compiles the variants the planner plays on).
+    pub family_model: FamilyModel,
 }
 
 /// Keeps at most `max` variants of each test split (evenly spaced); 0 keeps all.
@@ -133,6 +136,7 @@ pub fn prepare_family(
         manifest,
         datasets,
         normalizers,
+        family_model: fm,
     })
 }
 
@@ -144,14 +148,14 @@ fn spinner(message: String) -> ProgressBar {
 }
 
 /// Shapes a model needs from the family's graphs.
-struct FamilyShapes {
+pub(crate) struct FamilyShapes {
     body_types: usize,
     obs_dim: usize,
     action_dim: usize,
     context_dim: usize,
 }
 
-fn shapes(data: &FamilyData) -> Result<FamilyShapes> {
+pub(crate) fn shapes(data: &FamilyData) -> Result<FamilyShapes> {
     let d = data.datasets.variants.first().context("no datasets")?;
     let statics = &d.data.statics;
     Ok(FamilyShapes {
@@ -163,10 +167,37 @@ fn shapes(data: &FamilyData) -> Result<FamilyShapes> {
 }
 
 /// A model of the profile, built for a family.
-enum Built {
+pub(crate) enum Built {
     Graphop(Box<GraphOpWm>),
     Gnn(Box<GnnWm>),
     Mlp(Box<MlpWm>),
+}
+
+impl Built {
+    /// The model through the `WorldModel` interface.
+    pub(crate) fn world_model(&mut self) -> &mut dyn WorldModel {
+        match self {
+            Built::Graphop(m) => m.as_mut(),
+            Built::Gnn(m) => m.as_mut(),
+            Built::Mlp(m) => m.as_mut(),
+        }
+    }
+
+    /// An independent copy with equal parameters (the MLP baselines are not `Clone`: a fresh
+    /// model of the same spec gets a copy of the parameter store).
+    pub(crate) fn replica(&self, spec: &ModelSpec, shapes: &FamilyShapes) -> Result<Built> {
+        Ok(match self {
+            Built::Graphop(m) => Built::Graphop(m.clone()),
+            Built::Gnn(m) => Built::Gnn(m.clone()),
+            Built::Mlp(m) => {
+                let Built::Mlp(mut copy) = build(spec, shapes, 0)? else {
+                    bail!("model `{}`: the spec is not an MLP kind", spec.name);
+                };
+                *Trainable::params_mut(copy.as_mut()) = Trainable::params(m.as_ref()).clone();
+                Built::Mlp(copy)
+            }
+        })
+    }
 }
 
 fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
@@ -237,7 +268,8 @@ pub struct Cell<'a> {
 }
 
 impl Cell<'_> {
-    fn label(&self) -> String {
+    /// `family/training split/model/seed-S`: names the run directory and the cached rows.
+    pub fn label(&self) -> String {
         format!(
             "{}/{}/{}/seed-{}",
             self.data.family, self.training, self.spec.name, self.seed
@@ -250,7 +282,7 @@ impl Cell<'_> {
 
     /// Content key of the run: model spec, training budget, family and the cache keys of the
     /// training datasets. A run directory with another key is stale and restarted.
-    fn key(&self, profile: &Profile) -> String {
+    pub(crate) fn key(&self, profile: &Profile) -> String {
         let mut text = serde_json::to_string(self.spec).expect("spec serializes");
         text.push_str(&serde_json::to_string(&profile.train).expect("train serializes"));
         text.push_str(&self.label());
@@ -335,9 +367,7 @@ pub fn run_cell(
     timings: &mut super::Timings,
 ) -> Result<Vec<Row>> {
     let label = cell.label();
-    let dir = cell.run_dir(out);
     let key = cell.key(profile);
-    let key_path = dir.join("key.txt");
     let eval_path = out.join("eval").join(format!("{label}.csv"));
     let eval_key = sha256_hex(&format!(
         "{key}{}{}",
@@ -351,6 +381,26 @@ pub fn run_cell(
         tracing::info!(label, "evaluation reused");
         return Ok(rows);
     }
+    let mut built = trained_model(profile, cell, out, timings)?;
+    let t0 = std::time::Instant::now();
+    let rows = evaluate_cell(profile, cell, built.world_model())?;
+    write_rows(&eval_path, &eval_key, &rows)?;
+    timings.add("eval", t0.elapsed());
+    Ok(rows)
+}
+
+/// The cell's trained model: training resumed from the run directory's last checkpoint, or
+/// the finished checkpoint reused (a run directory with another content key is restarted).
+pub(crate) fn trained_model(
+    profile: &Profile,
+    cell: &Cell<'_>,
+    out: &Path,
+    timings: &mut super::Timings,
+) -> Result<Built> {
+    let label = cell.label();
+    let dir = cell.run_dir(out);
+    let key = cell.key(profile);
+    let key_path = dir.join("key.txt");
     match std::fs::read_to_string(&key_path) {
         Ok(k) if k.trim() == key => {}
         Ok(_) => {
@@ -373,18 +423,15 @@ pub fn run_cell(
     let init_seed = derive_seed(cell.seed, &format!("init/{label}"));
     let mut source = DatasetSource::new(&cell.data.datasets, cell.training, cell.data.task)?;
     let cfg = train_config(profile, cell);
-    let mut model: Box<dyn WorldModel> = match build(cell.spec, &shapes, init_seed)? {
-        Built::Graphop(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
-        Built::Gnn(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
-        Built::Mlp(m) => Box::new(train_model(*m, cfg, &dir, &mut source, &label)?),
+    let built = match build(cell.spec, &shapes, init_seed)? {
+        Built::Graphop(m) => {
+            Built::Graphop(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?))
+        }
+        Built::Gnn(m) => Built::Gnn(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?)),
+        Built::Mlp(m) => Built::Mlp(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?)),
     };
     timings.add("train", t0.elapsed());
-
-    let t0 = std::time::Instant::now();
-    let rows = evaluate_cell(profile, cell, model.as_mut())?;
-    write_rows(&eval_path, &eval_key, &rows)?;
-    timings.add("eval", t0.elapsed());
-    Ok(rows)
+    Ok(built)
 }
 
 /// The datasets a cell is evaluated on: every variant whose split trains on the cell's split.
@@ -487,7 +534,9 @@ pub fn no_change_rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> 
     Ok(rows)
 }
 
-fn cached_rows(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
+/// The rows cached at `path` under content key `key`, or `None` when the file is absent,
+/// carries another key or does not parse.
+pub(crate) fn cached_rows(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(None);
     };
@@ -506,7 +555,8 @@ fn cached_rows(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
     }
 }
 
-fn write_rows(path: &Path, key: &str, rows: &[Row]) -> Result<()> {
+/// Writes `rows` to `path` atomically, headed by `# key=<key>`.
+pub(crate) fn write_rows(path: &Path, key: &str, rows: &[Row]) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }

@@ -6,7 +6,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use graphop_splits::{CollectionConfig, HORIZONS, SplitSpec};
+use graphop_plan::{ConfigError, MppiConfig};
+use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
 use graphop_wm::Ablation;
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +39,8 @@ pub struct Profile {
     pub models: Vec<ModelSpec>,
     /// Evaluation settings.
     pub eval: EvalSection,
+    /// Planning evaluation (zero-shot MPPI in the real simulator).
+    pub planning: PlanningSection,
 }
 
 /// Training settings shared by every model and seed.
@@ -66,8 +69,50 @@ pub struct EvalSection {
     pub horizons: Vec<usize>,
     /// Open-loop rollouts per variant (the first segments of its dataset, from step 0).
     pub segments_per_variant: usize,
-    /// Planning episodes per variant (graphop-plan); the runner supports 0 only so far.
-    pub planning_episodes: usize,
+}
+
+/// The episode cap of the planning evaluation: gymnasium v5's time limit of the three tasks.
+pub const MAX_EPISODE_STEPS: usize = 1000;
+
+/// Planning evaluation (paper Sec. "Model-Based Control with Variable Graphs"): every trained
+/// model plans zero-shot with MPPI on morphologies of every split it is evaluated on, in the
+/// real simulator with health termination on; a uniform-random policy plays the same
+/// episodes, and the oracle (MPPI through the true simulator, same budget) plays the first
+/// `oracle_episodes` of them on a few variants, so returns can be normalized between the two.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanningSection {
+    /// Episodes per planned variant, for every model × seed and the random policy; 0 turns
+    /// the planning evaluation off.
+    pub episodes: usize,
+    /// At most this many variants of each split are planned on (evenly spaced in split-set
+    /// order, after `max_test_variants_per_split`); 0 plans on every variant.
+    pub variants_per_split: usize,
+    /// Episode length cap in environment steps (at most gymnasium's 1000).
+    pub max_steps: usize,
+    /// Seed of the episode resets, the random policy and the oracle planner.
+    pub seed: u64,
+    /// Oracle episodes per oracle variant (the first of the `episodes` resets); 0: no oracle.
+    pub oracle_episodes: usize,
+    /// At most this many of each oracle split's planned variants get oracle episodes (the
+    /// first ones); 0: all of them.
+    pub oracle_variants_per_split: usize,
+    /// The splits with oracle episodes.
+    pub oracle_splits: Vec<Split>,
+    /// The MPPI planner of the learned models (graphop-plan `MppiConfig`). The oracle uses
+    /// the same budget with `policy_samples = 0` (the simulator has no policy prior: every
+    /// candidate is Gaussian).
+    pub mppi: MppiConfig,
+}
+
+impl PlanningSection {
+    /// The oracle's planner: the same budget without policy-prior candidates.
+    pub fn oracle_mppi(&self) -> MppiConfig {
+        MppiConfig {
+            policy_samples: 0,
+            ..self.mppi.clone()
+        }
+    }
 }
 
 /// The kinds of world model the runner can build.
@@ -293,10 +338,39 @@ impl Profile {
                 e.segments_per_variant
             );
         }
-        if e.planning_episodes != 0 {
+        self.validate_planning()
+    }
+
+    fn validate_planning(&self) -> Result<()> {
+        let p = &self.planning;
+        p.mppi.validate().map_err(|e| match e {
+            ConfigError::Invalid { field, reason } => {
+                anyhow::anyhow!("field `planning.mppi.{field}`: {reason}")
+            }
+            other => anyhow::anyhow!("field `planning.mppi`: {other}"),
+        })?;
+        if p.max_steps == 0 || p.max_steps > MAX_EPISODE_STEPS {
             bail!(
-                "field `eval.planning_episodes`: planning evaluation is not wired into bench-splits yet; set it to 0"
+                "field `planning.max_steps`: must lie in 1..={MAX_EPISODE_STEPS} (gymnasium's time limit), got {}",
+                p.max_steps
             );
+        }
+        if p.oracle_episodes > p.episodes {
+            bail!(
+                "field `planning.oracle_episodes`: must not exceed planning.episodes ({}): the oracle replays the first resets of the models' episodes, got {}",
+                p.episodes,
+                p.oracle_episodes
+            );
+        }
+        if p.oracle_episodes > 0 && p.oracle_splits.is_empty() {
+            bail!(
+                "field `planning.oracle_splits`: must list at least one split when oracle_episodes > 0"
+            );
+        }
+        for (i, s) in p.oracle_splits.iter().enumerate() {
+            if p.oracle_splits[..i].contains(s) {
+                bail!("field `planning.oracle_splits[{i}]`: split `{s}` listed twice");
+            }
         }
         Ok(())
     }
@@ -360,6 +434,47 @@ mod tests {
         let mut p = base;
         p.seeds = vec![1, 1];
         assert!(format!("{:#}", p.validate().unwrap_err()).contains("seeds[1]"));
+    }
+
+    #[test]
+    fn planning_fields_are_checked_and_named() {
+        let base = Profile::parse(&shipped("quick"), "quick").unwrap();
+        let text = shipped("quick").replace("oracle_splits =", "oracle_split =");
+        let err = format!("{:#}", Profile::parse(&text, "quick").unwrap_err());
+        assert!(err.contains("oracle_split"), "{err}");
+        let text =
+            shipped("quick").replace("temperature = 0.5", "temperature = 0.5\nmomentum = 0.1");
+        let err = format!("{:#}", Profile::parse(&text, "quick").unwrap_err());
+        assert!(err.contains("momentum"), "{err}");
+        type Edit = fn(&mut PlanningSection);
+        let cases: [(&str, Edit); 5] = [
+            ("planning.mppi.elites", |p| {
+                p.mppi.elites = p.mppi.samples + 1
+            }),
+            ("planning.mppi.policy_samples", |p| {
+                p.mppi.policy_samples = p.mppi.samples
+            }),
+            ("planning.max_steps", |p| {
+                p.max_steps = MAX_EPISODE_STEPS + 1
+            }),
+            ("planning.oracle_episodes", |p| {
+                p.oracle_episodes = p.episodes + 1
+            }),
+            ("planning.oracle_splits[1]", |p| {
+                p.oracle_splits = vec![Split::Train, Split::Train]
+            }),
+        ];
+        for (field, edit) in cases {
+            let mut p = base.clone();
+            edit(&mut p.planning);
+            let err = format!("{:#}", p.validate().unwrap_err());
+            assert!(err.contains(&format!("`{field}`")), "{field}: {err}");
+        }
+        assert_eq!(base.planning.oracle_mppi().policy_samples, 0);
+        assert_eq!(
+            base.planning.oracle_mppi().samples,
+            base.planning.mppi.samples
+        );
     }
 
     #[test]
