@@ -327,6 +327,19 @@ impl LocomotionEnv {
         Ok(self.observation())
     }
 
+    /// [`LocomotionEnv::restore`] without the observation: writes the snapshot and skips the
+    /// `mj_forward` that only the observation's features need (the next `mj_step` recomputes
+    /// everything from the state anyway). Until the next step, [`LocomotionEnv::data`]'s
+    /// derived arrays (poses, contacts) are stale; the next step and everything after it are
+    /// bit-identical to [`LocomotionEnv::restore`]'s. For planners that restore a candidate,
+    /// step it and snapshot it again.
+    pub fn restore_for_step(&mut self, snapshot: &Snapshot) -> Result<(), SimError> {
+        self.data.set_state(&snapshot.state)?;
+        self.elapsed = snapshot.elapsed;
+        self.done = snapshot.done;
+        Ok(())
+    }
+
     /// Whether the current state is healthy under the task's rule.
     pub fn is_healthy(&self) -> bool {
         self.spec.is_healthy(self.data.qpos(), self.data.qvel())
@@ -924,6 +937,20 @@ mod tests {
                 want,
                 "{task}"
             );
+            // Without the forward pass, one step at a time through snapshots (the planner's
+            // pattern), with the environment clobbered in between.
+            let mut s = snap.clone();
+            let mut actions = SplitMix64(continuation);
+            for (t, expected) in want.iter().enumerate() {
+                other.restore_for_step(&s).unwrap();
+                assert_eq!(
+                    &record(&mut other, &mut actions, 1)[0],
+                    expected,
+                    "{task} {t}"
+                );
+                other.snapshot_into(&mut s);
+                other.reset(t as u64);
+            }
             // Control: restoring only qpos and qvel (gymnasium's set_state) loses the solver
             // warm start, which changes this Walker2d continuation (for these Hopper and
             // HalfCheetah states the solver happens to land on the same bits).
