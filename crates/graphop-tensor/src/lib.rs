@@ -62,6 +62,7 @@
 // Numeric kernels walk several parallel arrays with one counter; index loops read better.
 #![allow(clippy::needless_range_loop)]
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod error;
 pub mod gradcheck;

@@ -65,7 +65,23 @@ fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
     }
 }
 
-fn forward_unary(kind: UnaryKind, out: &mut [f32], x: &[f32]) {
+/// An elementwise function over a buffer, run under [`kernels::simd`].
+struct UnaryForward<'a> {
+    kind: UnaryKind,
+    out: &'a mut [f32],
+    x: &'a [f32],
+}
+
+impl kernels::Kernel for UnaryForward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        forward_unary::<S>(self.kind, self.out, self.x);
+    }
+}
+
+#[inline(always)]
+fn forward_unary<S: pulp::Simd>(kind: UnaryKind, out: &mut [f32], x: &[f32]) {
     match kind {
         UnaryKind::Neg => map(out, x, |v| -v),
         UnaryKind::Exp => map(out, x, f32::exp),
@@ -77,7 +93,7 @@ fn forward_unary(kind: UnaryKind, out: &mut [f32], x: &[f32]) {
         UnaryKind::Tanh => map(out, x, f32::tanh),
         UnaryKind::Sigmoid => map(out, x, kernels::sigmoid),
         UnaryKind::Relu => map(out, x, |v| v.max(0.0)),
-        UnaryKind::Mish => map(out, x, kernels::mish),
+        UnaryKind::Mish => map(out, x, kernels::mish_k::<S>),
         UnaryKind::Silu => map(out, x, |v| v * kernels::sigmoid(v)),
         UnaryKind::Softplus => map(out, x, kernels::softplus),
         UnaryKind::AddScalar(s) => map(out, x, |v| v + s),
@@ -101,6 +117,41 @@ pub(crate) fn backward_unary(ctx: &mut Ctx<'_>, i: usize, g: &[f32], kind: Unary
     let xv = ctx.val(x);
     let y = ctx.val(i);
     let gx = ctx.grad(x);
+    kernels::simd(UnaryBackward {
+        kind,
+        gx,
+        g,
+        x: xv,
+        y,
+    });
+}
+
+/// The gradient of an elementwise function, run under [`kernels::simd`].
+struct UnaryBackward<'a> {
+    kind: UnaryKind,
+    gx: &'a mut [f32],
+    g: &'a [f32],
+    x: &'a [f32],
+    y: &'a [f32],
+}
+
+impl kernels::Kernel for UnaryBackward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let (kind, gx, g, xv, y) = (self.kind, self.gx, self.g, self.x, self.y);
+        backward_unary_into::<S>(kind, gx, g, xv, y);
+    }
+}
+
+#[inline(always)]
+fn backward_unary_into<S: pulp::Simd>(
+    kind: UnaryKind,
+    gx: &mut [f32],
+    g: &[f32],
+    xv: &[f32],
+    y: &[f32],
+) {
     match kind {
         UnaryKind::Neg => acc3(gx, g, xv, y, |g, _, _| -g),
         UnaryKind::Exp => acc3(gx, g, xv, y, |g, _, y| g * y),
@@ -120,7 +171,9 @@ pub(crate) fn backward_unary(ctx: &mut Ctx<'_>, i: usize, g: &[f32], kind: Unary
         UnaryKind::Tanh => acc3(gx, g, xv, y, |g, _, y| g * (1.0 - y * y)),
         UnaryKind::Sigmoid => acc3(gx, g, xv, y, |g, _, y| g * y * (1.0 - y)),
         UnaryKind::Relu => acc3(gx, g, xv, y, |g, x, _| if x > 0.0 { g } else { 0.0 }),
-        UnaryKind::Mish => acc3(gx, g, xv, y, |g, x, _| g * kernels::mish_and_grad(x).1),
+        UnaryKind::Mish => acc3(gx, g, xv, y, |g, x, _| {
+            g * kernels::mish_and_grad_k::<S>(x).1
+        }),
         UnaryKind::Silu => acc3(gx, g, xv, y, |g, x, _| {
             let s = kernels::sigmoid(x);
             g * (s + x * s * (1.0 - s))
@@ -348,7 +401,11 @@ impl Tape<'_> {
     pub fn unary(&mut self, kind: UnaryKind, x: Var) -> Result<Var> {
         self.check("unary", x)?;
         let mut out = self.take(x.len());
-        forward_unary(kind, &mut out, self.val(x.idx()));
+        kernels::simd(UnaryForward {
+            kind,
+            out: &mut out,
+            x: self.val(x.idx()),
+        });
         let ng = self.needs(x);
         Ok(self.push(
             x.rows(),

@@ -70,12 +70,9 @@ impl Tape<'_> {
     pub fn mse(&mut self, a: Var, b: Var) -> Result<Var> {
         self.check_pair("mse", a, b)?;
         let n = a.len().max(1) as f64;
-        let s: f64 = {
-            let (av, bv) = (self.val(a.idx()), self.val(b.idx()));
-            av.iter()
-                .zip(bv)
-                .map(|(&x, &y)| ((x - y) as f64).powi(2))
-                .sum()
+        let s = {
+            let (a, b) = (self.val(a.idx()), self.val(b.idx()));
+            kernels::simd(SqDiffSum { a, b })
         };
         let mut out = self.take(1);
         out[0] = (s / n) as f32;
@@ -228,21 +225,58 @@ impl Tape<'_> {
     }
 }
 
+/// `Σ (a − b)²` in f64.
+struct SqDiffSum<'a> {
+    a: &'a [f32],
+    b: &'a [f32],
+}
+
+impl kernels::Kernel for SqDiffSum<'_> {
+    type Output = f64;
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) -> f64 {
+        kernels::sq_diff_sum_f64(self.a, self.b)
+    }
+}
+
+/// `dst (+)= s·(a − b)`: written when `fresh` (a new accumulator), added otherwise.
+struct ScaledDiff<'a> {
+    dst: &'a mut [f32],
+    a: &'a [f32],
+    b: &'a [f32],
+    s: f32,
+    fresh: bool,
+}
+
+impl kernels::Kernel for ScaledDiff<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let s = self.s;
+        let it = self.dst.iter_mut().zip(self.a.iter().zip(self.b));
+        if self.fresh {
+            it.for_each(|(o, (&x, &y))| *o = s * (x - y));
+        } else {
+            it.for_each(|(o, (&x, &y))| *o += s * (x - y));
+        }
+    }
+}
+
 pub(crate) fn backward_mse(ctx: &mut Ctx<'_>, g: &[f32], a: usize, b: usize) {
     let n = (ctx.nodes[a].rows * ctx.nodes[a].cols).max(1) as f32;
     let (av, bv) = (ctx.val(a), ctx.val(b));
     let s = 2.0 * g[0] / n;
-    if ctx.needs(a) {
-        ctx.grad(a)
-            .iter_mut()
-            .zip(av.iter().zip(bv))
-            .for_each(|(o, (&x, &y))| *o += s * (x - y));
-    }
-    if ctx.needs(b) {
-        ctx.grad(b)
-            .iter_mut()
-            .zip(av.iter().zip(bv))
-            .for_each(|(o, (&x, &y))| *o -= s * (x - y));
+    for (j, s) in [(a, s), (b, -s)] {
+        if ctx.needs(j) {
+            let (dst, fresh) = ctx.grad_fresh(j, false);
+            kernels::simd(ScaledDiff {
+                dst,
+                a: av,
+                b: bv,
+                s,
+                fresh,
+            });
+        }
     }
 }
 

@@ -48,13 +48,30 @@ pub(crate) fn gemm(
     matmul(dv, accum(replace), av, bv, 1.0f32, par);
 }
 
-fn add_bias_rows(out: &mut [f32], bias: &[f32]) {
-    let cols = bias.len();
-    for row in out.chunks_exact_mut(cols) {
-        for (o, &b) in row.iter_mut().zip(bias) {
-            *o += b;
+/// `out[row] += bias` for every row.
+struct AddBiasRows<'a> {
+    out: &'a mut [f32],
+    bias: &'a [f32],
+}
+
+impl kernels::Kernel for AddBiasRows<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let cols = self.bias.len();
+        if cols == 0 {
+            return;
+        }
+        for row in self.out.chunks_exact_mut(cols) {
+            for (o, &b) in row.iter_mut().zip(self.bias) {
+                *o += b;
+            }
         }
     }
+}
+
+fn add_bias_rows(out: &mut [f32], bias: &[f32]) {
+    kernels::simd(AddBiasRows { out, bias });
 }
 
 /// `dst += Σ_rows g` (bias gradients).
@@ -66,7 +83,7 @@ struct ColSums<'a> {
 impl kernels::Kernel for ColSums<'_> {
     type Output = ();
     #[inline(always)]
-    fn run(self) {
+    fn run<S: pulp::Simd>(self, _simd: S) {
         let cols = self.dst.len();
         if cols == 0 {
             return;
@@ -83,30 +100,20 @@ fn col_sums_into(dst: &mut [f32], g: &[f32]) {
     kernels::simd(ColSums { dst, g });
 }
 
-/// Adds the bias and layer-normalizes one row in place; returns `rstd`.
-#[inline(always)]
-fn bias_normalize(row: &mut [f32], bias: &[f32]) -> f32 {
-    let cols = row.len();
-    let bias = &bias[..cols];
-    for c in 0..cols {
-        row[c] += bias[c];
-    }
-    let inv_n = 1.0 / cols as f32;
-    let mean = kernels::sum(row) * inv_n;
-    for v in row.iter_mut() {
-        *v -= mean;
-    }
-    let var = kernels::dot(row, row) * inv_n;
-    let rstd = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-    for v in row.iter_mut() {
-        *v *= rstd;
-    }
-    rstd
-}
+/// Rows of one panel of the fused block's forward: its product, then its normalization
+/// while the panel's `rows × out` result is still in L2.
+const LN_PANEL_ROWS: usize = 256;
 
-/// Adds the bias, layer-normalizes each row of `y` (`cols` wide) and applies the affine map
-/// and Mish. Without `save`, the result replaces `y`. With `save = (out, dmish, rstd)`, `y`
-/// keeps `xhat`, `out` receives the activation, `dmish` its derivative and `rstd` the
+/// Rows whose layer-norm statistics are computed together: the reductions of different
+/// rows are independent dependency chains that the CPU overlaps.
+const LN_BLOCK_ROWS: usize = 8;
+
+/// Adds the bias to each row of `y` (`cols` wide), layer-normalizes it and applies the
+/// affine map and Mish, sweeping each block of [`LN_BLOCK_ROWS`] rows while it sits in L1:
+/// (1) `y += b` and the row sums, (2) the squared deviations from the mean (two-pass
+/// variance: no cancellation), (3) `x̂ = (y − mean)·rstd`, `u = x̂·γ + β`, `mish(u)`.
+/// Without `save`, the result replaces `y`. With `save = (out, dmish, rstd)`, `y` keeps
+/// `x̂`, `out` receives the activation, `dmish` the derivative `mish'(u)` and `rstd` the
 /// reciprocal standard deviation of each row.
 struct LnMishForward<'a> {
     y: &'a mut [f32],
@@ -117,27 +124,42 @@ struct LnMishForward<'a> {
     save: Option<(&'a mut [f32], &'a mut [f32], &'a mut [f32])>,
 }
 
-/// Rows normalized before their Mish pass: the Mish loops of a block then run back to back,
-/// free of the row reductions' dependency chains.
-const LN_BLOCK_ROWS: usize = 16;
+/// Steps (1) and (2) of [`LnMishForward`] on one block: the bias, then the mean and `rstd`
+/// of each row.
+#[inline(always)]
+fn ln_block_stats<S: pulp::Simd>(
+    simd: S,
+    yb: &mut [f32],
+    cols: usize,
+    bias: &[f32],
+    mean: &mut [f32; LN_BLOCK_ROWS],
+    rstd: &mut [f32; LN_BLOCK_ROWS],
+) {
+    let inv_n = 1.0 / cols as f32;
+    for (row, m) in yb.chunks_exact_mut(cols).zip(mean.iter_mut()) {
+        *m = kernels::add_and_sum(simd, row, bias) * inv_n;
+    }
+    for ((row, &m), r) in yb.chunks_exact(cols).zip(mean.iter()).zip(rstd.iter_mut()) {
+        let var = kernels::sq_dev_sum(simd, row, m) * inv_n;
+        *r = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+    }
+}
 
 impl kernels::Kernel for LnMishForward<'_> {
     type Output = ();
     #[inline(always)]
-    fn run(self) {
+    fn run<S: pulp::Simd>(self, simd: S) {
         let cols = self.cols;
         let (bias, gamma, beta) = (&self.bias[..cols], &self.gamma[..cols], &self.beta[..cols]);
         let block = LN_BLOCK_ROWS * cols;
+        let mut mean = [0.0f32; LN_BLOCK_ROWS];
+        let mut rs = [0.0f32; LN_BLOCK_ROWS];
         match self.save {
             None => {
                 for yb in self.y.chunks_mut(block) {
-                    for row in yb.chunks_exact_mut(cols) {
-                        bias_normalize(row, bias);
-                    }
-                    for row in yb.chunks_exact_mut(cols) {
-                        for c in 0..cols {
-                            row[c] = kernels::mish(row[c] * gamma[c] + beta[c]);
-                        }
+                    ln_block_stats(simd, yb, cols, bias, &mut mean, &mut rs);
+                    for ((row, &m), &r) in yb.chunks_exact_mut(cols).zip(&mean).zip(&rs) {
+                        kernels::ln_mish_row::<S>(row, m, r, gamma, beta);
                     }
                 }
             }
@@ -149,20 +171,17 @@ impl kernels::Kernel for LnMishForward<'_> {
                     .zip(dm.chunks_mut(block))
                     .zip(rstd.chunks_mut(LN_BLOCK_ROWS))
                 {
-                    for (row, r) in yb.chunks_exact_mut(cols).zip(rb.iter_mut()) {
-                        *r = bias_normalize(row, bias);
-                    }
-                    for ((row, o), d) in yb
-                        .chunks_exact(cols)
+                    ln_block_stats(simd, yb, cols, bias, &mut mean, &mut rs);
+                    for (((((row, o), d), &m), &r), rsave) in yb
+                        .chunks_exact_mut(cols)
                         .zip(ob.chunks_exact_mut(cols))
                         .zip(db.chunks_exact_mut(cols))
+                        .zip(&mean)
+                        .zip(&rs)
+                        .zip(rb.iter_mut())
                     {
-                        let (o, d) = (&mut o[..cols], &mut d[..cols]);
-                        for c in 0..cols {
-                            let (m, dv) = kernels::mish_and_grad(row[c] * gamma[c] + beta[c]);
-                            o[c] = m;
-                            d[c] = dv;
-                        }
+                        kernels::ln_mish_row_save::<S>(row, o, d, m, r, gamma, beta);
+                        *rsave = r;
                     }
                 }
             }
@@ -184,11 +203,80 @@ struct LnMishBackward<'a> {
     gbias: &'a mut [f32],
 }
 
+/// Step (1) of [`LnMishBackward`] on one row: `out ← ĝ = (g ⊙ mish'(u)) ⊙ γ`,
+/// `dγ += (g ⊙ mish'(u)) ⊙ x̂`, `dβ += g ⊙ mish'(u)`; returns `(Σ ĝ, Σ ĝ ⊙ x̂)`. Explicit
+/// vectors of `S` (see [`kernels::add_and_sum`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn ln_mish_back_row<S: pulp::Simd>(
+    simd: S,
+    out: &mut [f32],
+    g: &[f32],
+    xh: &[f32],
+    dm: &[f32],
+    gamma: &[f32],
+    ggam: &mut [f32],
+    gbet: &mut [f32],
+) -> (f32, f32) {
+    let n = out.len();
+    let (g, xh, dm, gamma) = (&g[..n], &xh[..n], &dm[..n], &gamma[..n]);
+    let (ggam, gbet) = (&mut ggam[..n], &mut gbet[..n]);
+    let (mut t1, mut t2) = (0.0f32, 0.0f32);
+    if !S::IS_SCALAR {
+        let (oh, _) = S::as_mut_simd_f32s(out);
+        let (gh, _) = S::as_simd_f32s(g);
+        let (xv, _) = S::as_simd_f32s(xh);
+        let (dh, _) = S::as_simd_f32s(dm);
+        let (gmh, _) = S::as_simd_f32s(gamma);
+        let (ggh, _) = S::as_mut_simd_f32s(ggam);
+        let (gbh, _) = S::as_mut_simd_f32s(gbet);
+        let (mut s1, mut s2) = (simd.splat_f32s(0.0), simd.splat_f32s(0.0));
+        for ((((((o, &gv), &x), &d), &gm), gg), gb) in oh
+            .iter_mut()
+            .zip(gh)
+            .zip(xv)
+            .zip(dh)
+            .zip(gmh)
+            .zip(ggh.iter_mut())
+            .zip(gbh.iter_mut())
+        {
+            let gu = simd.mul_f32s(gv, d);
+            *gg = simd.mul_add_f32s(gu, x, *gg);
+            *gb = simd.add_f32s(*gb, gu);
+            let ov = simd.mul_f32s(gu, gm);
+            *o = ov;
+            s1 = simd.add_f32s(s1, ov);
+            s2 = simd.mul_add_f32s(ov, x, s2);
+        }
+        t1 = simd.reduce_sum_f32s(s1);
+        t2 = simd.reduce_sum_f32s(s2);
+    }
+    // The entries not covered by whole vectors (all of them on the portable path).
+    let body = if S::IS_SCALAR {
+        0
+    } else {
+        n - S::as_simd_f32s(g).1.len()
+    };
+    for c in body..n {
+        let gu = g[c] * dm[c];
+        ggam[c] = kernels::madd::<S>(gu, xh[c], ggam[c]);
+        gbet[c] += gu;
+        let o = gu * gamma[c];
+        out[c] = o;
+        t1 += o;
+        t2 = kernels::madd::<S>(o, xh[c], t2);
+    }
+    (t1, t2)
+}
+
 impl kernels::Kernel for LnMishBackward<'_> {
     type Output = ();
     #[inline(always)]
-    fn run(self) {
+    fn run<S: pulp::Simd>(self, simd: S) {
         let cols = self.gamma.len();
+        if cols == 0 {
+            return;
+        }
         let inv_n = 1.0 / cols as f32;
         let (gv, ggam, gbet, gbias) = (
             self.gamma,
@@ -196,27 +284,40 @@ impl kernels::Kernel for LnMishBackward<'_> {
             &mut self.gbet[..cols],
             &mut self.gbias[..cols],
         );
-        for ((((grow, xrow), drow), out), &rs) in self
+        let block = LN_BLOCK_ROWS * cols;
+        let mut m = [(0.0f32, 0.0f32); LN_BLOCK_ROWS];
+        for ((((gb, xb), db), ob), rb) in self
             .g
-            .chunks_exact(cols)
-            .zip(self.xh.chunks_exact(cols))
-            .zip(self.dm.chunks_exact(cols))
-            .zip(self.gy.chunks_exact_mut(cols))
-            .zip(self.rstd)
+            .chunks(block)
+            .zip(self.xh.chunks(block))
+            .zip(self.dm.chunks(block))
+            .zip(self.gy.chunks_mut(block))
+            .zip(self.rstd.chunks(LN_BLOCK_ROWS))
         {
-            // out ← gxhat = (g ⊙ mish'(u)) ⊙ γ, accumulating dγ and dβ.
-            for c in 0..cols {
-                let gu = grow[c] * drow[c];
-                ggam[c] += gu * xrow[c];
-                gbet[c] += gu;
-                out[c] = gu * gv[c];
+            // (1) ĝ and its two row reductions, for every row of the block.
+            for ((((grow, xrow), drow), out), mk) in gb
+                .chunks_exact(cols)
+                .zip(xb.chunks_exact(cols))
+                .zip(db.chunks_exact(cols))
+                .zip(ob.chunks_exact_mut(cols))
+                .zip(m.iter_mut())
+            {
+                let (s1, s2) = ln_mish_back_row(simd, out, grow, xrow, drow, gv, ggam, gbet);
+                *mk = (s1 * inv_n, s2 * inv_n);
             }
-            let m1 = kernels::sum(out) * inv_n;
-            let m2 = kernels::dot(out, xrow) * inv_n;
-            for c in 0..cols {
-                let v = rs * (out[c] - m1 - xrow[c] * m2);
-                out[c] = v;
-                gbias[c] += v;
+            // (2) dy = rstd·(ĝ − mean(ĝ) − x̂·mean(ĝ ⊙ x̂)); the bias gradient sums dy.
+            for (((out, xrow), &(m1, m2)), &rs) in ob
+                .chunks_exact_mut(cols)
+                .zip(xb.chunks_exact(cols))
+                .zip(&m)
+                .zip(rb)
+            {
+                let xrow = &xrow[..cols];
+                for c in 0..cols {
+                    let v = rs * kernels::madd::<S>(-xrow[c], m2, out[c] - m1);
+                    out[c] = v;
+                    gbias[c] += v;
+                }
             }
         }
     }
@@ -343,51 +444,57 @@ impl Tape<'_> {
         } else {
             Vec::new()
         };
-        {
+        if cols > 0 && rows > 0 {
             let (zeros, ones) = defaults.split_at(cols);
             let bv = b.map_or(zeros, |b| self.val(b.idx()));
             let gv = gamma.map_or(ones, |g| self.val(g.idx()));
             let be = beta.map_or(zeros, |g| self.val(g.idx()));
             let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
-            if cols > 0 && rows > 0 {
-                if ng {
-                    let (xh, rest) = aux.split_at_mut(rc);
-                    let (dm, rstd) = rest.split_at_mut(rc);
-                    gemm(
-                        xh,
-                        false,
-                        true,
-                        xv,
-                        x.shape(),
-                        false,
-                        wv,
-                        w.shape(),
-                        false,
-                        par,
-                    );
+            let k = x.cols();
+            // Sequential products run panel by panel, each panel's normalization right after
+            // its product, while the panel is still in cache; a parallel product stays whole.
+            let panel = if matches!(par, Par::Seq) {
+                LN_PANEL_ROWS
+            } else {
+                rows
+            };
+            let product = |dst: &mut [f32], r0: usize, r1: usize| {
+                gemm(
+                    dst,
+                    false,
+                    true,
+                    &xv[r0 * k..r1 * k],
+                    (r1 - r0, k),
+                    false,
+                    wv,
+                    w.shape(),
+                    false,
+                    par,
+                );
+            };
+            if ng {
+                let (xh, rest) = aux.split_at_mut(rc);
+                let (dm, rstd) = rest.split_at_mut(rc);
+                for r0 in (0..rows).step_by(panel) {
+                    let r1 = (r0 + panel).min(rows);
+                    let span = r0 * cols..r1 * cols;
+                    product(&mut xh[span.clone()], r0, r1);
                     kernels::simd(LnMishForward {
-                        y: xh,
+                        y: &mut xh[span.clone()],
                         cols,
                         bias: bv,
                         gamma: gv,
                         beta: be,
-                        save: Some((&mut out, dm, rstd)),
+                        save: Some((&mut out[span.clone()], &mut dm[span], &mut rstd[r0..r1])),
                     });
-                } else {
-                    gemm(
-                        &mut out,
-                        false,
-                        true,
-                        xv,
-                        x.shape(),
-                        false,
-                        wv,
-                        w.shape(),
-                        false,
-                        par,
-                    );
+                }
+            } else {
+                for r0 in (0..rows).step_by(panel) {
+                    let r1 = (r0 + panel).min(rows);
+                    let y = &mut out[r0 * cols..r1 * cols];
+                    product(y, r0, r1);
                     kernels::simd(LnMishForward {
-                        y: &mut out,
+                        y,
                         cols,
                         bias: bv,
                         gamma: gv,
@@ -613,8 +720,18 @@ mod tests {
             &[x.clone(), w.clone(), b.clone(), g.clone(), be.clone()],
             |t, v| t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4])),
         );
-        assert_grads(&[x, w], |t, v| {
+        assert_grads(&[x.clone(), w], |t, v| {
             t.linear_ln_mish(v[0], v[1], None, None, None)
+        });
+        // 21 outputs: whole SIMD vectors of the fused kernels plus a remainder; 10 rows span
+        // more than one row block.
+        let x = rand_t(10, 3, -1.0, 1.0, 15);
+        let w = rand_t(3, 21, -1.0, 1.0, 16);
+        let b = rand_t(1, 21, -0.5, 0.5, 17);
+        let g = rand_t(1, 21, 0.5, 1.5, 18);
+        let be = rand_t(1, 21, -0.5, 0.5, 19);
+        assert_grads(&[x, w, b, g, be], |t, v| {
+            t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4]))
         });
     }
 

@@ -269,5 +269,52 @@ mod proptests {
             let x = rand_t(groups * n, r, -1.0, 1.0, seed);
             passes(std::slice::from_ref(&x), move |t, v| t.thin_qr(v[0], n))?;
         }
+
+        /// The fused Linear → LayerNorm → Mish block equals the composition of the separate
+        /// ops (values and all five gradients, 1e-5 relative for values), over shapes that
+        /// cross the fused kernel's row blocks (8), row panels (256) and staged column
+        /// blocks (64); the grad and no-grad forwards agree bit for bit.
+        #[test]
+        fn fused_block_equals_composition_over_shapes(rows in 1usize..300, k in 1usize..9, cols in 4usize..150, seed in 0u64..1000) {
+            let x = rand_t(rows, k, -1.0, 1.0, seed);
+            let w = rand_t(k, cols, -1.0, 1.0, seed + 1);
+            let b = rand_t(1, cols, -0.5, 0.5, seed + 2);
+            let g = rand_t(1, cols, 0.5, 1.5, seed + 3);
+            let be = rand_t(1, cols, -0.5, 0.5, seed + 4);
+            let seed_grad = rand_t(rows, cols, -1.0, 1.0, seed + 5);
+            let store = ParamStore::new();
+            let mut ws = Workspace::new();
+            let inputs = [&x, &w, &b, &g, &be];
+            let run = |ws: &mut Workspace, fused: bool| {
+                let mut grads = crate::Gradients::new(&store);
+                let mut t = Tape::new(&store, ws);
+                let v: Vec<_> = inputs.iter().map(|m| t.variable(m)).collect();
+                let y = if fused {
+                    t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4])).unwrap()
+                } else {
+                    let y = t.linear(v[0], v[1], Some(v[2])).unwrap();
+                    let y = t.layer_norm(y, Some(v[3]), Some(v[4])).unwrap();
+                    t.mish(y).unwrap()
+                };
+                t.backward_seeded(y, seed_grad.data(), &mut grads).unwrap();
+                let gs: Vec<Vec<f32>> = v.iter().map(|&vi| t.grad(vi).unwrap().to_vec()).collect();
+                (t.to_tensor(y), gs)
+            };
+            let (yf, gf) = run(&mut ws, true);
+            let (yc, gc) = run(&mut ws, false);
+            for (p, q) in yf.data().iter().zip(yc.data()) {
+                prop_assert!((p - q).abs() <= 1e-5 * (1.0 + q.abs()), "value {} vs {}", p, q);
+            }
+            for (name, (a, c)) in ["x", "w", "b", "gamma", "beta"].iter().zip(gf.iter().zip(&gc)) {
+                let scale = c.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+                for (p, q) in a.iter().zip(c) {
+                    prop_assert!((p - q).abs() <= 1e-4 * scale, "d{}: {} vs {}", name, p, q);
+                }
+            }
+            let mut t = Tape::no_grad(&store, &mut ws);
+            let v: Vec<_> = inputs.iter().map(|m| t.constant(m)).collect();
+            let y = t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4])).unwrap();
+            prop_assert_eq!(t.value(y), yf.data());
+        }
     }
 }
