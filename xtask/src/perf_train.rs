@@ -5,8 +5,19 @@
 //!
 //! The workload's matrix products run on one thread (`Par::Seq`, parallelism belongs above
 //! the kernels), so `threads` is 1.
+//!
+//! Achieved rate: `gflops` is the analytic FLOP count of the step's dense layers
+//! (`graphop_wm::flops`: forward `2·rows·in·out` per layer, backward 2× for trained and 1×
+//! for detached weights) over the median step time. `faer_gemm_gflops` is measured in the
+//! same run on the same thread: the matrix products of an MLP 64 → 128 → 128 → 64 training
+//! step on 1024 rows (forward, weight and input gradients; the shapes of the model's layers
+//! at `ref`, 256 graphs × 4 bodies) called directly through faer
+//! (`graphop_tensor::perf::MlpStepBench::raw_gemm_step`). `cpu_ms_per_step` is the process
+//! CPU time per timed step (wall-clock medians are inflated when the cores are shared).
 
 use anyhow::{Context, Result, bail};
+use graphop_tensor::Par;
+use graphop_tensor::perf::MlpStepBench;
 use graphop_wm::WmConfig;
 use graphop_wm::graph_input::FamilyTopology;
 use graphop_wm::perf::TrainStepWorkload;
@@ -30,7 +41,8 @@ pub struct TrainArgs {
     /// Timed training steps (the median is reported).
     #[arg(long, default_value_t = 15)]
     iters: usize,
-    /// Print one JSON object {"train_steps_per_s","step_ms_median","threads"}.
+    /// Print one JSON object {"train_steps_per_s", "step_ms_median", "threads", "gflops",
+    /// "faer_gemm_gflops", "cpu_ms_per_step", "flops_per_step"}.
     #[arg(long)]
     json: bool,
 }
@@ -57,10 +69,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
             0,
         )?
     };
-    for _ in 0..a.warmup {
+    let (_, flops) = workload.step_counted()?;
+    for _ in 1..a.warmup {
         workload.step()?;
     }
     let mut ms = Vec::with_capacity(a.iters);
+    let cpu0 = process_cpu_seconds();
     for _ in 0..a.iters {
         let start = Instant::now();
         let loss = workload.step()?;
@@ -69,9 +83,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
             bail!("the training step produced a non-finite loss ({loss})");
         }
     }
+    let cpu_ms = match (cpu0, process_cpu_seconds()) {
+        (Some(a0), Some(a1)) => Some((a1 - a0) * 1e3 / a.iters as f64),
+        _ => None,
+    };
     ms.sort_by(f64::total_cmp);
     let median = ms[ms.len() / 2];
     let steps_per_s = 1e3 / median;
+    let gflops = flops.total() / (median * 1e6);
+    let faer = faer_gemm_gflops(a.iters.max(5))?;
     if a.json {
         println!(
             "{}",
@@ -79,13 +99,49 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 "train_steps_per_s": steps_per_s,
                 "step_ms_median": median,
                 "threads": 1,
+                "gflops": gflops,
+                "faer_gemm_gflops": faer,
+                "flops_per_step": flops.total(),
+                "cpu_ms_per_step": cpu_ms,
             })
         );
     } else {
         println!(
-            "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on 1 thread",
-            a.family, a.config
+            "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on 1 thread; \
+             {:.2} GFLOP/step ({:.2} forward) = {gflops:.1} GFLOP/s beside faer GEMM {faer:.1} GFLOP/s{}",
+            a.family,
+            a.config,
+            flops.total() / 1e9,
+            flops.forward / 1e9,
+            cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
         );
     }
     Ok(())
+}
+
+/// faer's single-thread GEMM rate on the matrix products of an MLP 64 → 128 → 128 → 64
+/// training step over 1024 rows (the median of `iters` timed calls after one warm-up).
+fn faer_gemm_gflops(iters: usize) -> Result<f64> {
+    let mut bench = MlpStepBench::new(1024, Par::Seq)?;
+    bench.raw_gemm_step();
+    let mut ms = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let start = Instant::now();
+        bench.raw_gemm_step();
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    Ok(bench.step_flops() / (ms[ms.len() / 2] * 1e6))
+}
+
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`), if readable.
+fn process_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesized command name; utime and stime are fields 14 and 15.
+    let rest = text.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // The kernel reports clock ticks of USER_HZ, 100 on Linux.
+    Some((utime + stime) / 100.0)
 }

@@ -38,6 +38,7 @@ pub mod basis_norm;
 pub mod config;
 pub mod encoder;
 pub mod error;
+pub mod flops;
 pub mod gates;
 pub mod graph_input;
 pub mod heads;

@@ -231,6 +231,69 @@ fn encode_step(
     model.encoder.forward_mode(tape, &x, mode)
 }
 
+/// Rows of `parts` stacked into one tensor (all of one width).
+fn stack(parts: &[Tensor]) -> Result<Tensor> {
+    let cols = parts.first().map_or(0, Tensor::cols);
+    let rows = parts.iter().map(Tensor::rows).sum();
+    let mut data = Vec::with_capacity(rows * cols);
+    for p in parts {
+        data.extend_from_slice(p.data());
+    }
+    Ok(Tensor::from_vec(rows, cols, data)?)
+}
+
+/// Encodes observations `first..=last` of `b` in one call, on `(last − first + 1)·G` stacked
+/// copies of the batch's graphs (the encoder reads no static attribute, so the copies need
+/// only the topology): returns the stacked topology and the encoding of each observation.
+fn encode_stacked(
+    model: &GraphOpWm,
+    tape: &mut Tape<'_>,
+    b: &TrainingBatch,
+    first: usize,
+    last: usize,
+    mode: ParamMode,
+) -> Result<(PackedTopology, Var, Vec<Var>)> {
+    let steps = last + 1 - first;
+    let g = b.graphs();
+    let dims = &model.config().dims;
+    let topo = PackedTopology::register(tape, b.morphology.family(), steps * g, dims.body_types)?;
+    let nx = tape.constant(&stack(&b.node_features[first..=last])?);
+    let js = tape.constant(&stack(&b.joint_state[first..=last])?);
+    let zero = tape.full(topo.actuator_rows(), 1, 0.0);
+    let ex = edge_features_with_actions(tape, &topo, js, zero)?;
+    let x = DynamicInput::new(topo, nx, ex, dims.node_dynamic)?;
+    let z = model.encoder.forward_mode(tape, &x, mode)?;
+    let per = g * topo.nodes;
+    let each = (0..steps)
+        .map(|k| Ok(tape.slice_rows(z, k * per, per)?))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((topo, z, each))
+}
+
+/// The TD targets of [`td_targets`] from the stacked target encodings `z` (H·G graphs on
+/// `topo`): one readout and one V̄ call for all H steps.
+fn td_targets_stacked(
+    heads: &Heads,
+    gamma: f32,
+    tape: &mut Tape<'_>,
+    topo: &PackedTopology,
+    batch: &TrainingBatch,
+    z: Var,
+) -> Result<Vec<Var>> {
+    let (h, g) = (batch.horizon(), batch.graphs());
+    let r = heads
+        .readout
+        .forward_mode(tape, topo, z, ParamMode::Detached)?;
+    let v = heads.value_target.forward(tape, r.g, ParamMode::Detached)?;
+    let rew = tape.constant(&stack(&batch.rewards)?);
+    let done = tape.constant(&stack(&batch.terminated)?);
+    let live = tape.scale(done, -gamma)?;
+    let live = tape.add_scalar(live, gamma)?;
+    let bootstrap = tape.mul(live, v)?;
+    let y = tape.add(rew, bootstrap)?;
+    (0..h).map(|k| Ok(tape.slice_rows(y, k * g, g)?)).collect()
+}
+
 /// `‖a − b‖_F² / (G·N)` over packed node rows: the per-graph `(1/N)‖·‖_F²` of L_dyn,
 /// averaged over graphs.
 fn per_node_sq(tape: &mut Tape<'_>, a: Var, b: Var) -> Result<Var> {
@@ -294,12 +357,10 @@ fn pair_loss(model: &GraphOpWm, tape: &mut Tape<'_>, pairs: &TrainingPairs) -> R
     let b1 = bind(model, tape, &p1.morphology)?;
     let b2 = bind(model, tape, &p2.morphology)?;
     let h = p1.horizon();
-    let z1: Vec<Var> = (0..=h)
-        .map(|k| encode_step(model, tape, &b1.topo, p1, k, ParamMode::Detached))
-        .collect::<Result<_>>()?;
-    let z2: Vec<Var> = (0..=h)
-        .map(|k| encode_step(model, tape, &b2.topo, p2, k, ParamMode::Detached))
-        .collect::<Result<_>>()?;
+    let (_, _, z1) =
+        crate::flops::no_backward(|| encode_stacked(model, tape, p1, 0, h, ParamMode::Detached))?;
+    let (_, _, z2) =
+        crate::flops::no_backward(|| encode_stacked(model, tape, p2, 0, h, ParamMode::Detached))?;
     let leak = model
         .config()
         .ablation
@@ -456,12 +517,14 @@ pub(crate) fn head_losses(
     let h = batch.horizon();
     let (mut l_r, mut l_v, mut l_q) = (None, None, None);
     let mut rho = 1.0f32;
+    let mut edge_embeddings = Vec::with_capacity(h);
     for (k, &yk) in y.iter().enumerate().take(h) {
         let (z, g) = (roll.latents[k], roll.readouts[k]);
         let a = tape.constant(&batch.actions[k]);
         let ze = heads
             .edge_embedding
             .forward(tape, topo, z, p_act, ParamMode::Train)?;
+        edge_embeddings.push(ze);
         let r_hat = heads.reward.forward(tape, topo, g, z, ze, a)?;
         let rew = tape.constant(&batch.rewards[k]);
         let lr = tape.mse(r_hat, rew)?;
@@ -498,10 +561,19 @@ pub(crate) fn head_losses(
     let n_act = topo.actuators as f32;
     for (k, &zk) in roll.latents.iter().enumerate() {
         let zs = tape.stop_gradient(zk)?;
-        let r = heads
-            .readout
-            .forward_mode(tape, topo, zs, ParamMode::Detached)?;
-        let p = heads.policy.forward(tape, topo, zs, p_act, r.g)?;
+        // The readout and z_e of the detached latent through detached parameters have the
+        // values of the rollout's own (computed above for k < H): reuse them without their
+        // gradient path instead of recomputing them.
+        let g = match roll.readouts.get(k) {
+            Some(&g) => tape.stop_gradient(g)?,
+            None => {
+                heads
+                    .readout
+                    .forward_mode(tape, topo, zs, ParamMode::Detached)?
+                    .g
+            }
+        };
+        let p = heads.policy.forward(tape, topo, zs, p_act, g)?;
         let eps = tape.constant(&standard_normal(
             topo.actuator_rows(),
             opts.noise_seed.wrapping_add(k as u64),
@@ -509,12 +581,15 @@ pub(crate) fn head_losses(
         let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
         let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
         let logp = tape.segment_sum(logp, topo.actuator_graph)?;
-        let ze = heads
-            .edge_embedding
-            .forward(tape, topo, zs, p_act, ParamMode::Detached)?;
+        let ze = match edge_embeddings.get(k) {
+            Some(&ze) => tape.stop_gradient(ze)?,
+            None => heads
+                .edge_embedding
+                .forward(tape, topo, zs, p_act, ParamMode::Detached)?,
+        };
         let mut q_sum = None;
         for qh in &heads.q {
-            let qv = qh.forward(tape, topo, r.g, ze, a, ParamMode::Detached)?;
+            let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Detached)?;
             q_sum = acc(tape, q_sum, qv, 1.0 / heads.q.len() as f32)?;
         }
         let q_avg = q_sum.expect("an ensemble has members");
@@ -607,11 +682,13 @@ pub fn total_loss(
     let topo = b.topo;
     let leak = cfg.ablation.leak_static_into_basis.then_some(&b.statics);
 
-    // Targets without gradient and the TD targets.
-    let z_tar: Vec<Var> = (1..=h)
-        .map(|k| encode_step(model, tape, &topo, batch, k, ParamMode::Detached))
-        .collect::<Result<_>>()?;
-    let y = td_targets(&model.heads, w.gamma, tape, &topo, batch, &z_tar)?;
+    // Targets without gradient and the TD targets, all H steps in one call each.
+    let (topo_tar, z_tar_all, z_tar) = crate::flops::no_backward(|| {
+        encode_stacked(model, tape, batch, 1, h, ParamMode::Detached)
+    })?;
+    let y = crate::flops::no_backward(|| {
+        td_targets_stacked(&model.heads, w.gamma, tape, &topo_tar, batch, z_tar_all)
+    })?;
 
     // The rollout Ẑ_0..H from the only encoding with gradient, L_dyn and L_op.
     let mut z = encode_step(model, tape, &topo, batch, 0, ParamMode::Train)?;

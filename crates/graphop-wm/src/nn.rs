@@ -14,6 +14,16 @@ pub enum ParamMode {
     Detached,
 }
 
+/// Records a dense layer on `tape` read in `mode` with the FLOP counter.
+fn count(tape: &Tape<'_>, rows: usize, fan_in: usize, fan_out: usize, mode: ParamMode) {
+    let backward = match (tape.grad_enabled(), mode) {
+        (false, _) => 0.0,
+        (true, ParamMode::Train) => 2.0,
+        (true, ParamMode::Detached) => 1.0,
+    };
+    crate::flops::record(rows, fan_in, fan_out, backward);
+}
+
 fn read(tape: &mut Tape<'_>, id: ParamId, mode: ParamMode) -> Var {
     match mode {
         ParamMode::Train => tape.param(id),
@@ -89,6 +99,7 @@ impl Linear {
     pub fn forward_mode(&self, tape: &mut Tape<'_>, x: Var, mode: ParamMode) -> Result<Var> {
         let w = read(tape, self.w, mode);
         let b = read(tape, self.b, mode);
+        count(tape, x.rows(), w.rows(), w.cols(), mode);
         Ok(tape.linear(x, w, Some(b))?)
     }
 }
@@ -201,6 +212,7 @@ impl Mlp {
                 read(tape, l.gamma, mode),
                 read(tape, l.beta, mode),
             );
+            count(tape, h.rows(), w.rows(), w.cols(), mode);
             h = tape.linear_ln_mish(h, w, Some(b), Some(g), Some(be))?;
         }
         self.out.forward_mode(tape, h, mode)

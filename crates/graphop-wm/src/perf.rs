@@ -5,6 +5,7 @@
 
 use crate::config::WmConfig;
 use crate::error::Result;
+use crate::flops::FlopCount;
 use crate::graph_input::FamilyTopology;
 use crate::loss::{LossOptions, TrainingBatch, TrainingPairs, total_loss};
 use crate::model::GraphOpWm;
@@ -118,6 +119,12 @@ impl TrainStepWorkload {
         Ok(total)
     }
 
+    /// One training step with the dense layers' FLOPs counted ([`crate::flops`]).
+    pub fn step_counted(&mut self) -> Result<(f32, FlopCount)> {
+        let (loss, count) = crate::flops::count(|| self.step());
+        Ok((loss?, count))
+    }
+
     /// The model (for parameter counts).
     pub fn model(&self) -> &GraphOpWm {
         &self.model
@@ -137,8 +144,23 @@ mod tests {
             };
             let mut w = TrainStepWorkload::new(cfg, &family, 6, 2, 1).unwrap();
             let a = w.step().unwrap();
-            let b = w.step().unwrap();
+            let (b, flops) = w.step_counted().unwrap();
             assert!(a.is_finite() && b.is_finite() && a != b);
+            assert!(flops.forward > 0.0 && flops.backward > flops.forward);
         }
+    }
+
+    #[test]
+    fn the_reference_step_counts_the_dense_layers_analytically() {
+        // The encoder of the gradient rollout alone: 256·4 rows through
+        // [14 + 3 + 4] → 128 → 64 costs 2·1024·(21·128 + 128·64) forward FLOPs; the whole
+        // step is a sum of such terms, so it is a multiple of 2·rows and far above the encoder.
+        let mut w = TrainStepWorkload::reference(&FamilyTopology::hopper()).unwrap();
+        let (_, f) = w.step_counted().unwrap();
+        let encoder = 2.0 * 1024.0 * (21.0 * 128.0 + 128.0 * 64.0);
+        assert!(f.forward > 10.0 * encoder, "{f:?}");
+        assert_eq!(f.forward % 2.0, 0.0);
+        let (_, again) = w.step_counted().unwrap();
+        assert_eq!(f, again, "the count depends on shapes only");
     }
 }
