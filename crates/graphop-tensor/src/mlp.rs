@@ -7,8 +7,9 @@
 //! `{prefix}.layer{i}.ln.weight`, `.ln.bias`.
 
 use crate::error::{Result, TensorError};
+use crate::ops::matmul::{FusedBlock, linear_into};
 use crate::param::{Module, ParamId, ParamStore, join};
-use crate::tape::{Tape, Var};
+use crate::tape::{Tape, Var, Workspace};
 use crate::tensor::Tensor;
 use rand::Rng;
 
@@ -253,6 +254,98 @@ impl Mlp {
         }
         self.output.forward(t, h)
     }
+
+    /// Inference without a tape: the MLP on `rows` rows of the row-major slice `x`
+    /// (`rows × in`), written into `out` (`rows × out`). The same kernels as
+    /// [`Mlp::forward`] on a no-grad tape and the same result bit for bit, without copying
+    /// the input or the output: the hidden activations live in two buffers of `ws`'s pool, so
+    /// a warmed-up call allocates nothing. Products use `ws`'s parallelism.
+    pub fn forward_into(
+        &self,
+        params: &ParamStore,
+        ws: &mut Workspace,
+        x: &[f32],
+        rows: usize,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (din, dout) = (self.in_dim(), self.out_dim());
+        for (what, len, cols) in [("input", x.len(), din), ("output", out.len(), dout)] {
+            if len != rows * cols {
+                return Err(TensorError::Invalid {
+                    op: "Mlp::forward_into",
+                    reason: format!("{what} of length {len} for {rows} rows of width {cols}"),
+                });
+            }
+        }
+        // Every weight `in × out` and every vector `1 × out` (a store edited by hand could
+        // break this; the tape path checks the same).
+        let check = |id: Option<ParamId>, want: (usize, usize)| -> Result<()> {
+            let Some(id) = id else { return Ok(()) };
+            let got = params.get(id).shape();
+            if got != want {
+                return Err(TensorError::ShapeMismatch {
+                    op: "Mlp::forward_into (parameter)",
+                    lhs: crate::error::Shape(got.0, got.1),
+                    rhs: crate::error::Shape(want.0, want.1),
+                });
+            }
+            Ok(())
+        };
+        let mut k = din;
+        let layers = self.hidden.iter().map(|h| (&h.linear, Some(h)));
+        for (lin, normed) in layers.chain([(&self.output, None)]) {
+            let cols = lin.out_dim();
+            check(Some(lin.weight), (k, cols))?;
+            check(lin.bias, (1, cols))?;
+            check(normed.map(|h| h.ln_weight), (1, cols))?;
+            check(normed.map(|h| h.ln_bias), (1, cols))?;
+            k = cols;
+        }
+        let widest = self.hidden.iter().map(|h| h.linear.out_dim()).max();
+        let widest = widest.unwrap_or(0);
+        let par = ws.par;
+        // Layer i writes buffer i % 2 and reads the other one (the input for i = 0).
+        let mut bufs = [ws.pool.take(rows * widest), ws.pool.take(rows * widest)];
+        let zeros = ws.pool.take_zeroed(widest);
+        let mut width = din;
+        for (i, layer) in self.hidden.iter().enumerate() {
+            let cols = layer.linear.out_dim();
+            let block = FusedBlock {
+                w: params.get(layer.linear.weight).data(),
+                cols,
+                bias: layer
+                    .linear
+                    .bias
+                    .map_or(&zeros[..cols], |b| params.get(b).data()),
+                gamma: params.get(layer.ln_weight).data(),
+                beta: params.get(layer.ln_bias).data(),
+            };
+            let [b0, b1] = &mut bufs;
+            let (dst, prev) = if i % 2 == 0 { (b0, b1) } else { (b1, b0) };
+            let src: &[f32] = if i == 0 { x } else { &prev[..rows * width] };
+            block.forward(&mut dst[..rows * cols], src, rows, par, None);
+            width = cols;
+        }
+        let src: &[f32] = match self.hidden.len() {
+            0 => x,
+            l => &bufs[(l - 1) % 2][..rows * width],
+        };
+        let b = self.output.bias.map(|b| params.get(b).data());
+        linear_into(
+            out,
+            src,
+            rows,
+            params.get(self.output.weight).data(),
+            dout,
+            b,
+            par,
+        );
+        ws.pool.give(zeros);
+        let [b0, b1] = bufs;
+        ws.pool.give(b0);
+        ws.pool.give(b1);
+        Ok(())
+    }
 }
 
 impl Module for Mlp {
@@ -378,6 +471,60 @@ mod tests {
             }
         }
         assert_eq!(vars.len(), ids.len());
+    }
+
+    #[test]
+    fn forward_into_equals_the_no_grad_tape_and_allocates_from_the_pool() {
+        let mut store = ParamStore::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for (dims, rows) in [
+            (vec![5, 40, 70, 3], 300),
+            (vec![6, 2], 9),
+            (vec![3, 17, 4], 1),
+        ] {
+            let cfg = MlpConfig {
+                dims: dims.clone(),
+                init: Init::XavierUniform,
+                zero_output: false,
+            };
+            let mlp = Mlp::new(&mut store, &format!("m{}", dims.len()), &cfg, &mut rng).unwrap();
+            for &id in &mlp.params() {
+                let (r, c) = store.get(id).shape();
+                *store.get_mut(id) = rand_t(r, c, -1.0, 1.0, 50 + id.index() as u64);
+            }
+            let x = rand_t(rows, dims[0], -1.0, 1.0, 9);
+            let mut ws = Workspace::new();
+            let want = {
+                let mut t = Tape::no_grad(&store, &mut ws);
+                let xv = t.constant(&x);
+                let y = mlp.forward(&mut t, xv).unwrap();
+                t.to_tensor(y)
+            };
+            let mut out = vec![f32::NAN; rows * mlp.out_dim()];
+            mlp.forward_into(&store, &mut ws, x.data(), rows, &mut out)
+                .unwrap();
+            assert_eq!(out, want.data(), "dims {dims:?}");
+            // Warmed up, the scratch buffers come from the pool and go back.
+            let pooled = ws.pooled();
+            out.fill(f32::NAN);
+            mlp.forward_into(&store, &mut ws, x.data(), rows, &mut out)
+                .unwrap();
+            assert_eq!(out, want.data(), "dims {dims:?}");
+            assert_eq!(ws.pooled(), pooled, "dims {dims:?}");
+            let err = mlp
+                .forward_into(&store, &mut ws, &x.data()[1..], rows, &mut out)
+                .unwrap_err();
+            assert!(err.to_string().contains("input of length"), "{err}");
+        }
+        // A parameter replaced with a wrong shape is an error, not a panic.
+        let mlp = Mlp::new(&mut store, "bad", &MlpConfig::new(&[2, 4, 1]), &mut rng).unwrap();
+        *store.get_mut(mlp.hidden[0].ln_weight) = Tensor::zeros(1, 3);
+        let mut ws = Workspace::new();
+        let mut out = [0.0f32; 2];
+        let err = mlp
+            .forward_into(&store, &mut ws, &[0.0; 4], 2, &mut out)
+            .unwrap_err();
+        assert!(err.to_string().contains("Mlp::forward_into"), "{err}");
     }
 
     #[test]

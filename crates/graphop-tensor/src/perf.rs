@@ -30,6 +30,8 @@ pub struct MlpStepBench {
     par: Par,
     // Buffers of the raw-GEMM reference: activations, their gradients, weight gradients.
     raw: Vec<Vec<f32>>,
+    // Output of the tape-free forward.
+    out: Vec<f32>,
 }
 
 impl MlpStepBench {
@@ -69,6 +71,7 @@ impl MlpStepBench {
             target,
             par,
             raw,
+            out: vec![0.0; rows * MLP_DIMS[3]],
         })
     }
 
@@ -94,6 +97,19 @@ impl MlpStepBench {
         let x = t.constant(&self.x);
         let y = self.mlp.forward(&mut t, x)?;
         Ok(t.value(y)[0])
+    }
+
+    /// The no-grad forward without a tape ([`Mlp::forward_into`]: no input or output copy);
+    /// returns the first output entry.
+    pub fn forward_into(&mut self) -> Result<f32> {
+        self.mlp.forward_into(
+            &self.store,
+            &mut self.ws,
+            self.x.data(),
+            self.rows,
+            &mut self.out,
+        )?;
+        Ok(self.out[0])
     }
 
     /// The matrix products of one step called directly (3 forward, 3 weight gradients, 2

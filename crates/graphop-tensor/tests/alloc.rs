@@ -1,4 +1,5 @@
-//! A warmed-up MLP training step performs no heap allocation: every buffer comes from the
+//! A warmed-up MLP training step (and the no-grad forwards, with and without a tape)
+//! performs no heap allocation: every buffer comes from the
 //! workspace pool. Counted with a global counting allocator (in its own test binary so the
 //! allocator does not affect other tests).
 
@@ -45,6 +46,7 @@ fn warmed_up_training_step_does_not_allocate() {
     for _ in 0..5 {
         b.step().unwrap();
         b.forward().unwrap();
+        b.forward_into().unwrap();
     }
     let mut losses = Vec::with_capacity(20);
     let (a0, l0) = (
@@ -54,6 +56,7 @@ fn warmed_up_training_step_does_not_allocate() {
     for _ in 0..20 {
         losses.push(b.step().unwrap());
         b.forward().unwrap();
+        b.forward_into().unwrap();
     }
     let (a1, l1) = (
         ALLOCS.load(Ordering::SeqCst),

@@ -323,6 +323,105 @@ impl kernels::Kernel for LnMishBackward<'_> {
     }
 }
 
+/// The parameters of one fused Linear → LayerNorm → Mish block, read as slices (`w` is
+/// `in × cols` row-major, the others `cols` long).
+pub(crate) struct FusedBlock<'a> {
+    pub(crate) w: &'a [f32],
+    pub(crate) cols: usize,
+    pub(crate) bias: &'a [f32],
+    pub(crate) gamma: &'a [f32],
+    pub(crate) beta: &'a [f32],
+}
+
+impl FusedBlock<'_> {
+    /// `y ← x·w` for `rows` rows of `x`, then the fused normalization and Mish of
+    /// [`LnMishForward`] (in place without `save`; see there for what `save` receives).
+    /// Sequential products run panel by panel, each panel normalized right after its product
+    /// while it is still in cache; a parallel product stays whole.
+    pub(crate) fn forward(
+        &self,
+        y: &mut [f32],
+        x: &[f32],
+        rows: usize,
+        par: Par,
+        mut save: Option<(&mut [f32], &mut [f32], &mut [f32])>,
+    ) {
+        let cols = self.cols;
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let k = self.w.len() / cols;
+        let panel = if matches!(par, Par::Seq) {
+            LN_PANEL_ROWS
+        } else {
+            rows
+        };
+        for r0 in (0..rows).step_by(panel) {
+            let r1 = (r0 + panel).min(rows);
+            let span = r0 * cols..r1 * cols;
+            let yp = &mut y[span.clone()];
+            gemm(
+                yp,
+                false,
+                true,
+                &x[r0 * k..r1 * k],
+                (r1 - r0, k),
+                false,
+                self.w,
+                (k, cols),
+                false,
+                par,
+            );
+            let save = save.as_mut().map(|(out, dm, rstd)| {
+                (
+                    &mut out[span.clone()],
+                    &mut dm[span.clone()],
+                    &mut rstd[r0..r1],
+                )
+            });
+            kernels::simd(LnMishForward {
+                y: yp,
+                cols,
+                bias: self.bias,
+                gamma: self.gamma,
+                beta: self.beta,
+                save,
+            });
+        }
+    }
+}
+
+/// `y ← x·w + b` for `rows` rows of `x` (`w`: `k × cols`, row-major slices).
+pub(crate) fn linear_into(
+    y: &mut [f32],
+    x: &[f32],
+    rows: usize,
+    w: &[f32],
+    cols: usize,
+    b: Option<&[f32]>,
+    par: Par,
+) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    let k = w.len() / cols;
+    gemm(
+        y,
+        false,
+        true,
+        x,
+        (rows, k),
+        false,
+        w,
+        (k, cols),
+        false,
+        par,
+    );
+    if let Some(b) = b {
+        add_bias_rows(y, b);
+    }
+}
+
 impl Tape<'_> {
     /// `a · b`.
     pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
@@ -450,58 +549,25 @@ impl Tape<'_> {
             let gv = gamma.map_or(ones, |g| self.val(g.idx()));
             let be = beta.map_or(zeros, |g| self.val(g.idx()));
             let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
-            let k = x.cols();
-            // Sequential products run panel by panel, each panel's normalization right after
-            // its product, while the panel is still in cache; a parallel product stays whole.
-            let panel = if matches!(par, Par::Seq) {
-                LN_PANEL_ROWS
-            } else {
-                rows
-            };
-            let product = |dst: &mut [f32], r0: usize, r1: usize| {
-                gemm(
-                    dst,
-                    false,
-                    true,
-                    &xv[r0 * k..r1 * k],
-                    (r1 - r0, k),
-                    false,
-                    wv,
-                    w.shape(),
-                    false,
-                    par,
-                );
-            };
-            if ng {
+            let save = if ng {
                 let (xh, rest) = aux.split_at_mut(rc);
                 let (dm, rstd) = rest.split_at_mut(rc);
-                for r0 in (0..rows).step_by(panel) {
-                    let r1 = (r0 + panel).min(rows);
-                    let span = r0 * cols..r1 * cols;
-                    product(&mut xh[span.clone()], r0, r1);
-                    kernels::simd(LnMishForward {
-                        y: &mut xh[span.clone()],
-                        cols,
-                        bias: bv,
-                        gamma: gv,
-                        beta: be,
-                        save: Some((&mut out[span.clone()], &mut dm[span], &mut rstd[r0..r1])),
-                    });
-                }
+                Some((xh, &mut out[..], dm, rstd))
             } else {
-                for r0 in (0..rows).step_by(panel) {
-                    let r1 = (r0 + panel).min(rows);
-                    let y = &mut out[r0 * cols..r1 * cols];
-                    product(y, r0, r1);
-                    kernels::simd(LnMishForward {
-                        y,
-                        cols,
-                        bias: bv,
-                        gamma: gv,
-                        beta: be,
-                        save: None,
-                    });
+                None
+            };
+            let block = FusedBlock {
+                w: wv,
+                cols,
+                bias: bv,
+                gamma: gv,
+                beta: be,
+            };
+            match save {
+                Some((xh, out, dm, rstd)) => {
+                    block.forward(xh, xv, rows, par, Some((out, dm, rstd)));
                 }
+                None => block.forward(&mut out, xv, rows, par, None),
             }
         }
         self.ws.pool.give(defaults);
