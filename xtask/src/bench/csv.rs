@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use graphop_splits::{Quantity, Variant};
 
 /// The header line.
 pub const HEADER: &str = "family,split,variant,model,seed,metric,horizon,value";
@@ -74,6 +75,66 @@ impl Row {
     }
 }
 
+/// Model name of rows that describe a variant rather than a model's result.
+pub const NO_MODEL: &str = "-";
+
+/// Metric prefix of the family-wide multiplier rows: `multiplier:<quantity>`.
+pub const MULTIPLIER: &str = "multiplier:";
+
+/// Metric prefix of the override rows: `override:<group>:<quantity>`.
+pub const OVERRIDE: &str = "override:";
+
+/// Rows describing the morphology of each variant, so that the report can place every result
+/// on its multipliers from `metrics.csv` alone: one `multiplier:<quantity>` row per quantity
+/// (the family-wide multiplier) and one `override:<group>:<quantity>` row per override (the
+/// factor on that body group), each with model [`NO_MODEL`], seed 0 and horizon 0. `split`
+/// is the variant's split unless `split` is given (diagnostic variants).
+pub fn multiplier_rows<'a>(
+    family: &str,
+    variants: impl IntoIterator<Item = &'a Variant>,
+    split: Option<&str>,
+) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for v in variants {
+        let row = |metric: String, value: f64| Row {
+            family: family.to_string(),
+            split: split.map_or_else(|| v.split.to_string(), str::to_string),
+            variant: v.id.clone(),
+            model: NO_MODEL.to_string(),
+            seed: 0,
+            metric,
+            horizon: 0,
+            value,
+        };
+        for q in Quantity::ALL {
+            rows.push(row(
+                format!("{MULTIPLIER}{q}"),
+                v.morphology.multipliers().get(q),
+            ));
+        }
+        for o in v.morphology.overrides() {
+            rows.push(row(
+                format!("{OVERRIDE}{}:{}", o.group.name(), o.quantity),
+                o.value,
+            ));
+        }
+    }
+    rows
+}
+
+/// The factor of `quantity` a variant's rows describe: its override on a body group when it
+/// has one (the factor that differs from the rest of the robot), else its multiplier.
+pub fn factor_of(rows: &[&Row], quantity: Quantity) -> Option<f64> {
+    let over = rows
+        .iter()
+        .find(|r| r.metric.starts_with(OVERRIDE) && r.metric.ends_with(&format!(":{quantity}")));
+    over.or_else(|| {
+        rows.iter()
+            .find(|r| r.metric == format!("{MULTIPLIER}{quantity}"))
+    })
+    .map(|r| r.value)
+}
+
 /// The file contents of `rows` (header first).
 pub fn render(rows: &[Row]) -> String {
     let mut out = String::with_capacity(64 * (rows.len() + 1));
@@ -125,6 +186,41 @@ mod tests {
         let text = render(&rows);
         assert_eq!(parse(&text, "m").unwrap(), rows);
         assert_eq!(render(&parse(&text, "m").unwrap()), text);
+    }
+
+    #[test]
+    fn multiplier_rows_round_trip_and_give_each_factor() {
+        use graphop_splits::{BodyGroup, Morphology, Multipliers, Override, Split};
+        let morphology = Morphology::new(
+            Multipliers::one_factor(Quantity::ActuatorGear, 0.7),
+            vec![Override {
+                group: BodyGroup::Distal,
+                quantity: Quantity::LinkLength,
+                value: 1.25,
+            }],
+        )
+        .unwrap();
+        let v = Variant {
+            id: morphology.id("hopper"),
+            split: Split::Composition,
+            morphology,
+            nearest_train_distance: 0.4,
+        };
+        let rows = multiplier_rows("hopper", [&v], None);
+        assert_eq!(rows.len(), Quantity::COUNT + 1);
+        assert!(
+            rows.iter()
+                .all(|r| r.split == "composition" && r.model == NO_MODEL)
+        );
+        let back = parse(&render(&rows), "m").unwrap();
+        assert_eq!(back, rows);
+        let refs: Vec<&Row> = back.iter().collect();
+        assert_eq!(factor_of(&refs, Quantity::ActuatorGear), Some(0.7));
+        assert_eq!(factor_of(&refs, Quantity::LinkLength), Some(1.25));
+        assert_eq!(factor_of(&refs, Quantity::TorsoMass), Some(1.0));
+        assert_eq!(factor_of(&[], Quantity::TorsoMass), None);
+        let diag = multiplier_rows("hopper", [&v], Some("diagnostic"));
+        assert!(diag.iter().all(|r| r.split == "diagnostic"));
     }
 
     #[test]

@@ -13,6 +13,7 @@
 //! array that runs them all on a cluster ([`slurm`]).
 
 pub mod csv;
+pub mod diagnostics;
 pub mod evaluate;
 pub mod figures;
 pub mod pipeline;

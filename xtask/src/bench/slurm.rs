@@ -34,7 +34,7 @@ use super::csv::{self, Row};
 use super::pipeline::{self, FamilyData};
 use super::profile::{self, Profile};
 use super::{Timings, init_tracing, report};
-use super::planning;
+use super::{diagnostics, planning};
 
 /// Arguments of `bench-cell`.
 #[derive(clap::Args, Clone, Debug)]
@@ -173,6 +173,9 @@ pub fn cell_rows(
         rows.extend(pipeline::run_cell(profile, &cell, out, timings)?);
         rows.extend(planning::plan_cell(profile, &cell, out, timings)?);
     }
+    let t0 = std::time::Instant::now();
+    rows.extend(diagnostics::model_rows(profile, data, spec, seed, out)?);
+    timings.add("diagnostics", t0.elapsed());
     Ok(rows)
 }
 
@@ -187,6 +190,9 @@ pub fn reference_rows(
     let mut rows = pipeline::no_change_rows(profile, data)?;
     timings.add("eval", t0.elapsed());
     rows.extend(planning::reference_rows(profile, data, out, timings)?);
+    let t0 = std::time::Instant::now();
+    rows.extend(diagnostics::family_rows(profile, data, out)?);
+    timings.add("diagnostics", t0.elapsed());
     Ok(rows)
 }
 
