@@ -121,43 +121,45 @@ impl Matrix {
 /// Singular values of `m` in decreasing order (one-sided Jacobi on the columns, to full
 /// double precision; `min(rows, cols)` values).
 pub fn singular_values(m: &Matrix) -> Vec<f64> {
-    // Work on the orientation with at most as many columns as rows.
-    let (rows, cols, mut a) = if m.cols <= m.rows {
-        (m.rows, m.cols, m.data.clone())
+    // Columns of the orientation with at most as many columns as rows, each contiguous.
+    let cols: Vec<Vec<f64>> = if m.cols <= m.rows {
+        (0..m.cols)
+            .map(|j| (0..m.rows).map(|i| m.get(i, j)).collect())
+            .collect()
     } else {
-        let mut t = vec![0.0; m.data.len()];
-        for i in 0..m.rows {
-            for j in 0..m.cols {
-                t[j * m.rows + i] = m.get(i, j);
-            }
-        }
-        (m.cols, m.rows, t)
+        (0..m.rows)
+            .map(|i| m.data[i * m.cols..(i + 1) * m.cols].to_vec())
+            .collect()
     };
-    let at = |a: &[f64], i: usize, j: usize| a[i * cols + j];
+    let mut a = cols;
+    let n = a.len();
     for _sweep in 0..60 {
         let mut rotated = false;
-        for p in 0..cols {
-            for q in p + 1..cols {
-                let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-                for i in 0..rows {
-                    let (x, y) = (at(&a, i, p), at(&a, i, q));
-                    alpha += x * x;
-                    beta += y * y;
-                    gamma += x * y;
-                }
-                if gamma.abs() <= 1e-15 * (alpha * beta).sqrt() || gamma == 0.0 {
+        for p in 0..n {
+            for q in p + 1..n {
+                let (alpha, beta, gamma) = a[p]
+                    .iter()
+                    .zip(&a[q])
+                    .fold((0.0, 0.0, 0.0), |(al, be, ga), (x, y)| {
+                        (al + x * x, be + y * y, ga + x * y)
+                    });
+                if gamma == 0.0 || gamma.abs() <= 1e-15 * (alpha * beta).sqrt() {
                     continue;
                 }
                 rotated = true;
                 let zeta = (beta - alpha) / (2.0 * gamma);
-                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                let t = if zeta == 0.0 { 1.0 } else { t };
+                let t = if zeta == 0.0 {
+                    1.0
+                } else {
+                    zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt())
+                };
                 let c = 1.0 / (1.0 + t * t).sqrt();
                 let s = c * t;
-                for i in 0..rows {
-                    let (x, y) = (at(&a, i, p), at(&a, i, q));
-                    a[i * cols + p] = c * x - s * y;
-                    a[i * cols + q] = s * x + c * y;
+                let (left, right) = a.split_at_mut(q);
+                for (x, y) in left[p].iter_mut().zip(right[0].iter_mut()) {
+                    let (xv, yv) = (*x, *y);
+                    *x = c * xv - s * yv;
+                    *y = s * xv + c * yv;
                 }
             }
         }
@@ -165,8 +167,9 @@ pub fn singular_values(m: &Matrix) -> Vec<f64> {
             break;
         }
     }
-    let mut sv: Vec<f64> = (0..cols)
-        .map(|j| (0..rows).map(|i| at(&a, i, j).powi(2)).sum::<f64>().sqrt())
+    let mut sv: Vec<f64> = a
+        .iter()
+        .map(|col| col.iter().map(|v| v * v).sum::<f64>().sqrt())
         .collect();
     sv.sort_by(|x, y| y.total_cmp(x));
     sv
