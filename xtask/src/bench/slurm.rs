@@ -412,6 +412,8 @@ pub fn finish(out: &Path) -> Result<Vec<Row>> {
 /// (array over `cells.txt`: every family × model × seed and each family's reference unit),
 /// `report.sbatch`, and `submit.sh`, which chains them with `afterok` dependencies.
 pub fn emit(profile: &Profile, profile_arg: &str, out: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    // Slurm resolves relative paths against the submission directory: write absolute ones.
+    let dir = &std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
     let mut cells = String::new();
     for family in &profile.families {
         for spec in &profile.models {
