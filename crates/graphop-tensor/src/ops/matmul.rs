@@ -269,6 +269,47 @@ fn ln_mish_back_row<S: pulp::Simd>(
     (t1, t2)
 }
 
+/// Step (2) of [`LnMishBackward`] on one row: `out ← rstd·(out − m1 − x̂·m2)`,
+/// `gbias += out`. Explicit vectors of `S`: the scalar loop does not vectorize once inlined
+/// (LLVM cannot prove `out` and `gbias` apart).
+#[inline(always)]
+fn ln_mish_back_finish<S: pulp::Simd>(
+    simd: S,
+    out: &mut [f32],
+    xh: &[f32],
+    gbias: &mut [f32],
+    m1: f32,
+    m2: f32,
+    rs: f32,
+) {
+    let n = out.len();
+    let (xh, gbias) = (&xh[..n], &mut gbias[..n]);
+    let body = if S::IS_SCALAR {
+        0
+    } else {
+        let (oh, _) = S::as_mut_simd_f32s(out);
+        let (xv, _) = S::as_simd_f32s(xh);
+        let (gh, _) = S::as_mut_simd_f32s(gbias);
+        let (m1v, m2v, rsv) = (
+            simd.splat_f32s(m1),
+            simd.splat_f32s(m2),
+            simd.splat_f32s(rs),
+        );
+        for ((o, &x), gb) in oh.iter_mut().zip(xv).zip(gh.iter_mut()) {
+            let t = simd.sub_f32s(*o, m1v);
+            let v = simd.mul_f32s(rsv, simd.mul_add_f32s(simd.neg_f32s(x), m2v, t));
+            *o = v;
+            *gb = simd.add_f32s(*gb, v);
+        }
+        n - S::as_simd_f32s(xh).1.len()
+    };
+    for c in body..n {
+        let v = rs * kernels::madd::<S>(-xh[c], m2, out[c] - m1);
+        out[c] = v;
+        gbias[c] += v;
+    }
+}
+
 impl kernels::Kernel for LnMishBackward<'_> {
     type Output = ();
     #[inline(always)]
@@ -312,12 +353,7 @@ impl kernels::Kernel for LnMishBackward<'_> {
                 .zip(&m)
                 .zip(rb)
             {
-                let xrow = &xrow[..cols];
-                for c in 0..cols {
-                    let v = rs * kernels::madd::<S>(-xrow[c], m2, out[c] - m1);
-                    out[c] = v;
-                    gbias[c] += v;
-                }
+                ln_mish_back_finish(simd, out, xrow, gbias, m1, m2, rs);
             }
         }
     }
@@ -675,6 +711,11 @@ fn linear_backward_from(
 }
 
 #[allow(clippy::too_many_arguments)]
+/// Backward of the fused block, panel by panel as in its forward (whole when the products
+/// are parallel): each panel's pre-normalization gradient `gy` is computed into a panel-sized
+/// scratch buffer and consumed by its two products (`dw += x_pᵀ·gy`, `dx_p = gy·wᵀ`) while
+/// it is still in cache.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_linear_ln_mish(
     ctx: &mut Ctx<'_>,
     node: &Node,
@@ -687,29 +728,79 @@ pub(crate) fn backward_linear_ln_mish(
 ) {
     let (rows, cols) = (node.rows, node.cols);
     let rc = rows * cols;
+    if rc == 0 {
+        return;
+    }
     let (xh, rest) = node.aux.split_at(rc);
     let (dm, rstd) = rest.split_at(rc);
-    let mut gy = ctx.scratch(rc);
+    let par = ctx.par;
+    let k = ctx.nodes[x].cols;
+    let (xv, wv) = (ctx.val(x), ctx.val(w));
+    let panel = if matches!(par, Par::Seq) {
+        LN_PANEL_ROWS.min(rows)
+    } else {
+        rows
+    };
+    let mut gy = ctx.scratch(panel * cols);
     // Scratch: γ, β and bias gradients, then ones for an absent γ.
     let mut gaff = ctx.scratch(4 * cols);
     gaff[..3 * cols].fill(0.0);
     gaff[3 * cols..].fill(1.0);
-    {
-        let (acc, ones) = gaff.split_at_mut(3 * cols);
-        let gv: &[f32] = gamma.map_or(&*ones, |j| ctx.val(j));
-        let (ggam, rest) = acc.split_at_mut(cols);
-        let (gbet, gbias) = rest.split_at_mut(cols);
-        kernels::simd(LnMishBackward {
-            g,
-            xh,
-            dm,
-            rstd,
-            gamma: &gv[..cols],
-            gy: &mut gy,
-            ggam,
-            gbet,
-            gbias,
-        });
+    // Whether the input / weight accumulators are new (then the first write replaces).
+    let x_fresh = ctx.needs(x) && ctx.grad_fresh(x, false).1;
+    let w_fresh = ctx.needs(w) && ctx.grad_fresh(w, false).1;
+    for r0 in (0..rows).step_by(panel) {
+        let r1 = (r0 + panel).min(rows);
+        let (span, np) = (r0 * cols..r1 * cols, r1 - r0);
+        let gyp = &mut gy[..np * cols];
+        {
+            let (acc, ones) = gaff.split_at_mut(3 * cols);
+            let gv: &[f32] = gamma.map_or(&*ones, |j| ctx.val(j));
+            let (ggam, rest) = acc.split_at_mut(cols);
+            let (gbet, gbias) = rest.split_at_mut(cols);
+            kernels::simd(LnMishBackward {
+                g: &g[span.clone()],
+                xh: &xh[span.clone()],
+                dm: &dm[span],
+                rstd: &rstd[r0..r1],
+                gamma: &gv[..cols],
+                gy: gyp,
+                ggam,
+                gbet,
+                gbias,
+            });
+        }
+        let xp = &xv[r0 * k..r1 * k];
+        if ctx.needs(w) {
+            let (gw, _) = ctx.grad_fresh(w, false);
+            gemm(
+                gw,
+                false,
+                w_fresh && r0 == 0,
+                xp,
+                (np, k),
+                true,
+                gyp,
+                (np, cols),
+                false,
+                par,
+            );
+        }
+        if ctx.needs(x) {
+            let (gx, _) = ctx.grad_fresh(x, false);
+            gemm(
+                &mut gx[r0 * k..r1 * k],
+                false,
+                x_fresh,
+                gyp,
+                (np, cols),
+                false,
+                wv,
+                (k, cols),
+                true,
+                par,
+            );
+        }
     }
     for (k, j) in [gamma, beta, b].into_iter().enumerate() {
         if let Some(j) = j
@@ -720,7 +811,6 @@ pub(crate) fn backward_linear_ln_mish(
             }
         }
     }
-    linear_backward_from(ctx, node, &gy, x, w, None);
     ctx.give(gy);
     ctx.give(gaff);
 }
@@ -799,6 +889,57 @@ mod tests {
         assert_grads(&[x, w, b, g, be], |t, v| {
             t.linear_ln_mish(v[0], v[1], Some(v[2]), Some(v[3]), Some(v[4]))
         });
+    }
+
+    #[test]
+    fn fused_block_backward_over_several_panels() {
+        // 600 rows: two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: a whole
+        // staged block and a remainder. Input and weight gradients accumulate across panels.
+        assert!(600 > 2 * super::LN_PANEL_ROWS && 600 < 3 * super::LN_PANEL_ROWS);
+        let x = rand_t(600, 5, -1.0, 1.0, 20);
+        let w = rand_t(5, 70, -1.0, 1.0, 21);
+        let b = rand_t(1, 70, -0.5, 0.5, 22);
+        let g = rand_t(1, 70, 0.5, 1.5, 23);
+        let be = rand_t(1, 70, -0.5, 0.5, 24);
+        let seed = rand_t(600, 70, -1.0, 1.0, 25);
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut grads = Gradients::new(&store);
+        let run = |ws: &mut Workspace, grads: &mut Gradients, fused: bool| {
+            let mut t = Tape::new(&store, ws);
+            let v: Vec<_> = [&x, &w, &b, &g, &be]
+                .iter()
+                .map(|m| t.variable(m))
+                .collect();
+            // The input is used twice, so its gradient accumulator exists before the block's
+            // backward runs (the panels must add, not replace).
+            let x2 = t.scale(v[0], 1.0).unwrap();
+            let y = if fused {
+                t.linear_ln_mish(x2, v[1], Some(v[2]), Some(v[3]), Some(v[4]))
+                    .unwrap()
+            } else {
+                let y = t.linear(x2, v[1], Some(v[2])).unwrap();
+                let y = t.layer_norm(y, Some(v[3]), Some(v[4])).unwrap();
+                t.mish(y).unwrap()
+            };
+            let z = t.sum(x2).unwrap();
+            let y = t.add(y, z).unwrap();
+            t.backward_seeded(y, seed.data(), grads).unwrap();
+            v.iter()
+                .map(|&vi| t.grad(vi).unwrap().to_vec())
+                .collect::<Vec<_>>()
+        };
+        let gf = run(&mut ws, &mut grads, true);
+        let gc = run(&mut ws, &mut grads, false);
+        for (name, (a, c)) in ["x", "w", "b", "gamma", "beta"]
+            .iter()
+            .zip(gf.iter().zip(&gc))
+        {
+            let scale = c.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+            for (p, q) in a.iter().zip(c) {
+                assert!((p - q).abs() <= 1e-4 * scale, "d{name}: {p} vs {q}");
+            }
+        }
     }
 
     #[test]
