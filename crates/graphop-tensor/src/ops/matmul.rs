@@ -710,7 +710,6 @@ fn linear_backward_from(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 /// Backward of the fused block, panel by panel as in its forward (whole when the products
 /// are parallel): each panel's pre-normalization gradient `gy` is computed into a panel-sized
 /// scratch buffer and consumed by its two products (`dw += x_pᵀ·gy`, `dx_p = gy·wᵀ`) while
@@ -895,7 +894,7 @@ mod tests {
     fn fused_block_backward_over_several_panels() {
         // 600 rows: two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: a whole
         // staged block and a remainder. Input and weight gradients accumulate across panels.
-        assert!(600 > 2 * super::LN_PANEL_ROWS && 600 < 3 * super::LN_PANEL_ROWS);
+        const { assert!(600 > 2 * super::LN_PANEL_ROWS && 600 < 3 * super::LN_PANEL_ROWS) };
         let x = rand_t(600, 5, -1.0, 1.0, 20);
         let w = rand_t(5, 70, -1.0, 1.0, 21);
         let b = rand_t(1, 70, -0.5, 0.5, 22);
