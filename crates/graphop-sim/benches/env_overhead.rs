@@ -102,18 +102,32 @@ fn overhead(task: Task, rounds: usize) {
     );
 }
 
-/// On-CPU time of the calling thread so far (the scheduler's `sum_exec_runtime`, from
-/// `/proc/thread-self/schedstat`): unlike wall time, it does not grow while other processes
-/// hold the core.
+/// `struct timespec` of 64-bit Linux.
+#[repr(C)]
+struct Timespec {
+    tv_sec: i64,
+    tv_nsec: i64,
+}
+
+/// `CLOCK_THREAD_CPUTIME_ID` on Linux.
+const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+
+unsafe extern "C" {
+    fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+}
+
+/// On-CPU time of the calling thread so far (`CLOCK_THREAD_CPUTIME_ID`, nanosecond
+/// resolution): unlike wall time, it does not grow while other processes hold the core.
 fn thread_cpu_time() -> Duration {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat")
-        .expect("Linux /proc/thread-self/schedstat");
-    let ns = text
-        .split_whitespace()
-        .next()
-        .and_then(|f| f.parse().ok())
-        .expect("schedstat starts with the on-CPU nanoseconds");
-    Duration::from_nanos(ns)
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime (libc, linked by std) writes one timespec through the valid,
+    // exclusively borrowed pointer; the clock id is Linux's thread CPU-time clock.
+    let status = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(status, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
 fn parallel(rounds: usize) {
