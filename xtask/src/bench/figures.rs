@@ -365,15 +365,17 @@ pub fn error_heatmap(
         let mut bar = ChartBuilder::on(&right)
             .margin_top(10)
             .margin_bottom(46)
-            .margin_right(40)
-            .y_label_area_size(40)
+            .margin_right(6)
+            .right_y_label_area_size(44)
             .caption("log10 MSE", ("sans-serif", 12))
             .build_cartesian_2d(0.0..1.0, lo..hi)
             .map_err(|e| plot_err(&e))?;
         bar.configure_mesh()
-            .disable_x_mesh()
+            .disable_mesh()
             .disable_x_axis()
             .y_labels(6)
+            .y_label_formatter(&|y| format!("{y:.2}"))
+            .label_style(("sans-serif", 12))
             .draw()
             .map_err(|e| plot_err(&e))?;
         let steps = 40;
@@ -519,15 +521,14 @@ pub fn spectrum(path: &Path, title: &str, curves: &[SpectrumCurve], rank: usize)
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(
-                (0.8f64..k_max as f64 * 1.25).log_scale(),
-                (lo..hi).log_scale(),
-            )
+            .build_cartesian_2d(0.5f64..k_max as f64 + 0.5, (lo..hi).log_scale())
             .map_err(|e| plot_err(&e))?;
         chart
             .configure_mesh()
             .x_desc("residual singular value index k")
             .y_desc("σ_k(residual) / ‖J‖_F")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0e}"))
             .draw()
             .map_err(|e| plot_err(&e))?;
         chart
