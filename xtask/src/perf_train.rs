@@ -13,7 +13,8 @@
 //! step on 1024 rows (forward, weight and input gradients; the shapes of the model's layers
 //! at `ref`, 256 graphs × 4 bodies) called directly through faer
 //! (`graphop_tensor::perf::MlpStepBench::raw_gemm_step`). `cpu_ms_per_step` is the process
-//! CPU time per timed step (wall-clock medians are inflated when the cores are shared).
+//! CPU time per timed step and `gflops_cpu` the FLOP count over it (wall-clock medians are
+//! inflated when the cores are shared with other work; CPU time is not).
 
 use anyhow::{Context, Result, bail};
 use graphop_tensor::Par;
@@ -42,7 +43,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 15)]
     iters: usize,
     /// Print one JSON object {"train_steps_per_s", "step_ms_median", "threads", "gflops",
-    /// "faer_gemm_gflops", "cpu_ms_per_step", "flops_per_step"}.
+    /// "faer_gemm_gflops", "cpu_ms_per_step", "gflops_cpu", "flops_per_step"}.
     #[arg(long)]
     json: bool,
 }
@@ -103,6 +104,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 "faer_gemm_gflops": faer,
                 "flops_per_step": flops.total(),
                 "cpu_ms_per_step": cpu_ms,
+                "gflops_cpu": cpu_ms.map(|c| flops.total() / (c * 1e6)),
             })
         );
     } else {

@@ -43,8 +43,9 @@ impl StructuredOperator {
 
     /// `A · B̄` per graph (G·N × d), in factored form.
     pub fn apply(&self, tape: &mut Tape<'_>, topo: &PackedTopology, b_bar: Var) -> Result<Var> {
-        let db = tape.mul(b_bar, self.d)?;
-        let mut out = tape.add(b_bar, db)?;
+        // (I + Diag(d)) B̄ as one broadcast product with the column 1 + d.
+        let one_plus_d = tape.add_scalar(self.d, 1.0)?;
+        let mut out = tape.mul(b_bar, one_plus_d)?;
         if self.graph_term {
             // (Eᵀ B̄)_e = B̄_child − B̄_parent, scaled by w_e, then E·y: +y at the child, −y at
             // the parent.
