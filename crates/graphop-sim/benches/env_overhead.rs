@@ -13,8 +13,8 @@
 //! The same for parallel collection: rounds alternate the batch of Hopper jobs on a pool of
 //! 1 and of 2 threads.
 //!
-//! Run: `cargo bench -p graphop-sim --bench env_overhead` (optional argument after `--`: the
-//! number of rounds, default 15).
+//! Run: `cargo bench -p graphop-sim --bench env_overhead` (optional arguments after `--`: the
+//! number of rounds, default 15; `env` or `collect` for one part).
 
 mod common;
 
@@ -187,14 +187,23 @@ fn parallel(rounds: usize) {
 }
 
 fn main() {
-    // cargo bench passes `--bench`; the first number among the arguments is the round count.
-    let rounds = std::env::args()
-        .skip(1)
+    // cargo bench passes `--bench`; the first number among the arguments is the round count,
+    // `env` or `collect` runs only that part.
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let rounds = args
+        .iter()
         .find_map(|a| a.parse::<usize>().ok())
         .unwrap_or(15)
         .max(1);
-    for task in Task::ALL {
-        overhead(task, rounds);
+    let only = |part: &str| {
+        args.iter().all(|a| a != "env" && a != "collect") || args.iter().any(|a| a == part)
+    };
+    if only("env") {
+        for task in Task::ALL {
+            overhead(task, rounds);
+        }
     }
-    parallel(rounds);
+    if only("collect") {
+        parallel(rounds);
+    }
 }
