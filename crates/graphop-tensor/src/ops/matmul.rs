@@ -102,7 +102,7 @@ fn col_sums_into(dst: &mut [f32], g: &[f32]) {
 
 /// Rows of one panel of the fused block's forward: its product, then its normalization
 /// while the panel's `rows × out` result is still in L2.
-const LN_PANEL_ROWS: usize = 256;
+const LN_PANEL_ROWS: usize = 128;
 
 /// Rows whose layer-norm statistics are computed together: the reductions of different
 /// rows are independent dependency chains that the CPU overlaps.
@@ -892,15 +892,15 @@ mod tests {
 
     #[test]
     fn fused_block_backward_over_several_panels() {
-        // 600 rows: two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: a whole
-        // staged block and a remainder. Input and weight gradients accumulate across panels.
-        const { assert!(600 > 2 * super::LN_PANEL_ROWS && 600 < 3 * super::LN_PANEL_ROWS) };
-        let x = rand_t(600, 5, -1.0, 1.0, 20);
+        // Two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: a whole staged
+        // block and a remainder. Input and weight gradients accumulate across panels.
+        let rows = 2 * super::LN_PANEL_ROWS + super::LN_PANEL_ROWS / 2 + 1;
+        let x = rand_t(rows, 5, -1.0, 1.0, 20);
         let w = rand_t(5, 70, -1.0, 1.0, 21);
         let b = rand_t(1, 70, -0.5, 0.5, 22);
         let g = rand_t(1, 70, 0.5, 1.5, 23);
         let be = rand_t(1, 70, -0.5, 0.5, 24);
-        let seed = rand_t(600, 70, -1.0, 1.0, 25);
+        let seed = rand_t(rows, 70, -1.0, 1.0, 25);
         let store = ParamStore::new();
         let mut ws = Workspace::new();
         let mut grads = Gradients::new(&store);

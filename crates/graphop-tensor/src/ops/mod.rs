@@ -272,7 +272,7 @@ mod proptests {
 
         /// The fused Linear → LayerNorm → Mish block equals the composition of the separate
         /// ops (values and all five gradients, 1e-5 relative for values), over shapes that
-        /// cross the fused kernel's row blocks (8), row panels (256) and staged column
+        /// cross the fused kernel's row blocks (8), row panels (128) and staged column
         /// blocks (64); the grad and no-grad forwards agree bit for bit.
         #[test]
         fn fused_block_equals_composition_over_shapes(rows in 1usize..300, k in 1usize..9, cols in 4usize..150, seed in 0u64..1000) {
