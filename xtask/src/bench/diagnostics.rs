@@ -1277,9 +1277,15 @@ mod tests {
 
     #[test]
     fn controlled_values_lie_on_both_sides_of_the_envelope() {
-        let table =
-            SplitTable::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../data/splits.toml"))
-                .unwrap();
+        // xtask's own tests run from xtask/, tests/bench_smoke.rs (which includes this
+        // module) from the workspace root.
+        let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let path = ["data/splits.toml", "../data/splits.toml"]
+            .iter()
+            .map(|p| manifest.join(p))
+            .find(|p| p.is_file())
+            .expect("data/splits.toml beside or above the manifest");
+        let table = SplitTable::from_path(path).unwrap();
         for q in Quantity::ALL {
             let v = controlled_values(&table, q);
             let env = table.quantity(q).envelope;
