@@ -49,7 +49,7 @@ use graphop_wm::trainer::Trainable;
 use graphop_wm::{GraphOpWm, Latent, MorphologyBatch, ObservationBatch, WmConfig, WorldModel};
 
 use super::csv::{self, Row};
-use super::pipeline::FamilyData;
+use super::pipeline::{self, FamilyData};
 use super::profile::{ModelKind, ModelSpec, Profile};
 
 /// The `split` of every diagnostic row.
@@ -602,14 +602,6 @@ struct Loaded {
     model: Box<dyn WorldModel>,
 }
 
-/// The run directory of a model's training run (the layout of `pipeline::Cell`).
-fn run_dir(out: &Path, family: &str, model: &str, seed: u64) -> PathBuf {
-    out.join("runs")
-        .join(family)
-        .join(TRAINING.to_string())
-        .join(model)
-        .join(format!("seed-{seed}"))
-}
 
 fn run_key(dir: &Path) -> Result<String> {
     let path = dir.join("key.txt");
@@ -901,7 +893,7 @@ pub fn model_rows(
     {
         return Ok(Vec::new());
     }
-    let dir = run_dir(out, &data.family, &spec.name, seed);
+    let dir = pipeline::run_dir(out, &data.family, TRAINING, &spec.name, seed);
     let run =
         run_key(&dir).with_context(|| format!("{}: diagnostics of {}", data.family, spec.name))?;
     let setup = Setup::new(profile, data)?;

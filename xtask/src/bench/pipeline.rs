@@ -267,6 +267,21 @@ pub struct Cell<'a> {
     pub seed: u64,
 }
 
+/// Version of what a cached run, evaluation or planning row means: bump it whenever the
+/// models, their training objective, the evaluation rule or the planner change in a way the
+/// content keys (profile, model spec, training configuration, dataset hashes) cannot see, so
+/// that no stale result is reused. Part of every cell's content key.
+pub const SEMANTICS_VERSION: u32 = 2;
+
+/// The run directory of (family, training split, model, seed): `out/runs/<Cell::label>`.
+pub fn run_dir(out: &Path, family: &str, training: Split, model: &str, seed: u64) -> PathBuf {
+    out.join("runs")
+        .join(family)
+        .join(training.to_string())
+        .join(model)
+        .join(format!("seed-{seed}"))
+}
+
 impl Cell<'_> {
     /// `family/training split/model/seed-S`: names the run directory and the cached rows.
     pub fn label(&self) -> String {
@@ -277,14 +292,19 @@ impl Cell<'_> {
     }
 
     fn run_dir(&self, out: &Path) -> PathBuf {
-        out.join("runs").join(self.label())
+        run_dir(out, &self.data.family, self.training, &self.spec.name, self.seed)
     }
 
-    /// Content key of the run: model spec, training budget, family and the cache keys of the
-    /// training datasets. A run directory with another key is stale and restarted.
+    /// Content key of the run: the semantics version, model spec, the whole training
+    /// configuration (profile budget and the trainer's defaults), family and the cache keys of
+    /// the training datasets. A run directory with another key is stale and restarted.
     pub(crate) fn key(&self, profile: &Profile) -> String {
-        let mut text = serde_json::to_string(self.spec).expect("spec serializes");
+        let mut text = format!("semantics={SEMANTICS_VERSION}\n");
+        text.push_str(&serde_json::to_string(self.spec).expect("spec serializes"));
         text.push_str(&serde_json::to_string(&profile.train).expect("train serializes"));
+        text.push_str(
+            &serde_json::to_string(&train_config(profile, self)).expect("config serializes"),
+        );
         text.push_str(&self.label());
         for d in self.data.datasets.split(self.training) {
             text.push_str(&d.meta.cache_key);
