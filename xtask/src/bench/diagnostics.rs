@@ -602,7 +602,6 @@ struct Loaded {
     model: Box<dyn WorldModel>,
 }
 
-
 fn run_key(dir: &Path) -> Result<String> {
     let path = dir.join("key.txt");
     Ok(std::fs::read_to_string(&path)

@@ -292,7 +292,13 @@ impl Cell<'_> {
     }
 
     fn run_dir(&self, out: &Path) -> PathBuf {
-        run_dir(out, &self.data.family, self.training, &self.spec.name, self.seed)
+        run_dir(
+            out,
+            &self.data.family,
+            self.training,
+            &self.spec.name,
+            self.seed,
+        )
     }
 
     /// Content key of the run: the semantics version, model spec, the whole training
