@@ -2,12 +2,12 @@
 //! with the same budget as the learned model, so planning returns can be normalized
 //! between a random policy and this upper reference.
 //!
-//! A candidate's state is `(qpos, qvel)`. Each simulated step restores it into a scratch
-//! [`LocomotionEnv`] of the same compiled model with gymnasium's `set_state` semantics
-//! ([`LocomotionEnv::reset_to_state`]: `mj_resetData`, the state, `mj_forward`) and steps it
-//! with the task's frame skip, reward and health rule. The restore does not carry MuJoCo's
-//! solver warm start (`qacc_warmstart`), so a predicted step can differ from the real one in
-//! the last bits of the constraint solution; everything else is the real simulator.
+//! A candidate's state is an exact [`Snapshot`] of MuJoCo's state (qpos, qvel, activations,
+//! controls, the solver's warm start, time). Each simulated step restores it into a scratch
+//! [`LocomotionEnv`] of the same compiled model ([`LocomotionEnv::restore_for_step`], no
+//! `mj_resetData`), steps it with the task's frame skip, reward and health rule, and takes the
+//! snapshot again, so a candidate that repeats the real actions reproduces the real
+//! trajectory bit for bit.
 //!
 //! The true simulator has no value function: the terminal value is 0. A step whose
 //! simulation diverges counts as terminal with reward 0.
@@ -16,37 +16,42 @@ use crate::error::PlanError;
 use crate::eval::{Controller, write_action};
 use crate::model::{Decoded, PlanningModel, Rollout, Transition};
 use crate::mppi::{Mppi, PlanOptions, WarmStart};
-use graphop_sim::{Env, EnvConfig, LocomotionEnv, Observation, SimError};
+use graphop_sim::{Env, EnvConfig, LocomotionEnv, Observation, SimError, Snapshot};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// The full simulator state of one environment.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimState {
-    /// Generalized coordinates, root x included.
-    pub qpos: Vec<f64>,
-    /// Generalized velocities (unclipped).
-    pub qvel: Vec<f64>,
+    /// MuJoCo's exact state and the episode progress.
+    pub snapshot: Snapshot,
 }
 
 impl SimState {
     /// The current state of `env`.
     pub fn of(env: &LocomotionEnv) -> SimState {
         SimState {
-            qpos: env.data().qpos().to_vec(),
-            qvel: env.data().qvel().to_vec(),
+            snapshot: env.snapshot(),
         }
+    }
+
+    /// Generalized coordinates, root x included.
+    pub fn qpos(&self) -> &[f64] {
+        &self.snapshot.state.qpos
+    }
+
+    /// Generalized velocities (unclipped).
+    pub fn qvel(&self) -> &[f64] {
+        &self.snapshot.state.qvel
     }
 }
 
-/// A batch of simulator states: `n × nq` positions, `n × nv` velocities, and whether each
-/// state is terminal.
+/// A batch of simulator states, one exact snapshot per candidate, and whether each state is
+/// terminal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimStates {
-    /// Positions, row-major.
-    pub qpos: Vec<f64>,
-    /// Velocities, row-major.
-    pub qvel: Vec<f64>,
+    /// One snapshot per candidate.
+    pub snapshots: Vec<Snapshot>,
     /// Terminal flags (terminal states are not stepped further).
     pub terminal: Vec<bool>,
 }
@@ -120,8 +125,7 @@ impl SimModel {
 
 /// One worker's share of a rollout: candidates `start..start + len`.
 struct Chunk {
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
+    snapshots: Vec<Snapshot>,
     terminal: Vec<bool>,
     rewards: Vec<f32>,
     terminated: Vec<bool>,
@@ -131,29 +135,26 @@ struct Chunk {
 /// Simulates candidates `range` of a batch for every step of `actions` (`H × n × nu`).
 fn simulate_chunk(
     env: &mut LocomotionEnv,
-    init: (&[f64], &[f64], &[bool]),
+    init: (&[Snapshot], &[bool]),
     actions: &[f64],
     (n, nu): (usize, usize),
     range: std::ops::Range<usize>,
     decode: bool,
 ) -> Result<Chunk, SimError> {
-    let (nq, nv) = (env.model().nq(), env.model().nv());
     let len = range.len();
     let horizon = actions.len() / (n * nu).max(1);
     let mut c = Chunk {
-        qpos: init.0[range.start * nq..range.end * nq].to_vec(),
-        qvel: init.1[range.start * nv..range.end * nv].to_vec(),
-        terminal: init.2[range.clone()].to_vec(),
+        snapshots: init.0[range.clone()].to_vec(),
+        terminal: init.1[range.clone()].to_vec(),
         rewards: vec![0.0; horizon * len],
         terminated: vec![false; horizon * len],
         decoded: Vec::new(),
     };
     let push_decoded = |c: &mut Chunk| {
-        for k in 0..len {
+        for snap in &c.snapshots {
+            let s = &snap.state;
             c.decoded
-                .extend(c.qpos[k * nq..(k + 1) * nq].iter().map(|&x| x as f32));
-            c.decoded
-                .extend(c.qvel[k * nv..(k + 1) * nv].iter().map(|&x| x as f32));
+                .extend(s.qpos.iter().chain(&s.qvel).map(|&x| x as f32));
         }
     };
     let mut decoded_steps = Vec::new();
@@ -165,16 +166,14 @@ fn simulate_chunk(
         for k in 0..len {
             let i = range.start + k;
             if !c.terminal[k] {
-                let (q, v) = (&c.qpos[k * nq..(k + 1) * nq], &c.qvel[k * nv..(k + 1) * nv]);
-                env.reset_to_state(q, v)?;
+                env.restore_for_step(&c.snapshots[k])?;
                 let step = env.step(&actions[(t * n + i) * nu..(t * n + i + 1) * nu])?;
                 if step.diverged {
                     c.terminal[k] = true;
                 } else {
                     c.rewards[t * len + k] = step.reward as f32;
                     c.terminal[k] = step.terminated;
-                    c.qpos[k * nq..(k + 1) * nq].copy_from_slice(env.data().qpos());
-                    c.qvel[k * nv..(k + 1) * nv].copy_from_slice(env.data().qvel());
+                    env.snapshot_into(&mut c.snapshots[k]);
                 }
             }
             c.terminated[t * len + k] = c.terminal[k];
@@ -212,7 +211,7 @@ impl SimModel {
         let actions: Vec<f64> = actions.iter().map(|&a| f64::from(a)).collect();
         let per = n.div_ceil(self.workers.len()).max(1);
         let nu = self.nu;
-        let init = (&states.qpos[..], &states.qvel[..], &states.terminal[..]);
+        let init = (&states.snapshots[..], &states.terminal[..]);
         let chunks = self
             .workers
             .par_iter_mut()
@@ -224,10 +223,9 @@ impl SimModel {
                     .then(|| simulate_chunk(env, init, &actions, (n, nu), start..end, decode))
             })
             .collect::<Result<Vec<Chunk>, SimError>>()?;
-        let (nq, nv, dd) = (self.nq, self.nv, self.decoded_dim());
+        let dd = self.decoded_dim();
         let mut out = SimStates {
-            qpos: Vec::with_capacity(n * nq),
-            qvel: Vec::with_capacity(n * nv),
+            snapshots: Vec::with_capacity(n),
             terminal: Vec::with_capacity(n),
         };
         let mut rewards = vec![0.0; horizon * n];
@@ -236,8 +234,7 @@ impl SimModel {
         let mut start = 0;
         for c in &chunks {
             let len = c.terminal.len();
-            out.qpos.extend_from_slice(&c.qpos);
-            out.qvel.extend_from_slice(&c.qvel);
+            out.snapshots.extend_from_slice(&c.snapshots);
             out.terminal.extend_from_slice(&c.terminal);
             for t in 0..horizon {
                 rewards[t * n + start..t * n + start + len]
@@ -273,8 +270,8 @@ impl PlanningModel for SimModel {
 
     fn encode(&mut self, observation: &SimState) -> Result<SimStates, SimError> {
         for (field, expected, got) in [
-            ("qpos", self.nq, observation.qpos.len()),
-            ("qvel", self.nv, observation.qvel.len()),
+            ("qpos", self.nq, observation.qpos().len()),
+            ("qvel", self.nv, observation.qvel().len()),
         ] {
             if expected != got {
                 return Err(SimError::StateDim {
@@ -285,16 +282,16 @@ impl PlanningModel for SimModel {
             }
         }
         Ok(SimStates {
-            qpos: observation.qpos.clone(),
-            qvel: observation.qvel.clone(),
+            snapshots: vec![observation.snapshot.clone()],
             terminal: vec![false],
         })
     }
 
     fn replicate(&mut self, state: &SimStates, n: usize) -> Result<SimStates, SimError> {
         Ok(SimStates {
-            qpos: state.qpos.repeat(n),
-            qvel: state.qvel.repeat(n),
+            snapshots: (0..n)
+                .flat_map(|_| state.snapshots.iter().cloned())
+                .collect(),
             terminal: state.terminal.repeat(n),
         })
     }
@@ -324,13 +321,9 @@ impl PlanningModel for SimModel {
     /// Decodes `qpos ++ qvel` per state.
     fn decode(&mut self, states: &SimStates) -> Result<Option<Decoded>, SimError> {
         let mut values = Vec::with_capacity(self.rows(states) * self.decoded_dim());
-        for k in 0..self.rows(states) {
-            values.extend(
-                states.qpos[k * self.nq..(k + 1) * self.nq]
-                    .iter()
-                    .chain(&states.qvel[k * self.nv..(k + 1) * self.nv])
-                    .map(|&x| x as f32),
-            );
+        for snap in &states.snapshots {
+            let s = &snap.state;
+            values.extend(s.qpos.iter().chain(&s.qvel).map(|&x| x as f32));
         }
         Ok(Some(Decoded {
             dim: self.decoded_dim(),
@@ -463,16 +456,12 @@ mod tests {
         for (t, a) in actions.iter().enumerate() {
             let pred = model.step(&z, a).unwrap();
             let real = env.step(&a.map(f64::from)).unwrap();
-            let tol = if t == 0 { 0.0 } else { 1e-9 };
-            assert!(
-                (f64::from(pred.rewards[0]) - real.reward).abs() <= 1e-6,
-                "{} vs {}",
-                pred.rewards[0],
-                real.reward
-            );
-            for (p, q) in pred.next.qpos.iter().zip(env.data().qpos()) {
-                assert!((p - q).abs() <= tol, "step {t}: {p} vs {q}");
-            }
+            // Exact snapshots carry the warm start: the prediction is the real step, bit
+            // for bit (the reward only through its f32 rounding).
+            assert_eq!(pred.rewards[0], real.reward as f32, "step {t}");
+            let next = &pred.next.snapshots[0].state;
+            assert_eq!(&next.qpos[..], env.data().qpos(), "step {t}");
+            assert_eq!(&next.qvel[..], env.data().qvel(), "step {t}");
             assert_eq!(pred.terminated[0], real.terminated);
             z = pred.next;
         }
