@@ -22,7 +22,8 @@ pub struct PerfArgs {
 #[derive(clap::Subcommand, Debug)]
 enum PerfCommand {
     /// One MLP training step (forward + backward + Adam), the no-grad forward, and the same
-    /// matrix products called directly through faer; medians after warm-up.
+    /// matrix products called directly through faer; medians after warm-up, the
+    /// measurements interleaved within every repetition.
     Mlp(MlpArgs),
     /// The planning step of REFERENCE_CONFIG.md on GraphOp-WM (median ms, threads, GFLOP/s).
     Plan(perf_plan::PlanArgs),
@@ -45,7 +46,9 @@ struct MlpArgs {
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 100)]
     iters: usize,
-    /// Print one JSON object {"rows","threads","step_ms","forward_ms","raw_gemm_ms"}.
+    /// Print one JSON object {"rows","threads","step_ms","forward_ms","raw_gemm_ms"}, followed
+    /// by "raw_forward_ms" (the 3 forward products alone) and "forward_into_ms" (the tape-free
+    /// forward).
     #[arg(long)]
     json: bool,
 }
@@ -59,19 +62,17 @@ pub fn run(args: PerfArgs) -> Result<()> {
     }
 }
 
-/// Median wall time of `f` in milliseconds over `iters` calls after `warmup` calls.
-fn median_ms(warmup: usize, iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    for _ in 0..warmup {
-        f()?;
-    }
-    let mut t = Vec::with_capacity(iters);
-    for _ in 0..iters {
-        let s = Instant::now();
-        f()?;
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
+/// Median of a sample (sorted in place).
+fn median(t: &mut [f64]) -> f64 {
     t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+    t[t.len() / 2]
+}
+
+/// Wall time of one call in milliseconds.
+fn time_ms(f: impl FnOnce() -> Result<()>) -> Result<f64> {
+    let s = Instant::now();
+    f()?;
+    Ok(s.elapsed().as_secs_f64() * 1e3)
 }
 
 fn mlp(a: MlpArgs) -> Result<()> {
@@ -89,27 +90,47 @@ fn mlp(a: MlpArgs) -> Result<()> {
         Par::rayon(threads)
     };
     let mut b = MlpStepBench::new(a.rows, par).context("setting up the MLP bench")?;
-    let step_ms = median_ms(a.warmup, a.iters, || b.step().map(drop).map_err(Into::into))?;
-    let forward_ms = median_ms(a.warmup, a.iters, || {
-        b.forward().map(drop).map_err(Into::into)
-    })?;
-    let raw_gemm_ms = median_ms(a.warmup, a.iters, || {
-        b.raw_gemm_step();
-        Ok(())
-    })?;
-    let raw_forward_ms = median_ms(a.warmup, a.iters, || {
-        b.raw_forward();
-        Ok(())
-    })?;
+    // The five measurements take turns within every repetition, so that a change of load on a
+    // shared machine affects all of them alike and their ratios stay meaningful.
+    let mut t: [Vec<f64>; 5] = Default::default();
+    for rep in 0..a.warmup + a.iters {
+        let reps = [
+            time_ms(|| b.step().map(drop).map_err(Into::into))?,
+            time_ms(|| {
+                b.raw_gemm_step();
+                Ok(())
+            })?,
+            time_ms(|| b.forward().map(drop).map_err(Into::into))?,
+            time_ms(|| b.forward_into().map(drop).map_err(Into::into))?,
+            time_ms(|| {
+                b.raw_forward();
+                Ok(())
+            })?,
+        ];
+        if rep >= a.warmup {
+            for (v, r) in t.iter_mut().zip(reps) {
+                v.push(r);
+            }
+        }
+    }
+    let [
+        step_ms,
+        raw_gemm_ms,
+        forward_ms,
+        forward_into_ms,
+        raw_forward_ms,
+    ] = t.map(|mut v| median(&mut v));
     if a.json {
         // Keys in the documented order (serde_json's map would sort them).
         let num = |v: f64| serde_json::Value::from(v).to_string();
         println!(
-            "{{\"rows\":{},\"threads\":{threads},\"step_ms\":{},\"forward_ms\":{},\"raw_gemm_ms\":{}}}",
+            "{{\"rows\":{},\"threads\":{threads},\"step_ms\":{},\"forward_ms\":{},\"raw_gemm_ms\":{},\"raw_forward_ms\":{},\"forward_into_ms\":{}}}",
             a.rows,
             num(step_ms),
             num(forward_ms),
-            num(raw_gemm_ms)
+            num(raw_gemm_ms),
+            num(raw_forward_ms),
+            num(forward_into_ms)
         );
     } else {
         let gf = |flops: f64, ms: f64| flops / (ms * 1e6);
@@ -128,6 +149,11 @@ fn mlp(a: MlpArgs) -> Result<()> {
             gf(b.forward_flops(), forward_ms),
             gf(b.forward_flops(), raw_forward_ms),
             forward_ms / raw_forward_ms
+        );
+        println!(
+            "  forward_into        {forward_into_ms:8.3} ms  {:6.1} GFLOP/s   (tape-free, no input/output copy)   ratio {:.2}",
+            gf(b.forward_flops(), forward_into_ms),
+            forward_into_ms / raw_forward_ms
         );
     }
     Ok(())
