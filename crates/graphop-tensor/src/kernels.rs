@@ -325,7 +325,9 @@ pub fn sq_diff_sum_f64(a: &[f32], b: &[f32]) -> f64 {
 /// between CPUs with and without FMA (as faer's matrix products differ between kernels).
 #[inline(always)]
 pub(crate) fn simd<K: Kernel>(k: K) -> K::Output {
-    pulp::Arch::new().dispatch(Dispatch(k))
+    // Detected once: small ops (planner rollouts) call this for every kernel.
+    static ARCH: std::sync::OnceLock<pulp::Arch> = std::sync::OnceLock::new();
+    ARCH.get_or_init(pulp::Arch::new).dispatch(Dispatch(k))
 }
 
 /// `sign(x)·ln(1 + |x|)`, the TD-MPC2 squashing of regression targets.
