@@ -60,8 +60,9 @@ pub fn save_tensors(
         .iter()
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
-    let bytes = safetensors::serialize(views, Some(meta))
+    let mut bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| ck(path, format!("cannot serialize: {e}")))?;
+    canonical_header(&mut bytes).map_err(|e| ck(path, format!("cannot canonicalize: {e}")))?;
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -84,6 +85,37 @@ pub fn save_tensors(
         let _ = std::fs::remove_file(&tmp);
         ck(path, format!("cannot write: {e}"))
     })
+}
+
+/// Rewrites the JSON header of serialized safetensors `bytes` with its keys sorted (same
+/// length, the space padding kept). safetensors writes its metadata map in `HashMap` order,
+/// so without this two saves of the same tensors differ in their header bytes; with it a
+/// file's bytes depend only on its contents (readers order tensors by data offset anyway).
+fn canonical_header(bytes: &mut [u8]) -> std::result::Result<(), String> {
+    let len_bytes: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or("no header length")?;
+    let n = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
+    let header = bytes.get(8..8 + n).ok_or("header longer than the file")?;
+    let text = std::str::from_utf8(header).map_err(|e| e.to_string())?;
+    let mut map: BTreeMap<String, serde_json::Value> =
+        serde_json::from_str(text.trim_end()).map_err(|e| e.to_string())?;
+    if let Some(meta) = map.get_mut("__metadata__") {
+        let sorted: BTreeMap<String, String> =
+            serde_json::from_value(meta.take()).map_err(|e| e.to_string())?;
+        *meta = serde_json::to_value(sorted).map_err(|e| e.to_string())?;
+    }
+    let canonical = serde_json::to_string(&map).map_err(|e| e.to_string())?;
+    if canonical.len() > n {
+        return Err(format!(
+            "sorted header has {} bytes, the original {n}",
+            canonical.len()
+        ));
+    }
+    bytes[8..8 + canonical.len()].copy_from_slice(canonical.as_bytes());
+    bytes[8 + canonical.len()..8 + n].fill(b' ');
+    Ok(())
 }
 
 /// Named tensors in file order, and the string metadata of a checkpoint.
@@ -215,6 +247,30 @@ mod tests {
         .unwrap();
         s.add("enc.layer0.bias", Tensor::full(1, 3, 0.5)).unwrap();
         s
+    }
+
+    #[test]
+    fn the_same_contents_give_the_same_file_bytes() {
+        let dir = tmpdir("bytes");
+        let s = store();
+        let meta: BTreeMap<String, String> = (0..12)
+            .map(|k| (format!("key{k}"), format!("value {k}")))
+            .collect();
+        let files: Vec<Vec<u8>> = (0..4)
+            .map(|k| {
+                let path = dir.join(format!("p{k}.safetensors"));
+                s.save(&path, &meta).unwrap();
+                std::fs::read(&path).unwrap()
+            })
+            .collect();
+        for f in &files[1..] {
+            assert_eq!(f, &files[0]);
+        }
+        let (_, back) = load_tensors(&dir.join("p0.safetensors")).unwrap();
+        for (k, v) in &meta {
+            assert_eq!(back.get(k), Some(v));
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
