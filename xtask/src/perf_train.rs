@@ -3,8 +3,9 @@
 //! segments on synthetic data of the family's shapes; encode, 3-step rollout, every loss,
 //! backward, Adam with clipping at 20, soft update of V̄), timed after warm-up.
 //!
-//! The workload's matrix products run on one thread (`Par::Seq`, parallelism belongs above
-//! the kernels), so `threads` is 1.
+//! `--threads N` (default 1): the step's matrix products run through faer on N threads of
+//! rayon's global pool (`Par::rayon(N)`; 1 = `Par::Seq`); everything else of the step stays
+//! on the calling thread. The faer GEMM rate is measured with the same parallelism.
 //!
 //! Achieved rate: `gflops` is the analytic FLOP count of the step's dense layers
 //! (`graphop_wm::flops`: forward `2·rows·in·out` per layer, backward 2× for trained and 1×
@@ -42,6 +43,9 @@ pub struct TrainArgs {
     /// Timed training steps (the median is reported).
     #[arg(long, default_value_t = 15)]
     iters: usize,
+    /// Threads of faer's matrix products (1: sequential).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
     /// Print one JSON object {"train_steps_per_s", "step_ms_median", "threads", "gflops",
     /// "faer_gemm_gflops", "cpu_ms_per_step", "gflops_cpu", "flops_per_step"}.
     #[arg(long)]
@@ -53,6 +57,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
     if a.iters == 0 {
         bail!("--iters must be positive");
     }
+    if a.threads == 0 {
+        bail!("--threads must be positive");
+    }
+    graphop_tensor::threads::init_thread_pool(a.threads)?;
+    let par = if a.threads == 1 {
+        Par::Seq
+    } else {
+        Par::rayon(a.threads)
+    };
     let family = match a.family {
         Family::Hopper => FamilyTopology::hopper(),
         Family::HalfCheetah => FamilyTopology::half_cheetah(),
@@ -70,6 +83,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             0,
         )?
     };
+    workload.set_parallelism(par);
     let (_, flops) = workload.step_counted()?;
     for _ in 1..a.warmup {
         workload.step()?;
@@ -92,14 +106,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let median = ms[ms.len() / 2];
     let steps_per_s = 1e3 / median;
     let gflops = flops.total() / (median * 1e6);
-    let faer = faer_gemm_gflops(a.iters.max(5))?;
+    let faer = faer_gemm_gflops(a.iters.max(5), par)?;
     if a.json {
         println!(
             "{}",
             serde_json::json!({
                 "train_steps_per_s": steps_per_s,
                 "step_ms_median": median,
-                "threads": 1,
+                "threads": a.threads,
                 "gflops": gflops,
                 "faer_gemm_gflops": faer,
                 "flops_per_step": flops.total(),
@@ -109,10 +123,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
         );
     } else {
         println!(
-            "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on 1 thread; \
+            "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on {} thread(s); \
              {:.2} GFLOP/step ({:.2} forward) = {gflops:.1} GFLOP/s beside faer GEMM {faer:.1} GFLOP/s{}",
             a.family,
             a.config,
+            a.threads,
             flops.total() / 1e9,
             flops.forward / 1e9,
             cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
@@ -121,10 +136,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// faer's single-thread GEMM rate on the matrix products of an MLP 64 → 128 → 128 → 64
+/// faer's GEMM rate under `par` on the matrix products of an MLP 64 → 128 → 128 → 64
 /// training step over 1024 rows (the median of `iters` timed calls after one warm-up).
-fn faer_gemm_gflops(iters: usize) -> Result<f64> {
-    let mut bench = MlpStepBench::new(1024, Par::Seq)?;
+fn faer_gemm_gflops(iters: usize, par: Par) -> Result<f64> {
+    let mut bench = MlpStepBench::new(1024, par)?;
     bench.raw_gemm_step();
     let mut ms = Vec::with_capacity(iters);
     for _ in 0..iters {

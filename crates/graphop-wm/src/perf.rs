@@ -119,6 +119,12 @@ impl TrainStepWorkload {
         Ok(total)
     }
 
+    /// Lets faer run the step's matrix products with `par` (default `Par::Seq`); with
+    /// `Par::rayon(n)` they use rayon's global pool (sized by `GRAPHOP_THREADS`).
+    pub fn set_parallelism(&mut self, par: graphop_tensor::Par) {
+        self.ws.set_parallelism(par);
+    }
+
     /// One training step with the dense layers' FLOPs counted ([`crate::flops`]).
     pub fn step_counted(&mut self) -> Result<(f32, FlopCount)> {
         let (loss, count) = crate::flops::count(|| self.step());
