@@ -20,8 +20,8 @@ use graphop_plan::{
 };
 use graphop_sim::{EnvConfig, LocomotionEnv, Task};
 use graphop_splits::{FamilyModel, PreparedVariant, Split, SplitSet, SplitTable, generate, iqm};
+use graphop_wm::GraphOpWm;
 use graphop_wm::trainer::TrainConfig;
-use graphop_wm::{FeatureDims, GraphOpWm, WmConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -182,21 +182,7 @@ fn model(profile: &Profile, body_types: usize, seed: u64) -> Result<GraphOpWm> {
         .iter()
         .find(|m| m.kind == ModelKind::Graphop && m.ablation == Default::default())
         .with_context(|| format!("the profile `{}` has no graphop model", profile.name))?;
-    let base = WmConfig::reference();
-    let small = spec.morph_dim.unwrap_or(spec.hidden_dim);
-    let cfg = WmConfig {
-        latent_dim: spec.latent_dim,
-        hidden_dim: spec.hidden_dim,
-        morph_dim: small,
-        small_hidden_dim: small,
-        rank: spec.rank.unwrap_or(base.rank),
-        simnorm_group: spec.simnorm_group,
-        init_std: spec.init_std,
-        dims: FeatureDims::morph_schema(body_types),
-        ..base
-    };
-    cfg.validate()?;
-    Ok(GraphOpWm::new(cfg, seed)?)
+    Ok(GraphOpWm::new(spec.wm_config(body_types)?, seed)?)
 }
 
 /// Runs `cargo xtask online`.

@@ -13,7 +13,7 @@ use graphop_splits::{
 };
 use graphop_wm::baselines::{GnnWm, MlpWm, MlpWmConfig};
 use graphop_wm::trainer::{TrainConfig, Trainable, Trainer};
-use graphop_wm::{FeatureDims, GraphOpWm, WmConfig, WorldModel};
+use graphop_wm::{GraphOpWm, WorldModel};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::csv::Row;
@@ -204,21 +204,7 @@ fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
     let field = |e: graphop_wm::WmError| anyhow::anyhow!("model `{}`: {e}", spec.name);
     Ok(match spec.kind {
         ModelKind::Graphop | ModelKind::Gnn => {
-            let small = spec.morph_dim.unwrap_or(spec.hidden_dim);
-            let base = WmConfig::reference();
-            let cfg = WmConfig {
-                latent_dim: spec.latent_dim,
-                hidden_dim: spec.hidden_dim,
-                morph_dim: small,
-                small_hidden_dim: small,
-                rank: spec.rank.unwrap_or(base.rank),
-                simnorm_group: spec.simnorm_group,
-                init_std: spec.init_std,
-                dims: FeatureDims::morph_schema(s.body_types),
-                ablation: spec.ablation.clone(),
-                ..base
-            };
-            cfg.validate().map_err(field)?;
+            let cfg = spec.wm_config(s.body_types)?;
             if spec.kind == ModelKind::Gnn {
                 Built::Gnn(Box::new(GnnWm::new(cfg, seed).map_err(field)?))
             } else {

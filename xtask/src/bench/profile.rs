@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use graphop_plan::{ConfigError, MppiConfig};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
-use graphop_wm::Ablation;
+use graphop_wm::{Ablation, FeatureDims, WmConfig};
 use serde::{Deserialize, Serialize};
 
 /// The families the benchmark knows.
@@ -155,6 +155,31 @@ pub struct ModelSpec {
     /// Ablation switches (graphop only).
     #[serde(default)]
     pub ablation: Ablation,
+}
+
+impl ModelSpec {
+    /// The graph world model configuration of this spec (graphop and gnn kinds) for graphs
+    /// with `body_types` body types: the spec's sizes and ablation over `WmConfig::reference`,
+    /// validated.
+    pub fn wm_config(&self, body_types: usize) -> Result<WmConfig> {
+        let small = self.morph_dim.unwrap_or(self.hidden_dim);
+        let base = WmConfig::reference();
+        let cfg = WmConfig {
+            latent_dim: self.latent_dim,
+            hidden_dim: self.hidden_dim,
+            morph_dim: small,
+            small_hidden_dim: small,
+            rank: self.rank.unwrap_or(base.rank),
+            simnorm_group: self.simnorm_group,
+            init_std: self.init_std,
+            dims: FeatureDims::morph_schema(body_types),
+            ablation: self.ablation.clone(),
+            ..base
+        };
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("model `{}`: {e}", self.name))?;
+        Ok(cfg)
+    }
 }
 
 /// Where a profile name or path points: `smoke` → `data/profiles/smoke.toml`.
