@@ -18,10 +18,8 @@
 
 mod common;
 
-use common::{EPISODE, RawSim, canonical_path, env_config, env_episode};
-use graphop_sim::{
-    EnvConfig, LocomotionEnv, Model, NoisePolicy, NoiseSpec, RolloutJob, Task, collect,
-};
+use common::{EPISODE, RawSim, canonical_path, collection_jobs, env_config, env_episode};
+use graphop_sim::{LocomotionEnv, Model, NoisePolicy, NoiseSpec, Task, collect};
 use std::hint::black_box;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -131,22 +129,7 @@ fn thread_cpu_time() -> Duration {
 }
 
 fn parallel(rounds: usize) {
-    let model =
-        Arc::new(Model::from_xml_file(&canonical_path(Task::Hopper)).expect("canonical model"));
-    let steps = 250;
-    let jobs: Vec<RolloutJob> = (0..16)
-        .map(|seed| RolloutJob {
-            task: Task::Hopper,
-            model: model.clone(),
-            config: EnvConfig {
-                terminate_when_unhealthy: false,
-                ..EnvConfig::gymnasium(Task::Hopper)
-            },
-            seed,
-            noise: NoiseSpec::Uniform,
-            steps,
-        })
-        .collect();
+    let (jobs, steps) = collection_jobs();
     let pools = [1usize, 2].map(|n| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)

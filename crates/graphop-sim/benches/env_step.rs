@@ -26,10 +26,8 @@ use criterion::{
 };
 mod common;
 
-use common::{EPISODE, RawSim, canonical_path, env_config, env_episode};
-use graphop_sim::{
-    EnvConfig, LocomotionEnv, Model, NoisePolicy, NoiseSpec, RolloutJob, Task, collect,
-};
+use common::{EPISODE, RawSim, canonical_path, collection_jobs, env_config, env_episode};
+use graphop_sim::{LocomotionEnv, Model, NoisePolicy, NoiseSpec, Task, collect};
 use std::hint::black_box;
 use std::sync::Arc;
 use std::time::Duration;
@@ -91,22 +89,7 @@ fn env_step(c: &mut Criterion) {
 }
 
 fn parallel_collection(c: &mut Criterion) {
-    let model =
-        Arc::new(Model::from_xml_file(&canonical_path(Task::Hopper)).expect("canonical model"));
-    let steps = 250;
-    let jobs: Vec<RolloutJob> = (0..16)
-        .map(|seed| RolloutJob {
-            task: Task::Hopper,
-            model: model.clone(),
-            config: EnvConfig {
-                terminate_when_unhealthy: false,
-                ..EnvConfig::gymnasium(Task::Hopper)
-            },
-            seed,
-            noise: NoiseSpec::Uniform,
-            steps,
-        })
-        .collect();
+    let (jobs, steps) = collection_jobs();
     let mut group = c.benchmark_group(format!("collect/hopper_{}x{steps}", jobs.len()));
     group.throughput(Throughput::Elements((jobs.len() * steps) as u64));
     group.sampling_mode(SamplingMode::Flat);

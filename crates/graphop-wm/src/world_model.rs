@@ -15,7 +15,7 @@ use crate::graph_input::{
     DynamicEdges, DynamicInput, FamilyTopology, PackedTopology, StaticInput,
     edge_features_with_actions,
 };
-use crate::model::{GraphOpWm, OperatorFactors};
+use crate::model::{GraphOpWm, OperatorFactors, Transition};
 use crate::nn::ParamMode;
 use graphop_morph::{GraphBatch, SegmentBatch, StaticGraph};
 use graphop_tensor::{Tape, Tensor, Var};
@@ -420,6 +420,29 @@ impl GraphOpWm {
         Ok(ActionHeadsInput { bound, g, ze, a })
     }
 
+    /// Eq. (graph_transition) of the bound latent under `actions` (edge features [q, q̇, a];
+    /// the statics reach the basis only under the leak ablation): the bound batch, the action
+    /// column and the transition.
+    fn bound_transition(
+        &self,
+        tape: &mut Tape<'_>,
+        ctx: &MorphologyContext,
+        z: &Latent,
+        actions: &Tensor,
+    ) -> Result<(Bound, Var, Transition)> {
+        let b = self.bind(tape, ctx, z)?;
+        let a = Self::action_column(tape, actions)?;
+        let ex = edge_features_with_actions(tape, &b.topo, b.joint_state, a)?;
+        let x = DynamicEdges::new(b.topo, ex)?;
+        let leak = self
+            .config()
+            .ablation
+            .leak_static_into_basis
+            .then_some(&b.statics);
+        let t = self.transition(tape, b.z, &x, &b.factors, leak)?;
+        Ok((b, a, t))
+    }
+
     fn action_column(tape: &mut Tape<'_>, actions: &Tensor) -> Result<Var> {
         tape.constant_from(actions.len(), 1, actions.data())
             .map_err(Into::into)
@@ -488,16 +511,7 @@ impl WorldModel for GraphOpWm {
     fn next(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Latent> {
         Self::check_actions(ctx, actions)?;
         let tokens = self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
-            let a = Self::action_column(tape, actions)?;
-            let ex = edge_features_with_actions(tape, &b.topo, b.joint_state, a)?;
-            let x = DynamicEdges::new(b.topo, ex)?;
-            let leak = model
-                .config()
-                .ablation
-                .leak_static_into_basis
-                .then_some(&b.statics);
-            let t = model.transition(tape, b.z, &x, &b.factors, leak)?;
+            let (_, _, t) = model.bound_transition(tape, ctx, z, actions)?;
             Ok(tape.to_tensor(t.z_next))
         })?;
         Ok(Latent {
@@ -581,16 +595,7 @@ impl WorldModel for GraphOpWm {
     ) -> Result<(Latent, Tensor)> {
         Self::check_actions(ctx, actions)?;
         let (tokens, r) = self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
-            let a = Self::action_column(tape, actions)?;
-            let ex = edge_features_with_actions(tape, &b.topo, b.joint_state, a)?;
-            let x = DynamicEdges::new(b.topo, ex)?;
-            let leak = model
-                .config()
-                .ablation
-                .leak_static_into_basis
-                .then_some(&b.statics);
-            let t = model.transition(tape, b.z, &x, &b.factors, leak)?;
+            let (b, a, t) = model.bound_transition(tape, ctx, z, actions)?;
             let ze = model.heads.edge_embedding.forward(
                 tape,
                 &b.topo,

@@ -31,7 +31,7 @@ const COLORS: [RGBColor; 8] = [
 
 /// Writes the error-vs-horizon figure (log-log axes) to `path` atomically.
 pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
-    let plot_err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
+    let plot_err = err_at(path);
     let values: Vec<f64> = curves
         .iter()
         .flat_map(|c| c.points.iter().flat_map(|(_, ci)| [ci.lo, ci.hi, ci.point]))
@@ -92,13 +92,7 @@ pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()
                 }))
                 .map_err(|e| plot_err(&e))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|e| plot_err(&e))?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
     write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
@@ -106,6 +100,19 @@ pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()
 
 fn color(i: usize) -> RGBColor {
     COLORS[i % COLORS.len()]
+}
+
+/// Draws `chart`'s series legend at `position` (translucent white box, black border).
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(position)
+        .draw()
 }
 
 fn err_at(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> anyhow::Error + '_ {
@@ -243,13 +250,7 @@ pub fn error_vs_multiplier(
                     }))
                     .map_err(|e| plot_err(&e))?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(|e| plot_err(&e))?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| plot_err(&e))?;
         }
         root.present().map_err(|e| plot_err(&e))?;
     }
@@ -474,12 +475,7 @@ pub fn operator_swap(path: &Path, title: &str, models: &[(String, Vec<SwapCurve>
                 mag.draw_series(pm.iter().map(|&p| Circle::new(p, 3, c.filled())))
                     .map_err(|e| plot_err(&e))?;
             }
-            cos.configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::LowerLeft)
-                .draw()
-                .map_err(|e| plot_err(&e))?;
+            draw_legend(&mut cos, SeriesLabelPosition::LowerLeft).map_err(|e| plot_err(&e))?;
         }
         root.present().map_err(|e| plot_err(&e))?;
     }
@@ -558,13 +554,7 @@ pub fn spectrum(path: &Path, title: &str, curves: &[SpectrumCurve], rank: usize)
                 }))
                 .map_err(|e| plot_err(&e))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| plot_err(&e))?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
     write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))

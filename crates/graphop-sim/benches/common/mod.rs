@@ -1,10 +1,11 @@
 //! Shared by the `env_step` and `env_overhead` benches: the bare MuJoCo loop and one
-//! environment episode over the same recorded actions.
+//! environment episode over the same recorded actions, and the parallel-collection jobs.
 
-use graphop_sim::{Env, EnvConfig, LocomotionEnv, Task};
+use graphop_sim::{Env, EnvConfig, LocomotionEnv, Model, NoiseSpec, RolloutJob, Task};
 use mujoco_sys as sys;
 use std::ffi::CString;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Environment steps per episode (gymnasium's episode length).
 pub const EPISODE: usize = 1000;
@@ -103,4 +104,26 @@ pub fn env_config(features: bool) -> EnvConfig {
         max_episode_steps: None,
         features,
     }
+}
+
+/// The parallel-collection workload of both benches: 16 Hopper jobs (seeds 0..16) of
+/// uniform-noise rollouts without health termination, and their length in steps.
+pub fn collection_jobs() -> (Vec<RolloutJob>, usize) {
+    let model =
+        Arc::new(Model::from_xml_file(&canonical_path(Task::Hopper)).expect("canonical model"));
+    let steps = 250;
+    let jobs = (0..16)
+        .map(|seed| RolloutJob {
+            task: Task::Hopper,
+            model: model.clone(),
+            config: EnvConfig {
+                terminate_when_unhealthy: false,
+                ..EnvConfig::gymnasium(Task::Hopper)
+            },
+            seed,
+            noise: NoiseSpec::Uniform,
+            steps,
+        })
+        .collect();
+    (jobs, steps)
 }
