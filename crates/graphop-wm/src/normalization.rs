@@ -442,7 +442,8 @@ mod tests {
     use crate::testutil::SyntheticSource;
     use graphop_morph::{EDGE_STATIC_DIM, NODE_DYNAMIC_DIM, NODE_STATIC_DIM, SegmentSource};
 
-    fn fitted(batches: &[SegmentBatch]) -> (ParamStore, Normalization) {
+    /// Unfitted statistics of graphop-morph's feature widths (2 body types, 3 joints).
+    fn unfitted() -> (ParamStore, Normalization) {
         let mut store = ParamStore::new();
         let n = Normalization::new(
             &mut store,
@@ -454,6 +455,11 @@ mod tests {
             3,
         )
         .unwrap();
+        (store, n)
+    }
+
+    fn fitted(batches: &[SegmentBatch]) -> (ParamStore, Normalization) {
+        let (mut store, n) = unfitted();
         n.fit(&mut store, batches).unwrap();
         (store, n)
     }
@@ -531,17 +537,7 @@ mod tests {
             observations: vec![0.2; (h + 1) * 11],
         };
         let b = SegmentBatch::from_segments(src.statics.clone(), &[seg], h, 11).unwrap();
-        let mut store = ParamStore::new();
-        let n = Normalization::new(
-            &mut store,
-            "norm",
-            NODE_DYNAMIC_DIM,
-            NODE_STATIC_DIM,
-            EDGE_STATIC_DIM,
-            2,
-            3,
-        )
-        .unwrap();
+        let (mut store, n) = unfitted();
         let err = n.fit(&mut store, &[b]).unwrap_err().to_string();
         assert!(err.starts_with("normalization.node:"), "{err}");
         assert!(
