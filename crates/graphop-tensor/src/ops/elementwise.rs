@@ -192,24 +192,173 @@ fn backward_unary_into<S: pulp::Simd>(
     }
 }
 
-/// Strides that map an output element `(r, c)` onto a possibly broadcast operand.
-#[derive(Clone, Copy)]
-struct Bcast {
-    rs: usize,
-    cs: usize,
+/// How a possibly broadcast operand of a binary op maps onto the output's rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    /// The output's shape: one row per output row.
+    Full,
+    /// `1 × cols`: the same row for every output row.
+    RowVec,
+    /// `rows × 1`: one value per output row.
+    ColVec,
+    /// `1 × 1`: one value for everything.
+    Scalar,
 }
 
-impl Bcast {
-    fn of(v_rows: usize, v_cols: usize) -> Self {
-        Self {
-            rs: if v_rows == 1 { 0 } else { v_cols },
-            cs: if v_cols == 1 { 0 } else { 1 },
+impl Layout {
+    fn of(shape: (usize, usize), rows: usize, cols: usize) -> Self {
+        match (shape.0 == rows, shape.1 == cols) {
+            (true, true) => Self::Full,
+            (false, true) => Self::RowVec,
+            (true, false) => Self::ColVec,
+            (false, false) => Self::Scalar,
         }
     }
 
+    /// Row `r` of an operand with this layout in an output of `cols` columns.
     #[inline(always)]
-    fn at(self, r: usize, c: usize) -> usize {
-        r * self.rs + c * self.cs
+    fn row(self, v: &[f32], r: usize, cols: usize) -> Src<'_> {
+        match self {
+            Self::Full => Src::Row(&v[r * cols..(r + 1) * cols]),
+            Self::RowVec => Src::Row(&v[..cols]),
+            Self::ColVec => Src::Value(v[r]),
+            Self::Scalar => Src::Value(v[0]),
+        }
+    }
+}
+
+/// One output row's worth of an operand: a row slice or one broadcast value.
+#[derive(Clone, Copy)]
+enum Src<'a> {
+    Row(&'a [f32]),
+    Value(f32),
+}
+
+/// The shape the kernels iterate: `(rows, cols)` of the output, or one long row when
+/// neither operand broadcasts along only one axis (same shapes, or a scalar operand).
+fn kernel_view(rows: usize, cols: usize, la: Layout, lb: Layout) -> (usize, usize) {
+    let flat = |l| matches!(l, Layout::Full | Layout::Scalar);
+    if flat(la) && flat(lb) {
+        (1, rows * cols)
+    } else {
+        (rows, cols)
+    }
+}
+
+/// `out = f(a, b)` row by row; each combination of row slices and broadcast values gets
+/// its own (vectorizable) loop.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn forward_rows(
+    f: impl Fn(f32, f32) -> f32 + Copy,
+    out: &mut [f32],
+    rows: usize,
+    cols: usize,
+    a: &[f32],
+    la: Layout,
+    b: &[f32],
+    lb: Layout,
+) {
+    for r in 0..rows {
+        let o = &mut out[r * cols..(r + 1) * cols];
+        match (la.row(a, r, cols), lb.row(b, r, cols)) {
+            (Src::Row(x), Src::Row(y)) => {
+                for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
+                    *o = f(x, y);
+                }
+            }
+            (Src::Row(x), Src::Value(y)) => {
+                for (o, &x) in o.iter_mut().zip(x) {
+                    *o = f(x, y);
+                }
+            }
+            (Src::Value(x), Src::Row(y)) => {
+                for (o, &y) in o.iter_mut().zip(y) {
+                    *o = f(x, y);
+                }
+            }
+            (Src::Value(x), Src::Value(y)) => o.fill(f(x, y)),
+        }
+    }
+}
+
+/// `t[c] += f(g[c], x[c], y[c])` over one row.
+#[inline(always)]
+fn add_row(f: impl Fn(f32, f32, f32) -> f32 + Copy, t: &mut [f32], g: &[f32], x: Src, y: Src) {
+    match (x, y) {
+        (Src::Row(x), Src::Row(y)) => {
+            for (((t, &g), &x), &y) in t.iter_mut().zip(g).zip(x).zip(y) {
+                *t += f(g, x, y);
+            }
+        }
+        (Src::Row(x), Src::Value(y)) => {
+            for ((t, &g), &x) in t.iter_mut().zip(g).zip(x) {
+                *t += f(g, x, y);
+            }
+        }
+        (Src::Value(x), Src::Row(y)) => {
+            for ((t, &g), &y) in t.iter_mut().zip(g).zip(y) {
+                *t += f(g, x, y);
+            }
+        }
+        (Src::Value(x), Src::Value(y)) => {
+            for (t, &g) in t.iter_mut().zip(g) {
+                *t += f(g, x, y);
+            }
+        }
+    }
+}
+
+/// `Σ_c f(g[c], x[c], y[c])` over one row, in eight interleaved partial sums.
+#[inline(always)]
+fn sum_row(f: impl Fn(f32, f32, f32) -> f32 + Copy, g: &[f32], x: Src, y: Src) -> f32 {
+    let term = |c: usize| {
+        let xv = match x {
+            Src::Row(x) => x[c],
+            Src::Value(v) => v,
+        };
+        let yv = match y {
+            Src::Row(y) => y[c],
+            Src::Value(v) => v,
+        };
+        f(g[c], xv, yv)
+    };
+    let mut lanes = [0.0f32; 8];
+    let whole = g.len() / 8 * 8;
+    for base in (0..whole).step_by(8) {
+        for (l, acc) in lanes.iter_mut().enumerate() {
+            *acc += term(base + l);
+        }
+    }
+    let tail: f32 = (whole..g.len()).map(term).sum();
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// Accumulates `f(g, a, b)` into the gradient `t` of an operand with layout `lt`: added
+/// elementwise for full rows and row vectors, summed over the broadcast axis otherwise.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn backward_rows(
+    f: impl Fn(f32, f32, f32) -> f32 + Copy,
+    t: &mut [f32],
+    lt: Layout,
+    g: &[f32],
+    rows: usize,
+    cols: usize,
+    a: &[f32],
+    la: Layout,
+    b: &[f32],
+    lb: Layout,
+) {
+    for r in 0..rows {
+        let gr = &g[r * cols..(r + 1) * cols];
+        let (x, y) = (la.row(a, r, cols), lb.row(b, r, cols));
+        match lt {
+            Layout::Full => add_row(f, &mut t[r * cols..(r + 1) * cols], gr, x, y),
+            Layout::RowVec => add_row(f, &mut t[..cols], gr, x, y),
+            Layout::ColVec => t[r] += sum_row(f, gr, x, y),
+            Layout::Scalar => t[0] += sum_row(f, gr, x, y),
+        }
     }
 }
 
@@ -225,16 +374,6 @@ fn broadcast_dim(a: usize, b: usize) -> Option<usize> {
     }
 }
 
-#[inline(always)]
-fn bin(kind: BinaryKind, a: f32, b: f32) -> f32 {
-    match kind {
-        BinaryKind::Add => a + b,
-        BinaryKind::Sub => a - b,
-        BinaryKind::Mul => a * b,
-        BinaryKind::Div => a / b,
-    }
-}
-
 #[allow(clippy::too_many_arguments)]
 fn forward_binary(
     kind: BinaryKind,
@@ -246,40 +385,16 @@ fn forward_binary(
     b: &[f32],
     sb: (usize, usize),
 ) {
-    if sa == sb {
-        match kind {
-            BinaryKind::Add => out
-                .iter_mut()
-                .zip(a.iter().zip(b))
-                .for_each(|(o, (&x, &y))| *o = x + y),
-            BinaryKind::Sub => out
-                .iter_mut()
-                .zip(a.iter().zip(b))
-                .for_each(|(o, (&x, &y))| *o = x - y),
-            BinaryKind::Mul => out
-                .iter_mut()
-                .zip(a.iter().zip(b))
-                .for_each(|(o, (&x, &y))| *o = x * y),
-            BinaryKind::Div => out
-                .iter_mut()
-                .zip(a.iter().zip(b))
-                .for_each(|(o, (&x, &y))| *o = x / y),
-        }
+    if out.is_empty() {
         return;
     }
-    if sa == (rows, cols) && sb == (1, cols) {
-        for (orow, arow) in out.chunks_exact_mut(cols).zip(a.chunks_exact(cols)) {
-            for ((o, &x), &y) in orow.iter_mut().zip(arow).zip(b) {
-                *o = bin(kind, x, y);
-            }
-        }
-        return;
-    }
-    let (ba, bb) = (Bcast::of(sa.0, sa.1), Bcast::of(sb.0, sb.1));
-    for r in 0..rows {
-        for c in 0..cols {
-            out[r * cols + c] = bin(kind, a[ba.at(r, c)], b[bb.at(r, c)]);
-        }
+    let (la, lb) = (Layout::of(sa, rows, cols), Layout::of(sb, rows, cols));
+    let (rows, cols) = kernel_view(rows, cols, la, lb);
+    match kind {
+        BinaryKind::Add => forward_rows(|x, y| x + y, out, rows, cols, a, la, b, lb),
+        BinaryKind::Sub => forward_rows(|x, y| x - y, out, rows, cols, a, la, b, lb),
+        BinaryKind::Mul => forward_rows(|x, y| x * y, out, rows, cols, a, la, b, lb),
+        BinaryKind::Div => forward_rows(|x, y| x / y, out, rows, cols, a, la, b, lb),
     }
 }
 
@@ -292,73 +407,41 @@ pub(crate) fn backward_binary(
     a: usize,
     b: usize,
 ) {
+    if g.is_empty() {
+        return;
+    }
     let (rows, cols) = (node.rows, node.cols);
-    let na = &ctx.nodes[a];
-    let nb = &ctx.nodes[b];
-    let (sa, sb) = ((na.rows, na.cols), (nb.rows, nb.cols));
-    let (ba, bb) = (Bcast::of(sa.0, sa.1), Bcast::of(sb.0, sb.1));
+    let (na, nb) = (&ctx.nodes[a], &ctx.nodes[b]);
+    let la = Layout::of((na.rows, na.cols), rows, cols);
+    let lb = Layout::of((nb.rows, nb.cols), rows, cols);
+    let (rows, cols) = kernel_view(rows, cols, la, lb);
     let av = ctx.val(a);
     let bv = ctx.val(b);
-    let same = sa == (rows, cols) && sb == (rows, cols);
     if ctx.needs(a) {
         let ga = ctx.grad(a);
-        if same {
-            match kind {
-                BinaryKind::Add | BinaryKind::Sub => {
-                    ga.iter_mut().zip(g).for_each(|(o, &g)| *o += g)
-                }
-                BinaryKind::Mul => ga
-                    .iter_mut()
-                    .zip(g.iter().zip(bv))
-                    .for_each(|(o, (&g, &y))| *o += g * y),
-                BinaryKind::Div => ga
-                    .iter_mut()
-                    .zip(g.iter().zip(bv))
-                    .for_each(|(o, (&g, &y))| *o += g / y),
-            }
-        } else {
-            for r in 0..rows {
-                for c in 0..cols {
-                    let gv = g[r * cols + c];
-                    let y = bv[bb.at(r, c)];
-                    ga[ba.at(r, c)] += match kind {
-                        BinaryKind::Add | BinaryKind::Sub => gv,
-                        BinaryKind::Mul => gv * y,
-                        BinaryKind::Div => gv / y,
-                    };
-                }
-            }
+        macro_rules! run {
+            ($f:expr) => {
+                backward_rows($f, ga, la, g, rows, cols, av, la, bv, lb)
+            };
+        }
+        match kind {
+            BinaryKind::Add | BinaryKind::Sub => run!(|g, _, _| g),
+            BinaryKind::Mul => run!(|g, _, y| g * y),
+            BinaryKind::Div => run!(|g, _, y| g / y),
         }
     }
     if ctx.needs(b) {
         let gb = ctx.grad(b);
-        if same {
-            match kind {
-                BinaryKind::Add => gb.iter_mut().zip(g).for_each(|(o, &g)| *o += g),
-                BinaryKind::Sub => gb.iter_mut().zip(g).for_each(|(o, &g)| *o -= g),
-                BinaryKind::Mul => gb
-                    .iter_mut()
-                    .zip(g.iter().zip(av))
-                    .for_each(|(o, (&g, &x))| *o += g * x),
-                BinaryKind::Div => gb
-                    .iter_mut()
-                    .zip(g.iter().zip(av.iter().zip(bv)))
-                    .for_each(|(o, (&g, (&x, &y)))| *o -= g * x / (y * y)),
-            }
-        } else {
-            for r in 0..rows {
-                for c in 0..cols {
-                    let gv = g[r * cols + c];
-                    let x = av[ba.at(r, c)];
-                    let y = bv[bb.at(r, c)];
-                    gb[bb.at(r, c)] += match kind {
-                        BinaryKind::Add => gv,
-                        BinaryKind::Sub => -gv,
-                        BinaryKind::Mul => gv * x,
-                        BinaryKind::Div => -gv * x / (y * y),
-                    };
-                }
-            }
+        macro_rules! run {
+            ($f:expr) => {
+                backward_rows($f, gb, lb, g, rows, cols, av, la, bv, lb)
+            };
+        }
+        match kind {
+            BinaryKind::Add => run!(|g, _, _| g),
+            BinaryKind::Sub => run!(|g, _, _| -g),
+            BinaryKind::Mul => run!(|g, x, _| g * x),
+            BinaryKind::Div => run!(|g, x, y| -g * x / (y * y)),
         }
     }
 }

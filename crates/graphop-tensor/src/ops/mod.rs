@@ -205,7 +205,7 @@ pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
 mod proptests {
     use crate::gradcheck::{GradCheckConfig, check_gradients};
     use crate::testutil::rand_t;
-    use crate::{ParamStore, Tape, Workspace};
+    use crate::{BinaryKind, ParamStore, Tape, Workspace};
     use proptest::prelude::*;
 
     fn passes<F>(inputs: &[crate::Tensor], f: F) -> Result<(), TestCaseError>
@@ -239,11 +239,45 @@ mod proptests {
             passes(&[a, w, bias], |t, v| t.linear_ln_mish(v[0], v[1], Some(v[2]), None, None))?;
         }
 
+        /// Every binary op over every broadcast layout of either operand (row vectors,
+        /// column vectors, scalars, both broadcasting), with widths that cross the
+        /// backward reductions' eight-lane blocks.
         #[test]
-        fn broadcast_mul_over_shapes(r in 1usize..5, c in 1usize..5, br in 0usize..2, bc in 0usize..2, seed in 0u64..1000) {
-            let a = rand_t(r, c, -1.0, 1.0, seed);
-            let b = rand_t(if br == 0 { 1 } else { r }, if bc == 0 { 1 } else { c }, -1.0, 1.0, seed + 1);
-            passes(&[a, b], |t, v| t.mul(v[0], v[1]))?;
+        fn broadcast_binary_over_shapes(kind in 0usize..4, r in 1usize..5, c in 1usize..20, la in 0usize..4, lb in 0usize..4, seed in 0u64..1000) {
+            let kind = [BinaryKind::Add, BinaryKind::Sub, BinaryKind::Mul, BinaryKind::Div][kind];
+            let shape = |l: usize| (if l & 1 == 0 { r } else { 1 }, if l & 2 == 0 { c } else { 1 });
+            let (sa, sb) = (shape(la), shape(lb));
+            let a = rand_t(sa.0, sa.1, -1.0, 1.0, seed);
+            let b = if kind == BinaryKind::Div {
+                rand_t(sb.0, sb.1, 0.5, 1.5, seed + 1)
+            } else {
+                rand_t(sb.0, sb.1, -1.0, 1.0, seed + 1)
+            };
+            // Values against the textbook broadcast of `(i, j)` onto each operand.
+            let store = ParamStore::new();
+            let mut ws = Workspace::new();
+            let mut t = Tape::no_grad(&store, &mut ws);
+            let (av, bv) = (t.constant(&a), t.constant(&b));
+            let out = t.binary(kind, av, bv).unwrap();
+            let (rows, cols) = (sa.0.max(sb.0), sa.1.max(sb.1));
+            prop_assert_eq!(out.shape(), (rows, cols));
+            let at = |x: &crate::Tensor, i: usize, j: usize| {
+                x.data()[(if x.rows() == 1 { 0 } else { i }) * x.cols() + if x.cols() == 1 { 0 } else { j }]
+            };
+            for i in 0..rows {
+                for j in 0..cols {
+                    let (x, y) = (at(&a, i, j), at(&b, i, j));
+                    let want = match kind {
+                        BinaryKind::Add => x + y,
+                        BinaryKind::Sub => x - y,
+                        BinaryKind::Mul => x * y,
+                        BinaryKind::Div => x / y,
+                    };
+                    prop_assert_eq!(t.value(out)[i * cols + j], want);
+                }
+            }
+            drop(t);
+            passes(&[a, b], move |t, v| t.binary(kind, v[0], v[1]))?;
         }
 
         #[test]
