@@ -121,7 +121,7 @@ mod tests {
         let t = model
             .transition(&mut tape, z, &dynamic.edges(), &f, leak)
             .unwrap();
-        let a = t.operator.dense(&mut tape, &topo, &batch.topo).unwrap();
+        let a = t.operator.dense(&mut tape, &topo).unwrap();
         (
             tape.to_tensor(t.b_bar),
             tape.to_tensor(a),

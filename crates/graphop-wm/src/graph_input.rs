@@ -201,6 +201,10 @@ pub struct PackedTopology {
     pub actuator_child: Idx,
     /// One-hot body type of each node (G·N × T), a constant.
     pub node_type: Var,
+    /// Flat positions in the packed `G·N × N` operator of the entries of `E Diag(w) Eᵀ`
+    /// (len 4·G·E, bound G·N·N): `(child, child)` of every edge, then `(parent, parent)`,
+    /// `(child, parent)`, `(parent, child)`; the first two receive `+w_e`, the others `−w_e`.
+    pub operator_slots: Idx,
 }
 
 impl PackedTopology {
@@ -247,6 +251,16 @@ impl PackedTopology {
         let act_parent: Vec<usize> = act_edge.iter().map(|&k| parents[k]).collect();
         let act_child: Vec<usize> = act_edge.iter().map(|&k| children[k]).collect();
         let roots: Vec<usize> = (0..graphs).map(|g| g * n + topo.root).collect();
+        let slot = |row: &[usize], col: &[usize]| -> Vec<usize> {
+            row.iter().zip(col).map(|(&r, &c)| r * n + c % n).collect()
+        };
+        let operator_slots: Vec<usize> = [
+            slot(&children, &children),
+            slot(&parents, &parents),
+            slot(&children, &parents),
+            slot(&parents, &children),
+        ]
+        .concat();
         let mut onehot = vec![0.0f32; graphs * n * body_types];
         for g in 0..graphs {
             for (i, &t) in topo.node_type.iter().enumerate() {
@@ -269,6 +283,7 @@ impl PackedTopology {
             actuator_parent: tape.index(&act_parent, graphs * n)?,
             actuator_child: tape.index(&act_child, graphs * n)?,
             node_type: tape.constant_from(graphs * n, body_types, &onehot)?,
+            operator_slots: tape.index(&operator_slots, graphs * n * n)?,
         })
     }
 

@@ -878,9 +878,7 @@ mod tests {
         // Both predictions are their own operator applied to that one basis.
         let g = b1.topo.graphs;
         for (op, d) in [(a1, d1), (a2, d2)] {
-            let dense = op
-                .dense(&mut tape, &b1.topo, p.first.morphology.family())
-                .unwrap();
+            let dense = op.dense(&mut tape, &b1.topo).unwrap();
             let ab = tape.batched_matmul(dense, false, b_bar, false, g).unwrap();
             for (x, y) in tape.value(ab).iter().zip(tape.value(d)) {
                 assert!((x - y).abs() < 1e-5);

@@ -41,55 +41,27 @@ impl StructuredOperator {
         }
     }
 
-    /// `A · B̄` per graph (G·N × d), in factored form.
+    /// `A · B̄` per graph (G·N × d): the dense `N × N` blocks of [`Self::dense`] times B̄ in
+    /// one batched product. At N ≤ 9 this reads B̄ once, where the factored form
+    /// (`(I + Diag(d)) B̄ + E (w ⊙ Eᵀ B̄) + U (s ⊙ Uᵀ B̄)`) makes a dozen passes over
+    /// G·N × d intermediates.
     pub fn apply(&self, tape: &mut Tape<'_>, topo: &PackedTopology, b_bar: Var) -> Result<Var> {
-        // (I + Diag(d)) B̄ as one broadcast product with the column 1 + d.
-        let one_plus_d = tape.add_scalar(self.d, 1.0)?;
-        let mut out = tape.mul(b_bar, one_plus_d)?;
-        if self.graph_term {
-            // (Eᵀ B̄)_e = B̄_child − B̄_parent, scaled by w_e, then E·y: +y at the child, −y at
-            // the parent.
-            let bp = tape.gather_rows(b_bar, topo.edge_parent)?;
-            let bc = tape.gather_rows(b_bar, topo.edge_child)?;
-            let diff = tape.sub(bc, bp)?;
-            let y = tape.mul(diff, self.w)?;
-            let ny = tape.neg(y)?;
-            let both = tape.concat_rows(&[ny, y])?;
-            let ey = tape.scatter_add_rows(both, topo.incident)?;
-            out = tape.add(out, ey)?;
-        }
-        if self.low_rank_term {
-            let g = topo.graphs;
-            let utb = tape.batched_matmul(self.u, true, b_bar, false, g)?;
-            let s_col = tape.reshape(self.s, self.s.len(), 1)?;
-            let scaled = tape.mul(utb, s_col)?;
-            let lr = tape.batched_matmul(self.u, false, scaled, false, g)?;
-            out = tape.add(out, lr)?;
-        }
-        Ok(out)
+        let a = self.dense(tape, topo)?;
+        Ok(tape.batched_matmul(a, false, b_bar, false, topo.graphs)?)
     }
 
-    /// The packed dense operator (G·N × N; block g is A of graph g).
-    pub fn dense(
-        &self,
-        tape: &mut Tape<'_>,
-        topo: &PackedTopology,
-        family: &FamilyTopology,
-    ) -> Result<Var> {
-        let (g, n, e) = (topo.graphs, topo.nodes, topo.joints);
+    /// Eq. (structured_operator) as packed dense blocks (G·N × N; block g is A of graph g):
+    /// `I + Diag(d)` block-diagonally, `E Diag(w) Eᵀ` scattered from each edge's `±w_e`
+    /// onto its four entries (`topo.operator_slots`), `U Diag(s) Uᵀ` per graph.
+    pub fn dense(&self, tape: &mut Tape<'_>, topo: &PackedTopology) -> Result<Var> {
+        let (g, n) = (topo.graphs, topo.nodes);
         let one_plus_d = tape.add_scalar(self.d, 1.0)?;
         let mut a = tape.block_diag(one_plus_d, n)?;
-        if self.graph_term && e > 0 {
-            let inc = family.incidence();
-            let mut packed = Vec::with_capacity(g * n * e);
-            for _ in 0..g {
-                packed.extend_from_slice(inc.data());
-            }
-            let ep = tape.constant_from(g * n, e, &packed)?;
-            let w_rows = tape.reshape(self.w, g, e)?;
-            let w_nodes = tape.gather_rows(w_rows, topo.node_graph)?;
-            let ew = tape.mul(ep, w_nodes)?;
-            let term = tape.batched_matmul(ew, false, ep, true, g)?;
+        if self.graph_term && topo.joints > 0 {
+            let neg_w = tape.neg(self.w)?;
+            let entries = tape.concat_rows(&[self.w, self.w, neg_w, neg_w])?;
+            let flat = tape.scatter_add_rows(entries, topo.operator_slots)?;
+            let term = tape.reshape(flat, g * n, n)?;
             a = tape.add(a, term)?;
         }
         if self.low_rank_term {
@@ -134,6 +106,8 @@ mod tests {
         a: Tensor,
         ab: Tensor,
         a_times_b: Vec<f32>,
+        /// The orthonormalized U (G·N × r).
+        u: Tensor,
     }
 
     /// Builds A from host coefficients on `graphs` Hopper graphs and applies it to a random B̄.
@@ -161,13 +135,14 @@ mod tests {
         let uq = tape.thin_qr(uv, topo.nodes).unwrap();
         let op = StructuredOperator::new(gated, uq, graph_term, low_rank);
         let b = tape.constant(&uniform(graphs * 4, 5, 77));
-        let a = op.dense(&mut tape, &topo, &batch.topo).unwrap();
+        let a = op.dense(&mut tape, &topo).unwrap();
         let ab = op.apply(&mut tape, &topo, b).unwrap();
         let dense_ab = tape.batched_matmul(a, false, b, false, graphs).unwrap();
         Case {
             a: tape.to_tensor(a),
             ab: tape.to_tensor(ab),
             a_times_b: tape.value(dense_ab).to_vec(),
+            u: tape.to_tensor(uq),
         }
     }
 
@@ -188,17 +163,38 @@ mod tests {
         assert_eq!(c.ab.data(), c.a_times_b.as_slice());
     }
 
+    /// The packed blocks equal Eq. (structured_operator) written out with the family's
+    /// incidence matrix: `I + Diag(d) + E Diag(w) Eᵀ + U Diag(s) Uᵀ`, entry by entry.
     #[test]
-    fn factored_application_equals_the_dense_operator() {
+    fn dense_blocks_equal_the_structured_operator_formula() {
         let g = 3;
-        let c = build(
-            &uniform(g * 4, 1, 4),
-            &uniform(g * 3, 1, 5),
-            &uniform(g * 4, 2, 6),
-            &uniform(g, 2, 7),
-            true,
-            true,
-        );
+        let (d, w, s) = (uniform(g * 4, 1, 4), uniform(g * 3, 1, 5), uniform(g, 2, 7));
+        let c = build(&d, &w, &uniform(g * 4, 2, 6), &s, true, true);
+        let inc = FamilyTopology::hopper().incidence();
+        let (n, e, r) = (4, 3, 2);
+        for (k, block) in blocks(&c.a, n).iter().enumerate() {
+            for i in 0..n {
+                for j in 0..n {
+                    let mut want = if i == j {
+                        1.0 + d.data()[k * n + i]
+                    } else {
+                        0.0
+                    };
+                    for m in 0..e {
+                        want += inc.data()[i * e + m] * w.data()[k * e + m] * inc.data()[j * e + m];
+                    }
+                    for q in 0..r {
+                        let u = |row: usize| c.u.data()[(k * n + row) * r + q];
+                        want += u(i) * s.data()[k * r + q] * u(j);
+                    }
+                    let got = block.get(i, j).unwrap();
+                    assert!(
+                        (got - want).abs() < 1e-5,
+                        "graph {k} ({i}, {j}): {got} vs {want}"
+                    );
+                }
+            }
+        }
         for (x, y) in c.ab.data().iter().zip(&c.a_times_b) {
             assert!((x - y).abs() < 1e-5, "{x} vs {y}");
         }
