@@ -8,7 +8,7 @@
 
 use crate::error::Result;
 use crate::gates::GatedCoefficients;
-use crate::graph_input::{FamilyTopology, PackedTopology};
+use crate::graph_input::PackedTopology;
 use graphop_tensor::{Tape, Tensor, Var};
 
 /// The factors of A for a packed batch.
@@ -98,6 +98,7 @@ pub fn blocks(a: &Tensor, n: usize) -> Vec<Tensor> {
 mod tests {
     use super::*;
     use crate::config::WmConfig;
+    use crate::graph_input::FamilyTopology;
     use crate::gates::GatedCoefficients;
     use crate::testutil::{HostBatch, uniform};
     use graphop_tensor::{ParamStore, Workspace};
