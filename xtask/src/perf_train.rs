@@ -3,19 +3,23 @@
 //! segments on synthetic data of the family's shapes; encode, 3-step rollout, every loss,
 //! backward, Adam with clipping at 20, soft update of V̄), timed after warm-up.
 //!
-//! `--threads N` (default 1): the step's matrix products run through faer on N threads of
-//! rayon's global pool (`Par::rayon(N)`; 1 = `Par::Seq`); everything else of the step stays
-//! on the calling thread. The faer GEMM rate is measured with the same parallelism.
+//! `--threads N` (default: `GRAPHOP_THREADS`, else every core): the size of rayon's pool.
+//! The step's batch is split into `graphop_wm::perf::REFERENCE_SHARDS` (2) data-parallel
+//! shards (`graphop_wm::data_parallel`) that run on that pool, so the work done is the same
+//! for every N and only its spread over the cores changes; matrix products inside a shard
+//! run sequentially (`Par::Seq`).
 //!
 //! Achieved rate: `gflops` is the analytic FLOP count of the step's dense layers
 //! (`graphop_wm::flops`: forward `2·rows·in·out` per layer, backward 2× for trained and 1×
-//! for detached weights) over the median step time. `faer_gemm_gflops` is measured in the
-//! same run on the same thread: the matrix products of an MLP 64 → 128 → 128 → 64 training
-//! step on 1024 rows (forward, weight and input gradients; the shapes of the model's layers
-//! at `ref`, 256 graphs × 4 bodies) called directly through faer
-//! (`graphop_tensor::perf::MlpStepBench::raw_gemm_step`). `cpu_ms_per_step` is the process
-//! CPU time per timed step and `gflops_cpu` the FLOP count over it (wall-clock medians are
-//! inflated when the cores are shared with other work; CPU time is not).
+//! for detached weights) over the median step time, `gflops_per_thread` that over N.
+//! `faer_gemm_gflops` is faer's single-thread rate measured in the same run: the matrix
+//! products of an MLP 64 → 128 → 128 → 64 training step on 1024 rows (forward, weight and
+//! input gradients; the shapes of the model's layers at `ref`, 256 graphs × 4 bodies) called
+//! directly through faer (`graphop_tensor::perf::MlpStepBench::raw_gemm_step`), so
+//! `gflops_per_thread / faer_gemm_gflops` is the fraction of the GEMM rate a core achieves.
+//! `cpu_ms_per_step` is the process CPU time per timed step and `gflops_cpu` the FLOP count
+//! over it (wall-clock medians are inflated when the cores are shared with other work; CPU
+//! time is not).
 
 use anyhow::{Context, Result, bail};
 use graphop_tensor::Par;
@@ -43,11 +47,13 @@ pub struct TrainArgs {
     /// Timed training steps (the median is reported).
     #[arg(long, default_value_t = 15)]
     iters: usize,
-    /// Threads of faer's matrix products (1: sequential).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
+    /// Size of rayon's pool, on which the step's shards run (default: `GRAPHOP_THREADS`,
+    /// else every core).
+    #[arg(long)]
+    threads: Option<usize>,
     /// Print one JSON object {"train_steps_per_s", "step_ms_median", "threads", "gflops",
-    /// "faer_gemm_gflops", "cpu_ms_per_step", "gflops_cpu", "flops_per_step"}.
+    /// "gflops_per_thread", "faer_gemm_gflops", "cpu_ms_per_step", "gflops_cpu",
+    /// "flops_per_step", "shards"}.
     #[arg(long)]
     json: bool,
 }
@@ -57,15 +63,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     if a.iters == 0 {
         bail!("--iters must be positive");
     }
-    if a.threads == 0 {
-        bail!("--threads must be positive");
-    }
-    graphop_tensor::threads::init_thread_pool(a.threads)?;
-    let par = if a.threads == 1 {
-        Par::Seq
-    } else {
-        Par::rayon(a.threads)
+    let threads = match a.threads {
+        Some(0) => bail!("--threads must be positive"),
+        Some(n) => n,
+        None => graphop_tensor::threads::threads_from_env()?,
     };
+    graphop_tensor::threads::init_thread_pool(threads)?;
     let family = match a.family {
         Family::Hopper => FamilyTopology::hopper(),
         Family::HalfCheetah => FamilyTopology::half_cheetah(),
@@ -83,7 +86,6 @@ pub fn run(a: TrainArgs) -> Result<()> {
             0,
         )?
     };
-    workload.set_parallelism(par);
     let (_, flops) = workload.step_counted()?;
     for _ in 1..a.warmup {
         workload.step()?;
@@ -106,15 +108,17 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let median = ms[ms.len() / 2];
     let steps_per_s = 1e3 / median;
     let gflops = flops.total() / (median * 1e6);
-    let faer = faer_gemm_gflops(a.iters.max(5), par)?;
+    let faer = faer_gemm_gflops(a.iters.max(5), Par::Seq)?;
     if a.json {
         println!(
             "{}",
             serde_json::json!({
                 "train_steps_per_s": steps_per_s,
                 "step_ms_median": median,
-                "threads": a.threads,
+                "threads": threads,
+                "shards": graphop_wm::perf::REFERENCE_SHARDS,
                 "gflops": gflops,
+                "gflops_per_thread": gflops / threads as f64,
                 "faer_gemm_gflops": faer,
                 "flops_per_step": flops.total(),
                 "cpu_ms_per_step": cpu_ms,
@@ -124,12 +128,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
     } else {
         println!(
             "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on {} thread(s); \
-             {:.2} GFLOP/step ({:.2} forward) = {gflops:.1} GFLOP/s beside faer GEMM {faer:.1} GFLOP/s{}",
+             {:.2} GFLOP/step ({:.2} forward) = {gflops:.1} GFLOP/s ({:.1} per thread) beside \
+             faer's single-thread GEMM {faer:.1} GFLOP/s{}",
             a.family,
             a.config,
-            a.threads,
+            threads,
             flops.total() / 1e9,
             flops.forward / 1e9,
+            gflops / threads as f64,
             cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
         );
     }

@@ -231,6 +231,37 @@ impl Gradients {
         }
     }
 
+    /// Adds `other`'s gradients into these, parameter by parameter (data-parallel shards of
+    /// one batch, summed in a fixed order). Both must cover the same store.
+    pub fn add_assign(&mut self, other: &Gradients) -> Result<()> {
+        if self.grads.len() != other.grads.len() {
+            return Err(TensorError::Invalid {
+                op: "Gradients::add_assign",
+                reason: format!(
+                    "{} parameters against {}",
+                    self.grads.len(),
+                    other.grads.len()
+                ),
+            });
+        }
+        for (k, (g, o)) in self.grads.iter_mut().zip(&other.grads).enumerate() {
+            if g.shape() != o.shape() {
+                return Err(TensorError::Invalid {
+                    op: "Gradients::add_assign",
+                    reason: format!(
+                        "parameter {k}: {} against {}",
+                        Shape(g.rows(), g.cols()),
+                        Shape(o.rows(), o.cols())
+                    ),
+                });
+            }
+            for (x, &y) in g.data_mut().iter_mut().zip(o.data()) {
+                *x += y;
+            }
+        }
+        Ok(())
+    }
+
     /// Euclidean norm over the gradients of `ids` taken together (accumulated in f64).
     pub fn global_norm(&self, ids: &[ParamId]) -> f32 {
         let sq: f64 = ids

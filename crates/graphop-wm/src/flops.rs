@@ -46,6 +46,23 @@ pub fn count<T>(f: impl FnOnce() -> T) -> (T, FlopCount) {
     (out, counted)
 }
 
+/// Whether a [`count`] is running on this thread.
+pub(crate) fn active() -> bool {
+    ACTIVE.with(|a| a.get().is_some())
+}
+
+/// Adds `c` (counted on another thread, e.g. a data-parallel shard) to this thread's
+/// running count, if any.
+pub(crate) fn add(c: FlopCount) {
+    ACTIVE.with(|a| {
+        if let Some(mut o) = a.get() {
+            o.forward += c.forward;
+            o.backward += c.backward;
+            a.set(Some(o));
+        }
+    });
+}
+
 /// Runs `f` with the layers it records marked as having no backward pass.
 pub fn no_backward<T>(f: impl FnOnce() -> T) -> T {
     let outer = NO_BACKWARD.with(|n| n.replace(true));

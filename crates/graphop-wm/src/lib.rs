@@ -36,6 +36,7 @@ pub mod baselines;
 pub mod basis;
 pub mod basis_norm;
 pub mod config;
+pub mod data_parallel;
 pub mod encoder;
 pub mod error;
 pub mod flops;

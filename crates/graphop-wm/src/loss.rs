@@ -142,6 +142,10 @@ pub struct LossOptions {
     pub q_scale: f32,
     /// Seed of the policy's reparameterization noise.
     pub noise_seed: u64,
+    /// Index of this batch's first segment in the batch whose noise stream it shares: a
+    /// data-parallel shard ([`crate::data_parallel`]) draws its segments' rows of the full
+    /// batch's noise (0 for a whole batch).
+    pub first_segment: usize,
 }
 
 impl Default for LossOptions {
@@ -149,6 +153,7 @@ impl Default for LossOptions {
         Self {
             q_scale: 1.0,
             noise_seed: 0,
+            first_segment: 0,
         }
     }
 }
@@ -390,8 +395,21 @@ fn pair_loss(model: &GraphOpWm, tape: &mut Tape<'_>, pairs: &TrainingPairs) -> R
     Ok(sum.expect("horizon ≥ 1"))
 }
 
-fn standard_normal(rows: usize, seed: u64) -> Tensor {
-    Tensor::normal(rows, 1, 1.0, &mut ChaCha8Rng::seed_from_u64(seed))
+/// The policy's reparameterization noise at rollout step `k`: `segments × per_segment`
+/// standard normals, the rows of segments `first_segment..first_segment + segments` of one
+/// stream per `(noise_seed, k)`, so that a shard of a batch draws what the whole batch
+/// would have drawn for its segments.
+pub(crate) fn policy_noise(
+    opts: &LossOptions,
+    k: usize,
+    segments: usize,
+    per_segment: usize,
+) -> Tensor {
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.noise_seed.wrapping_add(k as u64));
+    let skip = opts.first_segment * per_segment;
+    let all = Tensor::normal(skip + segments * per_segment, 1, 1.0, &mut rng);
+    Tensor::from_slice(segments, per_segment, &all.data()[skip..])
+        .expect("the drawn tail fills its shape")
 }
 
 /// TD targets `y_h = r_h + γ(1 − d_h) V̄(g(Z^tar_{h+1}))` (constants) for targets `z_tar`.
@@ -574,10 +592,8 @@ pub(crate) fn head_losses(
             }
         };
         let p = heads.policy.forward(tape, topo, zs, p_act, g)?;
-        let eps = tape.constant(&standard_normal(
-            topo.actuator_rows(),
-            opts.noise_seed.wrapping_add(k as u64),
-        ));
+        let noise = policy_noise(opts, k, topo.graphs, topo.actuators);
+        let eps = tape.constant_from(topo.actuator_rows(), 1, noise.data())?;
         let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
         let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
         let logp = tape.segment_sum(logp, topo.actuator_graph)?;
@@ -920,6 +936,7 @@ mod tests {
                 let opts = LossOptions {
                     q_scale: 1.0,
                     noise_seed: step,
+                    first_segment: 0,
                 };
                 let out = total_loss(&model, &mut tape, &batch, Some(&p), &opts).unwrap();
                 // The policy term is maximized against a moving Q; track the model terms.

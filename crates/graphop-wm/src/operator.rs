@@ -98,8 +98,8 @@ pub fn blocks(a: &Tensor, n: usize) -> Vec<Tensor> {
 mod tests {
     use super::*;
     use crate::config::WmConfig;
-    use crate::graph_input::FamilyTopology;
     use crate::gates::GatedCoefficients;
+    use crate::graph_input::FamilyTopology;
     use crate::testutil::{HostBatch, uniform};
     use graphop_tensor::{ParamStore, Workspace};
 

@@ -4,13 +4,14 @@
 //! soft update of V̄ (τ = 0.01). Used by the criterion bench and `cargo xtask perf train`.
 
 use crate::config::WmConfig;
+use crate::data_parallel::DataParallel;
 use crate::error::Result;
 use crate::flops::FlopCount;
 use crate::graph_input::FamilyTopology;
-use crate::loss::{LossOptions, TrainingBatch, TrainingPairs, total_loss};
+use crate::loss::{LossOptions, TrainingBatch, TrainingPairs};
 use crate::model::GraphOpWm;
 use crate::world_model::MorphologyBatch;
-use graphop_tensor::{Adam, AdamConfig, Gradients, Tape, Tensor, Workspace};
+use graphop_tensor::{Adam, AdamConfig, Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -45,12 +46,16 @@ pub fn synthetic_batch(
     })
 }
 
+/// Data-parallel shards of the timed step (the trainer's default, [`crate::trainer::TrainConfig`]):
+/// the batch's two halves run on rayon's pool, one per core of the reference machine.
+pub const REFERENCE_SHARDS: usize = 2;
+
 /// The reference training step, ready to be timed.
 pub struct TrainStepWorkload {
     model: GraphOpWm,
     opt: Adam,
     grads: Gradients,
-    ws: Workspace,
+    shards: DataParallel,
     batch: TrainingBatch,
     pairs: TrainingPairs,
     step: u64,
@@ -78,10 +83,10 @@ impl TrainStepWorkload {
         Ok(Self {
             batch: synthetic_batch(&cfg, family, batch, 3, seed + 1)?,
             pairs: TrainingPairs { first, second },
+            shards: DataParallel::new(model.params(), REFERENCE_SHARDS)?,
             model,
             opt,
             grads,
-            ws: Workspace::new(),
             step: 0,
         })
     }
@@ -98,19 +103,19 @@ impl TrainStepWorkload {
         let opts = LossOptions {
             q_scale: 1.0,
             noise_seed: self.step,
+            first_segment: 0,
         };
-        let total = {
-            let mut tape = Tape::new(self.model.params(), &mut self.ws);
-            let out = total_loss(
+        let total = self
+            .shards
+            .loss_and_gradients(
                 &self.model,
-                &mut tape,
                 &self.batch,
                 Some(&self.pairs),
                 &opts,
-            )?;
-            tape.backward(out.total, &mut self.grads)?;
-            out.terms.total
-        };
+                &mut self.grads,
+            )?
+            .terms
+            .total;
         let ids = self.opt.params().to_vec();
         self.grads.clip_global_norm(&ids, 20.0);
         self.opt.step(self.model.params_mut(), &self.grads)?;
@@ -120,9 +125,10 @@ impl TrainStepWorkload {
     }
 
     /// Lets faer run the step's matrix products with `par` (default `Par::Seq`); with
-    /// `Par::rayon(n)` they use rayon's global pool (sized by `GRAPHOP_THREADS`).
+    /// `Par::rayon(n)` they use rayon's global pool (sized by `GRAPHOP_THREADS`). The
+    /// shards themselves always run on rayon's pool.
     pub fn set_parallelism(&mut self, par: graphop_tensor::Par) {
-        self.ws.set_parallelism(par);
+        self.shards.set_parallelism(par);
     }
 
     /// One training step with the dense layers' FLOPs counted ([`crate::flops`]).

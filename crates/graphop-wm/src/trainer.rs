@@ -11,18 +11,20 @@
 //! directory is written under a temporary name and renamed), `latest` (the name of the newest
 //! checkpoint, replaced atomically), and `losses.csv` (one row per step).
 
+use crate::data_parallel::{DataParallel, ShardedLoss};
 use crate::error::{Result, WmError};
 use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs, total_loss};
 use crate::model::GraphOpWm;
 use graphop_morph::{SegmentBatch, SegmentSource};
-use graphop_tensor::{Adam, AdamConfig, Gradients, ParamId, ParamStore, Tape, Workspace};
+use graphop_tensor::{Adam, AdamConfig, Gradients, ParamId, ParamStore, Tape};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// A model the [`Trainer`] can train: GraphOp-WM and every baseline.
-pub trait Trainable {
+/// A model the [`Trainer`] can train: GraphOp-WM and every baseline. `Sync`: the shards of
+/// a batch ([`crate::data_parallel`]) read one model from several threads.
+pub trait Trainable: Sync {
     /// The parameter store.
     fn params(&self) -> &ParamStore;
     /// The parameter store, mutable.
@@ -116,10 +118,19 @@ pub struct TrainConfig {
     /// train a model whose statistics are already fitted).
     #[serde(default = "default_normalization_batches")]
     pub normalization_batches: usize,
+    /// Data-parallel shards of each batch ([`crate::data_parallel`]): the batch and the
+    /// paired batch split into this many equal parts whose gradients are computed on
+    /// rayon's pool and summed. Results depend on it, not on the thread count.
+    #[serde(default = "default_shards")]
+    pub shards: usize,
 }
 
 fn default_normalization_batches() -> usize {
     16
+}
+
+fn default_shards() -> usize {
+    2
 }
 
 impl Default for TrainConfig {
@@ -137,6 +148,7 @@ impl Default for TrainConfig {
             max_nonfinite_in_row: 10,
             seed: 0,
             normalization_batches: default_normalization_batches(),
+            shards: default_shards(),
         }
     }
 }
@@ -168,6 +180,23 @@ impl TrainConfig {
                 "grad_clip",
                 format!("must be positive, got {}", self.grad_clip),
             ));
+        }
+        if self.shards == 0 {
+            return Err(bad("shards", "must be at least 1".into()));
+        }
+        for (field, n) in [
+            ("batch_size", self.batch_size),
+            ("paired_batch_size", self.paired_batch_size),
+        ] {
+            if !n.is_multiple_of(self.shards) {
+                return Err(bad(
+                    "shards",
+                    format!(
+                        "{} shards do not split {field} = {n} into equal parts",
+                        self.shards
+                    ),
+                ));
+            }
         }
         for (f, v) in [("tau", self.tau), ("q_scale_tau", self.q_scale_tau)] {
             if !(0.0..=1.0).contains(&v) {
@@ -223,7 +252,7 @@ pub struct Trainer<M: Trainable = GraphOpWm> {
     model: M,
     opt: Adam,
     grads: Gradients,
-    ws: Workspace,
+    shards: DataParallel,
     state: RunState,
     dir: PathBuf,
 }
@@ -240,12 +269,13 @@ impl<M: Trainable> Trainer<M> {
             model.trained_params(),
         )?;
         let grads = Gradients::new(model.params());
+        let shards = DataParallel::new(model.params(), cfg.shards)?;
         let mut t = Self {
             cfg,
             model,
             opt,
             grads,
-            ws: Workspace::new(),
+            shards,
             state: RunState {
                 step: 0,
                 q_scale: 1.0,
@@ -335,16 +365,18 @@ impl<M: Trainable> Trainer<M> {
         let opts = LossOptions {
             q_scale: self.state.q_scale,
             noise_seed: step_seed(seed, k, 3),
+            first_segment: 0,
         };
-        self.grads.zero();
-        let (terms, q0) = {
-            let mut tape = Tape::new(self.model.params(), &mut self.ws);
-            let out = self.model.loss(&mut tape, &batch, pairs.as_ref(), &opts)?;
-            if out.terms.total.is_finite() {
-                tape.backward(out.total, &mut self.grads)?;
-            }
-            (out.terms, out.policy_q_t0)
-        };
+        let ShardedLoss {
+            terms,
+            policy_q_t0: q0,
+        } = self.shards.loss_and_gradients(
+            &self.model,
+            &batch,
+            pairs.as_ref(),
+            &opts,
+            &mut self.grads,
+        )?;
         let ids = self.opt.params().to_vec();
         let norm = if terms.total.is_finite() {
             self.grads.clip_global_norm(&ids, self.cfg.grad_clip)

@@ -532,6 +532,7 @@ mod tests {
                 let opts = LossOptions {
                     q_scale: 1.0,
                     noise_seed: step,
+                    first_segment: 0,
                 };
                 let out = m.total_loss(&mut tape, &b, &opts).unwrap();
                 last = out.terms.total - cfg.loss.policy * out.terms.policy;

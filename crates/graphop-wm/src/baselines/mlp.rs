@@ -12,8 +12,8 @@
 
 use crate::config::LossWeights;
 use crate::error::{Result, WmError, input_err};
-use crate::loss::decoder_loss;
 use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs};
+use crate::loss::{decoder_loss, policy_noise};
 use crate::nn::{Mlp, ParamMode};
 use crate::normalization::Normalization;
 use crate::trainer::Trainable;
@@ -359,12 +359,7 @@ impl MlpWm {
             // Policy loss on the detached latent, Q read through detached parameters.
             let zs = tape.stop_gradient(zk)?;
             let (mean, log_std) = self.policy_var(tape, zs, ctx)?;
-            let eps = tape.constant(&Tensor::normal(
-                g,
-                na,
-                1.0,
-                &mut ChaCha8Rng::seed_from_u64(opts.noise_seed.wrapping_add(k as u64)),
-            ));
+            let eps = tape.constant(&policy_noise(opts, k, g, na));
             let sigma = tape.exp(log_std)?;
             let noise = tape.mul(eps, sigma)?;
             let u = tape.add(mean, noise)?;
@@ -736,6 +731,7 @@ mod tests {
                 let opts = LossOptions {
                     q_scale: 1.0,
                     noise_seed: step,
+                    first_segment: 0,
                 };
                 let out = m.total_loss(&mut tape, &b, &opts).unwrap();
                 last = out.terms.total - m.cfg.loss.policy * out.terms.policy;
