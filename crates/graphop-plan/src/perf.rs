@@ -5,7 +5,10 @@
 //! [`BoundPlanStep::plan`] encodes the observation, rolls the policy prior and runs the
 //! 6 × 3 batched candidate steps and 6 terminal values. Used by `cargo xtask perf plan`.
 //!
-//! [`plan_call_flops`] counts the matrix-product FLOPs of one call for GFLOP/s figures.
+//! [`PlanStepWorkload::flops`] is the matrix-product FLOPs of one call as GraphOp-WM's dense
+//! layers record them (`graphop_wm::flops`), counted once at construction on a
+//! single-worker replay of a call; [`plan_call_flops`] is the same count written out
+//! analytically, and a test keeps the two together.
 
 use crate::config::MppiConfig;
 use crate::error::PlanError;
@@ -25,9 +28,9 @@ use rand_chacha::ChaCha8Rng;
 /// s small hidden, r rank), with `lin(rows, in, out) = 2·rows·in·out` summed over an MLP's
 /// layers:
 /// - readout: keys and values `2·lin(N, d, d)`, scores and pooling `2·2·N·d`;
-/// - step (reward, then next latent, as `WorldModel::step` runs them): readout, `z_e`
-///   `lin(A, 2d + P_e, d)`, reward global `2d → h → 1`, nodes `N × (d → s → 1)`, actuators
-///   `A × (d + 1 → s → 1)`; then the readout again, basis `N × (d + x_e + T → h → d)`, gates
+/// - step (as `WorldModel::step` runs it: one readout shared by the transition and the
+///   reward): readout, `z_e` `lin(A, 2d + P_e, d)`, reward global `2d → h → 1`, nodes
+///   `N × (d → s → 1)`, actuators `A × (d + 1 → s → 1)`; basis `N × (d + x_e + T → h → d)`, gates
 ///   `N × (d → s → 1)`, `E × (2d + x_e → s → 1)`, `d → s → r`, and the operator's low-rank
 ///   products `Uᵀ B̄` and `U (·)` (`2·2·N·r·d`; its diagonal and graph terms are elementwise
 ///   or gathers, not counted);
@@ -58,8 +61,7 @@ pub fn plan_call_flops(cfg: &WmConfig, family: &FamilyTopology, mppi: &MppiConfi
     let lin = |rows: f64, i: f64, o: f64| 2.0 * rows * i * o;
     let mlp1 = |rows: f64, i: f64, hid: f64, o: f64| lin(rows, i, hid) + lin(rows, hid, o);
     let readout = 2.0 * lin(n, d, d) + 2.0 * 2.0 * n * d;
-    let reward = readout
-        + lin(a, 2.0 * d + pe, d)
+    let reward = lin(a, 2.0 * d + pe, d)
         + mlp1(1.0, 2.0 * d, h, 1.0)
         + mlp1(n, d, s, 1.0)
         + mlp1(a, d + 1.0, s, 1.0);
@@ -118,9 +120,10 @@ impl PlanStepWorkload {
             joint_state: u(e, 2),
             flat: None,
         };
-        let flops = plan_call_flops(&cfg, family, &mppi);
+        let mut model = GraphOpWm::new(cfg, seed).map_err(wm)?;
+        let flops = counted_call_flops(&mut model, &morphology, &observation, &mppi, seed)?;
         Ok(Self {
-            model: GraphOpWm::new(cfg, seed).map_err(wm)?,
+            model,
             morphology,
             observation,
             mppi: Mppi::new(mppi, seed)?,
@@ -166,10 +169,31 @@ impl PlanStepWorkload {
         })
     }
 
-    /// Matrix-product FLOPs of one planning call ([`plan_call_flops`]).
+    /// Matrix-product FLOPs of one planning call, as the model's dense layers record them.
     pub fn flops(&self) -> f64 {
         self.flops
     }
+}
+
+/// The dense-layer FLOPs of one planning call (`graphop_wm::flops`), recorded on a
+/// single-worker planner (the count is thread-local; the work does not depend on the
+/// number of workers) with its own planner state, so the timed workload is untouched.
+fn counted_call_flops(
+    model: &mut GraphOpWm,
+    morphology: &MorphologyBatch,
+    observation: &ObservationBatch,
+    mppi: &MppiConfig,
+    seed: u64,
+) -> Result<f64, PlanError> {
+    let mut planner = WorldModelPlanner::for_config(model, morphology, mppi)
+        .map_err(|e| PlanError::model("prepare", e))?;
+    let mut replay = Mppi::new(mppi.clone(), seed)?;
+    let mut warm = WarmStart::new();
+    let (plan, count) = graphop_wm::flops::count(|| {
+        replay.plan(&mut planner, observation, &mut warm, &PlanOptions::eval())
+    });
+    plan?;
+    Ok(count.forward)
 }
 
 /// A [`PlanStepWorkload`] bound for an episode: [`BoundPlanStep::plan`] is the timed unit.
@@ -200,6 +224,20 @@ enum Adapter<'w> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The recorded count of a reference call equals the analytic one up to the products
+    /// the analytic formula omits or rounds (the encoder's SimNorm-free parts, the operator's
+    /// per-graph blocks): within 1 %.
+    #[test]
+    fn the_recorded_flops_match_the_analytic_count() {
+        for family in [FamilyTopology::hopper(), FamilyTopology::half_cheetah()] {
+            let w = PlanStepWorkload::reference(&family, 0).unwrap();
+            let analytic =
+                plan_call_flops(&WmConfig::reference(), &family, &MppiConfig::reference());
+            let ratio = w.flops() / analytic;
+            assert!((ratio - 1.0).abs() < 0.01, "recorded / analytic = {ratio}");
+        }
+    }
 
     #[test]
     fn the_flop_count_follows_the_candidate_work() {

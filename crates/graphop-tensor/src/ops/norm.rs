@@ -7,18 +7,34 @@ use crate::error::{Result, TensorError};
 use crate::kernels;
 use crate::tape::{Ctx, Node, Tape, Var};
 
-/// Softmax of each chunk of `group` consecutive entries, in place.
-fn softmax_groups(v: &mut [f32], group: usize) {
-    for chunk in v.chunks_exact_mut(group) {
-        let m = chunk.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let mut s = 0.0;
-        for x in chunk.iter_mut() {
-            *x = kernels::exp(*x - m);
-            s += *x;
+/// Softmax of each chunk of `group` consecutive entries, in place, under the best
+/// instruction set of the CPU ([`kernels::simd`]): the group maxima are subtracted first, so
+/// that the exponentials run as one flat loop over the buffer (vector-wide across groups),
+/// then each group is scaled by its sum.
+struct SoftmaxGroups<'a> {
+    v: &'a mut [f32],
+    group: usize,
+}
+
+impl kernels::Kernel for SoftmaxGroups<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let Self { v, group } = self;
+        for chunk in v.chunks_exact_mut(group) {
+            let m = chunk.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            chunk.iter_mut().for_each(|x| *x -= m);
         }
-        let inv = 1.0 / s;
-        chunk.iter_mut().for_each(|x| *x *= inv);
+        v.iter_mut().for_each(|x| *x = kernels::exp_k::<S>(*x));
+        for chunk in v.chunks_exact_mut(group) {
+            let inv = 1.0 / chunk.iter().sum::<f32>();
+            chunk.iter_mut().for_each(|x| *x *= inv);
+        }
     }
+}
+
+fn softmax_groups(v: &mut [f32], group: usize) {
+    kernels::simd(SoftmaxGroups { v, group });
 }
 
 impl Tape<'_> {
