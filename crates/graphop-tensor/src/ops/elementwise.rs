@@ -234,34 +234,60 @@ enum Src<'a> {
     Value(f32),
 }
 
-/// The shape the kernels iterate: `(rows, cols)` of the output, or one long row when
-/// neither operand broadcasts along only one axis (same shapes, or a scalar operand).
-fn kernel_view(rows: usize, cols: usize, la: Layout, lb: Layout) -> (usize, usize) {
-    let flat = |l| matches!(l, Layout::Full | Layout::Scalar);
-    if flat(la) && flat(lb) {
-        (1, rows * cols)
-    } else {
-        (rows, cols)
+/// Both operands of a broadcasting binary op, as the kernels iterate them: `rows × cols` is
+/// the output's shape, or one long row when neither operand broadcasts along only one axis
+/// (same shapes, or a scalar operand).
+#[derive(Clone, Copy)]
+struct Operands<'a> {
+    rows: usize,
+    cols: usize,
+    a: &'a [f32],
+    la: Layout,
+    b: &'a [f32],
+    lb: Layout,
+}
+
+impl<'a> Operands<'a> {
+    fn new(
+        (rows, cols): (usize, usize),
+        (a, sa): (&'a [f32], (usize, usize)),
+        (b, sb): (&'a [f32], (usize, usize)),
+    ) -> Self {
+        let (la, lb) = (Layout::of(sa, rows, cols), Layout::of(sb, rows, cols));
+        let flat = |l| matches!(l, Layout::Full | Layout::Scalar);
+        let (rows, cols) = if flat(la) && flat(lb) {
+            (1, rows * cols)
+        } else {
+            (rows, cols)
+        };
+        Self {
+            rows,
+            cols,
+            a,
+            la,
+            b,
+            lb,
+        }
+    }
+
+    /// Row `r` of both operands.
+    #[inline(always)]
+    fn row(&self, r: usize) -> (Src<'a>, Src<'a>) {
+        (
+            self.la.row(self.a, r, self.cols),
+            self.lb.row(self.b, r, self.cols),
+        )
     }
 }
 
 /// `out = f(a, b)` row by row; each combination of row slices and broadcast values gets
 /// its own (vectorizable) loop.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn forward_rows(
-    f: impl Fn(f32, f32) -> f32 + Copy,
-    out: &mut [f32],
-    rows: usize,
-    cols: usize,
-    a: &[f32],
-    la: Layout,
-    b: &[f32],
-    lb: Layout,
-) {
-    for r in 0..rows {
+fn forward_rows(f: impl Fn(f32, f32) -> f32 + Copy, out: &mut [f32], ops: Operands) {
+    let cols = ops.cols;
+    for r in 0..ops.rows {
         let o = &mut out[r * cols..(r + 1) * cols];
-        match (la.row(a, r, cols), lb.row(b, r, cols)) {
+        match ops.row(r) {
             (Src::Row(x), Src::Row(y)) => {
                 for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
                     *o = f(x, y);
@@ -336,23 +362,18 @@ fn sum_row(f: impl Fn(f32, f32, f32) -> f32 + Copy, g: &[f32], x: Src, y: Src) -
 
 /// Accumulates `f(g, a, b)` into the gradient `t` of an operand with layout `lt`: added
 /// elementwise for full rows and row vectors, summed over the broadcast axis otherwise.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn backward_rows(
     f: impl Fn(f32, f32, f32) -> f32 + Copy,
     t: &mut [f32],
     lt: Layout,
     g: &[f32],
-    rows: usize,
-    cols: usize,
-    a: &[f32],
-    la: Layout,
-    b: &[f32],
-    lb: Layout,
+    ops: Operands,
 ) {
-    for r in 0..rows {
+    let cols = ops.cols;
+    for r in 0..ops.rows {
         let gr = &g[r * cols..(r + 1) * cols];
-        let (x, y) = (la.row(a, r, cols), lb.row(b, r, cols));
+        let (x, y) = ops.row(r);
         match lt {
             Layout::Full => add_row(f, &mut t[r * cols..(r + 1) * cols], gr, x, y),
             Layout::RowVec => add_row(f, &mut t[..cols], gr, x, y),
@@ -388,13 +409,12 @@ fn forward_binary(
     if out.is_empty() {
         return;
     }
-    let (la, lb) = (Layout::of(sa, rows, cols), Layout::of(sb, rows, cols));
-    let (rows, cols) = kernel_view(rows, cols, la, lb);
+    let ops = Operands::new((rows, cols), (a, sa), (b, sb));
     match kind {
-        BinaryKind::Add => forward_rows(|x, y| x + y, out, rows, cols, a, la, b, lb),
-        BinaryKind::Sub => forward_rows(|x, y| x - y, out, rows, cols, a, la, b, lb),
-        BinaryKind::Mul => forward_rows(|x, y| x * y, out, rows, cols, a, la, b, lb),
-        BinaryKind::Div => forward_rows(|x, y| x / y, out, rows, cols, a, la, b, lb),
+        BinaryKind::Add => forward_rows(|x, y| x + y, out, ops),
+        BinaryKind::Sub => forward_rows(|x, y| x - y, out, ops),
+        BinaryKind::Mul => forward_rows(|x, y| x * y, out, ops),
+        BinaryKind::Div => forward_rows(|x, y| x / y, out, ops),
     }
 }
 
@@ -410,38 +430,26 @@ pub(crate) fn backward_binary(
     if g.is_empty() {
         return;
     }
-    let (rows, cols) = (node.rows, node.cols);
     let (na, nb) = (&ctx.nodes[a], &ctx.nodes[b]);
-    let la = Layout::of((na.rows, na.cols), rows, cols);
-    let lb = Layout::of((nb.rows, nb.cols), rows, cols);
-    let (rows, cols) = kernel_view(rows, cols, la, lb);
-    let av = ctx.val(a);
-    let bv = ctx.val(b);
+    let (sa, sb) = ((na.rows, na.cols), (nb.rows, nb.cols));
+    let ops = Operands::new((node.rows, node.cols), (ctx.val(a), sa), (ctx.val(b), sb));
     if ctx.needs(a) {
         let ga = ctx.grad(a);
-        macro_rules! run {
-            ($f:expr) => {
-                backward_rows($f, ga, la, g, rows, cols, av, la, bv, lb)
-            };
-        }
+        let la = ops.la;
         match kind {
-            BinaryKind::Add | BinaryKind::Sub => run!(|g, _, _| g),
-            BinaryKind::Mul => run!(|g, _, y| g * y),
-            BinaryKind::Div => run!(|g, _, y| g / y),
+            BinaryKind::Add | BinaryKind::Sub => backward_rows(|g, _, _| g, ga, la, g, ops),
+            BinaryKind::Mul => backward_rows(|g, _, y| g * y, ga, la, g, ops),
+            BinaryKind::Div => backward_rows(|g, _, y| g / y, ga, la, g, ops),
         }
     }
     if ctx.needs(b) {
         let gb = ctx.grad(b);
-        macro_rules! run {
-            ($f:expr) => {
-                backward_rows($f, gb, lb, g, rows, cols, av, la, bv, lb)
-            };
-        }
+        let lb = ops.lb;
         match kind {
-            BinaryKind::Add => run!(|g, _, _| g),
-            BinaryKind::Sub => run!(|g, _, _| -g),
-            BinaryKind::Mul => run!(|g, x, _| g * x),
-            BinaryKind::Div => run!(|g, x, y| -g * x / (y * y)),
+            BinaryKind::Add => backward_rows(|g, _, _| g, gb, lb, g, ops),
+            BinaryKind::Sub => backward_rows(|g, _, _| -g, gb, lb, g, ops),
+            BinaryKind::Mul => backward_rows(|g, x, _| g * x, gb, lb, g, ops),
+            BinaryKind::Div => backward_rows(|g, x, y| -g * x / (y * y), gb, lb, g, ops),
         }
     }
 }
