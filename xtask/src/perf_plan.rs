@@ -1,8 +1,10 @@
 //! `cargo xtask perf plan`: the planning step of `REFERENCE_CONFIG.md` on GraphOp-WM
 //! (`graphop_plan::perf::PlanStepWorkload`): median wall time of one MPPI decision after
 //! warm-up, the thread count (GraphOp-WM's matrix products run sequentially, so threads are
-//! model copies planning contiguous chunks of the candidates), and GFLOP/s from the matrix-product FLOPs of one call
-//! (`graphop_plan::perf::plan_call_flops`, which documents what is counted).
+//! model copies planning contiguous chunks of the candidates), and GFLOP/s from the
+//! matrix-product FLOPs of one call as the model's dense layers record them
+//! (`PlanStepWorkload::flops`; `graphop_plan::perf::plan_call_flops` writes the same count
+//! out analytically and documents what is counted).
 
 use anyhow::{Context, Result, bail};
 use graphop_plan::MppiConfig;
