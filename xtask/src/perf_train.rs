@@ -108,7 +108,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let median = ms[ms.len() / 2];
     let steps_per_s = 1e3 / median;
     let gflops = flops.total() / (median * 1e6);
-    let faer = faer_gemm_gflops(a.iters.max(5), Par::Seq)?;
+    let faer = faer_gemm_gflops(a.iters.max(5))?;
     if a.json {
         println!(
             "{}",
@@ -142,10 +142,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// faer's GEMM rate under `par` on the matrix products of an MLP 64 → 128 → 128 → 64
+/// faer's single-thread (`Par::Seq`) GEMM rate on the matrix products of an MLP 64 → 128 → 128 → 64
 /// training step over 1024 rows (the median of `iters` timed calls after one warm-up).
-fn faer_gemm_gflops(iters: usize, par: Par) -> Result<f64> {
-    let mut bench = MlpStepBench::new(1024, par)?;
+fn faer_gemm_gflops(iters: usize) -> Result<f64> {
+    let mut bench = MlpStepBench::new(1024, Par::Seq)?;
     bench.raw_gemm_step();
     let mut ms = Vec::with_capacity(iters);
     for _ in 0..iters {

@@ -225,9 +225,8 @@ enum Adapter<'w> {
 mod tests {
     use super::*;
 
-    /// The recorded count of a reference call equals the analytic one up to the products
-    /// the analytic formula omits or rounds (the encoder's SimNorm-free parts, the operator's
-    /// per-graph blocks): within 1 %.
+    /// The count the layers record on a reference call and the analytic formula agree
+    /// within 1 % (recorded / analytic = 0.993 on both families when this test was written).
     #[test]
     fn the_recorded_flops_match_the_analytic_count() {
         for family in [FamilyTopology::hopper(), FamilyTopology::half_cheetah()] {

@@ -325,6 +325,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn gradients_add_parameter_by_parameter_and_refuse_another_store() {
+        let mut s = ParamStore::new();
+        let a = s.add("a", Tensor::zeros(1, 2)).unwrap();
+        let b = s.add("b", Tensor::zeros(2, 1)).unwrap();
+        let (mut g, mut h) = (Gradients::new(&s), Gradients::new(&s));
+        g.get_mut(a).data_mut().copy_from_slice(&[1.0, 2.0]);
+        h.get_mut(a).data_mut().copy_from_slice(&[0.5, -4.0]);
+        h.get_mut(b).data_mut().copy_from_slice(&[3.0, 7.0]);
+        g.add_assign(&h).unwrap();
+        assert_eq!(g.get(a).data(), &[1.5, -2.0]);
+        assert_eq!(g.get(b).data(), &[3.0, 7.0]);
+        let mut other = ParamStore::new();
+        other.add("a", Tensor::zeros(1, 2)).unwrap();
+        assert!(g.add_assign(&Gradients::new(&other)).is_err());
+        other.add("b", Tensor::zeros(1, 2)).unwrap();
+        let err = g
+            .add_assign(&Gradients::new(&other))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("parameter 1"), "{err}");
+    }
+
+    #[test]
     fn duplicate_names_are_rejected() {
         let mut s = ParamStore::new();
         s.add("a.w", Tensor::zeros(1, 1)).unwrap();

@@ -15,8 +15,9 @@ use crate::flops::{self, FlopCount};
 use crate::loss::{LossOptions, LossTerms, TrainingBatch, TrainingPairs};
 use crate::trainer::Trainable;
 use crate::world_model::MorphologyBatch;
-use graphop_tensor::{Gradients, Par, ParamStore, Tape, Tensor, Workspace};
+use graphop_tensor::{Gradients, ParamStore, Tape, Tensor, Workspace};
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 /// Rows `[first, first + count)` of `t`.
 fn rows(t: &Tensor, first: usize, count: usize) -> Tensor {
@@ -59,10 +60,11 @@ impl TrainingBatch {
 }
 
 impl LossTerms {
-    /// `Σ_s weight_s · terms_s`, field by field (the mean of equal shards' terms).
-    fn weighted_sum(parts: &[(f32, LossTerms)]) -> Self {
+    /// The field-by-field mean of equal shards' terms.
+    fn mean(parts: &[LossTerms]) -> Self {
+        let w = 1.0 / parts.len() as f32;
         let mut t = LossTerms::default();
-        for &(w, p) in parts {
+        for p in parts {
             t.total += w * p.total;
             t.dynamics += w * p.dynamics;
             t.observation += w * p.observation;
@@ -123,18 +125,11 @@ impl DataParallel {
         self.shards.len()
     }
 
-    /// Lets faer run each shard's matrix products with `par` (default `Par::Seq`).
-    pub fn set_parallelism(&mut self, par: Par) {
-        for s in &mut self.shards {
-            s.ws.set_parallelism(par);
-        }
-    }
-
     /// Records `model`'s objective on every shard of `batch` (and `pairs`), and writes the
     /// full batch's gradient into `grads` (overwritten) unless the loss is not finite, in
     /// which case `grads` is left zeroed and the returned total is not finite. The batch
     /// (and the paired batch) must split into S equal shards.
-    pub fn loss_and_gradients<M: Trainable + Sync>(
+    pub fn loss_and_gradients<M: Trainable>(
         &mut self,
         model: &M,
         batch: &TrainingBatch,
@@ -157,39 +152,39 @@ impl DataParallel {
             .map(|p| split("pairs of the paired batch", p.first.graphs()))
             .transpose()?;
         let weight = 1.0 / s as f32;
-        let counting = flops::active();
         let results = self
             .shards
             .par_iter_mut()
             .enumerate()
             .map(|(k, shard)| -> Result<(LossTerms, Vec<f32>, FlopCount)> {
-                let part = batch.segment_range(k * gs, gs)?;
-                let part_pairs = match (pairs, ps) {
-                    (Some(p), Some(ps)) => Some(TrainingPairs {
-                        first: p.first.segment_range(k * ps, ps)?,
-                        second: p.second.segment_range(k * ps, ps)?,
-                    }),
-                    _ => None,
+                // One shard is the whole batch: no copy.
+                let (part, part_pairs) = if s == 1 {
+                    (Cow::Borrowed(batch), pairs.map(Cow::Borrowed))
+                } else {
+                    let part_pairs = match (pairs, ps) {
+                        (Some(p), Some(ps)) => Some(Cow::Owned(TrainingPairs {
+                            first: p.first.segment_range(k * ps, ps)?,
+                            second: p.second.segment_range(k * ps, ps)?,
+                        })),
+                        _ => None,
+                    };
+                    (Cow::Owned(batch.segment_range(k * gs, gs)?), part_pairs)
                 };
                 let opts = LossOptions {
                     first_segment: opts.first_segment + k * gs,
                     ..*opts
                 };
                 shard.grads.zero();
-                let mut run = || -> Result<(LossTerms, Vec<f32>)> {
+                // Counted on the worker's thread, added to the caller's count below.
+                let (out, count) = flops::count(|| -> Result<(LossTerms, Vec<f32>)> {
                     let mut tape = Tape::new(model.params(), &mut shard.ws);
-                    let out = model.loss(&mut tape, &part, part_pairs.as_ref(), &opts)?;
+                    let out = model.loss(&mut tape, &part, part_pairs.as_deref(), &opts)?;
                     if out.terms.total.is_finite() {
                         let scaled = tape.scale(out.total, weight)?;
                         tape.backward(scaled, &mut shard.grads)?;
                     }
                     Ok((out.terms, out.policy_q_t0))
-                };
-                let (out, count) = if counting {
-                    flops::count(run)
-                } else {
-                    (run(), FlopCount::default())
-                };
+                });
                 let (terms, q0) = out?;
                 Ok((terms, q0, count))
             })
@@ -199,10 +194,10 @@ impl DataParallel {
         for r in results {
             let (terms, q0, count) = r?;
             flops::add(count);
-            parts.push((weight, terms));
+            parts.push(terms);
             policy_q_t0.extend(q0);
         }
-        let terms = LossTerms::weighted_sum(&parts);
+        let terms = LossTerms::mean(&parts);
         grads.zero();
         if terms.total.is_finite() {
             for shard in &self.shards {
@@ -218,14 +213,7 @@ mod tests {
     use super::*;
     use crate::config::WmConfig;
     use crate::model::GraphOpWm;
-    use crate::testutil::training_batch;
-
-    fn pairs(cfg: &WmConfig, g: usize) -> TrainingPairs {
-        let first = training_batch(cfg, g, 2, 40);
-        let mut second = training_batch(cfg, g, 2, 41);
-        second.actions = first.actions.clone();
-        TrainingPairs { first, second }
-    }
+    use crate::testutil::{training_batch, training_pairs};
 
     fn sharded(
         model: &GraphOpWm,
@@ -253,7 +241,7 @@ mod tests {
         let cfg = WmConfig::tiny();
         let model = GraphOpWm::new(cfg.clone(), 3).unwrap();
         let batch = training_batch(&cfg, 8, 2, 7);
-        let p = pairs(&cfg, 4);
+        let p = training_pairs(&cfg, 4, 2);
         let (full, g1) = sharded(&model, 1, &batch, &p);
         assert!(full.terms.policy != 0.0 && full.terms.pair != 0.0);
         for s in [2, 4] {
@@ -304,7 +292,7 @@ mod tests {
         let cfg = WmConfig::tiny();
         let model = GraphOpWm::new(cfg.clone(), 5).unwrap();
         let batch = training_batch(&cfg, 6, 2, 8);
-        let p = pairs(&cfg, 2);
+        let p = training_pairs(&cfg, 2, 2);
         let bits = |threads: usize| -> Vec<u32> {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)

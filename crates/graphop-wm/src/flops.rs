@@ -46,11 +46,6 @@ pub fn count<T>(f: impl FnOnce() -> T) -> (T, FlopCount) {
     (out, counted)
 }
 
-/// Whether a [`count`] is running on this thread.
-pub(crate) fn active() -> bool {
-    ACTIVE.with(|a| a.get().is_some())
-}
-
 /// Adds `c` (counted on another thread, e.g. a data-parallel shard) to this thread's
 /// running count, if any.
 pub(crate) fn add(c: FlopCount) {

@@ -768,15 +768,8 @@ pub fn total_loss(
 mod tests {
     use super::*;
     use crate::config::WmConfig;
-    use crate::testutil::{training_batch, uniform};
+    use crate::testutil::{training_batch, training_pairs as pairs, uniform};
     use graphop_tensor::{Adam, AdamConfig, Gradients, Module, Workspace};
-
-    fn pairs(cfg: &WmConfig, g: usize, h: usize) -> TrainingPairs {
-        let first = training_batch(cfg, g, h, 40);
-        let mut second = training_batch(cfg, g, h, 41);
-        second.actions = first.actions.clone();
-        TrainingPairs { first, second }
-    }
 
     /// Overwrites every parameter with seeded uniform values (zero-initialized output layers
     /// would otherwise block the gradient of the layers below them on the first step).

@@ -46,9 +46,9 @@ pub fn synthetic_batch(
     })
 }
 
-/// Data-parallel shards of the timed step (the trainer's default, [`crate::trainer::TrainConfig`]):
-/// the batch's two halves run on rayon's pool, one per core of the reference machine.
-pub const REFERENCE_SHARDS: usize = 2;
+/// Data-parallel shards of the timed step: the trainer's default
+/// ([`crate::trainer::DEFAULT_SHARDS`]), the batch's two halves on rayon's pool.
+pub const REFERENCE_SHARDS: usize = crate::trainer::DEFAULT_SHARDS;
 
 /// The reference training step, ready to be timed.
 pub struct TrainStepWorkload {
@@ -122,13 +122,6 @@ impl TrainStepWorkload {
         self.model.update_target(0.01)?;
         self.step += 1;
         Ok(total)
-    }
-
-    /// Lets faer run the step's matrix products with `par` (default `Par::Seq`); with
-    /// `Par::rayon(n)` they use rayon's global pool (sized by `GRAPHOP_THREADS`). The
-    /// shards themselves always run on rayon's pool.
-    pub fn set_parallelism(&mut self, par: graphop_tensor::Par) {
-        self.shards.set_parallelism(par);
     }
 
     /// One training step with the dense layers' FLOPs counted ([`crate::flops`]).

@@ -2,7 +2,7 @@
 
 use crate::config::WmConfig;
 use crate::graph_input::{DynamicInput, FamilyTopology, PackedTopology, StaticInput};
-use crate::loss::TrainingBatch;
+use crate::loss::{TrainingBatch, TrainingPairs};
 use crate::world_model::MorphologyBatch;
 use graphop_tensor::{Tape, Tensor};
 use rand::SeedableRng;
@@ -184,4 +184,12 @@ impl graphop_morph::SegmentSource for SyntheticSource {
             second: self.segments(seed, batch_size, horizon, 1),
         }))
     }
+}
+
+/// `g` random pairs of horizon `h`: two Hopper batches (seeds 40, 41) sharing their actions.
+pub(crate) fn training_pairs(cfg: &WmConfig, g: usize, h: usize) -> TrainingPairs {
+    let first = training_batch(cfg, g, h, 40);
+    let mut second = training_batch(cfg, g, h, 41);
+    second.actions = first.actions.clone();
+    TrainingPairs { first, second }
 }

@@ -129,8 +129,11 @@ fn default_normalization_batches() -> usize {
     16
 }
 
+/// The default of [`TrainConfig::shards`]: one shard per core of the reference machine.
+pub const DEFAULT_SHARDS: usize = 2;
+
 fn default_shards() -> usize {
-    2
+    DEFAULT_SHARDS
 }
 
 impl Default for TrainConfig {

@@ -395,21 +395,10 @@ fn broadcast_dim(a: usize, b: usize) -> Option<usize> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn forward_binary(
-    kind: BinaryKind,
-    out: &mut [f32],
-    rows: usize,
-    cols: usize,
-    a: &[f32],
-    sa: (usize, usize),
-    b: &[f32],
-    sb: (usize, usize),
-) {
+fn forward_binary(kind: BinaryKind, out: &mut [f32], ops: Operands) {
     if out.is_empty() {
         return;
     }
-    let ops = Operands::new((rows, cols), (a, sa), (b, sb));
     match kind {
         BinaryKind::Add => forward_rows(|x, y| x + y, out, ops),
         BinaryKind::Sub => forward_rows(|x, y| x - y, out, ops),
@@ -605,16 +594,12 @@ impl Tape<'_> {
             });
         };
         let mut out = self.take(rows * cols);
-        forward_binary(
-            kind,
-            &mut out,
-            rows,
-            cols,
-            self.val(a.idx()),
-            a.shape(),
-            self.val(b.idx()),
-            b.shape(),
+        let ops = Operands::new(
+            (rows, cols),
+            (self.val(a.idx()), a.shape()),
+            (self.val(b.idx()), b.shape()),
         );
+        forward_binary(kind, &mut out, ops);
         let ng = self.needs(a) || self.needs(b);
         Ok(self.push(
             rows,
