@@ -56,13 +56,52 @@ pub fn exp(x: f32) -> f32 {
     exp_k::<pulp::Scalar>(x)
 }
 
-/// Largest input at which Mish is evaluated exactly; above it `mish(x) = x` to f32 precision.
-const MISH_CLAMP: f32 = 20.0;
+/// Largest input at which Mish's exponential is evaluated: `28·ln2 ≈ 19.41`, exact in f32
+/// (28 has three significant bits, ln2's f32 mantissa three trailing zeros). There the
+/// reduction leaves `r = 0`, so `e = 2²⁸` exactly, `n = e(e + 2)` rounds to `2⁵⁶` and
+/// `n/(n + 2)` to exactly 1: above it `mish(x) = x` and `mish'(x) = 1`, bit for bit.
+const MISH_CLAMP: f32 = 28.0 * std::f32::consts::LN_2;
+
+/// Smallest input of the Mish exponential: below it `mish(x) ≈ x·e⁻⁸⁵`, and `e⁻⁸⁵` stays a
+/// normal f32 (the exponent is added to the bits, which would not scale a subnormal).
+const MISH_LO: f32 = -85.0;
+
+/// `c₂ … c₅` of `eʳ ≈ 1 + r + r²·(c₂ + c₃r + c₄r² + c₅r³)` on `|r| ≤ ln2/2`: the minimax
+/// polynomial of degree 5 (relative error 1.05e-7, fitted by Lawson's algorithm; at most
+/// 2.0 ulp when evaluated by Horner's scheme in f32). Two degrees below [`exp`]'s Cephes
+/// polynomial.
+const MISH_EXP_C: [f32; 4] = [0.499_992_3, 0.166_671_16, 0.041_890_334, 0.008_312_502];
+
+/// The exponential inside Mish, for `x` clamped to `[MISH_LO, MISH_CLAMP]`: range reduction
+/// `r = x − n·ln2` in one fused multiply-add (the error of ln2 in f32 times `|n|` stays
+/// below 6e-8 relative for `|x| ≤ 20`, 3e-7 at the clamp; the portable path without fused
+/// multiply-adds splits ln2 in two), the degree-5 polynomial [`MISH_EXP_C`] by Horner's
+/// scheme (the vector kernels interleave independent vectors, so the longer chain costs
+/// nothing), and `2ⁿ` applied by adding `n` to the exponent bits. [`MishLanes::exp`] is the
+/// same sequence of roundings on vectors.
+#[inline(always)]
+fn mish_exp<S: pulp::Simd>(x: f32) -> f32 {
+    let x = x.clamp(MISH_LO, MISH_CLAMP);
+    let k = madd::<S>(x, std::f32::consts::LOG2_E, ROUND_MAGIC);
+    let nf = k - ROUND_MAGIC;
+    let r = if S::IS_SCALAR {
+        // Without a fused multiply-add, `nf·ln2` is rounded: split ln2 as `exp` does.
+        (x - nf * 0.693_359_4) + nf * 2.121_944_4e-4
+    } else {
+        madd::<S>(nf, -std::f32::consts::LN_2, x)
+    };
+    let [c2, c3, c4, c5] = MISH_EXP_C;
+    let q = madd::<S>(madd::<S>(madd::<S>(c5, r, c4), r, c3), r, c2);
+    let p = madd::<S>(madd::<S>(q, r, 1.0), r, 1.0);
+    // `k`'s low mantissa bits hold `n` (two's complement); shifted by 23 they are `n` in the
+    // exponent field (the rest of `k`'s bits shift out).
+    f32::from_bits(p.to_bits().wrapping_add(k.to_bits() << 23))
+}
 
 /// [`mish`] with the multiply-adds fused or not (see [`madd`]).
 #[inline(always)]
 pub(crate) fn mish_k<S: pulp::Simd>(x: f32) -> f32 {
-    let e = exp_in_range::<S>(x.clamp(EXP_MIN, MISH_CLAMP));
+    let e = mish_exp::<S>(x);
     let n = e * (e + 2.0);
     // Same rounding as `mish_and_grad_k`, so grad and no-grad passes agree bit for bit.
     x * (n * (1.0 / (n + 2.0)))
@@ -71,7 +110,7 @@ pub(crate) fn mish_k<S: pulp::Simd>(x: f32) -> f32 {
 /// [`mish_and_grad`] with the multiply-adds fused or not (see [`madd`]).
 #[inline(always)]
 pub(crate) fn mish_and_grad_k<S: pulp::Simd>(x: f32) -> (f32, f32) {
-    let e = exp_in_range::<S>(x.clamp(EXP_MIN, MISH_CLAMP));
+    let e = mish_exp::<S>(x);
     let n = e * (e + 2.0);
     let inv = 1.0 / (n + 2.0);
     let t = n * inv;
@@ -79,7 +118,8 @@ pub(crate) fn mish_and_grad_k<S: pulp::Simd>(x: f32) -> (f32, f32) {
 }
 
 /// Mish `x·tanh(softplus(x))` with one exponential: with `e = eˣ` and `n = e(e + 2)`,
-/// `mish(x) = x·n / (n + 2)`; for `x > 20`, `mish(x) = x` (guards `e²` against overflow).
+/// `mish(x) = x·n / (n + 2)`; for `x > 28·ln2 ≈ 19.41`, `mish(x) = x` (the clamp guards `e²`
+/// against overflow).
 #[inline(always)]
 pub fn mish(x: f32) -> f32 {
     mish_k::<pulp::Scalar>(x)
@@ -92,22 +132,170 @@ pub fn mish_and_grad(x: f32) -> (f32, f32) {
     mish_and_grad_k::<pulp::Scalar>(x)
 }
 
-/// Entries per block of the staged elementwise loops: a block's exponentials are computed
-/// into a stack array before their results are combined, so the CPU has many independent
-/// dependency chains in flight (the polynomial is one long chain per vector).
-pub(crate) const BLOCK: usize = 64;
+/// Vectors of `S` processed together by the Mish rows: each step of the computation is
+/// issued for all of them before the next, so that many independent dependency chains are
+/// in flight (one vector's exponential and division form a chain of some 80 cycles, longer
+/// than the CPU's scheduler can look ahead through on its own).
+const LANES: usize = 4;
 
-/// Stage 1 of the Mish blocks: `u = x̂·g + b` and `e = exp(u)` (clamped as in [`mish_k`]).
-#[inline(always)]
-fn affine_exp<S: pulp::Simd>(u: &mut f32, e: &mut f32, xh: f32, g: f32, b: f32) {
-    *u = madd::<S>(xh, g, b);
-    *e = exp_in_range::<S>(u.clamp(EXP_MIN, MISH_CLAMP));
+/// The `(x̂, mish, mish')` vectors of a group in [`ln_mish_row_save`].
+type SavedRows<'a, S> = (
+    &'a mut [<S as pulp::Simd>::f32s],
+    &'a mut [<S as pulp::Simd>::f32s],
+    &'a mut [<S as pulp::Simd>::f32s],
+);
+
+/// The constants of the vector Mish, splatted once per row, and its steps on [`LANES`]-wide
+/// groups of vectors. Every lane computes exactly the roundings of [`mish_exp`] and
+/// [`mish_k`] / [`mish_and_grad_k`], so vector and scalar entries agree bit for bit.
+struct MishLanes<S: pulp::Simd> {
+    simd: S,
+    lo: S::f32s,
+    hi: S::f32s,
+    log2e: S::f32s,
+    magic: S::f32s,
+    neg_ln2: S::f32s,
+    c: [S::f32s; 4],
+    one: S::f32s,
+    two: S::f32s,
+    four: S::f32s,
+    shift: S::u32s,
 }
 
-/// One row of the fused layer norm + Mish, in place:
-/// `row ← mish(((row − mean)·rstd)·g + b)`. Runs in staged blocks of [`BLOCK`] entries.
+impl<S: pulp::Simd> MishLanes<S> {
+    #[inline(always)]
+    fn new(simd: S) -> Self {
+        let sp = |v: f32| simd.splat_f32s(v);
+        Self {
+            simd,
+            lo: sp(MISH_LO),
+            hi: sp(MISH_CLAMP),
+            log2e: sp(std::f32::consts::LOG2_E),
+            magic: sp(ROUND_MAGIC),
+            neg_ln2: sp(-std::f32::consts::LN_2),
+            c: MISH_EXP_C.map(sp),
+            one: sp(1.0),
+            two: sp(2.0),
+            four: sp(4.0),
+            shift: simd.splat_u32s(23),
+        }
+    }
+
+    /// `u ← x̂·g + b` with `x̂ = x·rstd + shift` for every lane (`shift = −mean·rstd`); `x`
+    /// receives `x̂` when `keep`.
+    #[inline(always)]
+    fn affine<const L: usize>(
+        &self,
+        x: &mut [S::f32s],
+        g: &[S::f32s],
+        b: &[S::f32s],
+        (rstd, shift): (S::f32s, S::f32s),
+        keep: bool,
+    ) -> [S::f32s; L] {
+        let s = self.simd;
+        let mut u = [self.one; L];
+        for i in 0..L {
+            let xh = s.mul_add_f32s(x[i], rstd, shift);
+            if keep {
+                x[i] = xh;
+            }
+            u[i] = s.mul_add_f32s(xh, g[i], b[i]);
+        }
+        u
+    }
+
+    /// [`mish_exp`] of every lane.
+    #[inline(always)]
+    fn exp<const L: usize>(&self, u: &[S::f32s; L]) -> [S::f32s; L] {
+        let s = self.simd;
+        let (mut x, mut k, mut r) = ([self.one; L], [self.one; L], [self.one; L]);
+        for i in 0..L {
+            x[i] = s.min_f32s(s.max_f32s(u[i], self.lo), self.hi);
+        }
+        for i in 0..L {
+            k[i] = s.mul_add_f32s(x[i], self.log2e, self.magic);
+        }
+        for i in 0..L {
+            r[i] = s.mul_add_f32s(s.sub_f32s(k[i], self.magic), self.neg_ln2, x[i]);
+        }
+        let [c2, c3, c4, c5] = self.c;
+        for i in 0..L {
+            x[i] = s.mul_add_f32s(c5, r[i], c4);
+        }
+        for c in [c3, c2, self.one, self.one] {
+            for i in 0..L {
+                x[i] = s.mul_add_f32s(x[i], r[i], c);
+            }
+        }
+        for i in 0..L {
+            let n = s.wrapping_dyn_shl_u32s(s.transmute_u32s_f32s(k[i]), self.shift);
+            x[i] = s.transmute_f32s_u32s(s.add_u32s(s.transmute_u32s_f32s(x[i]), n));
+        }
+        x
+    }
+
+    /// `(n, 1/(n + 2))` with `n = e(e + 2)`, for every lane.
+    #[inline(always)]
+    fn ratio<const L: usize>(&self, e: &[S::f32s; L]) -> ([S::f32s; L], [S::f32s; L]) {
+        let s = self.simd;
+        let (mut n, mut inv) = ([self.one; L], [self.one; L]);
+        for i in 0..L {
+            n[i] = s.mul_f32s(e[i], s.add_f32s(e[i], self.two));
+        }
+        for i in 0..L {
+            inv[i] = s.div_f32s(self.one, s.add_f32s(n[i], self.two));
+        }
+        (n, inv)
+    }
+
+    /// `out ← mish(u)` for a group of `L` vectors of one row (see [`ln_mish_row`]).
+    #[inline(always)]
+    fn row_group<const L: usize>(
+        &self,
+        x: &mut [S::f32s],
+        g: &[S::f32s],
+        b: &[S::f32s],
+        norm: (S::f32s, S::f32s),
+    ) {
+        let s = self.simd;
+        let u = self.affine::<L>(x, g, b, norm, false);
+        let e = self.exp(&u);
+        let (n, inv) = self.ratio(&e);
+        for i in 0..L {
+            x[i] = s.mul_f32s(u[i], s.mul_f32s(n[i], inv[i]));
+        }
+    }
+
+    /// The group step of [`ln_mish_row_save`]: `x ← x̂`, `o ← mish(u)`, `d ← mish'(u)`.
+    #[inline(always)]
+    fn row_group_save<const L: usize>(
+        &self,
+        (x, o, d): SavedRows<'_, S>,
+        g: &[S::f32s],
+        b: &[S::f32s],
+        norm: (S::f32s, S::f32s),
+    ) {
+        let s = self.simd;
+        let u = self.affine::<L>(x, g, b, norm, true);
+        let e = self.exp(&u);
+        let (n, inv) = self.ratio(&e);
+        for i in 0..L {
+            let t = s.mul_f32s(n[i], inv[i]);
+            o[i] = s.mul_f32s(u[i], t);
+            // t + 4·u·e·(e + 1)·inv·inv, multiplied left to right as in `mish_and_grad_k`.
+            let w = s.mul_f32s(s.mul_f32s(self.four, u[i]), e[i]);
+            let w = s.mul_f32s(s.mul_f32s(w, s.add_f32s(e[i], self.one)), inv[i]);
+            d[i] = s.add_f32s(t, s.mul_f32s(w, inv[i]));
+        }
+    }
+}
+
+/// One row of the fused layer norm + Mish, in place: `row ← mish(x̂·g + b)` with
+/// `x̂ = row·rstd − mean·rstd`. Explicit vectors of `S`, [`LANES`] at a time; the entries
+/// past the last whole vector take the scalar path (same roundings).
 #[inline(always)]
 pub(crate) fn ln_mish_row<S: pulp::Simd>(
+    simd: S,
     row: &mut [f32],
     mean: f32,
     rstd: f32,
@@ -116,31 +304,38 @@ pub(crate) fn ln_mish_row<S: pulp::Simd>(
 ) {
     let n = row.len();
     let (g, b) = (&g[..n], &b[..n]);
-    let mut rc = row.chunks_exact_mut(BLOCK);
-    let (mut gc, mut bc) = (g.chunks_exact(BLOCK), b.chunks_exact(BLOCK));
+    let shift = -mean * rstd;
+    if S::IS_SCALAR {
+        for ((r, &g), &b) in row.iter_mut().zip(g).zip(b) {
+            *r = mish_k::<S>(madd::<S>(madd::<S>(*r, rstd, shift), g, b));
+        }
+        return;
+    }
+    let m = MishLanes::new(simd);
+    let norm = (simd.splat_f32s(rstd), simd.splat_f32s(shift));
+    let (rh, rt) = S::as_mut_simd_f32s(row);
+    let (gh, gt) = S::as_simd_f32s(g);
+    let (bh, bt) = S::as_simd_f32s(b);
+    let mut rc = rh.chunks_exact_mut(LANES);
+    let (mut gc, mut bc) = (gh.chunks_exact(LANES), bh.chunks_exact(LANES));
     for ((r, g), b) in (&mut rc).zip(&mut gc).zip(&mut bc) {
-        let mut u = [0.0f32; BLOCK];
-        let mut e = [0.0f32; BLOCK];
-        for i in 0..BLOCK {
-            affine_exp::<S>(&mut u[i], &mut e[i], (r[i] - mean) * rstd, g[i], b[i]);
-        }
-        for i in 0..BLOCK {
-            let m = e[i] * (e[i] + 2.0);
-            r[i] = u[i] * (m * (1.0 / (m + 2.0)));
-        }
+        m.row_group::<LANES>(r, g, b, norm);
     }
     let (r, g, b) = (rc.into_remainder(), gc.remainder(), bc.remainder());
     for i in 0..r.len() {
-        r[i] = mish_k::<S>(madd::<S>((r[i] - mean) * rstd, g[i], b[i]));
+        m.row_group::<1>(&mut r[i..=i], &g[i..=i], &b[i..=i], norm);
+    }
+    for ((r, &g), &b) in rt.iter_mut().zip(gt).zip(bt) {
+        *r = mish_k::<S>(madd::<S>(madd::<S>(*r, rstd, shift), g, b));
     }
 }
 
-/// [`ln_mish_row`] for backward: `xh ← (xh − mean)·rstd` (the normalized row, kept),
-/// `out ← mish(u)` and `d ← mish'(u)` with `u = xh·g + b`. Bit for bit the same `out` as
-/// [`ln_mish_row`].
+/// [`ln_mish_row`] for backward: `xh ← x̂` (the normalized row, kept), `out ← mish(u)` and
+/// `d ← mish'(u)` with `u = x̂·g + b`. Bit for bit the same `out` as [`ln_mish_row`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn ln_mish_row_save<S: pulp::Simd>(
+    simd: S,
     xh: &mut [f32],
     out: &mut [f32],
     d: &mut [f32],
@@ -151,67 +346,65 @@ pub(crate) fn ln_mish_row_save<S: pulp::Simd>(
 ) {
     let n = xh.len();
     let (out, d, g, b) = (&mut out[..n], &mut d[..n], &g[..n], &b[..n]);
-    let mut xc = xh.chunks_exact_mut(BLOCK);
-    let (mut oc, mut dc) = (out.chunks_exact_mut(BLOCK), d.chunks_exact_mut(BLOCK));
-    let (mut gc, mut bc) = (g.chunks_exact(BLOCK), b.chunks_exact(BLOCK));
-    for ((((x, o), dv), g), b) in (&mut xc)
-        .zip(&mut oc)
-        .zip(&mut dc)
-        .zip(&mut gc)
-        .zip(&mut bc)
-    {
-        let mut u = [0.0f32; BLOCK];
-        let mut e = [0.0f32; BLOCK];
-        for i in 0..BLOCK {
-            x[i] = (x[i] - mean) * rstd;
-            affine_exp::<S>(&mut u[i], &mut e[i], x[i], g[i], b[i]);
+    let shift = -mean * rstd;
+    let scalar = |x: &mut f32, o: &mut f32, d: &mut f32, g: f32, b: f32| {
+        *x = madd::<S>(*x, rstd, shift);
+        (*o, *d) = mish_and_grad_k::<S>(madd::<S>(*x, g, b));
+    };
+    if S::IS_SCALAR {
+        for i in 0..n {
+            scalar(&mut xh[i], &mut out[i], &mut d[i], g[i], b[i]);
         }
-        for i in 0..BLOCK {
-            let (e, u) = (e[i], u[i]);
-            let m = e * (e + 2.0);
-            let inv = 1.0 / (m + 2.0);
-            let t = m * inv;
-            o[i] = u * t;
-            dv[i] = t + 4.0 * u * e * (e + 1.0) * inv * inv;
-        }
+        return;
     }
-    let (x, o, dv) = (
-        xc.into_remainder(),
-        oc.into_remainder(),
-        dc.into_remainder(),
-    );
-    let (g, b) = (gc.remainder(), bc.remainder());
-    for i in 0..x.len() {
-        x[i] = (x[i] - mean) * rstd;
-        (o[i], dv[i]) = mish_and_grad_k::<S>(madd::<S>(x[i], g[i], b[i]));
+    let m = MishLanes::new(simd);
+    let norm = (simd.splat_f32s(rstd), simd.splat_f32s(shift));
+    let (xv, xt) = S::as_mut_simd_f32s(xh);
+    let (ov, ot) = S::as_mut_simd_f32s(out);
+    let (dv, dt) = S::as_mut_simd_f32s(d);
+    let (gv, gt) = S::as_simd_f32s(g);
+    let (bv, bt) = S::as_simd_f32s(b);
+    let whole = xv.len() - xv.len() % LANES;
+    for j in (0..whole).step_by(LANES) {
+        let span = j..j + LANES;
+        let rows = (
+            &mut xv[span.clone()],
+            &mut ov[span.clone()],
+            &mut dv[span.clone()],
+        );
+        m.row_group_save::<LANES>(rows, &gv[span.clone()], &bv[span], norm);
+    }
+    for j in whole..xv.len() {
+        let rows = (&mut xv[j..=j], &mut ov[j..=j], &mut dv[j..=j]);
+        m.row_group_save::<1>(rows, &gv[j..=j], &bv[j..=j], norm);
+    }
+    for i in 0..xt.len() {
+        scalar(&mut xt[i], &mut ot[i], &mut dt[i], gt[i], bt[i]);
     }
 }
 
-/// `row += bias` and returns `Σ row`. Explicit vectors of `S` (LLVM's vectorizers
-/// split the lane-array form of this reduction into 4-wide pieces with shuffles).
+/// `row += bias` (when given) and returns `Σ row`. Explicit vectors of `S` (LLVM's
+/// vectorizers split the lane-array form of this reduction into 4-wide pieces with
+/// shuffles).
 #[inline(always)]
-pub(crate) fn add_and_sum<S: pulp::Simd>(simd: S, row: &mut [f32], bias: &[f32]) -> f32 {
+pub(crate) fn add_and_sum<S: pulp::Simd>(simd: S, row: &mut [f32], bias: Option<&[f32]>) -> f32 {
     let n = row.len();
-    let bias = &bias[..n];
-    if S::IS_SCALAR {
-        let mut s = 0.0;
-        for (r, &b) in row.iter_mut().zip(bias) {
+    if let Some(bias) = bias {
+        for (r, &b) in row.iter_mut().zip(&bias[..n]) {
             *r += b;
-            s += *r;
         }
-        return s;
     }
-    let (rh, rt) = S::as_mut_simd_f32s(row);
-    let (bh, bt) = S::as_simd_f32s(bias);
+    if S::IS_SCALAR {
+        return row.iter().sum();
+    }
+    let (rh, rt) = S::as_simd_f32s(row);
     let mut acc = simd.splat_f32s(0.0);
-    for (r, &b) in rh.iter_mut().zip(bh) {
-        *r = simd.add_f32s(*r, b);
-        acc = simd.add_f32s(acc, *r);
+    for &r in rh {
+        acc = simd.add_f32s(acc, r);
     }
     let mut s = simd.reduce_sum_f32s(acc);
-    for (r, &b) in rt.iter_mut().zip(bt) {
-        *r += b;
-        s += *r;
+    for &r in rt {
+        s += r;
     }
     s
 }
@@ -402,6 +595,91 @@ mod tests {
         assert!(exp(200.0).is_finite());
     }
 
+    /// The Mish exponential of every entry under `S`: the scalar formula, vectorized by LLVM
+    /// (`ulp` test) or as [`MishLanes::exp`] (bit-equality test).
+    struct MishExpAll<'a>(&'a mut [f32], bool);
+
+    impl Kernel for MishExpAll<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn run<S: pulp::Simd>(self, simd: S) {
+            if !self.1 || S::IS_SCALAR {
+                self.0.iter_mut().for_each(|v| *v = mish_exp::<S>(*v));
+                return;
+            }
+            let m = MishLanes::new(simd);
+            let (head, tail) = S::as_mut_simd_f32s(self.0);
+            for v in head.iter_mut() {
+                *v = m.exp(&[*v])[0];
+            }
+            tail.iter_mut().for_each(|v| *v = mish_exp::<S>(*v));
+        }
+    }
+
+    /// Mish and its derivative of every entry under `S`.
+    struct MishGradAll<'a>(&'a mut [(f32, f32)]);
+
+    impl Kernel for MishGradAll<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn run<S: pulp::Simd>(self, _simd: S) {
+            self.0
+                .iter_mut()
+                .for_each(|v| *v = mish_and_grad_k::<S>(v.0));
+        }
+    }
+
+    #[test]
+    fn mish_exponential_is_within_a_few_ulp_and_its_lanes_match_the_scalar_form() {
+        // The clamped domain [−85, 20], finely sampled, plus values past both clamps.
+        let mut xs: Vec<f32> = (0..)
+            .map(|i| -85.0 + i as f32 * 0.000_731)
+            .take_while(|&x| x <= 20.0)
+            .collect();
+        xs.extend([-1e6, -90.0, 25.0, 1e6]);
+        let mut scalar = xs.clone();
+        simd(MishExpAll(&mut scalar, false));
+        let mut lanes = xs.clone();
+        simd(MishExpAll(&mut lanes, true));
+        assert_eq!(scalar, lanes, "vector lanes and scalar entries differ");
+        assert_eq!(
+            *scalar.last().unwrap(),
+            2f32.powi(28),
+            "e at and above the clamp"
+        );
+        // Above the clamp the dispatched Mish is the identity, with derivative 1.
+        let mut big: Vec<(f32, f32)> = [MISH_CLAMP, 19.5, 20.0, 1e6].map(|x| (x, 0.0)).to_vec();
+        simd(MishGradAll(&mut big));
+        for (&(m, d), x) in big.iter().zip([MISH_CLAMP, 19.5, 20.0, 1e6]) {
+            assert_eq!((m, d), (x, 1.0), "x {x}");
+        }
+        // Within |x| ≤ 20 (|n| ≤ 29) the polynomial dominates; towards −85 the one-step
+        // reduction adds up to 3e-7 relative (values below 1e-35, where Mish is ~0).
+        let (mut near, mut far) = (0.0f64, 0.0f64);
+        for (&x, &y) in xs.iter().zip(&scalar) {
+            let want = (x.clamp(MISH_LO, MISH_CLAMP) as f64).exp();
+            let e = ulps(y, want);
+            if x.abs() <= 20.0 {
+                near = near.max(e);
+            }
+            far = far.max(e);
+            assert!(y.is_normal(), "x {x}: {y}");
+        }
+        eprintln!("worst: {near} ulp for |x| <= 20, {far} ulp overall");
+        assert!(near <= 3.0, "{near} ulp for |x| <= 20");
+        assert!(far <= 6.0, "{far} ulp overall");
+        // The portable path (separate multiply and add) stays close too.
+        for &x in xs.iter().step_by(97) {
+            let y = mish_exp::<pulp::Scalar>(x);
+            let want = (x.clamp(MISH_LO, MISH_CLAMP) as f64).exp();
+            assert!(
+                ulps(y, want) <= 4.0,
+                "portable path at {x}: {} ulp",
+                ulps(y, want)
+            );
+        }
+    }
+
     /// Both rows of the fused layer norm + Mish, run under `S` on a row of `n` entries.
     struct LnRows<'a> {
         row: &'a mut [f32],
@@ -413,10 +691,10 @@ mod tests {
     impl Kernel for LnRows<'_> {
         type Output = ();
         #[inline(always)]
-        fn run<S: pulp::Simd>(self, _simd: S) {
+        fn run<S: pulp::Simd>(self, simd: S) {
             let (xh, out, d) = self.saved;
-            ln_mish_row::<S>(self.row, 0.25, 1.5, self.g, self.b);
-            ln_mish_row_save::<S>(xh, out, d, 0.25, 1.5, self.g, self.b);
+            ln_mish_row(simd, self.row, 0.25, 1.5, self.g, self.b);
+            ln_mish_row_save(simd, xh, out, d, 0.25, 1.5, self.g, self.b);
         }
     }
 
@@ -477,8 +755,10 @@ mod tests {
             let fd = (m(x as f64 + h) - m(x as f64 - h)) / (2.0 * h);
             assert!((g as f64 - fd).abs() < 1e-4, "x {x}: {g} vs {fd}");
         }
-        assert_eq!(mish(1e6), 1e6);
-        assert_eq!(mish_and_grad(1e6).1, 1.0);
+        for x in [MISH_CLAMP, 19.5, 20.0, 1e6] {
+            assert_eq!(mish(x), x, "x {x}");
+            assert_eq!(mish_and_grad(x), (x, 1.0), "x {x}");
+        }
         assert!(mish(-1e6).abs() < 1e-30);
     }
 

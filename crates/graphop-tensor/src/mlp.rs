@@ -306,17 +306,13 @@ impl Mlp {
         let par = ws.par;
         // Layer i writes buffer i % 2 and reads the other one (the input for i = 0).
         let mut bufs = [ws.pool.take(rows * widest), ws.pool.take(rows * widest)];
-        let zeros = ws.pool.take_zeroed(widest);
         let mut width = din;
         for (i, layer) in self.hidden.iter().enumerate() {
             let cols = layer.linear.out_dim();
             let block = FusedBlock {
                 w: params.get(layer.linear.weight).data(),
                 cols,
-                bias: layer
-                    .linear
-                    .bias
-                    .map_or(&zeros[..cols], |b| params.get(b).data()),
+                bias: layer.linear.bias.map(|b| params.get(b).data()),
                 gamma: params.get(layer.ln_weight).data(),
                 beta: params.get(layer.ln_bias).data(),
             };
@@ -340,7 +336,7 @@ impl Mlp {
             b,
             par,
         );
-        ws.pool.give(zeros);
+
         let [b0, b1] = bufs;
         ws.pool.give(b0);
         ws.pool.give(b1);

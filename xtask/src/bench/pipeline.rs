@@ -257,7 +257,7 @@ pub struct Cell<'a> {
 /// models, their training objective, the evaluation rule or the planner change in a way the
 /// content keys (profile, model spec, training configuration, dataset hashes) cannot see, so
 /// that no stale result is reused. Part of every cell's content key.
-pub const SEMANTICS_VERSION: u32 = 3;
+pub const SEMANTICS_VERSION: u32 = 4;
 
 /// The run directory of (family, training split, model, seed): `out/runs/<Cell::label>`.
 pub fn run_dir(out: &Path, family: &str, training: Split, model: &str, seed: u64) -> PathBuf {

@@ -70,8 +70,21 @@ impl kernels::Kernel for AddBiasRows<'_> {
     }
 }
 
-fn add_bias_rows(out: &mut [f32], bias: &[f32]) {
-    kernels::simd(AddBiasRows { out, bias });
+/// `y ← x·w (+ b)`: the product, then the bias added to every row.
+#[allow(clippy::too_many_arguments)]
+fn affine_product(
+    y: &mut [f32],
+    x: &[f32],
+    x_shape: (usize, usize),
+    w: &[f32],
+    w_shape: (usize, usize),
+    b: Option<&[f32]>,
+    par: Par,
+) {
+    gemm(y, false, true, x, x_shape, false, w, w_shape, false, par);
+    if let Some(bias) = b {
+        kernels::simd(AddBiasRows { out: y, bias });
+    }
 }
 
 /// `dst += Σ_rows g` (bias gradients).
@@ -108,39 +121,81 @@ const LN_PANEL_ROWS: usize = 128;
 /// rows are independent dependency chains that the CPU overlaps.
 const LN_BLOCK_ROWS: usize = 8;
 
-/// Adds the bias to each row of `y` (`cols` wide), layer-normalizes it and applies the
-/// affine map and Mish, sweeping each block of [`LN_BLOCK_ROWS`] rows while it sits in L1:
-/// (1) `y += b` and the row sums, (2) the squared deviations from the mean (two-pass
-/// variance: no cancellation), (3) `x̂ = (y − mean)·rstd`, `u = x̂·γ + β`, `mish(u)`.
+/// Adds the bias (if any) to each row of `y` (`cols` wide), layer-normalizes it and applies
+/// the affine map and Mish, sweeping each block of [`LN_BLOCK_ROWS`] rows while it sits in
+/// L1: (1) `y += b` and the row sums, (2) the squared deviations from the mean (two-pass
+/// variance: no cancellation), (3) `x̂ = y·rstd − mean·rstd`, `u = x̂·γ + β`, `mish(u)`.
 /// Without `save`, the result replaces `y`. With `save = (out, dmish, rstd)`, `y` keeps
 /// `x̂`, `out` receives the activation, `dmish` the derivative `mish'(u)` and `rstd` the
 /// reciprocal standard deviation of each row.
 struct LnMishForward<'a> {
     y: &'a mut [f32],
     cols: usize,
-    bias: &'a [f32],
+    bias: Option<&'a [f32]>,
     gamma: &'a [f32],
     beta: &'a [f32],
     save: Option<(&'a mut [f32], &'a mut [f32], &'a mut [f32])>,
 }
 
 /// Steps (1) and (2) of [`LnMishForward`] on one block: the bias, then the mean and `rstd`
-/// of each row.
+/// of each row. A whole block of rows a whole number of vectors wide runs its
+/// [`LN_BLOCK_ROWS`] row sums side by side (independent dependency chains, each summed in
+/// the same order as [`kernels::add_and_sum`] and [`kernels::sq_dev_sum`], so the
+/// statistics are the same bits either way).
 #[inline(always)]
 fn ln_block_stats<S: pulp::Simd>(
     simd: S,
     yb: &mut [f32],
     cols: usize,
-    bias: &[f32],
+    bias: Option<&[f32]>,
     mean: &mut [f32; LN_BLOCK_ROWS],
     rstd: &mut [f32; LN_BLOCK_ROWS],
 ) {
     let inv_n = 1.0 / cols as f32;
-    for (row, m) in yb.chunks_exact_mut(cols).zip(mean.iter_mut()) {
-        *m = kernels::add_and_sum(simd, row, bias) * inv_n;
+    let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+    if S::IS_SCALAR || yb.len() != LN_BLOCK_ROWS * cols || !cols.is_multiple_of(lanes) {
+        for (row, m) in yb.chunks_exact_mut(cols).zip(mean.iter_mut()) {
+            *m = kernels::add_and_sum(simd, row, bias) * inv_n;
+        }
+        for ((row, &m), r) in yb.chunks_exact(cols).zip(mean.iter()).zip(rstd.iter_mut()) {
+            let var = kernels::sq_dev_sum(simd, row, m) * inv_n;
+            *r = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+        }
+        return;
     }
-    for ((row, &m), r) in yb.chunks_exact(cols).zip(mean.iter()).zip(rstd.iter_mut()) {
-        let var = kernels::sq_dev_sum(simd, row, m) * inv_n;
+    let per_row = cols / lanes;
+    let (v, _) = S::as_mut_simd_f32s(yb);
+    let mut acc = [simd.splat_f32s(0.0); LN_BLOCK_ROWS];
+    if let Some(bias) = bias {
+        let (bv, _) = S::as_simd_f32s(&bias[..cols]);
+        for (j, &b) in bv.iter().enumerate() {
+            for (r, a) in acc.iter_mut().enumerate() {
+                let x = simd.add_f32s(v[r * per_row + j], b);
+                v[r * per_row + j] = x;
+                *a = simd.add_f32s(*a, x);
+            }
+        }
+    } else {
+        for j in 0..per_row {
+            for (r, a) in acc.iter_mut().enumerate() {
+                *a = simd.add_f32s(*a, v[r * per_row + j]);
+            }
+        }
+    }
+    let mut mv = acc;
+    for ((m, a), w) in mean.iter_mut().zip(&acc).zip(mv.iter_mut()) {
+        *m = simd.reduce_sum_f32s(*a) * inv_n;
+        *w = simd.splat_f32s(*m);
+    }
+    let mut acc = [simd.splat_f32s(0.0); LN_BLOCK_ROWS];
+    for j in 0..per_row {
+        for (r, a) in acc.iter_mut().enumerate() {
+            let d = simd.sub_f32s(v[r * per_row + j], mv[r]);
+            *a = simd.mul_add_f32s(d, d, *a);
+        }
+    }
+    for (r, a) in rstd.iter_mut().zip(&acc) {
+        let var = simd.reduce_sum_f32s(*a) * inv_n;
         *r = 1.0 / (var + LAYER_NORM_EPS).sqrt();
     }
 }
@@ -150,16 +205,16 @@ impl kernels::Kernel for LnMishForward<'_> {
     #[inline(always)]
     fn run<S: pulp::Simd>(self, simd: S) {
         let cols = self.cols;
-        let (bias, gamma, beta) = (&self.bias[..cols], &self.gamma[..cols], &self.beta[..cols]);
+        let (gamma, beta) = (&self.gamma[..cols], &self.beta[..cols]);
         let block = LN_BLOCK_ROWS * cols;
         let mut mean = [0.0f32; LN_BLOCK_ROWS];
         let mut rs = [0.0f32; LN_BLOCK_ROWS];
         match self.save {
             None => {
                 for yb in self.y.chunks_mut(block) {
-                    ln_block_stats(simd, yb, cols, bias, &mut mean, &mut rs);
+                    ln_block_stats(simd, yb, cols, self.bias, &mut mean, &mut rs);
                     for ((row, &m), &r) in yb.chunks_exact_mut(cols).zip(&mean).zip(&rs) {
-                        kernels::ln_mish_row::<S>(row, m, r, gamma, beta);
+                        kernels::ln_mish_row(simd, row, m, r, gamma, beta);
                     }
                 }
             }
@@ -171,7 +226,7 @@ impl kernels::Kernel for LnMishForward<'_> {
                     .zip(dm.chunks_mut(block))
                     .zip(rstd.chunks_mut(LN_BLOCK_ROWS))
                 {
-                    ln_block_stats(simd, yb, cols, bias, &mut mean, &mut rs);
+                    ln_block_stats(simd, yb, cols, self.bias, &mut mean, &mut rs);
                     for (((((row, o), d), &m), &r), rsave) in yb
                         .chunks_exact_mut(cols)
                         .zip(ob.chunks_exact_mut(cols))
@@ -180,7 +235,7 @@ impl kernels::Kernel for LnMishForward<'_> {
                         .zip(&rs)
                         .zip(rb.iter_mut())
                     {
-                        kernels::ln_mish_row_save::<S>(row, o, d, m, r, gamma, beta);
+                        kernels::ln_mish_row_save(simd, row, o, d, m, r, gamma, beta);
                         *rsave = r;
                     }
                 }
@@ -364,13 +419,13 @@ impl kernels::Kernel for LnMishBackward<'_> {
 pub(crate) struct FusedBlock<'a> {
     pub(crate) w: &'a [f32],
     pub(crate) cols: usize,
-    pub(crate) bias: &'a [f32],
+    pub(crate) bias: Option<&'a [f32]>,
     pub(crate) gamma: &'a [f32],
     pub(crate) beta: &'a [f32],
 }
 
 impl FusedBlock<'_> {
-    /// `y ← x·w` for `rows` rows of `x`, then the fused normalization and Mish of
+    /// `y ← x·w + b` for `rows` rows of `x`, then the fused normalization and Mish of
     /// [`LnMishForward`] (in place without `save`; see there for what `save` receives).
     /// Sequential products run panel by panel, each panel normalized right after its product
     /// while it is still in cache; a parallel product stays whole.
@@ -396,11 +451,12 @@ impl FusedBlock<'_> {
             let r1 = (r0 + panel).min(rows);
             let span = r0 * cols..r1 * cols;
             let yp = &mut y[span.clone()];
+            let xp = &x[r0 * k..r1 * k];
             gemm(
                 yp,
                 false,
                 true,
-                &x[r0 * k..r1 * k],
+                xp,
                 (r1 - r0, k),
                 false,
                 self.w,
@@ -441,21 +497,7 @@ pub(crate) fn linear_into(
         return;
     }
     let k = w.len() / cols;
-    gemm(
-        y,
-        false,
-        true,
-        x,
-        (rows, k),
-        false,
-        w,
-        (k, cols),
-        false,
-        par,
-    );
-    if let Some(b) = b {
-        add_bias_rows(y, b);
-    }
+    affine_product(y, x, (rows, k), w, (k, cols), b, par);
 }
 
 impl Tape<'_> {
@@ -517,21 +559,9 @@ impl Tape<'_> {
         let (rows, cols) = (x.rows(), w.cols());
         let mut out = self.take(rows * cols);
         let par = self.ws.par;
-        gemm(
-            &mut out,
-            false,
-            true,
-            self.val(x.idx()),
-            x.shape(),
-            false,
-            self.val(w.idx()),
-            w.shape(),
-            false,
-            par,
-        );
-        if let Some(b) = b {
-            add_bias_rows(&mut out, self.val(b.idx()));
-        }
+        let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
+        let bv = b.map(|b| self.val(b.idx()));
+        affine_product(&mut out, xv, x.shape(), wv, w.shape(), bv, par);
         let ng = self.needs(x) || self.needs(w) || b.is_some_and(|b| self.needs(b));
         let op = Op::Linear {
             x: x.idx(),
@@ -569,7 +599,7 @@ impl Tape<'_> {
             .into_iter()
             .flatten()
             .any(|v| self.needs(v));
-        // Absent bias / affine parameters act as zeros / ones.
+        // Absent affine parameters act as ones / zeros (an absent bias is no bias).
         let mut defaults = self.take(2 * cols);
         defaults[..cols].fill(0.0);
         defaults[cols..].fill(1.0);
@@ -581,7 +611,7 @@ impl Tape<'_> {
         };
         if cols > 0 && rows > 0 {
             let (zeros, ones) = defaults.split_at(cols);
-            let bv = b.map_or(zeros, |b| self.val(b.idx()));
+            let bv = b.map(|b| self.val(b.idx()));
             let gv = gamma.map_or(ones, |g| self.val(g.idx()));
             let be = beta.map_or(zeros, |g| self.val(g.idx()));
             let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
