@@ -145,6 +145,14 @@ type SavedRows<'a, S> = (
     &'a mut [<S as pulp::Simd>::f32s],
 );
 
+/// One group's Mish intermediates: `u`, `e = exp(u)`, `n = e(e + 2)` and `inv = 1/(n + 2)`.
+struct Stages<S: pulp::Simd, const L: usize> {
+    u: [S::f32s; L],
+    e: [S::f32s; L],
+    n: [S::f32s; L],
+    inv: [S::f32s; L],
+}
+
 /// The constants of the vector Mish, splatted once per row, and its steps on [`LANES`]-wide
 /// groups of vectors. Every lane computes exactly the roundings of [`mish_exp`] and
 /// [`mish_k`] / [`mish_and_grad_k`], so vector and scalar entries agree bit for bit.
@@ -248,6 +256,23 @@ impl<S: pulp::Simd> MishLanes<S> {
         (n, inv)
     }
 
+    /// The stages shared by both row kernels ([`Self::affine`], [`Self::exp`],
+    /// [`Self::ratio`]); `x` receives `x̂` when `keep`.
+    #[inline(always)]
+    fn stages<const L: usize>(
+        &self,
+        x: &mut [S::f32s],
+        g: &[S::f32s],
+        b: &[S::f32s],
+        norm: (S::f32s, S::f32s),
+        keep: bool,
+    ) -> Stages<S, L> {
+        let u = self.affine::<L>(x, g, b, norm, keep);
+        let e = self.exp(&u);
+        let (n, inv) = self.ratio(&e);
+        Stages { u, e, n, inv }
+    }
+
     /// `out ← mish(u)` for a group of `L` vectors of one row (see [`ln_mish_row`]).
     #[inline(always)]
     fn row_group<const L: usize>(
@@ -258,9 +283,7 @@ impl<S: pulp::Simd> MishLanes<S> {
         norm: (S::f32s, S::f32s),
     ) {
         let s = self.simd;
-        let u = self.affine::<L>(x, g, b, norm, false);
-        let e = self.exp(&u);
-        let (n, inv) = self.ratio(&e);
+        let Stages { u, n, inv, .. } = self.stages::<L>(x, g, b, norm, false);
         for i in 0..L {
             x[i] = s.mul_f32s(u[i], s.mul_f32s(n[i], inv[i]));
         }
@@ -276,9 +299,7 @@ impl<S: pulp::Simd> MishLanes<S> {
         norm: (S::f32s, S::f32s),
     ) {
         let s = self.simd;
-        let u = self.affine::<L>(x, g, b, norm, true);
-        let e = self.exp(&u);
-        let (n, inv) = self.ratio(&e);
+        let Stages { u, e, n, inv } = self.stages::<L>(x, g, b, norm, true);
         for i in 0..L {
             let t = s.mul_f32s(n[i], inv[i]);
             o[i] = s.mul_f32s(u[i], t);
