@@ -326,9 +326,12 @@ pub(crate) fn ln_mish_row<S: pulp::Simd>(
     let n = row.len();
     let (g, b) = (&g[..n], &b[..n]);
     let shift = -mean * rstd;
+    let scalar = |r: &mut f32, g: f32, b: f32| {
+        *r = mish_k::<S>(madd::<S>(madd::<S>(*r, rstd, shift), g, b));
+    };
     if S::IS_SCALAR {
         for ((r, &g), &b) in row.iter_mut().zip(g).zip(b) {
-            *r = mish_k::<S>(madd::<S>(madd::<S>(*r, rstd, shift), g, b));
+            scalar(r, g, b);
         }
         return;
     }
@@ -347,7 +350,7 @@ pub(crate) fn ln_mish_row<S: pulp::Simd>(
         m.row_group::<1>(&mut r[i..=i], &g[i..=i], &b[i..=i], norm);
     }
     for ((r, &g), &b) in rt.iter_mut().zip(gt).zip(bt) {
-        *r = mish_k::<S>(madd::<S>(madd::<S>(*r, rstd, shift), g, b));
+        scalar(r, g, b);
     }
 }
 
@@ -410,22 +413,32 @@ pub(crate) fn ln_mish_row_save<S: pulp::Simd>(
 #[inline(always)]
 pub(crate) fn add_and_sum<S: pulp::Simd>(simd: S, row: &mut [f32], bias: Option<&[f32]>) -> f32 {
     let n = row.len();
-    if let Some(bias) = bias {
-        for (r, &b) in row.iter_mut().zip(&bias[..n]) {
-            *r += b;
-        }
-    }
     if S::IS_SCALAR {
+        if let Some(bias) = bias {
+            for (r, &b) in row.iter_mut().zip(&bias[..n]) {
+                *r += b;
+            }
+        }
         return row.iter().sum();
     }
-    let (rh, rt) = S::as_simd_f32s(row);
+    let (rh, rt) = S::as_mut_simd_f32s(row);
     let mut acc = simd.splat_f32s(0.0);
-    for &r in rh {
-        acc = simd.add_f32s(acc, r);
+    let Some(bias) = bias else {
+        for &r in rh.iter() {
+            acc = simd.add_f32s(acc, r);
+        }
+        return rt.iter().fold(simd.reduce_sum_f32s(acc), |s, &r| s + r);
+    };
+    // The bias added in the same pass as the sum.
+    let (bh, bt) = S::as_simd_f32s(&bias[..n]);
+    for (r, &b) in rh.iter_mut().zip(bh) {
+        *r = simd.add_f32s(*r, b);
+        acc = simd.add_f32s(acc, *r);
     }
     let mut s = simd.reduce_sum_f32s(acc);
-    for &r in rt {
-        s += r;
+    for (r, &b) in rt.iter_mut().zip(bt) {
+        *r += b;
+        s += *r;
     }
     s
 }
@@ -652,7 +665,8 @@ mod tests {
 
     #[test]
     fn mish_exponential_is_within_a_few_ulp_and_its_lanes_match_the_scalar_form() {
-        // The clamped domain [−85, 20], finely sampled, plus values past both clamps.
+        // [−85, 20] finely sampled (the top past the clamp at 28·ln2 ≈ 19.41), plus values
+        // far past both clamps.
         let mut xs: Vec<f32> = (0..)
             .map(|i| -85.0 + i as f32 * 0.000_731)
             .take_while(|&x| x <= 20.0)
@@ -686,7 +700,6 @@ mod tests {
             far = far.max(e);
             assert!(y.is_normal(), "x {x}: {y}");
         }
-        eprintln!("worst: {near} ulp for |x| <= 20, {far} ulp overall");
         assert!(near <= 3.0, "{near} ulp for |x| <= 20");
         assert!(far <= 6.0, "{far} ulp overall");
         // The portable path (separate multiply and add) stays close too.
@@ -721,7 +734,8 @@ mod tests {
 
     #[test]
     fn staged_mish_rows_match_the_scalar_definition() {
-        // 150 entries: two whole blocks and a remainder; inputs span the clamp at 20.
+        // 150 entries: on AVX-512 two groups of four vectors, one single vector and a
+        // six-entry scalar tail; inputs span the clamp at 28·ln2.
         let n = 150;
         let x: Vec<f32> = (0..n).map(|i| (i as f32 - 75.0) * 0.31).collect();
         let g: Vec<f32> = (0..n).map(|i| 0.5 + (i % 7) as f32 * 0.25).collect();

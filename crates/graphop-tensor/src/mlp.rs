@@ -336,7 +336,6 @@ impl Mlp {
             b,
             par,
         );
-
         let [b0, b1] = bufs;
         ws.pool.give(b0);
         ws.pool.give(b1);

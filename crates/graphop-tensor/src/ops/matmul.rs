@@ -71,7 +71,6 @@ impl kernels::Kernel for AddBiasRows<'_> {
 }
 
 /// `y ← x·w (+ b)`: the product, then the bias added to every row.
-#[allow(clippy::too_many_arguments)]
 fn affine_product(
     y: &mut [f32],
     x: &[f32],
@@ -451,12 +450,11 @@ impl FusedBlock<'_> {
             let r1 = (r0 + panel).min(rows);
             let span = r0 * cols..r1 * cols;
             let yp = &mut y[span.clone()];
-            let xp = &x[r0 * k..r1 * k];
             gemm(
                 yp,
                 false,
                 true,
-                xp,
+                &x[r0 * k..r1 * k],
                 (r1 - r0, k),
                 false,
                 self.w,
@@ -922,8 +920,8 @@ mod tests {
 
     #[test]
     fn fused_block_backward_over_several_panels() {
-        // Two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: a whole staged
-        // block and a remainder. Input and weight gradients accumulate across panels.
+        // Two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: on AVX-512 a
+        // group of four vectors and a scalar tail. Input and weight gradients accumulate across panels.
         let rows = 2 * super::LN_PANEL_ROWS + super::LN_PANEL_ROWS / 2 + 1;
         let x = rand_t(rows, 5, -1.0, 1.0, 20);
         let w = rand_t(5, 70, -1.0, 1.0, 21);

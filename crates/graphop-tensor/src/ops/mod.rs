@@ -306,8 +306,9 @@ mod proptests {
 
         /// The fused Linear → LayerNorm → Mish block equals the composition of the separate
         /// ops (values and all five gradients, 1e-5 relative for values), over shapes that
-        /// cross the fused kernel's row blocks (8), row panels (128) and staged column
-        /// blocks (64); the grad and no-grad forwards agree bit for bit.
+        /// cross the fused kernel's row blocks (8), row panels (128) and column groups of
+        /// four SIMD vectors (64 on AVX-512, 32 on AVX2) with their single vectors and scalar
+        /// tails; the grad and no-grad forwards agree bit for bit.
         #[test]
         fn fused_block_equals_composition_over_shapes(rows in 1usize..300, k in 1usize..9, cols in 4usize..150, seed in 0u64..1000) {
             let x = rand_t(rows, k, -1.0, 1.0, seed);
