@@ -7,11 +7,17 @@
 //! `{prefix}.layer{i}.ln.weight`, `.ln.bias`.
 
 use crate::error::{Result, TensorError};
+use crate::ops::Op;
 use crate::ops::matmul::{FusedBlock, linear_into};
 use crate::param::{Module, ParamId, ParamStore, join};
 use crate::tape::{Tape, Var, Workspace};
 use crate::tensor::Tensor;
+use faer::Par;
 use rand::Rng;
+
+/// Rows of one panel of [`Mlp::forward_into`] under sequential products: 256 rows of
+/// 128-wide activations are 128 KiB, so a panel's layers run out of L2.
+const FORWARD_PANEL_ROWS: usize = 256;
 
 /// Weight initializer of a layer (biases start at zero, layer-norm gains at one).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -246,8 +252,13 @@ impl Mlp {
         self.output.out_dim()
     }
 
-    /// Applies the MLP to `x: n × in`.
+    /// Applies the MLP to `x: n × in`. On a no-grad tape the whole MLP runs as one call of
+    /// [`Mlp::forward_into`] (panel by panel through all layers, the same bits as layer by
+    /// layer) and records only its output.
     pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        if !t.grad_enabled() {
+            return self.forward_untaped(t, x);
+        }
         let mut h = x;
         for layer in &self.hidden {
             h = layer.forward(t, h)?;
@@ -255,10 +266,40 @@ impl Mlp {
         self.output.forward(t, h)
     }
 
+    /// [`Mlp::forward`] on a no-grad tape: `x`'s value is lent to [`Mlp::forward_into`] and
+    /// the output recorded as a constant.
+    fn forward_untaped(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        t.check("Mlp::forward", x)?;
+        let din = self.in_dim();
+        if x.cols() != din {
+            let first = self.hidden.first().map_or(&self.output, |h| &h.linear);
+            return Err(TensorError::ShapeMismatch {
+                op: "Mlp::forward",
+                lhs: x.shp(),
+                rhs: crate::error::Shape(first.in_dim(), first.out_dim()),
+            });
+        }
+        let rows = x.rows();
+        let mut out = t.take(rows * self.out_dim());
+        let params = t.params;
+        let node = &mut t.ws.nodes[x.idx()];
+        let param = match node.op {
+            Op::Param(p) => Some(p),
+            _ => None,
+        };
+        let lent = std::mem::take(&mut node.value);
+        let xs = param.map_or(&lent[..], |p| params.get(p).data());
+        let done = self.forward_into(params, t.ws, xs, rows, &mut out);
+        t.ws.nodes[x.idx()].value = lent;
+        done?;
+        Ok(t.push(rows, self.out_dim(), out, Vec::new(), Op::Constant, false))
+    }
+
     /// Inference without a tape: the MLP on `rows` rows of the row-major slice `x`
-    /// (`rows × in`), written into `out` (`rows × out`). The same kernels as
-    /// [`Mlp::forward`] on a no-grad tape and the same result bit for bit, without copying
-    /// the input or the output: the hidden activations live in two buffers of `ws`'s pool, so
+    /// (`rows × in`), written into `out` (`rows × out`). Sequential products take
+    /// [`FORWARD_PANEL_ROWS`] rows at a time through every layer (the per-row kernels are
+    /// those of the layer-by-layer [`Mlp::forward`] on a recording tape, and so is the
+    /// result, bit for bit), without copying the input or the output: the hidden activations live in two buffers of `ws`'s pool, so
     /// a warmed-up call allocates nothing. Products use `ws`'s parallelism.
     pub fn forward_into(
         &self,
@@ -304,38 +345,49 @@ impl Mlp {
         let widest = self.hidden.iter().map(|h| h.linear.out_dim()).max();
         let widest = widest.unwrap_or(0);
         let par = ws.par;
-        // Layer i writes buffer i % 2 and reads the other one (the input for i = 0).
-        let mut bufs = [ws.pool.take(rows * widest), ws.pool.take(rows * widest)];
-        let mut width = din;
-        for (i, layer) in self.hidden.iter().enumerate() {
-            let cols = layer.linear.out_dim();
-            let block = FusedBlock {
-                w: params.get(layer.linear.weight).data(),
-                cols,
-                bias: layer.linear.bias.map(|b| params.get(b).data()),
-                gamma: params.get(layer.ln_weight).data(),
-                beta: params.get(layer.ln_bias).data(),
-            };
-            let [b0, b1] = &mut bufs;
-            let (dst, prev) = if i % 2 == 0 { (b0, b1) } else { (b1, b0) };
-            let src: &[f32] = if i == 0 { x } else { &prev[..rows * width] };
-            block.forward(&mut dst[..rows * cols], src, rows, par, None);
-            width = cols;
-        }
-        let src: &[f32] = match self.hidden.len() {
-            0 => x,
-            l => &bufs[(l - 1) % 2][..rows * width],
+        // Sequential products run the whole MLP on one panel of rows at a time, so every
+        // layer's input and output stay in cache; a parallel product keeps all rows at once.
+        let panel = if matches!(par, Par::Seq) {
+            FORWARD_PANEL_ROWS.min(rows)
+        } else {
+            rows
         };
-        let b = self.output.bias.map(|b| params.get(b).data());
-        linear_into(
-            out,
-            src,
-            rows,
-            params.get(self.output.weight).data(),
-            dout,
-            b,
-            par,
-        );
+        // Layer i writes buffer i % 2 and reads the other one (the input for i = 0).
+        let mut bufs = [ws.pool.take(panel * widest), ws.pool.take(panel * widest)];
+        for r0 in (0..rows).step_by(panel.max(1)) {
+            let n = panel.min(rows - r0);
+            let xp = &x[r0 * din..(r0 + n) * din];
+            let mut width = din;
+            for (i, layer) in self.hidden.iter().enumerate() {
+                let cols = layer.linear.out_dim();
+                let block = FusedBlock {
+                    w: params.get(layer.linear.weight).data(),
+                    cols,
+                    bias: layer.linear.bias.map(|b| params.get(b).data()),
+                    gamma: params.get(layer.ln_weight).data(),
+                    beta: params.get(layer.ln_bias).data(),
+                };
+                let [b0, b1] = &mut bufs;
+                let (dst, prev) = if i % 2 == 0 { (b0, b1) } else { (b1, b0) };
+                let src: &[f32] = if i == 0 { xp } else { &prev[..n * width] };
+                block.forward_whole(&mut dst[..n * cols], src, n, par);
+                width = cols;
+            }
+            let src: &[f32] = match self.hidden.len() {
+                0 => xp,
+                l => &bufs[(l - 1) % 2][..n * width],
+            };
+            let b = self.output.bias.map(|b| params.get(b).data());
+            linear_into(
+                &mut out[r0 * dout..(r0 + n) * dout],
+                src,
+                n,
+                params.get(self.output.weight).data(),
+                dout,
+                b,
+                par,
+            );
+        }
         let [b0, b1] = bufs;
         ws.pool.give(b0);
         ws.pool.give(b1);
@@ -469,11 +521,12 @@ mod tests {
     }
 
     #[test]
-    fn forward_into_equals_the_no_grad_tape_and_allocates_from_the_pool() {
+    fn forward_into_and_the_no_grad_tape_equal_the_layer_by_layer_forward() {
         let mut store = ParamStore::new();
         let mut rng = ChaCha8Rng::seed_from_u64(4);
+        // 600 rows: two whole panels of FORWARD_PANEL_ROWS and a partial one.
         for (dims, rows) in [
-            (vec![5, 40, 70, 3], 300),
+            (vec![5, 40, 70, 3], 600),
             (vec![6, 2], 9),
             (vec![3, 17, 4], 1),
         ] {
@@ -489,12 +542,23 @@ mod tests {
             }
             let x = rand_t(rows, dims[0], -1.0, 1.0, 9);
             let mut ws = Workspace::new();
+            // The recording tape runs layer by layer (one fused op per hidden layer).
             let want = {
+                let mut t = Tape::new(&store, &mut ws);
+                let xv = t.constant(&x);
+                let y = mlp.forward(&mut t, xv).unwrap();
+                // The input, 4 parameters and the op per hidden layer, 2 and the output's op.
+                assert_eq!(t.len(), 1 + 5 * (dims.len() - 2) + 3);
+                t.to_tensor(y)
+            };
+            let untaped = {
                 let mut t = Tape::no_grad(&store, &mut ws);
                 let xv = t.constant(&x);
                 let y = mlp.forward(&mut t, xv).unwrap();
+                assert_eq!(t.len(), 2, "the input and the output only");
                 t.to_tensor(y)
             };
+            assert_eq!(untaped.data(), want.data(), "dims {dims:?}");
             let mut out = vec![f32::NAN; rows * mlp.out_dim()];
             mlp.forward_into(&store, &mut ws, x.data(), rows, &mut out)
                 .unwrap();
@@ -520,6 +584,34 @@ mod tests {
             .forward_into(&store, &mut ws, &[0.0; 4], 2, &mut out)
             .unwrap_err();
         assert!(err.to_string().contains("Mlp::forward_into"), "{err}");
+        // On a no-grad tape: the same error, and an input of the wrong width names both
+        // shapes; a parameter as the input is read from the store.
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let x = t.constant(&Tensor::zeros(2, 2));
+        let err = mlp.forward(&mut t, x).unwrap_err();
+        assert!(err.to_string().contains("Mlp::forward_into"), "{err}");
+        let x = t.constant(&Tensor::zeros(2, 3));
+        let err = mlp.forward(&mut t, x).unwrap_err();
+        assert!(err.to_string().contains("Mlp::forward"), "{err}");
+        assert!(err.to_string().contains("[2 x 3] and [2 x 4]"), "{err}");
+        drop(t);
+        let sq = Mlp::new(&mut store, "sq", &MlpConfig::new(&[4, 4, 3]), &mut rng).unwrap();
+        let w = sq.hidden[0].linear.weight;
+        let want = {
+            let mut t = Tape::new(&store, &mut ws);
+            let xv = t.param_detached(w);
+            let y = sq.forward(&mut t, xv).unwrap();
+            t.to_tensor(y)
+        };
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let xv = t.param(w);
+        let y = sq.forward(&mut t, xv).unwrap();
+        assert_eq!(t.value(y), want.data());
+        assert_eq!(
+            t.value(xv),
+            store.get(w).data(),
+            "the input is left as it was"
+        );
     }
 
     #[test]

@@ -434,6 +434,29 @@ impl FusedBlock<'_> {
         x: &[f32],
         rows: usize,
         par: Par,
+        save: Option<(&mut [f32], &mut [f32], &mut [f32])>,
+    ) {
+        let panel = if matches!(par, Par::Seq) {
+            LN_PANEL_ROWS
+        } else {
+            rows
+        };
+        self.forward_panels(y, x, rows, panel, par, save);
+    }
+
+    /// [`FusedBlock::forward`] with one product for all `rows` (the caller's panel).
+    pub(crate) fn forward_whole(&self, y: &mut [f32], x: &[f32], rows: usize, par: Par) {
+        self.forward_panels(y, x, rows, rows, par, None);
+    }
+
+    /// [`FusedBlock::forward`] in panels of `panel` rows.
+    fn forward_panels(
+        &self,
+        y: &mut [f32],
+        x: &[f32],
+        rows: usize,
+        panel: usize,
+        par: Par,
         mut save: Option<(&mut [f32], &mut [f32], &mut [f32])>,
     ) {
         let cols = self.cols;
@@ -441,11 +464,6 @@ impl FusedBlock<'_> {
             return;
         }
         let k = self.w.len() / cols;
-        let panel = if matches!(par, Par::Seq) {
-            LN_PANEL_ROWS
-        } else {
-            rows
-        };
         for r0 in (0..rows).step_by(panel) {
             let r1 = (r0 + panel).min(rows);
             let span = r0 * cols..r1 * cols;
