@@ -283,14 +283,17 @@ impl Mlp {
         let mut out = t.take(rows * self.out_dim());
         let params = t.params;
         let node = &mut t.ws.nodes[x.idx()];
-        let param = match node.op {
-            Op::Param(p) => Some(p),
+        // A parameter or borrowed constant is read where it lives; a value of the tape is
+        // moved out for the call (the pool may not hand it out meanwhile) and back.
+        let outside = match node.op {
+            Op::Param(p) => Some(params.get(p).data()),
+            Op::Lent(i) => Some(t.lent[i]),
             _ => None,
         };
-        let lent = std::mem::take(&mut node.value);
-        let xs = param.map_or(&lent[..], |p| params.get(p).data());
+        let owned = std::mem::take(&mut node.value);
+        let xs = outside.unwrap_or(&owned);
         let done = self.forward_into(params, t.ws, xs, rows, &mut out);
-        t.ws.nodes[x.idx()].value = lent;
+        t.ws.nodes[x.idx()].value = owned;
         done?;
         Ok(t.push(rows, self.out_dim(), out, Vec::new(), Op::Constant, false))
     }
@@ -559,6 +562,11 @@ mod tests {
                 t.to_tensor(y)
             };
             assert_eq!(untaped.data(), want.data(), "dims {dims:?}");
+            let mut t = Tape::no_grad(&store, &mut ws);
+            let xv = t.constant_ref(&x);
+            let y = mlp.forward(&mut t, xv).unwrap();
+            assert_eq!(t.value(y), want.data(), "dims {dims:?}, borrowed input");
+            drop(t);
             let mut out = vec![f32::NAN; rows * mlp.out_dim()];
             mlp.forward_into(&store, &mut ws, x.data(), rows, &mut out)
                 .unwrap();

@@ -80,9 +80,9 @@ impl MlpStepBench {
         self.grads.zero();
         let loss = {
             let mut t = Tape::new(&self.store, &mut self.ws);
-            let x = t.constant(&self.x);
+            let x = t.constant_ref(&self.x);
             let y = self.mlp.forward(&mut t, x)?;
-            let target = t.constant(&self.target);
+            let target = t.constant_ref(&self.target);
             let loss = t.mse(y, target)?;
             t.backward(loss, &mut self.grads)?;
             t.scalar(loss)?
@@ -94,7 +94,7 @@ impl MlpStepBench {
     /// The no-grad forward; returns the first output entry.
     pub fn forward(&mut self) -> Result<f32> {
         let mut t = Tape::no_grad(&self.store, &mut self.ws);
-        let x = t.constant(&self.x);
+        let x = t.constant_ref(&self.x);
         let y = self.mlp.forward(&mut t, x)?;
         Ok(t.value(y)[0])
     }

@@ -189,12 +189,18 @@ impl Workspace {
     }
 }
 
+/// Constants one tape can borrow ([`Tape::constant_ref`]); later ones are copied.
+pub const MAX_LENT: usize = 8;
+
 /// One forward (and optionally backward) pass over a borrowed [`ParamStore`].
 pub struct Tape<'a> {
     pub(crate) params: &'a ParamStore,
     pub(crate) ws: &'a mut Workspace,
     pub(crate) grad_enabled: bool,
     pub(crate) generation: u32,
+    /// The constants borrowed for the tape's lifetime (the first `n_lent`).
+    pub(crate) lent: [&'a [f32]; MAX_LENT],
+    pub(crate) n_lent: usize,
 }
 
 impl<'a> Tape<'a> {
@@ -220,6 +226,8 @@ impl<'a> Tape<'a> {
             ws,
             grad_enabled,
             generation,
+            lent: [&[]; MAX_LENT],
+            n_lent: 0,
         }
     }
 
@@ -291,6 +299,32 @@ impl<'a> Tape<'a> {
         let mut buf = self.ws.pool.take(data.len());
         buf.copy_from_slice(data);
         Ok(self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false))
+    }
+
+    /// A constant input (no gradient) borrowed from `t` for the tape's lifetime instead of
+    /// copied (up to [`MAX_LENT`] per tape; further ones are copied as by
+    /// [`Tape::constant`]).
+    pub fn constant_ref(&mut self, t: &'a Tensor) -> Var {
+        self.constant_ref_from(t.rows(), t.cols(), t.data())
+            .expect("a Tensor always fills its shape")
+    }
+
+    /// [`Tape::constant_ref`] of a row-major slice.
+    pub fn constant_ref_from(&mut self, rows: usize, cols: usize, data: &'a [f32]) -> Result<Var> {
+        if data.len() != rows * cols {
+            return Err(TensorError::DataLength {
+                op: "constant_ref_from",
+                len: data.len(),
+                shape: Shape(rows, cols),
+            });
+        }
+        if self.n_lent == MAX_LENT {
+            return self.constant_from(rows, cols, data);
+        }
+        let i = self.n_lent;
+        self.lent[i] = data;
+        self.n_lent += 1;
+        Ok(self.push_node(rows, cols, Vec::new(), Vec::new(), Op::Lent(i), false))
     }
 
     /// A constant filled with `value`.
@@ -450,6 +484,7 @@ impl<'a> Tape<'a> {
         let mut ctx = Ctx {
             nodes,
             params: self.params,
+            lent: &self.lent,
             indices,
             links,
             grads: node_grads,
@@ -524,6 +559,7 @@ impl<'a> Tape<'a> {
         let n = &self.ws.nodes[id];
         match n.op {
             Op::Param(p) => self.params.get(p).data(),
+            Op::Lent(i) => self.lent[i],
             _ => &n.value,
         }
     }
@@ -606,6 +642,7 @@ impl Drop for Tape<'_> {
 pub(crate) struct Ctx<'a> {
     pub(crate) nodes: &'a [Node],
     pub(crate) params: &'a ParamStore,
+    pub(crate) lent: &'a [&'a [f32]],
     pub(crate) indices: &'a [Vec<u32>],
     pub(crate) links: &'a [usize],
     pub(crate) grads: &'a mut [Vec<f32>],
@@ -621,6 +658,7 @@ impl<'a> Ctx<'a> {
         let params: &'a ParamStore = self.params;
         match nodes[j].op {
             Op::Param(p) => params.get(p).data(),
+            Op::Lent(i) => self.lent[i],
             _ => &nodes[j].value,
         }
     }
@@ -670,5 +708,56 @@ impl<'a> Ctx<'a> {
     /// Returns a scratch buffer.
     pub(crate) fn give(&mut self, v: Vec<f32>) {
         self.pool.give(v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{MAX_LENT, Tape, Workspace};
+    use crate::testutil::rand_t;
+    use crate::{Gradients, ParamStore};
+
+    #[test]
+    fn a_borrowed_constant_acts_as_a_copied_one() {
+        let mut store = ParamStore::new();
+        let w = store.add("w", rand_t(3, 2, -1.0, 1.0, 1)).unwrap();
+        let (x, target) = (rand_t(4, 3, -1.0, 1.0, 2), rand_t(4, 2, -1.0, 1.0, 3));
+        let mut ws = Workspace::new();
+        let mut run = |lend: bool| {
+            let mut grads = Gradients::new(&store);
+            let mut t = Tape::new(&store, &mut ws);
+            let (xv, tv) = if lend {
+                (t.constant_ref(&x), t.constant_ref(&target))
+            } else {
+                (t.constant(&x), t.constant(&target))
+            };
+            assert_eq!(t.value(xv), x.data());
+            let wv = t.param(w);
+            // The borrowed value is read by the forward and by the backward (dL/dw = xᵀ·g).
+            let y = t.matmul(xv, wv).unwrap();
+            let loss = t.mse(y, tv).unwrap();
+            t.backward(loss, &mut grads).unwrap();
+            (t.scalar(loss).unwrap(), grads.get(w).data().to_vec())
+        };
+        assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn borrowed_constants_past_the_limit_are_copied_and_bad_lengths_are_errors() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let xs: Vec<_> = (0..MAX_LENT + 3)
+            .map(|i| rand_t(2, 3, -1.0, 1.0, i as u64))
+            .collect();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let vars: Vec<_> = xs.iter().map(|x| t.constant_ref(x)).collect();
+        for (v, x) in vars.iter().zip(&xs) {
+            assert_eq!(t.value(*v), x.data());
+        }
+        assert_eq!(t.n_lent, MAX_LENT);
+        t.release(vars[0]);
+        assert_eq!(t.value(vars[1]), xs[1].data());
+        let err = t.constant_ref_from(2, 2, &[0.0; 3][..]).unwrap_err();
+        assert!(err.to_string().contains("constant_ref_from"), "{err}");
     }
 }

@@ -23,6 +23,8 @@ pub(crate) enum Op {
     Variable,
     /// A parameter of the store.
     Param(ParamId),
+    /// A constant borrowed by the tape (`Tape::constant_ref`): entry `i` of its lent slices.
+    Lent(usize),
     MatMul {
         a: usize,
         b: usize,
@@ -148,7 +150,7 @@ pub(crate) enum Op {
 /// Propagates the output gradient `g` of node `i` into the gradients of its inputs.
 pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
     match node.op {
-        Op::Constant | Op::Variable | Op::Param(_) => {}
+        Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => {}
         Op::MatMul { a, b, ta, tb } => matmul::backward_matmul(ctx, node, g, a, b, ta, tb),
         Op::Linear { x, w, b } => matmul::backward_linear(ctx, node, g, x, w, b),
         Op::LinearLnMish {
