@@ -604,7 +604,7 @@ impl<'a> Tape<'a> {
         op: Op,
         needs_grad: bool,
     ) -> Var {
-        debug_assert!(matches!(op, Op::Param(_)) || value.len() == rows * cols);
+        debug_assert!(matches!(op, Op::Param(_) | Op::Lent(_)) || value.len() == rows * cols);
         let id = self.ws.nodes.len();
         self.ws.nodes.push(Node {
             op,
