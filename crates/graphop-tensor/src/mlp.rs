@@ -266,8 +266,8 @@ impl Mlp {
         self.output.forward(t, h)
     }
 
-    /// [`Mlp::forward`] on a no-grad tape: `x`'s value is lent to [`Mlp::forward_into`] and
-    /// the output recorded as a constant.
+    /// [`Mlp::forward`] on a no-grad tape: `x`'s value goes to [`Mlp::forward_into`] without
+    /// a copy and the output is recorded as a constant.
     fn forward_untaped(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
         t.check("Mlp::forward", x)?;
         let din = self.in_dim();
@@ -279,31 +279,22 @@ impl Mlp {
                 rhs: crate::error::Shape(first.in_dim(), first.out_dim()),
             });
         }
-        let rows = x.rows();
-        let mut out = t.take(rows * self.out_dim());
-        let params = t.params;
-        let node = &mut t.ws.nodes[x.idx()];
-        // A parameter or borrowed constant is read where it lives; a value of the tape is
-        // moved out for the call (the pool may not hand it out meanwhile) and back.
-        let outside = match node.op {
-            Op::Param(p) => Some(params.get(p).data()),
-            Op::Lent(i) => Some(t.lent[i]),
-            _ => None,
-        };
-        let owned = std::mem::take(&mut node.value);
-        let xs = outside.unwrap_or(&owned);
-        let done = self.forward_into(params, t.ws, xs, rows, &mut out);
-        t.ws.nodes[x.idx()].value = owned;
-        done?;
-        Ok(t.push(rows, self.out_dim(), out, Vec::new(), Op::Constant, false))
+        let (rows, dout) = (x.rows(), self.out_dim());
+        let mut out = t.take(rows * dout);
+        let params = t.params();
+        t.with_value_and_ws(x, |xs, ws| {
+            self.forward_into(params, ws, xs, rows, &mut out)
+        })?;
+        Ok(t.push(rows, dout, out, Vec::new(), Op::Constant, false))
     }
 
     /// Inference without a tape: the MLP on `rows` rows of the row-major slice `x`
     /// (`rows × in`), written into `out` (`rows × out`). Sequential products take
     /// [`FORWARD_PANEL_ROWS`] rows at a time through every layer (the per-row kernels are
     /// those of the layer-by-layer [`Mlp::forward`] on a recording tape, and so is the
-    /// result, bit for bit), without copying the input or the output: the hidden activations live in two buffers of `ws`'s pool, so
-    /// a warmed-up call allocates nothing. Products use `ws`'s parallelism.
+    /// result, bit for bit), without copying the input or the output: the hidden activations
+    /// live in two buffers of `ws`'s pool, so a warmed-up call allocates nothing. Products
+    /// use `ws`'s parallelism.
     pub fn forward_into(
         &self,
         params: &ParamStore,
@@ -355,6 +346,8 @@ impl Mlp {
         } else {
             rows
         };
+        let out_w = params.get(self.output.weight).data();
+        let out_b = self.output.bias.map(|b| params.get(b).data());
         // Layer i writes buffer i % 2 and reads the other one (the input for i = 0).
         let mut bufs = [ws.pool.take(panel * widest), ws.pool.take(panel * widest)];
         for r0 in (0..rows).step_by(panel.max(1)) {
@@ -380,16 +373,8 @@ impl Mlp {
                 0 => xp,
                 l => &bufs[(l - 1) % 2][..n * width],
             };
-            let b = self.output.bias.map(|b| params.get(b).data());
-            linear_into(
-                &mut out[r0 * dout..(r0 + n) * dout],
-                src,
-                n,
-                params.get(self.output.weight).data(),
-                dout,
-                b,
-                par,
-            );
+            let dst = &mut out[r0 * dout..(r0 + n) * dout];
+            linear_into(dst, src, n, out_w, dout, out_b, par);
         }
         let [b0, b1] = bufs;
         ws.pool.give(b0);

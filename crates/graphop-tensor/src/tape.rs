@@ -557,11 +557,23 @@ impl<'a> Tape<'a> {
 
     pub(crate) fn val(&self, id: usize) -> &[f32] {
         let n = &self.ws.nodes[id];
-        match n.op {
-            Op::Param(p) => self.params.get(p).data(),
-            Op::Lent(i) => self.lent[i],
-            _ => &n.value,
-        }
+        held_outside(n.op, self.params, &self.lent).unwrap_or(&n.value)
+    }
+
+    /// Runs `f` on `v`'s value and the workspace together: a value held outside the tape is
+    /// read where it lives; a node's own value is moved out for the call (so the pool cannot
+    /// hand it out meanwhile) and back.
+    pub(crate) fn with_value_and_ws<R>(
+        &mut self,
+        v: Var,
+        f: impl FnOnce(&[f32], &mut Workspace) -> R,
+    ) -> R {
+        let id = v.idx();
+        let outside = held_outside(self.ws.nodes[id].op, self.params, &self.lent);
+        let owned = std::mem::take(&mut self.ws.nodes[id].value);
+        let r = f(outside.unwrap_or(&owned), self.ws);
+        self.ws.nodes[id].value = owned;
+        r
     }
 
     pub(crate) fn idx_entries(&self, i: Idx) -> &[u32] {
@@ -638,6 +650,16 @@ impl Drop for Tape<'_> {
     }
 }
 
+/// The value of a node whose op keeps it outside the node: a parameter's in the store, a
+/// borrowed constant's in the tape's lent slices.
+fn held_outside<'a>(op: Op, params: &'a ParamStore, lent: &[&'a [f32]]) -> Option<&'a [f32]> {
+    match op {
+        Op::Param(p) => Some(params.get(p).data()),
+        Op::Lent(i) => Some(lent[i]),
+        _ => None,
+    }
+}
+
 /// What a backward function sees: values, saved state, and gradient accumulators.
 pub(crate) struct Ctx<'a> {
     pub(crate) nodes: &'a [Node],
@@ -655,12 +677,7 @@ impl<'a> Ctx<'a> {
     /// Value of node `j`.
     pub(crate) fn val(&self, j: usize) -> &'a [f32] {
         let nodes: &'a [Node] = self.nodes;
-        let params: &'a ParamStore = self.params;
-        match nodes[j].op {
-            Op::Param(p) => params.get(p).data(),
-            Op::Lent(i) => self.lent[i],
-            _ => &nodes[j].value,
-        }
+        held_outside(nodes[j].op, self.params, self.lent).unwrap_or(&nodes[j].value)
     }
 
     /// Index array `i`.

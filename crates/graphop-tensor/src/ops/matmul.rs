@@ -939,7 +939,8 @@ mod tests {
     #[test]
     fn fused_block_backward_over_several_panels() {
         // Two whole panels of LN_PANEL_ROWS and a partial one; 70 columns: on AVX-512 a
-        // group of four vectors and a scalar tail. Input and weight gradients accumulate across panels.
+        // group of four vectors and a scalar tail. Input and weight gradients accumulate
+        // across panels.
         let rows = 2 * super::LN_PANEL_ROWS + super::LN_PANEL_ROWS / 2 + 1;
         let x = rand_t(rows, 5, -1.0, 1.0, 20);
         let w = rand_t(5, 70, -1.0, 1.0, 21);
