@@ -283,8 +283,7 @@ impl<'a> Tape<'a> {
 
     /// A constant input (no gradient), copied from `t`.
     pub fn constant(&mut self, t: &Tensor) -> Var {
-        self.constant_from(t.rows(), t.cols(), t.data())
-            .expect("a Tensor always fills its shape")
+        self.copy_constant(t.rows(), t.cols(), t.data())
     }
 
     /// A constant input (no gradient), copied from a row-major slice.
@@ -296,17 +295,21 @@ impl<'a> Tape<'a> {
                 shape: Shape(rows, cols),
             });
         }
+        Ok(self.copy_constant(rows, cols, data))
+    }
+
+    /// [`Tape::constant_from`] of a slice known to fill `rows × cols`.
+    fn copy_constant(&mut self, rows: usize, cols: usize, data: &[f32]) -> Var {
         let mut buf = self.ws.pool.take(data.len());
         buf.copy_from_slice(data);
-        Ok(self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false))
+        self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false)
     }
 
     /// A constant input (no gradient) borrowed from `t` for the tape's lifetime instead of
     /// copied (up to [`MAX_LENT`] per tape; further ones are copied as by
     /// [`Tape::constant`]).
     pub fn constant_ref(&mut self, t: &'a Tensor) -> Var {
-        self.constant_ref_from(t.rows(), t.cols(), t.data())
-            .expect("a Tensor always fills its shape")
+        self.lend(t.rows(), t.cols(), t.data())
     }
 
     /// [`Tape::constant_ref`] of a row-major slice.
@@ -318,13 +321,18 @@ impl<'a> Tape<'a> {
                 shape: Shape(rows, cols),
             });
         }
+        Ok(self.lend(rows, cols, data))
+    }
+
+    /// [`Tape::constant_ref_from`] of a slice known to fill `rows × cols`.
+    fn lend(&mut self, rows: usize, cols: usize, data: &'a [f32]) -> Var {
         if self.n_lent == MAX_LENT {
-            return self.constant_from(rows, cols, data);
+            return self.copy_constant(rows, cols, data);
         }
         let i = self.n_lent;
         self.lent[i] = data;
         self.n_lent += 1;
-        Ok(self.push_node(rows, cols, Vec::new(), Vec::new(), Op::Lent(i), false))
+        self.push_node(rows, cols, Vec::new(), Vec::new(), Op::Lent(i), false)
     }
 
     /// A constant filled with `value`.
