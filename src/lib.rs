@@ -5,6 +5,7 @@
 //! This facade re-exports the workspace crates so that end-to-end tests in `tests/` can drive
 //! the whole stack; each crate is documented on its own.
 
+pub use graphop_bench as bench;
 pub use graphop_mjcf as mjcf;
 pub use graphop_morph as morph;
 pub use graphop_plan as plan;

@@ -1,4 +1,4 @@
-//! End to end: the `bench-splits` pipeline (xtask's `bench` module, compiled into this test)
+//! End to end: the `bench-splits` pipeline (the graphop-bench crate)
 //! on a tiny profile writes a `metrics.csv` with prediction-error and planning-return rows for
 //! every (family, split, model) — the random policy's on every split, the oracle's on its
 //! splits — a rerun in the same directory reuses every finished stage and reproduces it byte
@@ -6,9 +6,7 @@
 //! another directory and merging (as `report` does) gives the same bytes too. `report`
 //! regenerates `report.md` from `metrics.csv` alone.
 
-#[allow(dead_code)]
-#[path = "../xtask/src/bench/mod.rs"]
-mod bench;
+use graphop::bench;
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;

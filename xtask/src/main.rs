@@ -32,7 +32,7 @@ enum Command {
     BenchSplits(bench::BenchArgs),
     /// One unit of the benchmark alone (a family x model x seed cell, a family's references,
     /// or its data), into the part files that `report` merges.
-    BenchCell(bench::slurm::CellArgs),
+    BenchCell(bench::CellArgs),
     /// Regenerate `report.md` and figures of a results directory from its `metrics.csv`.
     Report(bench::ReportArgs),
     /// Print the morphology graph of an MJCF model (nodes, joint and actuator edges).
@@ -59,7 +59,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::BenchSplits(args) => bench::run(args),
-        Command::BenchCell(args) => bench::slurm::run_cell_command(args),
+        Command::BenchCell(args) => bench::run_cell(args),
         Command::Report(args) => bench::run_report(args),
         Command::Graph(args) => graph::run(args),
         Command::Perf(args) => perf::run(args),

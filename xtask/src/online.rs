@@ -25,7 +25,7 @@ use graphop_wm::trainer::TrainConfig;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::bench::profile::{self, ModelKind, Profile};
+use graphop_bench::profile::{self, ModelKind, Profile};
 
 /// Arguments of `cargo xtask online`.
 #[derive(clap::Args, Debug)]

@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use graphop_splits::{Split, SplitTable};
 
-use crate::bench::csv::Row;
-use crate::bench::profile::{self, Profile};
-use crate::bench::{Timings, pipeline};
+use graphop_bench::csv::Row;
+use graphop_bench::profile::{self, Profile};
+use graphop_bench::{Timings, pipeline};
 
 /// Arguments of `cargo xtask train`.
 #[derive(clap::Args, Debug)]

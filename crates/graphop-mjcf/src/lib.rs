@@ -13,6 +13,7 @@
 //! * [`edit`] holds the deterministic morphology edits of the benchmark (paper Section 6).
 
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod edit;
 pub mod error;

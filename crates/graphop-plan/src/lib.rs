@@ -25,6 +25,9 @@
 //! The action dimension is read from the model at every call: one planner serves
 //! morphologies with different actuator counts in the same process, without padding.
 
+#![warn(missing_docs)]
+#![forbid(unsafe_code)]
+
 pub mod agent;
 pub mod config;
 pub mod error;

@@ -13,6 +13,8 @@
 //!
 //! No `unsafe` leaves this crate's wrappers.
 
+#![warn(missing_docs)]
+
 pub mod data;
 pub mod env;
 pub mod error;

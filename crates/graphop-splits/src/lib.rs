@@ -35,6 +35,9 @@
 //! # Ok::<(), graphop_splits::SplitsError>(())
 //! ```
 
+#![warn(missing_docs)]
+#![forbid(unsafe_code)]
+
 pub mod audit;
 pub mod dataset;
 pub mod error;

@@ -31,6 +31,7 @@
 //! | Eq. (total_loss), L_dyn, L_V, L_op | [`loss::total_loss`] | `one_backward_of_the_total_loss_reaches_every_parameter`, `adam_steps_on_a_fixed_batch_lower_the_loss` |
 
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod baselines;
 pub mod basis;

@@ -6,7 +6,7 @@
 //! floored by the decoder's reconstruction error of `o_0`). Scored with graphop-splits'
 //! `h_step_errors` (each dimension divided by its training-split std).
 
-use anyhow::{Context, Result, ensure};
+use crate::error::{Result, ResultExt as _, ensure};
 use graphop_morph::{Segment, SegmentBatch};
 use graphop_sim::Task;
 use graphop_splits::{HorizonError, Rollouts, SegmentArrays, VariantDataset, h_step_errors};

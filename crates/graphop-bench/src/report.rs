@@ -8,7 +8,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Result, ResultExt as _};
 use graphop_splits::{ConfidenceInterval, Split, iqm_with_ci, write_atomic};
 
 use super::csv::Row;
@@ -208,7 +208,7 @@ the values of every variant and seed are summarized by the IQM with a 95 % strat
 interval as above. `normalized` is `(R - R_random) / (R_oracle - R_random)` per variant and \
 seed (`random`: uniform actions, `oracle`: MPPI through the simulator), on the variants where \
 the oracle beats the random policy.\n\n\
-Diagnostics (rows of split `diagnostic`, rule in `xtask/src/bench/diagnostics.rs`): each model's \
+Diagnostics (rows of split `diagnostic`, rule in `crates/graphop-bench/src/diagnostics.rs`): each model's \
 run on `train` with the first seed; the base variant is the training morphology nearest the \
 canonical one, the controlled variants change one quantity of it; the states are drawn from the \
 base variant's dataset. Operator swap: cosine between the model's and the simulator's one-step \

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use anyhow::{Result, anyhow};
+use crate::error::{Result, ResultExt as _, invalid};
 use graphop_splits::{ConfidenceInterval, write_atomic};
 use plotters::prelude::*;
 
@@ -95,7 +95,7 @@ pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()
         draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
-    write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 fn color(i: usize) -> RGBColor {
@@ -115,8 +115,8 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
         .draw()
 }
 
-fn err_at(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> anyhow::Error + '_ {
-    move |e| anyhow!("plotting {}: {e}", path.display())
+fn err_at(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> crate::error::BenchError + '_ {
+    move |e| invalid!("plotting {}: {e}", path.display())
 }
 
 /// `(lo, hi)` of the positive values, widened by a factor on the log scale (defaults when
@@ -254,7 +254,7 @@ pub fn error_vs_multiplier(
         }
         root.present().map_err(|e| plot_err(&e))?;
     }
-    write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 /// A color on a blue (low) to red (high) ramp, `t` in `[0, 1]`.
@@ -392,7 +392,7 @@ pub fn error_heatmap(
         .map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
-    write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 /// One quantity's operator-swap curve: `(multiplier, cosine, magnitude ratio)` points.
@@ -479,7 +479,7 @@ pub fn operator_swap(path: &Path, title: &str, models: &[(String, Vec<SwapCurve>
         }
         root.present().map_err(|e| plot_err(&e))?;
     }
-    write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 /// One Jacobian's residual spectrum: `(index, mean, min, max)` of the normalized singular
@@ -557,5 +557,5 @@ pub fn spectrum(path: &Path, title: &str, curves: &[SpectrumCurve], rank: usize)
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
-    write_atomic(path, svg.as_bytes()).map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }

@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Result, ResultExt as _};
 use graphop_plan::{
     Controller, Episode, Mppi, MppiConfig, OracleController, PlanError, PlanOptions, UniformRandom,
     WarmStart, WorldModelPlanner, normalized_return, run_episodes,
@@ -427,13 +427,7 @@ mod tests {
     use graphop_splits::{CollectionConfig, FamilyModel, SplitTable, generate};
 
     fn root() -> std::path::PathBuf {
-        // xtask's own tests run from xtask/, tests/bench_smoke.rs from the workspace root.
-        let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-        if manifest.join("data/splits.toml").is_file() {
-            manifest.to_path_buf()
-        } else {
-            manifest.parent().unwrap().to_path_buf()
-        }
+        crate::test_root()
     }
 
     fn smoke() -> (Profile, SplitTable, SplitSet) {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, ResultExt as _, bail};
 use graphop_splits::{Quantity, Variant};
 
 /// The header line.
@@ -226,7 +226,7 @@ mod tests {
     #[test]
     fn bad_lines_name_the_line_and_field() {
         let text = format!("{HEADER}\nhopper,train,a,m,x,nmse,1,0.5\n");
-        let err = format!("{:#}", parse(&text, "m.csv").unwrap_err());
+        let err = parse(&text, "m.csv").unwrap_err().chain();
         assert!(err.contains("m.csv:2") && err.contains("seed"), "{err}");
         assert!(parse("nope\n", "m.csv").is_err());
     }

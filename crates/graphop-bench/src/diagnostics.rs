@@ -36,7 +36,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, anyhow, bail, ensure};
+use crate::error::{BenchError, Result, ResultExt as _, bail, ensure, invalid};
 use graphop_morph::MorphologyGraph;
 use graphop_sim::{Env, EnvConfig, LocomotionEnv};
 use graphop_splits::{
@@ -621,7 +621,7 @@ fn load_model(spec: &ModelSpec, dir: &Path, steps: u64) -> Result<Box<dyn WorldM
         .with_context(|| format!("reading {}", params.display()))?;
     let field = |k: &str| {
         meta.get(k)
-            .ok_or_else(|| anyhow!("{}: metadata `{k}` is missing", params.display()))
+            .ok_or_else(|| invalid!("{}: metadata `{k}` is missing", params.display()))
     };
     let step: u64 = field("step")?.parse().context("metadata `step`")?;
     ensure!(
@@ -639,7 +639,10 @@ fn load_model(spec: &ModelSpec, dir: &Path, steps: u64) -> Result<Box<dyn WorldM
             .with_context(|| format!("loading {}", params.display()))?;
         Ok(Box::new(m))
     }
-    let bad = |e: serde_json::Error| anyhow!("{}: metadata `model_config`: {e}", params.display());
+    let bad = |e: serde_json::Error| BenchError::Context {
+        context: format!("{}: metadata `model_config`", params.display()),
+        source: Box::new(e.into()),
+    };
     match spec.kind {
         ModelKind::Graphop => {
             let cfg: WmConfig = serde_json::from_str(config).map_err(bad)?;
@@ -913,7 +916,7 @@ pub fn model_rows(
     }
     if matches!(spec.kind, ModelKind::Graphop | ModelKind::Gnn) {
         let graph = MorphologyGraph::from_mjcf_str(&setup.prepared[0].mjcf)
-            .map_err(|e| anyhow!("graph of {}: {e}", setup.base.id))?;
+            .with_context(|| format!("graph of {}", setup.base.id))?;
         let r = spec.rank.unwrap_or(setup.rank);
         model_spectrum(
             &mut ctx,
@@ -1007,7 +1010,7 @@ fn simulator_spectrum(
     rank: usize,
 ) -> Result<()> {
     let graph = MorphologyGraph::from_mjcf_str(&base.mjcf)
-        .map_err(|e| anyhow!("graph of {}: {e}", base.info.id))?;
+        .with_context(|| format!("graph of {}", base.info.id))?;
     let blocks = sim_blocks(&graph, &base.model)?;
     let mut env = env_of(ctx.data, base)?;
     let (mut spectra, mut checks) = (Vec::new(), Vec::new());
@@ -1268,15 +1271,7 @@ mod tests {
 
     #[test]
     fn controlled_values_lie_on_both_sides_of_the_envelope() {
-        // xtask's own tests run from xtask/, tests/bench_smoke.rs (which includes this
-        // module) from the workspace root.
-        let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let path = ["data/splits.toml", "../data/splits.toml"]
-            .iter()
-            .map(|p| manifest.join(p))
-            .find(|p| p.is_file())
-            .expect("data/splits.toml beside or above the manifest");
-        let table = SplitTable::from_path(path).unwrap();
+        let table = SplitTable::from_path(crate::test_root().join("data/splits.toml")).unwrap();
         for q in Quantity::ALL {
             let v = controlled_values(&table, q);
             let env = table.quantity(q).envelope;

@@ -27,41 +27,14 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use crate::error::{BenchError, Result, ResultExt as _, bail};
 use graphop_splits::{SplitTable, sha256_hex, write_atomic};
 
 use super::csv::{self, Row};
 use super::pipeline::{self, FamilyData};
 use super::profile::{self, Profile};
-use super::{Timings, init_tracing, report};
+use super::{Timings, report};
 use super::{diagnostics, planning};
-
-/// Arguments of `bench-cell`.
-#[derive(clap::Args, Clone, Debug)]
-pub struct CellArgs {
-    /// Profile name (`smoke`, `quick`, `paper` in `data/profiles/`) or a path to a TOML file.
-    #[arg(long)]
-    pub profile: String,
-    /// The family.
-    #[arg(long)]
-    pub family: String,
-    /// The model (a `[[models]]` name of the profile); with `--seed`.
-    #[arg(long, requires = "seed", conflicts_with_all = ["reference", "prepare"])]
-    pub model: Option<String>,
-    /// The training seed (one of the profile's seeds); with `--model`.
-    #[arg(long, requires = "model")]
-    pub seed: Option<u64>,
-    /// Compute the family's reference rows (no-change, random policy, oracle) instead of a
-    /// model's cell.
-    #[arg(long, conflicts_with = "prepare")]
-    pub reference: bool,
-    /// Only prepare the family's data (splits, MJCF, datasets, normalizers).
-    #[arg(long)]
-    pub prepare: bool,
-    /// Output directory shared by all cells (default `results/<profile name>`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
 
 /// What one `bench-cell` call computes.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -275,31 +248,6 @@ pub fn run_unit(profile: &Profile, family: &str, unit: &Unit, out: &Path) -> Res
     Ok(timings)
 }
 
-/// `cargo xtask bench-cell`.
-pub fn run_cell_command(args: CellArgs) -> Result<()> {
-    init_tracing();
-    let profile = Profile::load(&profile::resolve(&args.profile))?;
-    let out = args
-        .out
-        .unwrap_or_else(|| Path::new("results").join(&profile.name));
-    let unit = match (args.model, args.seed) {
-        (Some(model), Some(seed)) => Unit::Cell { model, seed },
-        _ if args.reference => Unit::Reference,
-        _ if args.prepare => Unit::Prepare,
-        _ => bail!("bench-cell needs --model M --seed S, --reference or --prepare"),
-    };
-    let start = std::time::Instant::now();
-    let timings = run_unit(&profile, &args.family, &unit, &out)?;
-    println!(
-        "bench-cell {} {} {unit:?}: {:.1}s ({})",
-        profile.name,
-        args.family,
-        start.elapsed().as_secs_f64(),
-        timings.summary()
-    );
-    Ok(())
-}
-
 /// Merged results of a parts directory.
 pub struct Merged {
     /// The profile of the parts.
@@ -377,7 +325,7 @@ pub fn merge(out: &Path) -> Result<Merged> {
         for m in &missing {
             let _ = write!(msg, "\n  {m}");
         }
-        bail!(msg);
+        return Err(BenchError::Invalid(msg));
     }
     Ok(Merged {
         profile,
@@ -528,13 +476,7 @@ mod tests {
     }
 
     fn smoke() -> Profile {
-        let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let root = if manifest.join("data/profiles").is_dir() {
-            manifest
-        } else {
-            manifest.parent().unwrap()
-        };
-        Profile::load(&root.join("data/profiles/smoke.toml")).unwrap()
+        Profile::load(&crate::test_root().join("data/profiles/smoke.toml")).unwrap()
     }
 
     fn row(model: &str, seed: u64, value: f64) -> Row {
@@ -574,7 +516,7 @@ mod tests {
                 .unwrap();
             }
         }
-        let err = format!("{:#}", merge(&out).err().unwrap());
+        let err = merge(&out).err().unwrap().chain();
         assert!(err.contains("--family hopper --reference"), "{err}");
         write_part(
             &reference_part(&out, "hopper"),
@@ -600,7 +542,7 @@ mod tests {
         other.seeds = vec![3];
         assert!(record_profile(&other, &out, false).is_err());
         record_profile(&other, &out, true).unwrap();
-        let err = format!("{:#}", merge(&out).err().unwrap());
+        let err = merge(&out).err().unwrap().chain();
         assert!(err.contains("another profile"), "{err}");
         std::fs::remove_dir_all(&out).unwrap();
     }

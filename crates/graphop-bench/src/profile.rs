@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, ResultExt as _, bail, invalid};
 use graphop_plan::{ConfigError, MppiConfig};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
 use graphop_wm::{Ablation, FeatureDims, WmConfig};
@@ -177,7 +177,7 @@ impl ModelSpec {
             ..base
         };
         cfg.validate()
-            .map_err(|e| anyhow::anyhow!("model `{}`: {e}", self.name))?;
+            .with_context(|| format!("model `{}`", self.name))?;
         Ok(cfg)
     }
 }
@@ -244,7 +244,7 @@ impl Profile {
         }
         self.collection
             .validate()
-            .map_err(|e| anyhow::anyhow!("field `collection`: {e}"))?;
+            .map_err(|e| invalid!("field `collection`: {e}"))?;
         let t = &self.train;
         if t.steps == 0 {
             bail!("field `train.steps`: must be at least 1");
@@ -370,9 +370,9 @@ impl Profile {
         let p = &self.planning;
         p.mppi.validate().map_err(|e| match e {
             ConfigError::Invalid { field, reason } => {
-                anyhow::anyhow!("field `planning.mppi.{field}`: {reason}")
+                invalid!("field `planning.mppi.{field}`: {reason}")
             }
-            other => anyhow::anyhow!("field `planning.mppi`: {other}"),
+            other => invalid!("field `planning.mppi`: {other}"),
         })?;
         if p.max_steps == 0 || p.max_steps > MAX_EPISODE_STEPS {
             bail!(
@@ -415,14 +415,7 @@ mod tests {
     use super::*;
 
     fn shipped(name: &str) -> String {
-        // xtask's own tests run from xtask/, tests/bench_smoke.rs from the workspace root.
-        let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let root = if manifest.join("data/profiles").is_dir() {
-            manifest
-        } else {
-            manifest.parent().unwrap()
-        };
-        let path = root.join(format!("data/profiles/{name}.toml"));
+        let path = crate::test_root().join(format!("data/profiles/{name}.toml"));
         std::fs::read_to_string(path).unwrap()
     }
 
@@ -437,7 +430,7 @@ mod tests {
     #[test]
     fn unknown_key_is_rejected() {
         let text = shipped("smoke").replace("split_seed", "split_seed_typo");
-        let err = format!("{:#}", Profile::parse(&text, "smoke").unwrap_err());
+        let err = Profile::parse(&text, "smoke").unwrap_err().chain();
         assert!(err.contains("split_seed_typo"), "{err}");
     }
 
@@ -446,30 +439,40 @@ mod tests {
         let base = Profile::parse(&shipped("smoke"), "smoke").unwrap();
         let mut p = base.clone();
         p.eval.horizons = vec![1, 7];
-        assert!(format!("{:#}", p.validate().unwrap_err()).contains("eval.horizons[1]"));
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .chain()
+                .contains("eval.horizons[1]")
+        );
         let mut p = base.clone();
         p.families.push("ant".into());
-        assert!(format!("{:#}", p.validate().unwrap_err()).contains("families[1]"));
+        assert!(p.validate().unwrap_err().chain().contains("families[1]"));
         let mut p = base.clone();
         p.train.horizon = p.collection.segment_length + 1;
-        assert!(format!("{:#}", p.validate().unwrap_err()).contains("train.horizon"));
+        assert!(p.validate().unwrap_err().chain().contains("train.horizon"));
         let mut p = base.clone();
         p.models[0].simnorm_group = 3;
-        assert!(format!("{:#}", p.validate().unwrap_err()).contains("models[0].simnorm_group"));
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .chain()
+                .contains("models[0].simnorm_group")
+        );
         let mut p = base;
         p.seeds = vec![1, 1];
-        assert!(format!("{:#}", p.validate().unwrap_err()).contains("seeds[1]"));
+        assert!(p.validate().unwrap_err().chain().contains("seeds[1]"));
     }
 
     #[test]
     fn planning_fields_are_checked_and_named() {
         let base = Profile::parse(&shipped("quick"), "quick").unwrap();
         let text = shipped("quick").replace("oracle_splits =", "oracle_split =");
-        let err = format!("{:#}", Profile::parse(&text, "quick").unwrap_err());
+        let err = Profile::parse(&text, "quick").unwrap_err().chain();
         assert!(err.contains("oracle_split"), "{err}");
         let text =
             shipped("quick").replace("temperature = 0.5", "temperature = 0.5\nmomentum = 0.1");
-        let err = format!("{:#}", Profile::parse(&text, "quick").unwrap_err());
+        let err = Profile::parse(&text, "quick").unwrap_err().chain();
         assert!(err.contains("momentum"), "{err}");
         type Edit = fn(&mut PlanningSection);
         let cases: [(&str, Edit); 5] = [
@@ -492,7 +495,7 @@ mod tests {
         for (field, edit) in cases {
             let mut p = base.clone();
             edit(&mut p.planning);
-            let err = format!("{:#}", p.validate().unwrap_err());
+            let err = p.validate().unwrap_err().chain();
             assert!(err.contains(&format!("`{field}`")), "{field}: {err}");
         }
         assert_eq!(base.planning.oracle_mppi().policy_samples, 0);

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use crate::error::{BenchError, Result, ResultExt as _, bail};
 use graphop_sim::Task;
 use graphop_splits::{
     DatasetNormalizers, DatasetSource, Datasets, FamilyModel, Manifest, Split, SplitSet,
@@ -80,7 +80,7 @@ pub fn prepare_family(
     let t0 = std::time::Instant::now();
     let task: Task = family
         .parse()
-        .map_err(|e: graphop_sim::UnknownTask| anyhow::anyhow!("{e}"))?;
+        .map_err(|e: graphop_sim::UnknownTask| BenchError::Invalid(e.to_string()))?;
     let mut set = generate(table, family, &profile.splits, profile.split_seed)
         .with_context(|| format!("generating the splits of {family}"))?;
     subsample(&mut set, profile.max_test_variants_per_split);
@@ -201,7 +201,10 @@ impl Built {
 }
 
 fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
-    let field = |e: graphop_wm::WmError| anyhow::anyhow!("model `{}`: {e}", spec.name);
+    let field = |e: graphop_wm::WmError| BenchError::Context {
+        context: format!("model `{}`", spec.name),
+        source: Box::new(e.into()),
+    };
     Ok(match spec.kind {
         ModelKind::Graphop | ModelKind::Gnn => {
             let cfg = spec.wm_config(s.body_types)?;
