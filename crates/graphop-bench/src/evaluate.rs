@@ -1,10 +1,15 @@
 //! Open-loop H-step prediction error of a world model on one variant's dataset, through the
-//! `WorldModel` trait only: encode the first observation `o_0` of each rollout, roll the
+//! `WorldModel` trait only: encode the observation `o_0` at each rollout's start, roll the
 //! latent under the recorded actions, and predict every future observation as the decoded
 //! change added to the observed start, `ô_h = o_0 + D(ẑ_h) − D(z_0)` (the same for every
 //! model; the decoders are trained on exactly these increments, so the prediction is not
 //! floored by the decoder's reconstruction error of `o_0`). Scored with graphop-splits'
 //! `h_step_errors` (each dimension divided by its training-split std).
+//!
+//! Rollouts start at several points along each recorded segment ([`starts`]): evenly spaced
+//! steps `t_k = ⌊k (L − H) / (n − 1)⌋`, `k = 0..n`, of each of the first `segments`
+//! segments (`n = 1`: step 0 only), so a model is scored on the states a trajectory reaches
+//! later (mid-gait, mid-fall), not only on freshly reset ones.
 
 use crate::error::{Result, ResultExt as _, ensure};
 use graphop_morph::{Segment, SegmentBatch};
@@ -13,43 +18,103 @@ use graphop_splits::{HorizonError, Rollouts, SegmentArrays, VariantDataset, h_st
 use graphop_tensor::Tensor;
 use graphop_wm::{MorphologyBatch, ObservationBatch, WorldModel};
 
-/// Segment `index` of `arrays` from step 0 over `horizon` steps, on graph 0.
-fn segment(task: Task, arrays: &SegmentArrays, index: usize, horizon: usize) -> Segment {
-    graphop_splits::source::segment(&task.spec(), arrays, index, 0, horizon, 0)
+/// Where one open-loop rollout starts: a recorded segment and a step of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Start {
+    /// The segment of the variant's dataset.
+    pub segment: usize,
+    /// The step of that segment the rollout starts from.
+    pub step: usize,
 }
 
-/// The true observations `1..=horizon` of the first `segments` segments (`segments × horizon ×
-/// obs_dim`).
-fn truth(arrays: &SegmentArrays, segments: usize, horizon: usize) -> Vec<f64> {
-    let (k, od) = (arrays.states(), arrays.obs_dim);
-    let mut out = Vec::with_capacity(segments * horizon * od);
-    for s in 0..segments {
+/// The rollout starts of a dataset ([module docs](self)): `per_segment` evenly spaced steps
+/// in `0..=L − horizon` of each of the first `segments` segments, segment-major.
+pub fn starts(
+    arrays: &SegmentArrays,
+    segments: usize,
+    per_segment: usize,
+    horizon: usize,
+) -> Result<Vec<Start>> {
+    ensure!(
+        segments <= arrays.segments && horizon <= arrays.steps && per_segment >= 1,
+        "dataset has {} segments of {} steps, evaluation asks {segments} × {per_segment} starts of {horizon} steps",
+        arrays.segments,
+        arrays.steps
+    );
+    let room = arrays.steps - horizon;
+    ensure!(
+        per_segment == 1 || per_segment <= room + 1,
+        "{per_segment} starts per segment do not fit {} steps at horizon {horizon}",
+        arrays.steps
+    );
+    Ok((0..segments)
+        .flat_map(|segment| {
+            (0..per_segment).map(move |k| Start {
+                segment,
+                step: if per_segment == 1 {
+                    0
+                } else {
+                    k * room / (per_segment - 1)
+                },
+            })
+        })
+        .collect())
+}
+
+/// The recorded row (state index) of step `t` after `start`.
+fn state_row(arrays: &SegmentArrays, start: Start, t: usize) -> usize {
+    start.segment * arrays.states() + start.step + t
+}
+
+/// The recorded observation at step `t` after `start`.
+pub fn observation(arrays: &SegmentArrays, start: Start, t: usize) -> &[f64] {
+    let (r, od) = (state_row(arrays, start, t), arrays.obs_dim);
+    &arrays.observations[r * od..(r + 1) * od]
+}
+
+/// The recorded action of step `t` after `start`.
+pub fn action(arrays: &SegmentArrays, start: Start, t: usize) -> &[f64] {
+    let (r, a) = (
+        start.segment * arrays.steps + start.step + t,
+        arrays.action_dim,
+    );
+    &arrays.actions[r * a..(r + 1) * a]
+}
+
+/// The recorded `(qpos, qvel)` at `start`.
+pub fn state(arrays: &SegmentArrays, start: Start) -> (&[f64], &[f64]) {
+    let r = state_row(arrays, start, 0);
+    (
+        &arrays.qpos[r * arrays.nq..(r + 1) * arrays.nq],
+        &arrays.qvel[r * arrays.nv..(r + 1) * arrays.nv],
+    )
+}
+
+/// The true observations `1..=horizon` after every start (`starts × horizon × obs_dim`).
+fn truth(arrays: &SegmentArrays, starts: &[Start], horizon: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(starts.len() * horizon * arrays.obs_dim);
+    for &s in starts {
         for t in 1..=horizon {
-            let r = s * k + t;
-            out.extend_from_slice(&arrays.observations[r * od..(r + 1) * od]);
+            out.extend_from_slice(observation(arrays, s, t));
         }
     }
     out
 }
 
-/// The rollouts a model predicts for the first `segments` segments of `dataset`.
+/// The rollouts a model predicts from every start of `dataset`.
 pub fn predict(
     model: &mut dyn WorldModel,
     task: Task,
     dataset: &VariantDataset,
-    segments: usize,
+    starts: &[Start],
     horizon: usize,
 ) -> Result<Vec<f64>> {
     let arrays = &dataset.data;
-    ensure!(
-        segments <= arrays.segments && horizon <= arrays.steps,
-        "dataset of {} has {} segments of {} steps, evaluation asks {segments} of {horizon}",
-        dataset.info().id,
-        arrays.segments,
-        arrays.steps
-    );
-    let segs: Vec<Segment> = (0..segments)
-        .map(|s| segment(task, arrays, s, horizon))
+    let segs: Vec<Segment> = starts
+        .iter()
+        .map(|s| {
+            graphop_splits::source::segment(&task.spec(), arrays, s.segment, s.step, horizon, 0)
+        })
         .collect();
     let batch =
         SegmentBatch::from_segments(vec![arrays.statics.clone()], &segs, horizon, arrays.obs_dim)
@@ -58,7 +123,7 @@ pub fn predict(
     let ctx = model.prepare(&morphology)?;
     let obs = ObservationBatch::of_segments(&batch, 0)?;
     let mut z = model.encode(&ctx, &obs)?;
-    let (g, a, od) = (segments, arrays.action_dim, arrays.obs_dim);
+    let (g, a, od) = (starts.len(), arrays.action_dim, arrays.obs_dim);
     let start = model.decode(&ctx, &z)?;
     ensure!(
         start.shape() == (g, od),
@@ -90,10 +155,9 @@ pub fn predict(
         );
     }
     // ô_h = o_0 + (D(ẑ_h) − D(z_0)), with o_0 the recorded start in f64.
-    let k = arrays.states();
     let mut out = Vec::with_capacity(g * horizon * od);
-    for s in 0..g {
-        let o0 = &arrays.observations[s * k * od..(s * k + 1) * od];
+    for (s, &start) in starts.iter().enumerate() {
+        let o0 = observation(arrays, start, 0);
         for step in &steps {
             out.extend(
                 step[s * od..(s + 1) * od]
@@ -106,15 +170,13 @@ pub fn predict(
     Ok(out)
 }
 
-/// The "no change" reference: every future observation predicted equal to the first.
-pub fn no_change(dataset: &VariantDataset, segments: usize, horizon: usize) -> Vec<f64> {
+/// The "no change" reference: every future observation predicted equal to the start's.
+pub fn no_change(dataset: &VariantDataset, starts: &[Start], horizon: usize) -> Vec<f64> {
     let arrays = &dataset.data;
-    let (k, od) = (arrays.states(), arrays.obs_dim);
-    let mut out = Vec::with_capacity(segments * horizon * od);
-    for s in 0..segments {
-        let r = s * k;
+    let mut out = Vec::with_capacity(starts.len() * horizon * arrays.obs_dim);
+    for &s in starts {
         for _ in 0..horizon {
-            out.extend_from_slice(&arrays.observations[r * od..(r + 1) * od]);
+            out.extend_from_slice(observation(arrays, s, 0));
         }
     }
     out
@@ -124,15 +186,15 @@ pub fn no_change(dataset: &VariantDataset, segments: usize, horizon: usize) -> V
 pub fn score(
     predicted: &[f64],
     dataset: &VariantDataset,
-    segments: usize,
+    starts: &[Start],
     horizon: usize,
     std: &[f64],
     horizons: &[usize],
 ) -> Result<Vec<HorizonError>> {
     let od = dataset.data.obs_dim;
-    let true_rollouts = truth(&dataset.data, segments, horizon);
-    let p = Rollouts::new(predicted, segments, horizon, od)?;
-    let t = Rollouts::new(&true_rollouts, segments, horizon, od)?;
+    let true_rollouts = truth(&dataset.data, starts, horizon);
+    let p = Rollouts::new(predicted, starts.len(), horizon, od)?;
+    let t = Rollouts::new(&true_rollouts, starts.len(), horizon, od)?;
     h_step_errors(&p, &t, std, horizons)
         .with_context(|| format!("scoring variant {}", dataset.info().id))
 }

@@ -43,10 +43,13 @@ pub mod diagnostics;
 mod error;
 pub mod evaluate;
 pub mod figures;
+pub mod headline;
 pub mod pipeline;
 pub mod planning;
 pub mod profile;
+pub mod references;
 pub mod report;
+pub mod selection;
 pub mod slurm;
 
 use std::path::Path;

@@ -18,7 +18,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::csv::Row;
 use super::evaluate;
+use super::headline::{FORWARD_VELOCITY, HEALTHY_SHARE};
 use super::profile::{ModelKind, ModelSpec, Profile};
+use super::selection::{self, Chosen};
 
 /// Name of the "predict no change" reference in the results.
 pub const NO_CHANGE: &str = "no-change";
@@ -29,8 +31,12 @@ pub struct FamilyData {
     pub family: String,
     /// The task of the family.
     pub task: Task,
-    /// The (subsampled) split set.
+    /// The split set, its test splits reduced to the profile's stratified choice.
     pub set: SplitSet,
+    /// Which variants were kept, and the stratum each stands for.
+    pub selection: Vec<Chosen>,
+    /// The split table the set was generated from.
+    pub table: SplitTable,
     /// The manifest with MJCF hashes.
     pub manifest: Manifest,
     /// Datasets of every variant and training pair.
@@ -39,25 +45,6 @@ pub struct FamilyData {
     pub normalizers: Vec<DatasetNormalizers>,
     /// The canonical model and its edits (compiles the variants the planner plays on).
     pub family_model: FamilyModel,
-}
-
-/// Keeps at most `max` variants of each test split (evenly spaced); 0 keeps all.
-fn subsample(set: &mut SplitSet, max: usize) {
-    if max == 0 {
-        return;
-    }
-    let mut kept = Vec::with_capacity(set.variants.len());
-    for split in Split::ALL {
-        let members: Vec<_> = set.split(split).cloned().collect();
-        if split.is_training() || members.len() <= max {
-            kept.extend(members);
-            continue;
-        }
-        for i in 0..max {
-            kept.push(members[i * members.len() / max].clone());
-        }
-    }
-    set.variants = kept;
 }
 
 /// The training splits a split set needs (train, and corner_train when present).
@@ -83,7 +70,7 @@ pub fn prepare_family(
         .map_err(|e: graphop_sim::UnknownTask| BenchError::Invalid(e.to_string()))?;
     let mut set = generate(table, family, &profile.splits, profile.split_seed)
         .with_context(|| format!("generating the splits of {family}"))?;
-    subsample(&mut set, profile.max_test_variants_per_split);
+    let selection = selection::stratified(table, &mut set, profile.max_test_variants_per_split);
     let fm = FamilyModel::load(table, family, "data/models")?;
     let mjcf_dir = out.join("mjcf").join(family);
     let manifest = fm
@@ -133,6 +120,8 @@ pub fn prepare_family(
         family: family.to_string(),
         task,
         set,
+        selection,
+        table: table.clone(),
         manifest,
         datasets,
         normalizers,
@@ -260,7 +249,7 @@ pub struct Cell<'a> {
 /// models, their training objective, the evaluation rule or the planner change in a way the
 /// content keys (profile, model spec, training configuration, dataset hashes) cannot see, so
 /// that no stale result is reused. Part of every cell's content key.
-pub const SEMANTICS_VERSION: u32 = 4;
+pub const SEMANTICS_VERSION: u32 = 5;
 
 /// The run directory of (family, training split, model, seed): `out/runs/<Cell::label>`.
 pub fn run_dir(out: &Path, family: &str, training: Split, model: &str, seed: u64) -> PathBuf {
@@ -472,7 +461,7 @@ fn evaluate_cell(
     model: &mut dyn WorldModel,
 ) -> Result<Vec<Row>> {
     let std = normalizer(cell.data, cell.training)?.observation.scales();
-    let (segments, horizon) = (profile.eval.segments_per_variant, profile.max_horizon());
+    let horizon = profile.max_horizon();
     let datasets = eval_splits(cell);
     let bar = ProgressBar::new(datasets.len() as u64);
     bar.set_prefix(format!("eval {}", cell.label()));
@@ -481,17 +470,18 @@ fn evaluate_cell(
     );
     let mut rows = Vec::new();
     for d in datasets {
-        let predicted = evaluate::predict(model, cell.data.task, d, segments, horizon)
+        let starts = profile.eval_starts(d)?;
+        let predicted = evaluate::predict(model, cell.data.task, d, &starts, horizon)
             .with_context(|| format!("{}: predicting variant {}", cell.label(), d.info().id))?;
         for e in evaluate::score(
             &predicted,
             d,
-            segments,
+            &starts,
             horizon,
             &std,
             &profile.eval.horizons,
         )? {
-            rows.push(row(
+            rows.push(nmse_row(
                 cell.data,
                 d,
                 &cell.spec.name,
@@ -506,7 +496,15 @@ fn evaluate_cell(
     Ok(rows)
 }
 
-fn row(
+/// The training-split std that scores a variant's errors (each observation dimension).
+pub(crate) fn scoring_std(data: &FamilyData, d: &VariantDataset) -> Result<Vec<f64>> {
+    Ok(normalizer(data, d.info().split.training_split())?
+        .observation
+        .scales())
+}
+
+/// An `nmse` row of `model` on the variant of `d`.
+pub(crate) fn nmse_row(
     data: &FamilyData,
     d: &VariantDataset,
     model: &str,
@@ -526,24 +524,59 @@ fn row(
     }
 }
 
+/// What each variant's dataset shows: the share of healthy states and the mean forward
+/// (root x) velocity over every recorded state (model `-`, horizon 0).
+pub fn dataset_rows(profile: &Profile, data: &FamilyData) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for d in &data.datasets.variants {
+        let a = &d.data;
+        let healthy =
+            a.healthy.iter().filter(|h| **h).count() as f64 / a.healthy.len().max(1) as f64;
+        let states = a.qvel.len() / a.nv.max(1);
+        let forward =
+            a.qvel.chunks_exact(a.nv.max(1)).map(|v| v[0]).sum::<f64>() / states.max(1) as f64;
+        for (metric, value) in [(HEALTHY_SHARE, healthy), (FORWARD_VELOCITY, forward)] {
+            rows.push(Row {
+                family: data.family.clone(),
+                split: d.info().split.to_string(),
+                variant: d.info().id.clone(),
+                model: super::csv::NO_MODEL.to_string(),
+                seed: profile.seeds[0],
+                metric: metric.to_string(),
+                horizon: 0,
+                value,
+            });
+        }
+    }
+    rows
+}
+
 /// Rows of the "predict no change" reference on every split (one seed: the first).
 pub fn no_change_rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
-    let (segments, horizon) = (profile.eval.segments_per_variant, profile.max_horizon());
+    let horizon = profile.max_horizon();
     let mut rows = Vec::new();
     for d in &data.datasets.variants {
         let std = normalizer(data, d.info().split.training_split())?
             .observation
             .scales();
-        let predicted = evaluate::no_change(d, segments, horizon);
+        let starts = profile.eval_starts(d)?;
+        let predicted = evaluate::no_change(d, &starts, horizon);
         for e in evaluate::score(
             &predicted,
             d,
-            segments,
+            &starts,
             horizon,
             &std,
             &profile.eval.horizons,
         )? {
-            rows.push(row(data, d, NO_CHANGE, profile.seeds[0], e.horizon, e.nmse));
+            rows.push(nmse_row(
+                data,
+                d,
+                NO_CHANGE,
+                profile.seeds[0],
+                e.horizon,
+                e.nmse,
+            ));
         }
     }
     Ok(rows)

@@ -67,8 +67,16 @@ pub struct TrainSection {
 pub struct EvalSection {
     /// Prediction horizons (a subset of 1, 5, 10, 25).
     pub horizons: Vec<usize>,
-    /// Open-loop rollouts per variant (the first segments of its dataset, from step 0).
+    /// Segments of each variant's dataset the open-loop rollouts start in (its first ones).
     pub segments_per_variant: usize,
+    /// Rollout starts per segment, evenly spaced over the steps a rollout of the longest
+    /// horizon fits in (`graphop_bench::evaluate::starts`); 1 starts at step 0 only.
+    #[serde(default = "one")]
+    pub starts_per_segment: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The episode cap of the planning evaluation: gymnasium v5's time limit of the three tasks.
@@ -363,7 +371,34 @@ impl Profile {
                 e.segments_per_variant
             );
         }
+        let room = self
+            .collection
+            .segment_length
+            .saturating_sub(self.max_horizon());
+        if e.starts_per_segment == 0
+            || (e.starts_per_segment > 1 && e.starts_per_segment > room + 1)
+        {
+            bail!(
+                "field `eval.starts_per_segment`: must lie in 1..={} (segment_length − the longest horizon + 1), got {}",
+                room + 1,
+                e.starts_per_segment
+            );
+        }
         self.validate_planning()
+    }
+
+    /// The open-loop rollout starts of a variant's dataset under this profile.
+    pub fn eval_starts(
+        &self,
+        dataset: &graphop_splits::VariantDataset,
+    ) -> Result<Vec<crate::evaluate::Start>> {
+        crate::evaluate::starts(
+            &dataset.data,
+            self.eval.segments_per_variant,
+            self.eval.starts_per_segment,
+            self.max_horizon(),
+        )
+        .with_context(|| format!("evaluation starts of variant {}", dataset.info().id))
     }
 
     fn validate_planning(&self) -> Result<()> {

@@ -27,7 +27,7 @@ pub const REPLICATES: usize = 2000;
 pub const REFERENCE_MODEL: &str = "mlp-context";
 
 /// Distinct values in first-appearance order.
-fn distinct<'a>(rows: impl Iterator<Item = &'a str>) -> Vec<String> {
+pub(crate) fn distinct<'a>(rows: impl Iterator<Item = &'a str>) -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
     for r in rows {
         if !out.iter().any(|o| o == r) {
@@ -38,7 +38,7 @@ fn distinct<'a>(rows: impl Iterator<Item = &'a str>) -> Vec<String> {
 }
 
 /// Splits in the benchmark's order, then any unknown names.
-fn split_order(names: Vec<String>) -> Vec<String> {
+pub(crate) fn split_order(names: Vec<String>) -> Vec<String> {
     let mut out: Vec<String> = Split::ALL
         .iter()
         .map(|s| s.to_string())
@@ -50,7 +50,7 @@ fn split_order(names: Vec<String>) -> Vec<String> {
 }
 
 /// The IQM with its interval of one (family, split, model, metric, horizon) cell.
-fn aggregate(rows: &[&Row], label: &str) -> Result<ConfidenceInterval> {
+pub(crate) fn aggregate(rows: &[&Row], label: &str) -> Result<ConfidenceInterval> {
     let variants = distinct(rows.iter().map(|r| r.variant.as_str()));
     let strata: Vec<Vec<f64>> = variants
         .iter()
@@ -65,7 +65,7 @@ fn aggregate(rows: &[&Row], label: &str) -> Result<ConfidenceInterval> {
         .with_context(|| format!("aggregating {label}"))
 }
 
-fn fmt(v: f64) -> String {
+pub(crate) fn fmt(v: f64) -> String {
     if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e4) {
         format!("{v:.3e}")
     } else {
@@ -94,6 +94,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
          seeds are resampled.\n",
         super::pipeline::NO_CHANGE
     )?;
+    super::headline::write(&mut md, rows)?;
     writeln!(md, "{}", RULES)?;
     for family in distinct(rows.iter().map(|r| r.family.as_str())) {
         writeln!(md, "## {family}\n")?;

@@ -34,7 +34,7 @@ use super::csv::{self, Row};
 use super::pipeline::{self, FamilyData};
 use super::profile::{self, Profile};
 use super::{Timings, report};
-use super::{diagnostics, planning};
+use super::{diagnostics, planning, references};
 
 /// What one `bench-cell` call computes.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -152,7 +152,8 @@ pub fn cell_rows(
     Ok(rows)
 }
 
-/// The reference rows of a family: no-change predictions, random policy, oracle.
+/// The reference rows of a family: no-change and simulator predictions, random policy,
+/// oracle.
 pub fn reference_rows(
     profile: &Profile,
     data: &FamilyData,
@@ -160,7 +161,9 @@ pub fn reference_rows(
     timings: &mut Timings,
 ) -> Result<Vec<Row>> {
     let t0 = std::time::Instant::now();
-    let mut rows = pipeline::no_change_rows(profile, data)?;
+    let mut rows = pipeline::dataset_rows(profile, data);
+    rows.extend(pipeline::no_change_rows(profile, data)?);
+    rows.extend(references::rows(profile, data)?);
     timings.add("eval", t0.elapsed());
     rows.extend(planning::reference_rows(profile, data, out, timings)?);
     let t0 = std::time::Instant::now();
@@ -169,7 +172,8 @@ pub fn reference_rows(
     Ok(rows)
 }
 
-/// Writes the family's part of the manifest (splits, dataset cache keys, MuJoCo version).
+/// Writes the family's part of the manifest (splits, the evaluated variants with their
+/// strata, dataset cache keys, MuJoCo version).
 pub fn write_family_part(data: &FamilyData, out: &Path) -> Result<()> {
     let splits: serde_json::Value = serde_json::from_str(&data.manifest.to_json())?;
     let datasets: Vec<serde_json::Value> = data
@@ -189,8 +193,12 @@ pub fn write_family_part(data: &FamilyData, out: &Path) -> Result<()> {
         .variants
         .first()
         .map(|d| d.meta.mujoco_version);
-    let value =
-        serde_json::json!({"splits": splits, "datasets": datasets, "mujoco_version": mujoco});
+    let value = serde_json::json!({
+        "splits": splits,
+        "evaluated": data.selection,
+        "datasets": datasets,
+        "mujoco_version": mujoco,
+    });
     let mut text = serde_json::to_string_pretty(&value)?;
     text.push('\n');
     let path = family_part(out, &data.family);

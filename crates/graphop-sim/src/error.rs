@@ -51,6 +51,12 @@ pub enum SimError {
         /// What is missing or unexpected.
         reason: String,
     },
+    /// A state cannot be carried from one model onto another ([`crate::transfer`]).
+    #[error("cannot transfer the state: {reason}")]
+    Transfer {
+        /// Why.
+        reason: String,
+    },
     /// An action vector of the wrong length.
     #[error("action has {got} components, the environment has {expected} actuators")]
     ActionDim {

@@ -9,7 +9,9 @@
 //! - [`features`]: per-body and per-joint-edge dynamic features;
 //! - [`env`]: the [`Env`] trait and [`LocomotionEnv`];
 //! - [`policy`]: exploration policies (uniform, Ornstein–Uhlenbeck, closures);
-//! - [`rollout`]: trajectories, paired rollouts and parallel collection.
+//! - [`planner`]: a behaviour policy that locomotes (random shooting through the simulator);
+//! - [`rollout`]: trajectories, paired rollouts and parallel collection;
+//! - [`transfer`]: the aligned pose, a state of one variant carried onto another.
 //!
 //! No `unsafe` leaves this crate's wrappers.
 
@@ -20,10 +22,12 @@ pub mod env;
 pub mod error;
 pub mod features;
 pub mod model;
+pub mod planner;
 pub mod policy;
 pub mod rollout;
 pub mod runtime;
 pub mod task;
+pub mod transfer;
 
 pub use data::{Contact, Data, SimWarning, State, WarningCounts};
 pub use env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Snapshot, Step, StepInfo};
@@ -33,9 +37,11 @@ pub use features::{
     NODE_FEATURE_NAMES,
 };
 pub use model::{JointType, Model, Transmission};
+pub use planner::{Planner, PlannerSpec};
 pub use policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
 pub use rollout::{
     PairedJob, RolloutJob, Trajectory, collect, collect_paired, noise_rollout, paired_rollout,
-    rollout, rollout_from,
+    rollout, rollout_from, rollout_with_planner,
 };
 pub use task::{HealthRule, RewardTerms, Task, TaskSpec, UnknownTask, VelocityNoise};
+pub use transfer::{AlignedState, Aligner};

@@ -39,11 +39,18 @@ pub enum NoiseSpec {
         /// Stationary standard deviation, positive.
         sigma: f64,
     },
+    /// Not noise: the closed-loop planner of [`crate::planner`] through the variant's own
+    /// simulator (a behaviour policy that locomotes). Rollouts under it plan on the first
+    /// variant; a paired second variant replays the first one's actions.
+    Planner(crate::planner::PlannerSpec),
 }
 
 impl NoiseSpec {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), SimError> {
+        if let NoiseSpec::Planner(spec) = self {
+            return spec.validate();
+        }
         if let NoiseSpec::OrnsteinUhlenbeck { rho, sigma } = *self {
             if !(0.0..1.0).contains(&rho) {
                 return Err(SimError::InvalidConfig {
@@ -76,6 +83,12 @@ impl NoisePolicy {
     /// [`POLICY_STREAM`]).
     pub fn new(spec: NoiseSpec, action_dim: usize, seed: u64) -> Result<NoisePolicy, SimError> {
         spec.validate()?;
+        if let NoiseSpec::Planner(_) = spec {
+            return Err(SimError::InvalidConfig {
+                field: "policy",
+                reason: "the planner is closed-loop: it has no open-loop action sequence".into(),
+            });
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(POLICY_STREAM);
         Ok(NoisePolicy {
@@ -109,6 +122,8 @@ impl NoisePolicy {
                     *a = x.clamp(-1.0, 1.0);
                 }
             }
+            // `new` refuses the planner, so no NoisePolicy holds one.
+            NoiseSpec::Planner(_) => action.fill(0.0),
         }
     }
 

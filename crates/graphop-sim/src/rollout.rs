@@ -16,6 +16,7 @@ use crate::env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise};
 use crate::error::SimError;
 use crate::features::{EDGE_FEATURE_DIM, NODE_FEATURE_DIM};
 use crate::model::Model;
+use crate::planner::{Planner, PlannerSpec};
 use crate::policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
 use crate::task::Task;
 use rayon::prelude::*;
@@ -200,15 +201,55 @@ pub fn rollout(
     rollout_from(env, &noise, seed, policy, steps)
 }
 
-/// Runs one episode under seeded exploration noise: reset noise and actions both from `seed`.
+/// Runs one episode under seeded exploration noise: reset noise and actions both from `seed`
+/// (the planner of [`NoiseSpec::Planner`] draws from `seed` too).
 pub fn noise_rollout(
     env: &mut LocomotionEnv,
     seed: u64,
     noise: NoiseSpec,
     steps: usize,
 ) -> Result<Trajectory, SimError> {
+    if let NoiseSpec::Planner(spec) = noise {
+        return rollout_with_planner(env, seed, spec, steps);
+    }
     let mut policy = NoisePolicy::new(noise, env.action_dim(), seed)?;
     rollout(env, seed, &mut policy, steps)
+}
+
+/// Runs one episode reset with `seed` under the simulator planner of [`crate::planner`],
+/// stopping early as [`rollout_from`] does.
+pub fn rollout_with_planner(
+    env: &mut LocomotionEnv,
+    seed: u64,
+    spec: PlannerSpec,
+    steps: usize,
+) -> Result<Trajectory, SimError> {
+    let noise = reset_noise_for(env, seed);
+    let mut traj = Trajectory::start(env, seed, steps);
+    let mut obs = env.reset_with_noise(&noise)?;
+    traj.push_state(env, &obs, env.is_healthy());
+    let mut planner = Planner::new(env, spec, seed)?;
+    let mut action = vec![0.0; env.action_dim()];
+    for _ in 0..steps {
+        planner.act(env, &mut action)?;
+        let step = env.step(&action)?;
+        traj.warnings.add(&step.warnings);
+        if step.diverged {
+            traj.diverged = true;
+            break;
+        }
+        traj.actions.extend_from_slice(&action);
+        traj.rewards.push(step.reward);
+        traj.terminated = step.terminated;
+        traj.truncated = step.truncated;
+        let done = step.done();
+        obs = step.observation;
+        traj.push_state(env, &obs, step.healthy);
+        if done {
+            break;
+        }
+    }
+    Ok(traj)
 }
 
 /// Paired rollouts of two variants of one task: the same normalized initial pose (reset
@@ -242,6 +283,13 @@ pub fn paired_rollout(
         });
     }
     let reset = reset_noise_for(a, seed);
+    if let NoiseSpec::Planner(spec) = noise {
+        // The planner drives the first variant; the second replays its actions.
+        let ta = rollout_with_planner(a, seed, spec, steps)?;
+        let mut replay = ReplayPolicy::new(ta.actions.clone(), a.action_dim());
+        let tb = rollout_from(b, &reset, seed, &mut replay, ta.len())?;
+        return Ok((ta, tb));
+    }
     let actions = NoisePolicy::new(noise, a.action_dim(), seed)?.sequence(steps);
     let mut replay = ReplayPolicy::new(actions, a.action_dim());
     let ta = rollout_from(a, &reset, seed, &mut replay, steps)?;

@@ -128,16 +128,41 @@ pub enum ExplorationPolicy {
         /// Stationary standard deviation.
         sigma: f64,
     },
+    /// The behaviour policy that locomotes: random-shooting MPC through the variant's own
+    /// simulator (graphop-sim's `planner`), `samples` candidates of `horizon` steps,
+    /// perturbation std `sigma`, exploration noise std `action_sigma` on the executed action.
+    /// Paired segments replay the first variant's planned actions on the second.
+    Planner {
+        /// Candidate sequences per step.
+        samples: usize,
+        /// Steps each candidate is simulated.
+        horizon: usize,
+        /// Std of the candidates' perturbations.
+        sigma: f64,
+        /// Std of the exploration noise on the executed action.
+        action_sigma: f64,
+    },
 }
 
 impl ExplorationPolicy {
-    /// The graphop-sim noise of this policy.
+    /// The graphop-sim noise (or planner) of this policy.
     pub fn noise(self) -> NoiseSpec {
         match self {
             ExplorationPolicy::Uniform => NoiseSpec::Uniform,
             ExplorationPolicy::OrnsteinUhlenbeck { rho, sigma } => {
                 NoiseSpec::OrnsteinUhlenbeck { rho, sigma }
             }
+            ExplorationPolicy::Planner {
+                samples,
+                horizon,
+                sigma,
+                action_sigma,
+            } => NoiseSpec::Planner(graphop_sim::PlannerSpec {
+                samples,
+                horizon,
+                sigma,
+                action_sigma,
+            }),
         }
     }
 }

@@ -1,0 +1,219 @@
+//! The report's first section: does the benchmark see morphology at this budget?
+//!
+//! Per family: what the data are (share of healthy states, mean forward velocity of the
+//! root, per split), then one table at the headline horizon with every model beside the
+//! morphology-blind floor (`sim-blind`, [`crate::references`]): its IQM and 95 % interval,
+//! its ratio to the floor, whether it beats the floor (the interval's upper end below the
+//! floor), and the seed-to-seed spread (the range of the per-seed IQMs). The verdict reads
+//! the extrapolation split: the family is *morphology-limited* when the best learned model
+//! reaches the blind floor there, i.e. only knowing morphology can lower the error further;
+//! otherwise it is *learning-limited* and the ranking says more about fitting than about
+//! generalizing across morphologies.
+
+use std::fmt::Write as _;
+
+use graphop_splits::iqm;
+
+use crate::csv::{NO_MODEL, Row};
+use crate::error::Result;
+use crate::pipeline::NO_CHANGE;
+use crate::references::{SIM_BLIND, SIM_CANONICAL, SIM_NEAREST, SIM_TRUE};
+use crate::report::{aggregate, distinct, fmt, split_order};
+
+/// The horizon of the headline table.
+pub const HEADLINE_HORIZON: usize = 10;
+/// Dataset statistic: the share of recorded states that are healthy.
+pub const HEALTHY_SHARE: &str = "healthy_share";
+/// Dataset statistic: the mean forward (root x) velocity over recorded states.
+pub const FORWARD_VELOCITY: &str = "forward_velocity";
+
+/// Whether a model name is one of the references rather than a learned model.
+pub fn is_reference(model: &str) -> bool {
+    [NO_CHANGE, SIM_TRUE, SIM_BLIND, SIM_NEAREST, SIM_CANONICAL].contains(&model)
+}
+
+/// Appends the headline section of every family to `md`.
+pub fn write(md: &mut String, rows: &[Row]) -> Result<()> {
+    writeln!(md, "## Headline: is the benchmark limited by morphology?\n")?;
+    writeln!(
+        md,
+        "At H = {HEADLINE_HORIZON}, beside the morphology-blind floor `{SIM_BLIND}` (the mean of the \
+         training morphologies' simulators from the aligned start: the best any predictor can do \
+         that ignores morphology). `beats floor`: the 95 % interval lies below the floor. \
+         `seed spread`: range of the per-seed IQMs. A family is morphology-limited when the best \
+         learned model reaches the floor on extrapolation.\n"
+    )?;
+    for family in distinct(rows.iter().map(|r| r.family.as_str())) {
+        let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
+        writeln!(md, "### {family}\n")?;
+        data_line(md, &fam)?;
+        table(md, &family, &fam)?;
+        verdict(md, &family, &fam)?;
+    }
+    Ok(())
+}
+
+/// The healthy share and forward velocity of the family's datasets, per split.
+fn data_line(md: &mut String, fam: &[&Row]) -> Result<()> {
+    let stat = |split: &str, metric: &str| -> Option<f64> {
+        let v: Vec<f64> = fam
+            .iter()
+            .filter(|r| r.model == NO_MODEL && r.metric == metric && r.split == split)
+            .map(|r| r.value)
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let splits = split_order(distinct(
+        fam.iter()
+            .filter(|r| r.metric == HEALTHY_SHARE)
+            .map(|r| r.split.as_str()),
+    ));
+    if splits.is_empty() {
+        return Ok(());
+    }
+    let parts: Vec<String> = splits
+        .iter()
+        .filter_map(|s| {
+            let (h, v) = (stat(s, HEALTHY_SHARE)?, stat(s, FORWARD_VELOCITY)?);
+            Some(format!("{s} {:.0} % healthy, {v:.2} m/s", 100.0 * h))
+        })
+        .collect();
+    writeln!(md, "Data (mean over variants): {}.\n", parts.join("; "))?;
+    Ok(())
+}
+
+/// One row of the headline table.
+struct Line {
+    model: String,
+    point: f64,
+    lo: f64,
+    hi: f64,
+    spread: Option<(f64, f64)>,
+}
+
+fn lines(family: &str, split: &str, cell: &[&Row]) -> Result<Vec<Line>> {
+    let mut out = Vec::new();
+    for model in distinct(cell.iter().map(|r| r.model.as_str())) {
+        let mr: Vec<&Row> = cell.iter().copied().filter(|r| r.model == model).collect();
+        let ci = aggregate(&mr, &format!("headline/{family}/{split}/{model}"))?;
+        let seeds = distinct(
+            mr.iter()
+                .map(|r| r.seed.to_string())
+                .collect::<Vec<_>>()
+                .iter()
+                .map(String::as_str),
+        );
+        let per_seed: Vec<f64> = seeds
+            .iter()
+            .map(|s| {
+                let v: Vec<f64> = mr
+                    .iter()
+                    .filter(|r| &r.seed.to_string() == s)
+                    .map(|r| r.value)
+                    .collect();
+                iqm(&v)
+            })
+            .collect::<Result<_, _>>()?;
+        let spread = (per_seed.len() > 1).then(|| {
+            let lo = per_seed.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = per_seed.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (lo, hi)
+        });
+        out.push(Line {
+            model,
+            point: ci.point,
+            lo: ci.lo,
+            hi: ci.hi,
+            spread,
+        });
+    }
+    Ok(out)
+}
+
+fn cell<'a>(fam: &[&'a Row], split: &str) -> Vec<&'a Row> {
+    fam.iter()
+        .copied()
+        .filter(|r| r.split == split && r.metric == "nmse" && r.horizon == HEADLINE_HORIZON)
+        .collect()
+}
+
+fn table(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
+    writeln!(
+        md,
+        "| split | model | H={HEADLINE_HORIZON} IQM [95 % CI] | × floor | beats floor | seed spread |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|")?;
+    let splits = split_order(distinct(
+        fam.iter()
+            .filter(|r| r.metric == "nmse")
+            .map(|r| r.split.as_str()),
+    ));
+    for split in splits {
+        let rows = cell(fam, &split);
+        let lines = lines(family, &split, &rows)?;
+        let floor = lines.iter().find(|l| l.model == SIM_BLIND).map(|l| l.point);
+        for l in &lines {
+            let ratio = floor
+                .filter(|f| *f > 0.0)
+                .map_or("–".into(), |f| format!("{:.1}", l.point / f));
+            let beats = match floor {
+                Some(f) if !is_reference(&l.model) => {
+                    if l.hi < f {
+                        "yes"
+                    } else {
+                        "no"
+                    }
+                }
+                _ => "–",
+            };
+            let spread = l
+                .spread
+                .map_or("–".into(), |(a, b)| format!("{}–{}", fmt(a), fmt(b)));
+            writeln!(
+                md,
+                "| {split} | {} | {} [{}, {}] | {ratio} | {beats} | {spread} |",
+                l.model,
+                fmt(l.point),
+                fmt(l.lo),
+                fmt(l.hi)
+            )?;
+        }
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+fn verdict(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
+    let rows = cell(fam, "extrapolation");
+    let lines = lines(family, "extrapolation", &rows)?;
+    let floor = lines.iter().find(|l| l.model == SIM_BLIND);
+    let best = lines
+        .iter()
+        .filter(|l| !is_reference(&l.model))
+        .min_by(|a, b| a.point.total_cmp(&b.point));
+    match (floor, best) {
+        (Some(f), Some(b)) if b.point <= f.point => writeln!(
+            md,
+            "**{family}: morphology-limited.** On extrapolation at H = {HEADLINE_HORIZON} the best \
+             learned model (`{}`, {}) reaches the blind floor ({}).\n",
+            b.model,
+            fmt(b.point),
+            fmt(f.point)
+        )?,
+        (Some(f), Some(b)) => writeln!(
+            md,
+            "**{family}: learning-limited.** On extrapolation at H = {HEADLINE_HORIZON} the best \
+             learned model (`{}`, {}) errs {:.1}× the blind floor ({}): at this budget the \
+             ranking measures fitting more than the use of morphology.\n",
+            b.model,
+            fmt(b.point),
+            b.point / f.point,
+            fmt(f.point)
+        )?,
+        _ => writeln!(
+            md,
+            "No extrapolation rows at H = {HEADLINE_HORIZON}: no verdict.\n"
+        )?,
+    }
+    Ok(())
+}
