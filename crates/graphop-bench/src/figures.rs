@@ -31,6 +31,12 @@ const COLORS: [RGBColor; 8] = [
 
 /// Writes the error-vs-horizon figure (log-log axes) to `path` atomically.
 pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
+    error_curves(path, title, "horizon H (steps)", curves)
+}
+
+/// Writes an error figure over any positive integer x (log-log axes, one line per curve
+/// with its 95 % interval as error bars) to `path` atomically.
+pub fn error_curves(path: &Path, title: &str, x_desc: &str, curves: &[Curve]) -> Result<()> {
     let plot_err = err_at(path);
     let values: Vec<f64> = curves
         .iter()
@@ -49,6 +55,12 @@ pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()
         .flat_map(|c| c.points.iter().map(|(h, _)| *h))
         .max()
         .unwrap_or(25) as f64;
+    let h_min = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|(h, _)| *h))
+        .min()
+        .unwrap_or(1)
+        .max(1) as f64;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (640, 420)).into_drawing_area();
@@ -58,11 +70,14 @@ pub fn error_vs_horizon(path: &Path, title: &str, curves: &[Curve]) -> Result<()
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d((0.8f64..h_max * 1.25).log_scale(), (lo..hi).log_scale())
+            .build_cartesian_2d(
+                (h_min * 0.8..h_max * 1.25).log_scale(),
+                (lo..hi).log_scale(),
+            )
             .map_err(|e| plot_err(&e))?;
         chart
             .configure_mesh()
-            .x_desc("horizon H (steps)")
+            .x_desc(x_desc)
             .y_desc("normalized H-step MSE (IQM)")
             .draw()
             .map_err(|e| plot_err(&e))?;

@@ -11,11 +11,14 @@
 //! generalizing across morphologies.
 
 use std::fmt::Write as _;
+use std::path::Path;
 
-use graphop_splits::iqm;
+use graphop_splits::{ConfidenceInterval, iqm};
 
 use crate::csv::{NO_MODEL, Row};
+use crate::curve::step_of;
 use crate::error::Result;
+use crate::figures::{self, Curve};
 use crate::pipeline::NO_CHANGE;
 use crate::references::{SIM_BLIND, SIM_CANONICAL, SIM_NEAREST, SIM_TRUE};
 use crate::report::{aggregate, distinct, fmt, split_order};
@@ -32,8 +35,9 @@ pub fn is_reference(model: &str) -> bool {
     [NO_CHANGE, SIM_TRUE, SIM_BLIND, SIM_NEAREST, SIM_CANONICAL].contains(&model)
 }
 
-/// Appends the headline section of every family to `md`.
-pub fn write(md: &mut String, rows: &[Row]) -> Result<()> {
+/// Appends the headline section of every family to `md` (learning-curve figures into
+/// `figures_dir`).
+pub fn write(md: &mut String, figures_dir: &Path, rows: &[Row]) -> Result<()> {
     writeln!(md, "## Headline: is the benchmark limited by morphology?\n")?;
     writeln!(
         md,
@@ -49,6 +53,126 @@ pub fn write(md: &mut String, rows: &[Row]) -> Result<()> {
         data_line(md, &fam)?;
         table(md, &family, &fam)?;
         verdict(md, &family, &fam)?;
+        learning_curves(md, figures_dir, &family, &fam)?;
+    }
+    Ok(())
+}
+
+/// The extrapolation learning curve of every learned model beside the blind floor, and what
+/// budget the best model's last measured rate would need to reach the floor.
+fn learning_curves(md: &mut String, figures_dir: &Path, family: &str, fam: &[&Row]) -> Result<()> {
+    let split = "extrapolation";
+    let rows: Vec<&Row> = fam
+        .iter()
+        .copied()
+        .filter(|r| r.split == split && step_of(r).is_some())
+        .collect();
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let mut curves = Vec::new();
+    for model in distinct(rows.iter().map(|r| r.model.as_str())) {
+        let mr: Vec<&Row> = rows.iter().copied().filter(|r| r.model == model).collect();
+        let mut steps: Vec<u64> = mr.iter().filter_map(|r| step_of(r)).collect();
+        steps.sort_unstable();
+        steps.dedup();
+        let mut points = Vec::new();
+        for s in steps {
+            let at: Vec<&Row> = mr
+                .iter()
+                .copied()
+                .filter(|r| step_of(r) == Some(s))
+                .collect();
+            points.push((
+                s as usize,
+                aggregate(&at, &format!("curve/{family}/{model}/{s}"))?,
+            ));
+        }
+        curves.push(Curve { model, points });
+    }
+    let floor = lines(family, split, &cell(fam, split))?
+        .into_iter()
+        .find(|l| l.model == SIM_BLIND)
+        .map(|l| l.point);
+    if let Some(f) = floor {
+        let xs: Vec<usize> = curves
+            .iter()
+            .flat_map(|c| c.points.iter().map(|p| p.0))
+            .collect();
+        let ci = ConfidenceInterval {
+            point: f,
+            lo: f,
+            hi: f,
+            level: 0.95,
+        };
+        let (a, b) = (
+            xs.iter().copied().min().unwrap_or(1),
+            xs.iter().copied().max().unwrap_or(1),
+        );
+        curves.push(Curve {
+            model: SIM_BLIND.into(),
+            points: vec![(a, ci), (b, ci)],
+        });
+    }
+    let name = format!("learning_curve_{family}.svg");
+    figures::error_curves(
+        &figures_dir.join(&name),
+        &format!("{family} / {split}: held-out error at H = {HEADLINE_HORIZON} while training"),
+        "training step",
+        &curves,
+    )?;
+    writeln!(md, "![{family} learning curves](figures/{name})\n")?;
+    if let Some(f) = floor {
+        budget_line(md, &curves, f)?;
+    }
+    Ok(())
+}
+
+/// The budget at which the best learned model's last measured power-law rate reaches the
+/// floor (`e ∝ steps^b` through its last two curve points).
+fn budget_line(md: &mut String, curves: &[Curve], floor: f64) -> Result<()> {
+    let best = curves
+        .iter()
+        .filter(|c| c.model != SIM_BLIND && c.points.len() >= 2)
+        .min_by(|a, b| {
+            let last = |c: &Curve| c.points.last().map_or(f64::INFINITY, |p| p.1.point);
+            last(a).total_cmp(&last(b))
+        });
+    let Some(c) = best else { return Ok(()) };
+    let n = c.points.len();
+    let ((s1, e1), (s2, e2)) = (
+        (c.points[n - 2].0 as f64, c.points[n - 2].1.point),
+        (c.points[n - 1].0 as f64, c.points[n - 1].1.point),
+    );
+    let slope = (e2 / e1).ln() / (s2 / s1).ln();
+    if e2 <= floor {
+        writeln!(
+            md,
+            "The best model (`{}`) is at the floor by step {s2}.\n",
+            c.model
+        )?;
+    } else if slope < 0.0 && slope.is_finite() {
+        let needed = s2 * (floor / e2).powf(1.0 / slope);
+        writeln!(
+            md,
+            "Budget: the best model (`{}`) errs {} at step {s2} and its error falls as steps^{slope:.2} \
+             over its last two points; at that rate it would reach the floor ({}) at ≈ {needed:.3e} \
+             steps ({:.0}× this budget).\n",
+            c.model,
+            fmt(e2),
+            fmt(floor),
+            needed / s2
+        )?;
+    } else {
+        writeln!(
+            md,
+            "Budget: the best model's (`{}`) held-out error no longer falls over its last two points \
+             ({} → {}): more steps alone would not reach the floor ({}).\n",
+            c.model,
+            fmt(e1),
+            fmt(e2),
+            fmt(floor)
+        )?;
     }
     Ok(())
 }

@@ -39,6 +39,7 @@
 #![forbid(unsafe_code)]
 
 pub mod csv;
+pub mod curve;
 pub mod diagnostics;
 mod error;
 pub mod evaluate;

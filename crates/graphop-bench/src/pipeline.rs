@@ -17,6 +17,7 @@ use graphop_wm::{GraphOpWm, WorldModel};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::csv::Row;
+use super::curve::{self, Curve};
 use super::evaluate;
 use super::headline::{FORWARD_VELOCITY, HEALTHY_SHARE};
 use super::profile::{ModelKind, ModelSpec, Profile};
@@ -178,15 +179,18 @@ impl Built {
         Ok(match self {
             Built::Graphop(m) => Built::Graphop(m.clone()),
             Built::Gnn(m) => Built::Gnn(m.clone()),
-            Built::Mlp(m) => {
-                let Built::Mlp(mut copy) = build(spec, shapes, 0)? else {
-                    bail!("model `{}`: the spec is not an MLP kind", spec.name);
-                };
-                *Trainable::params_mut(copy.as_mut()) = Trainable::params(m.as_ref()).clone();
-                Built::Mlp(copy)
-            }
+            Built::Mlp(m) => mlp_replica(spec, shapes, m)?,
         })
     }
+}
+
+/// A fresh MLP baseline of `spec` holding a copy of `m`'s parameters.
+fn mlp_replica(spec: &ModelSpec, shapes: &FamilyShapes, m: &MlpWm) -> Result<Built> {
+    let Built::Mlp(mut copy) = build(spec, shapes, 0)? else {
+        bail!("model `{}`: the spec is not an MLP kind", spec.name);
+    };
+    *Trainable::params_mut(copy.as_mut()) = Trainable::params(m).clone();
+    Ok(Built::Mlp(copy))
 }
 
 fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
@@ -314,28 +318,47 @@ fn train_config(profile: &Profile, cell: &Cell<'_>) -> TrainConfig {
     }
 }
 
+/// What a training run needs besides its model: where it lives, what it is called, and
+/// what its learning curve is scored on.
+struct Run<'a, 'c> {
+    profile: &'a Profile,
+    cell: &'a Cell<'c>,
+    dir: &'a Path,
+    label: &'a str,
+}
+
 fn train_model<M: Trainable>(
     model: M,
     cfg: TrainConfig,
-    dir: &Path,
+    run: &Run<'_, '_>,
     source: &mut DatasetSource,
-    label: &str,
+    replica: impl Fn(&M) -> Result<Built>,
 ) -> Result<M> {
-    let mut trainer = Trainer::new(model, cfg.clone(), dir)
+    let label = run.label;
+    let (every, steps) = (cfg.checkpoint_every, cfg.steps);
+    let mut trainer = Trainer::new(model, cfg, run.dir)
         .with_context(|| format!("{label}: cannot start or resume training"))?;
+    let start = trainer.step_count();
+    let mut curve = Curve::load(run.dir, start)?;
+    let point = |curve: &mut Curve, trainer: &Trainer<M>, step: u64| -> Result<()> {
+        let mut copy = replica(trainer.model())?;
+        curve.record(run.profile, run.cell, step, copy.world_model())
+    };
+    if start > 0 && curve::is_point(start, every, steps) && !curve.has(start) {
+        point(&mut curve, &trainer, start)?;
+    }
     if trainer.finished() {
         tracing::info!(
             label,
-            steps = trainer.step_count(),
+            steps = start,
             "training reused (finished checkpoint)"
         );
         return Ok(trainer.into_model());
     }
-    let start = trainer.step_count();
     if start > 0 {
         tracing::info!(label, step = start, "training resumed");
     }
-    let bar = ProgressBar::new(cfg.steps);
+    let bar = ProgressBar::new(steps);
     bar.set_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} loss {msg}")
             .expect("valid template")
@@ -343,14 +366,18 @@ fn train_model<M: Trainable>(
     );
     bar.set_prefix(label.to_string());
     bar.set_position(start);
-    trainer
-        .run(source, |r| {
-            bar.set_position(r.step);
-            if r.step % 10 == 0 {
-                bar.set_message(format!("{:.4}", r.terms.total));
-            }
-        })
-        .with_context(|| format!("{label}: training failed"))?;
+    while !trainer.finished() {
+        let r = trainer
+            .step(source)
+            .with_context(|| format!("{label}: training failed"))?;
+        bar.set_position(r.step);
+        if r.step % 10 == 0 {
+            bar.set_message(format!("{:.4}", r.terms.total));
+        }
+        if curve::is_point(r.step, every, steps) {
+            point(&mut curve, &trainer, r.step)?;
+        }
+    }
     bar.finish_and_clear();
     if trainer.skipped_total() > 0 {
         tracing::warn!(
@@ -387,7 +414,8 @@ pub fn run_cell(
     }
     let mut built = trained_model(profile, cell, out, timings)?;
     let t0 = std::time::Instant::now();
-    let rows = evaluate_cell(profile, cell, built.world_model())?;
+    let mut rows = evaluate_cell(profile, cell, built.world_model())?;
+    rows.extend(Curve::load(&cell.run_dir(out), u64::MAX)?.into_rows());
     write_rows(&eval_path, &eval_key, &rows)?;
     timings.add("eval", t0.elapsed());
     Ok(rows)
@@ -427,12 +455,25 @@ pub(crate) fn trained_model(
     let init_seed = derive_seed(cell.seed, &format!("init/{label}"));
     let mut source = DatasetSource::new(&cell.data.datasets, cell.training, cell.data.task)?;
     let cfg = train_config(profile, cell);
-    let built = match build(cell.spec, &shapes, init_seed)? {
+    let run = Run {
+        profile,
+        cell,
+        dir: &dir,
+        label: &label,
+    };
+    let spec = cell.spec;
+    let built = match build(spec, &shapes, init_seed)? {
         Built::Graphop(m) => {
-            Built::Graphop(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?))
+            Built::Graphop(Box::new(train_model(*m, cfg, &run, &mut source, |m| {
+                Ok(Built::Graphop(Box::new(m.clone())))
+            })?))
         }
-        Built::Gnn(m) => Built::Gnn(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?)),
-        Built::Mlp(m) => Built::Mlp(Box::new(train_model(*m, cfg, &dir, &mut source, &label)?)),
+        Built::Gnn(m) => Built::Gnn(Box::new(train_model(*m, cfg, &run, &mut source, |m| {
+            Ok(Built::Gnn(Box::new(m.clone())))
+        })?)),
+        Built::Mlp(m) => Built::Mlp(Box::new(train_model(*m, cfg, &run, &mut source, |m| {
+            mlp_replica(spec, &shapes, m)
+        })?)),
     };
     timings.add("train", t0.elapsed());
     Ok(built)

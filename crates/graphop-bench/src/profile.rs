@@ -1,4 +1,4 @@
-//! Benchmark profiles (`data/profiles/{smoke,quick,paper}.toml`): what `bench-splits` runs.
+//! Benchmark profiles (`data/profiles/{smoke,quick,standard,paper}.toml`): what `bench-splits` runs.
 //!
 //! Unknown keys are rejected by serde; [`Profile::validate`] checks every range and names the
 //! offending field.
@@ -456,7 +456,7 @@ mod tests {
 
     #[test]
     fn shipped_profiles_parse_and_validate() {
-        for name in ["smoke", "quick", "paper"] {
+        for name in ["smoke", "quick", "standard", "paper"] {
             let p = Profile::parse(&shipped(name), name).unwrap();
             assert_eq!(p.name, name);
         }

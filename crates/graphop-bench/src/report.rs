@@ -94,7 +94,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
          seeds are resampled.\n",
         super::pipeline::NO_CHANGE
     )?;
-    super::headline::write(&mut md, rows)?;
+    super::headline::write(&mut md, &figures_dir, rows)?;
     writeln!(md, "{}", RULES)?;
     for family in distinct(rows.iter().map(|r| r.family.as_str())) {
         writeln!(md, "## {family}\n")?;
