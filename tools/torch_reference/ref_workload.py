@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Eager PyTorch implementation of the graphop `ref` workload (a measurement aid).
 
-It implements the two timed units of `REFERENCE_CONFIG.md` on the same CPU as the Rust
+It implements the two timed units of `docs/reference-workload.md` on the same CPU as the Rust
 implementation, for a speed comparison:
 
 * ``--unit train``: one GraphOp-WM training step (256 segments of 4 observations and
@@ -780,7 +780,7 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true", help="print one JSON line")
     ap.add_argument("--check", action="store_true", help="run one tiny step of each unit and assert sanity")
     ap.add_argument("--static-dims", default="12,12", metavar="NODE,EDGE",
-                    help="static node/edge attribute widths (REFERENCE_CONFIG: 12,12; the Rust train "
+                    help="static node/edge attribute widths (reference workload: 12,12; the Rust train "
                          "perf workload reads graphop-morph's schema widths 21,16)")
     ap.add_argument("--adam", choices=["fused", "foreach", "default"], default="fused",
                     help="torch.optim.Adam implementation (train unit): fused=True (default), "

@@ -25,9 +25,9 @@ enum PerfCommand {
     /// matrix products called directly through faer; medians after warm-up, the
     /// measurements interleaved within every repetition.
     Mlp(MlpArgs),
-    /// The planning step of REFERENCE_CONFIG.md on GraphOp-WM (median ms, threads, GFLOP/s).
+    /// The planning step of docs/reference-workload.md on GraphOp-WM (median ms, threads, GFLOP/s).
     Plan(perf_plan::PlanArgs),
-    /// The training step of REFERENCE_CONFIG.md on GraphOp-WM (steps/s, median ms, threads).
+    /// The training step of docs/reference-workload.md on GraphOp-WM (steps/s, median ms, threads).
     Train(perf_train::TrainArgs),
 }
 

@@ -1,4 +1,4 @@
-//! `cargo xtask perf plan`: the planning step of `REFERENCE_CONFIG.md` on GraphOp-WM
+//! `cargo xtask perf plan`: the planning step of `docs/reference-workload.md` on GraphOp-WM
 //! (`graphop_plan::perf::PlanStepWorkload`): median wall time of one MPPI decision after
 //! warm-up, the thread count (GraphOp-WM's matrix products run sequentially, so threads are
 //! model copies planning contiguous chunks of the candidates), and GFLOP/s from the
@@ -26,7 +26,7 @@ pub enum Family {
 /// Arguments of `cargo xtask perf plan`.
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
-    /// GraphOp-WM configuration: `ref` (REFERENCE_CONFIG.md) or a TOML file of a `WmConfig`.
+    /// GraphOp-WM configuration: `ref` (docs/reference-workload.md) or a TOML file of a `WmConfig`.
     #[arg(long, default_value = "ref")]
     config: String,
     /// Family of the planned-for graph.

@@ -1,4 +1,4 @@
-//! `cargo xtask perf train`: the training step of `REFERENCE_CONFIG.md` on GraphOp-WM
+//! `cargo xtask perf train`: the training step of `docs/reference-workload.md` on GraphOp-WM
 //! (`graphop_wm::perf::TrainStepWorkload`: 256 segments of 4 observations plus 64 paired
 //! segments on synthetic data of the family's shapes; encode, 3-step rollout, every loss,
 //! backward, Adam with clipping at 20, soft update of V̄), timed after warm-up.
@@ -34,7 +34,7 @@ use super::perf_plan::Family;
 /// Arguments of `cargo xtask perf train`.
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// GraphOp-WM configuration: `ref` (REFERENCE_CONFIG.md on graphop-morph's feature
+    /// GraphOp-WM configuration: `ref` (docs/reference-workload.md on graphop-morph's feature
     /// widths) or a TOML file of a `WmConfig`.
     #[arg(long, default_value = "ref")]
     config: String,

@@ -33,7 +33,7 @@ pub struct MppiConfig {
 }
 
 impl MppiConfig {
-    /// The planning step of `REFERENCE_CONFIG.md`: horizon 3, 6 iterations, 512 samples,
+    /// The planning step of `docs/reference-workload.md`: horizon 3, 6 iterations, 512 samples,
     /// 64 elites, 24 policy samples, temperature 0.5, std clamp [0.05, 2], discount 0.99
     /// (TD-MPC2's defaults).
     pub fn reference() -> MppiConfig {

@@ -1,4 +1,4 @@
-//! The timed unit of `REFERENCE_CONFIG.md`'s "Planning step" on GraphOp-WM: one MPPI decision
+//! The timed unit of `docs/reference-workload.md`'s "Planning step" on GraphOp-WM: one MPPI decision
 //! (horizon 3, 6 iterations, 512 samples, 64 elites, 24 policy samples, warm-started from
 //! the previous call) from one current observation, through [`WorldModelPlanner`]. The
 //! morphology is prepared once at construction (once per episode, as fixed there); every
@@ -132,7 +132,7 @@ impl PlanStepWorkload {
         })
     }
 
-    /// `REFERENCE_CONFIG.md`'s planning step on `family` with the `ref` model.
+    /// `docs/reference-workload.md`'s planning step on `family` with the `ref` model.
     pub fn reference(family: &FamilyTopology, seed: u64) -> Result<Self, PlanError> {
         Self::new(WmConfig::reference(), family, MppiConfig::reference(), seed)
     }

@@ -2,7 +2,7 @@
 //! world model to one morphology for an episode (paper Sec. "Model-Based Control with
 //! Variable Graphs": "the planner replicates the current graph state across candidates").
 //!
-//! Work placement follows `REFERENCE_CONFIG.md` ("Details fixed"): the morphology encoder
+//! Work placement follows `docs/reference-workload.md` ("Details fixed"): the morphology encoder
 //! runs in [`WorldModelPlanner::new`] — once per episode, outside the timed planning step —
 //! and its context is repeated there for every batch size MPPI uses (one graph, the policy
 //! samples, the candidates), so a planning call only encodes the current observation once,
@@ -29,7 +29,7 @@ use rand_distr::StandardNormal;
 /// term of Eq. (planning objective)).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum TerminalValue {
-    /// The online value `V` (`REFERENCE_CONFIG.md`'s planning step: "terminal value V").
+    /// The online value `V` (`docs/reference-workload.md`'s planning step: "terminal value V").
     #[default]
     Value,
     /// The slowly updated target `V̄`.

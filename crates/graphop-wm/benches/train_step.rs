@@ -1,4 +1,4 @@
-//! The REFERENCE_CONFIG training step of GraphOp-WM (Hopper and HalfCheetah shapes).
+//! The reference workload training step of GraphOp-WM (Hopper and HalfCheetah shapes).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use graphop_wm::graph_input::FamilyTopology;

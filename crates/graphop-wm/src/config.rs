@@ -1,6 +1,6 @@
 //! `WmConfig`: sizes, ablation switches and loss weights of GraphOp-WM.
 //!
-//! [`WmConfig::reference`] is the `ref` configuration of `REFERENCE_CONFIG.md` (Hopper graphs);
+//! [`WmConfig::reference`] is the `ref` configuration of `docs/reference-workload.md` (Hopper graphs);
 //! [`WmConfig::tiny`] is a small preset for tests. Configs read from TOML reject unknown
 //! fields and are range-checked by [`WmConfig::validate`].
 
@@ -171,7 +171,7 @@ pub struct WmConfig {
 }
 
 impl WmConfig {
-    /// The `ref` configuration of `REFERENCE_CONFIG.md` on Hopper graphs: d = 64, hidden 128,
+    /// The `ref` configuration of `docs/reference-workload.md` on Hopper graphs: d = 64, hidden 128,
     /// r = 2, SimNorm groups of 8, G_ψ width 64 with 2 rounds, gates / small heads 64, Q
     /// ensemble of 2.
     pub fn reference() -> Self {

@@ -1,7 +1,7 @@
 //! The training objective, Eq. (total_loss):
 //! `L = L_dyn + λ_r L_r + λ_Q L_Q + λ_V L_V + λ_pair L_pair + λ_op L_op`, plus the observation
 //! anchor, the decoder loss and the TD-MPC2 policy loss, so that one backward pass trains
-//! everything (REFERENCE_CONFIG, "Training step").
+//! everything (the reference workload's training step, `docs/reference-workload.md`).
 //!
 //! - L_dyn: `Σ_h ρ^{h−1} (1/N) ‖Ẑ_{t+h} − Z^tar_{t+h}‖_F²` over a rollout from the encoding of
 //!   the first observation; targets are encodings without gradient.

@@ -1,4 +1,4 @@
-//! The timed unit of REFERENCE_CONFIG's "Training step", on seeded synthetic data of the
+//! The timed unit of the reference workload's training step (`docs/reference-workload.md`), on seeded synthetic data of the
 //! right shapes: 256 segments of 4 observations and 3 actions plus 64 paired segments, the
 //! full loss, one backward pass, gradient clipping at 20, one Adam step (lr 3e-4) and the
 //! soft update of V̄ (τ = 0.01). Used by the criterion bench and `cargo xtask perf train`.
@@ -91,7 +91,7 @@ impl TrainStepWorkload {
         })
     }
 
-    /// REFERENCE_CONFIG's workload on `family` (256 segments, 64 pairs, the `ref` model on
+    /// the reference workload on `family` (256 segments, 64 pairs, the `ref` model on
     /// graphop-morph's feature widths).
     pub fn reference(family: &FamilyTopology) -> Result<Self> {
         Self::new(WmConfig::reference_on_schema(4), family, 256, 64, 0)

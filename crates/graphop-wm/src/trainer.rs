@@ -93,7 +93,7 @@ impl Trainable for GraphOpWm {
 pub struct TrainConfig {
     /// Number of optimizer steps.
     pub steps: u64,
-    /// Segments per batch (REFERENCE_CONFIG: 256).
+    /// Segments per batch (reference workload: 256).
     pub batch_size: usize,
     /// Paired segments per batch (64; 0 disables the paired loss).
     pub paired_batch_size: usize,

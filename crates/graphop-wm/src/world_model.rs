@@ -190,7 +190,7 @@ impl ObservationBatch {
 }
 
 /// A batch of latent states: the tokens and the joint state `[q, q̇]` of the encoded
-/// observation, which the rollout keeps as edge features (REFERENCE_CONFIG).
+/// observation, which the rollout keeps as edge features (reference workload).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Latent {
     /// Number of graphs G.
