@@ -50,7 +50,6 @@ pub mod planning;
 pub mod profile;
 pub mod references;
 pub mod report;
-pub mod selection;
 pub mod slurm;
 
 use std::path::Path;

@@ -21,7 +21,6 @@ use super::curve::{self, Curve};
 use super::evaluate;
 use super::headline::{FORWARD_VELOCITY, HEALTHY_SHARE};
 use super::profile::{ModelKind, ModelSpec, Profile};
-use super::selection::{self, Chosen};
 
 /// Name of the "predict no change" reference in the results.
 pub const NO_CHANGE: &str = "no-change";
@@ -35,7 +34,7 @@ pub struct FamilyData {
     /// The split set, its test splits reduced to the profile's stratified choice.
     pub set: SplitSet,
     /// Which variants were kept, and the stratum each stands for.
-    pub selection: Vec<Chosen>,
+    pub selection: Vec<graphop_splits::Chosen>,
     /// The split table the set was generated from.
     pub table: SplitTable,
     /// The manifest with MJCF hashes.
@@ -71,7 +70,8 @@ pub fn prepare_family(
         .map_err(|e: graphop_sim::UnknownTask| BenchError::Invalid(e.to_string()))?;
     let mut set = generate(table, family, &profile.splits, profile.split_seed)
         .with_context(|| format!("generating the splits of {family}"))?;
-    let selection = selection::stratified(table, &mut set, profile.max_test_variants_per_split);
+    let selection =
+        graphop_splits::stratified(table, &mut set, profile.max_test_variants_per_split);
     let fm = FamilyModel::load(table, family, "data/models")?;
     let mjcf_dir = out.join("mjcf").join(family);
     let manifest = fm

@@ -8,6 +8,7 @@
 //! - [`mod@generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
 //!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
 //! - [`manifest`]: the JSON manifest of a split set.
+//! - [`selection`]: the stratified choice of a profile's evaluated test variants.
 //! - [`family_model`]: the canonical model of a family and the MJCF of each variant.
 //! - [`mod@audit`]: an independent check of a split set against the table.
 //! - [`dataset`]: collection per variant and per pair, safetensors storage, the content-hash
@@ -52,6 +53,7 @@ pub mod morphology;
 pub mod normalizer;
 pub mod npz;
 pub mod quantity;
+pub mod selection;
 pub mod source;
 pub mod space;
 pub mod table;
@@ -77,6 +79,7 @@ pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
 pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};
 pub use npz::{NpyArray, NpyType, d4rl_arrays, to_npz};
 pub use quantity::{Multipliers, Quantity};
+pub use selection::{Chosen, stratified, stratum};
 pub use source::{DatasetNormalizers, DatasetSource};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
 pub use variant::{Split, Variant};

@@ -16,7 +16,10 @@
 //! strata cannot drop a whole side or kind of a split. Training splits are always kept
 //! whole. The choice is a pure function of the split set, so it is deterministic.
 
-use graphop_splits::{Quantity, Split, SplitSet, SplitTable, Variant};
+use crate::generate::SplitSet;
+use crate::quantity::Quantity;
+use crate::table::SplitTable;
+use crate::variant::{Split, Variant};
 
 /// One evaluated variant and why it was chosen.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -128,11 +131,11 @@ fn choose<'a>(table: &SplitTable, members: &[&'a Variant], max: usize) -> Vec<&'
 #[cfg(test)]
 mod tests {
     use super::*;
-    use graphop_splits::{SplitSpec, generate};
+    use crate::generate::{SplitSpec, generate};
     use std::collections::BTreeSet;
 
     fn quick_like() -> (SplitTable, SplitSet) {
-        let table = SplitTable::from_path(crate::test_root().join("data/splits.toml")).unwrap();
+        let table = crate::table::tests::shipped();
         let mut spec = SplitSpec::new(12, 2, 1, 2, 8, 4);
         spec.lhs_restarts = 2;
         spec.lhs_iterations_per_point = 50;
