@@ -143,6 +143,15 @@ pub enum MjcfError {
         /// Why it was refused.
         reason: String,
     },
+    /// A limit of the reader: elements nested deeper than MuJoCo accepts, or too many
+    /// elements in one model.
+    #[error("{at}: {message}")]
+    Limit {
+        /// The element past the limit.
+        at: Location,
+        /// Which limit, and by how much.
+        message: String,
+    },
     /// Valid MJCF that this crate does not handle (e.g. global coordinates, mesh inertia).
     #[error("{at}: unsupported: {message}")]
     Unsupported {

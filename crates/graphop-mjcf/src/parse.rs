@@ -9,10 +9,52 @@ use crate::tree::{
     ActuatorChild, Body, BodyChild, DefaultChild, DefaultClass, Mjcf, Section, child_paths,
     mjcf_from_xml, mjcf_to_xml,
 };
-use crate::xml::{XmlElement, parse_xml, write_xml};
+use crate::xml::{Budget, XmlElement, parse_xml_within, write_xml};
 
 /// Deepest include nesting accepted.
 const MAX_INCLUDE_DEPTH: usize = 16;
+
+/// Largest model file (or included file) read, in bytes. MuJoCo has no such limit; this
+/// one keeps a hostile file from exhausting memory before the element limit
+/// ([`crate::xml::MAX_ELEMENTS`]) can apply. 100,000 geoms take about 2 MB.
+pub const MAX_FILE_BYTES: u64 = 32 << 20;
+
+/// Reads a model or included file as text: only a regular file (following symlinks), so
+/// that a FIFO, a device or a directory is refused at once instead of blocking or
+/// streaming forever, and at most [`MAX_FILE_BYTES`].
+fn read_model_file(path: &Path) -> Result<String, MjcfError> {
+    use std::io::Read as _;
+    let io = |source: std::io::Error| MjcfError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let too_large = || {
+        io(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than the limit of {MAX_FILE_BYTES} bytes"),
+        ))
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a directory, FIFO, socket or device)",
+        )));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(too_large());
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(MAX_FILE_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(io)?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(too_large());
+    }
+    Ok(text)
+}
 
 impl Mjcf {
     /// Parses a model from text. An `include` is refused (the text has no folder).
@@ -27,10 +69,7 @@ impl Mjcf {
 
     /// Reads and parses a model file; includes resolve inside the file's folder.
     pub fn parse_file(path: &Path) -> Result<Self, MjcfError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MjcfError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = read_model_file(path)?;
         let folder = path.parent().unwrap_or_else(|| Path::new("."));
         let folder = if folder.as_os_str().is_empty() {
             Path::new(".")
@@ -45,7 +84,8 @@ impl Mjcf {
         file: Option<&Path>,
         folder: Option<&Path>,
     ) -> Result<Self, MjcfError> {
-        let mut root = parse_xml(text, file.map(Path::to_path_buf))?;
+        let mut budget = Budget::default();
+        let mut root = parse_xml_within(text, file.map(Path::to_path_buf), &mut budget)?;
         let folder = match folder {
             Some(f) => Some(f.canonicalize().map_err(|source| MjcfError::Io {
                 path: f.to_path_buf(),
@@ -58,7 +98,12 @@ impl Mjcf {
             stack.push(f);
         }
         if has_include(&root) {
-            expand_includes(&mut root, "", folder.as_deref(), &mut stack)?;
+            let mut within = Within {
+                folder: folder.as_deref(),
+                stack: &mut stack,
+                budget: &mut budget,
+            };
+            expand_includes(&mut root, "", 1, &mut within)?;
         }
         let model = mjcf_from_xml(&root)?;
         validate(&model)?;
@@ -79,11 +124,21 @@ fn has_include(element: &XmlElement) -> bool {
         .any(|c| c.name == "include" || has_include(c))
 }
 
+/// What include expansion carries down the tree: the model's folder, the files being
+/// expanded (for cycles) and the reader's element budget.
+struct Within<'a> {
+    folder: Option<&'a Path>,
+    stack: &'a mut Vec<PathBuf>,
+    budget: &'a mut Budget,
+}
+
+/// Replaces every `include` below `element` (at nesting `depth`, the root being 1) by the
+/// children of the included file's root; the depth limit counts across files.
 fn expand_includes(
     element: &mut XmlElement,
     path: &str,
-    folder: Option<&Path>,
-    stack: &mut Vec<PathBuf>,
+    depth: usize,
+    within: &mut Within<'_>,
 ) -> Result<(), MjcfError> {
     if !has_include(element) {
         return Ok(());
@@ -92,7 +147,7 @@ fn expand_includes(
     let children = std::mem::take(&mut element.children);
     for (mut child, child_path) in children.into_iter().zip(paths) {
         if child.name != "include" {
-            expand_includes(&mut child, &child_path, folder, stack)?;
+            expand_includes(&mut child, &child_path, depth + 1, within)?;
             element.children.push(child);
             continue;
         }
@@ -111,7 +166,7 @@ fn expand_includes(
             file: file.clone(),
             reason: reason.to_string(),
         };
-        let Some(folder) = folder else {
+        let Some(folder) = within.folder else {
             return Err(refuse("the model was parsed from text and has no folder"));
         };
         let relative = Path::new(&file);
@@ -133,26 +188,26 @@ fn expand_includes(
         if !target.starts_with(folder) {
             return Err(refuse("the path leaves the model's folder"));
         }
-        if stack.contains(&target) {
+        if within.stack.contains(&target) {
             return Err(refuse("include cycle"));
         }
-        if stack.len() >= MAX_INCLUDE_DEPTH {
+        if within.stack.len() >= MAX_INCLUDE_DEPTH {
             return Err(refuse("includes nested too deeply"));
         }
-        let text = std::fs::read_to_string(&target).map_err(|source| MjcfError::Io {
-            path: target.clone(),
-            source,
-        })?;
-        let mut included = parse_xml(&text, Some(target.clone()))?;
+        let text = read_model_file(&target)?;
+        // The included root's children take the include's place, at depth + 1; in their
+        // own file they are at depth 2.
+        within.budget.base_depth = depth.saturating_sub(1);
+        let mut included = parse_xml_within(&text, Some(target.clone()), within.budget)?;
         if included.name != "mujoco" {
             return Err(MjcfError::Structure {
                 at: Location::new(&included.span, ""),
                 message: format!("included root is <{}>, expected <mujoco>", included.name),
             });
         }
-        stack.push(target);
-        expand_includes(&mut included, &child_path, Some(folder), stack)?;
-        stack.pop();
+        within.stack.push(target);
+        expand_includes(&mut included, &child_path, depth, within)?;
+        within.stack.pop();
         element.children.extend(included.children);
     }
     Ok(())
@@ -563,6 +618,201 @@ mod tests {
             Mjcf::parse_file(&sub.join("cycle.xml")),
             Err(MjcfError::Include { .. })
         ));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `n` nested `<tag>`s in the worldbody (or the default section for `default`), one
+    /// per line, each holding `inner`, as a hostile user might write them.
+    fn nested(tag: &str, n: usize, inner: &str) -> String {
+        let mut text = String::from("<mujoco>\n");
+        let section = if tag == "default" {
+            "default"
+        } else {
+            "worldbody"
+        };
+        text.push_str(&format!("<{section}>\n"));
+        for i in 0..n {
+            let id = if tag == "default" { "class" } else { "name" };
+            text.push_str(&format!("<{tag} {id}=\"e{i}\">{inner}\n"));
+        }
+        for _ in 0..n {
+            text.push_str(&format!("</{tag}>"));
+        }
+        text.push_str(&format!("\n</{section}>\n</mujoco>\n"));
+        text
+    }
+
+    #[test]
+    fn regression_deep_nesting_is_an_error_not_a_stack_overflow() {
+        // Before the depth limit, ~3,170 bodies, ~1,360 defaults or ~24,900 unknown
+        // elements overflowed the stack while building, resolving or dropping the tree.
+        for tag in ["body", "default", "x"] {
+            match err(&nested(tag, 30_000, "")) {
+                MjcfError::Limit { at, message } => {
+                    // <mujoco> and the section take depths 1 and 2: the 98th nested
+                    // element, on line 100, is the 100th level.
+                    assert_eq!((at.line, at.column), (100, 1), "{tag}");
+                    assert!(message.contains(&format!("<{tag}>")), "{message}");
+                    assert!(message.contains("100 deep"), "{message}");
+                }
+                other => panic!("{tag}: unexpected {other}"),
+            }
+        }
+    }
+
+    /// The deepest model MuJoCo 2.2.2 accepts (element depth 99: 96 nested bodies, each
+    /// with a joint and a geom, and 96 nested default classes with a joint default) goes through every
+    /// recursive pass — parsing, validation, resolution, inertia, edits, writing — on a
+    /// thread with a quarter of the main thread's 8 MiB stack.
+    #[test]
+    fn deepest_accepted_model_passes_every_pass() {
+        let run = || {
+            let mut text = String::from("<mujoco><default>");
+            for i in 0..96 {
+                text.push_str(&format!("<default class=\"c{i}\"><joint damping=\"{i}\"/>"));
+            }
+            text.push_str(&"</default>".repeat(96));
+            text.push_str("</default><worldbody>");
+            for i in 0..96 {
+                text.push_str(&format!(
+                    "<body name=\"b{i}\" pos=\"0 0 -0.1\" childclass=\"c{i}\"><joint name=\"j{i}\"/>\
+                     <geom type=\"capsule\" size=\"0.01 0.05\"/>"
+                ));
+            }
+            text.push_str(&"</body>".repeat(96));
+            text.push_str("</worldbody></mujoco>");
+            let model = Mjcf::parse_str(&text).expect("depth 99 is accepted");
+            let resolved = model.resolve().expect("resolves");
+            assert_eq!(resolved.bodies.len(), 96);
+            assert_eq!(resolved.joints[95].damping, 95.0);
+            let props = crate::inertia::body_mass_properties(&resolved).expect("masses");
+            assert!(props.iter().all(|p| p.mass > 0.0 && p.mass.is_finite()));
+            let limbs: Vec<String> = (1..96).map(|i| format!("b{i}")).collect();
+            let edits: Vec<crate::Edit> = crate::Quantity::ALL
+                .into_iter()
+                .filter(|q| *q != crate::Quantity::ActuatorGear)
+                .map(|quantity| crate::Edit {
+                    quantity,
+                    bodies: if quantity == crate::Quantity::TorsoMass {
+                        Vec::new()
+                    } else {
+                        limbs.clone()
+                    },
+                    factor: 1.5,
+                })
+                .collect();
+            let edited = crate::apply(&model, &edits).expect("edits apply");
+            let again = Mjcf::parse_str(&edited.to_mjcf_string()).expect("written model parses");
+            assert_eq!(again, edited);
+        };
+        let thread = std::thread::Builder::new()
+            .stack_size(2 << 20)
+            .spawn(run)
+            .unwrap();
+        assert!(thread.join().is_ok(), "a pass failed or overflowed");
+        let one_more = nested("body", 98, "");
+        assert!(matches!(err(&one_more), MjcfError::Limit { .. }));
+        assert!(Mjcf::parse_str(&nested("body", 97, "")).is_ok());
+    }
+
+    fn temp_dir(label: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!(
+            "graphop-mjcf-{label}-{}-{:?}",
+            std::process::id(),
+            std::thread::current().id()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn regression_depth_limit_counts_across_includes() {
+        let dir = temp_dir("deep-include");
+        // 90 levels in the main file and 20 in the included one: each file alone is
+        // within MuJoCo's limit, the expanded model is not.
+        let mut main = String::from("<mujoco>\n<worldbody>\n");
+        main.push_str(&"<body>\n".repeat(90));
+        main.push_str("<include file=\"part.xml\"/>\n");
+        main.push_str(&"</body>".repeat(90));
+        main.push_str("\n</worldbody>\n</mujoco>\n");
+        let part = format!(
+            "<mujoco>\n{}{}\n</mujoco>\n",
+            "<body>\n".repeat(20),
+            "</body>".repeat(20)
+        );
+        std::fs::write(dir.join("main.xml"), &main).unwrap();
+        std::fs::write(dir.join("part.xml"), &part).unwrap();
+        match Mjcf::parse_file(&dir.join("main.xml")) {
+            Err(MjcfError::Limit { at, .. }) => {
+                assert_eq!(
+                    at.file.as_deref(),
+                    Some(&dir.join("part.xml").canonicalize().unwrap())
+                );
+                // part.xml line k + 1 holds its k-th body, at depth 92 + k.
+                assert_eq!(at.line, 9);
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Runs `parse` on a model that is (or includes) the FIFO `fifo` and returns its result
+    /// without hanging either way: a writer thread waits for a reader, feeds it a valid
+    /// model and closes. A reader that refuses the FIFO never opens it, so the test opens it
+    /// itself afterwards to release the writer. (Without the refusal the parse succeeds on
+    /// the fed model and the caller's assertion fails.)
+    fn parse_beside_fifo_writer(
+        fifo: &Path,
+        parse: impl FnOnce() -> Result<Mjcf, MjcfError>,
+    ) -> Result<Mjcf, MjcfError> {
+        use std::io::{Read as _, Write as _};
+        let status = std::process::Command::new("mkfifo")
+            .arg(fifo)
+            .status()
+            .unwrap();
+        assert!(status.success(), "mkfifo {}", fifo.display());
+        let path = fifo.to_path_buf();
+        let opened = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&opened);
+        let writer = std::thread::spawn(move || {
+            let mut w = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+            // Set before writing: a reader sees the end of the data only after this.
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            let _ = w.write_all(b"<mujoco><worldbody/></mujoco>");
+        });
+        let result = parse();
+        if !opened.load(std::sync::atomic::Ordering::SeqCst) {
+            let mut drain = Vec::new();
+            std::fs::File::open(fifo)
+                .unwrap()
+                .read_to_end(&mut drain)
+                .unwrap();
+        }
+        writer.join().unwrap();
+        result
+    }
+
+    #[test]
+    fn regression_fifo_and_directory_are_refused_at_once() {
+        let dir = temp_dir("fifo");
+        let fifo = dir.join("pipe.xml");
+        let top = parse_beside_fifo_writer(&fifo, || Mjcf::parse_file(&fifo));
+        assert!(
+            matches!(&top, Err(MjcfError::Io { source, .. }) if source.to_string().contains("not a regular file")),
+            "{top:?}"
+        );
+        std::fs::remove_file(&fifo).unwrap();
+        let main = dir.join("main.xml");
+        std::fs::write(&main, "<mujoco><include file=\"pipe.xml\"/></mujoco>").unwrap();
+        let included = parse_beside_fifo_writer(&fifo, || Mjcf::parse_file(&main));
+        assert!(
+            matches!(included, Err(MjcfError::Io { .. })),
+            "{included:?}"
+        );
+        std::fs::create_dir(dir.join("sub.xml")).unwrap();
+        std::fs::write(&main, "<mujoco><include file=\"sub.xml\"/></mujoco>").unwrap();
+        assert!(matches!(Mjcf::parse_file(&main), Err(MjcfError::Io { .. })));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

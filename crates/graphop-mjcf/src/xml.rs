@@ -53,10 +53,52 @@ impl LineIndex {
     }
 }
 
+/// Deepest element nesting accepted, the root element counting as depth 1: MuJoCo 2.2.2
+/// reads MJCF with tinyxml2 9.0.0, whose `TINYXML2_MAX_ELEMENT_DEPTH` (100, counting the
+/// document itself) refuses a 100th nested element with `XML_ELEMENT_DEPTH_EXCEEDED`.
+/// Every recursive pass over the tree is bounded by it.
+pub const MAX_ELEMENT_DEPTH: usize = 99;
+
+/// Most elements accepted in one model (all its includes together). MuJoCo has no such
+/// limit; this one bounds memory (about 1.7 kB per element through the whole graph
+/// pipeline, so under 1 GB) while leaving room for 100,000 geoms in one body.
+pub const MAX_ELEMENTS: usize = 500_000;
+
+/// How much of the reader's limits a document may use: the depth of the element it is
+/// expanded into (0 for a model's own file) and the elements still allowed.
+#[derive(Debug)]
+pub struct Budget {
+    /// Depth already taken by the enclosing elements (an include's position).
+    pub base_depth: usize,
+    /// Elements still allowed before [`MAX_ELEMENTS`] is reached.
+    pub elements_left: usize,
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Self {
+            base_depth: 0,
+            elements_left: MAX_ELEMENTS,
+        }
+    }
+}
+
 /// Parses `text` into its single root element.
 ///
-/// `file` only labels positions in errors and spans.
+/// `file` only labels positions in errors and spans. Nesting deeper than
+/// [`MAX_ELEMENT_DEPTH`] or more than [`MAX_ELEMENTS`] elements are errors naming the
+/// element and its line, found before any recursion.
 pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfError> {
+    parse_xml_within(text, file, &mut Budget::default())
+}
+
+/// [`parse_xml`] for a document placed at `budget.base_depth` inside another, sharing its
+/// element budget (which it decrements).
+pub fn parse_xml_within(
+    text: &str,
+    file: Option<PathBuf>,
+    budget: &mut Budget,
+) -> Result<XmlElement, MjcfError> {
     let file = file.map(Arc::new);
     let index = LineIndex::new(text);
     let span_at = |offset: u64| {
@@ -70,6 +112,28 @@ pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfEr
     let xml_error = |offset: u64, message: String| MjcfError::Xml {
         at: Location::new(&span_at(offset), ""),
         message,
+    };
+    let base_depth = budget.base_depth;
+    let mut open = |depth: usize, element: &XmlElement| -> Result<(), MjcfError> {
+        let limit = |message: String| MjcfError::Limit {
+            at: Location::new(&element.span, ""),
+            message,
+        };
+        if base_depth + depth > MAX_ELEMENT_DEPTH {
+            return Err(limit(format!(
+                "element <{}> is nested {} deep; MuJoCo accepts at most {MAX_ELEMENT_DEPTH} \
+                 levels (tinyxml2 XML_ELEMENT_DEPTH_EXCEEDED)",
+                element.name,
+                base_depth + depth
+            )));
+        }
+        budget.elements_left = budget.elements_left.checked_sub(1).ok_or_else(|| {
+            limit(format!(
+                "element <{}> is past the limit of {MAX_ELEMENTS} elements per model",
+                element.name
+            ))
+        })?;
+        Ok(())
     };
 
     let mut reader = quick_xml::Reader::from_str(text);
@@ -85,11 +149,13 @@ pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfEr
             Event::Start(start) => {
                 let element =
                     element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
+                open(stack.len() + 1, &element)?;
                 stack.push(element);
             }
             Event::Empty(start) => {
                 let element =
                     element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
+                open(stack.len() + 1, &element)?;
                 attach(&mut stack, &mut root, element).map_err(|m| xml_error(before, m))?;
             }
             Event::End(_) => {
