@@ -1,6 +1,7 @@
 //! A plain XML element tree with source positions (the layer under the typed MJCF tree),
 //! read with quick-xml and written back deterministically.
 
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -25,15 +26,30 @@ pub struct XmlElement {
 }
 
 /// Maps byte offsets to 1-based line and column.
+///
+/// Columns count characters from the start of the line. The reader asks for increasing
+/// offsets, so the last answer is kept and the next column is counted from there: the
+/// whole document is scanned once, not once per element (a one-line file of 100,000 geoms
+/// used to take seconds).
 struct LineIndex {
     starts: Vec<usize>,
+    /// The last offset answered on a character boundary and its 0-based column.
+    cursor: Cell<(usize, usize)>,
+    /// Bytes scanned to count columns (a test bounds it by the text length).
+    #[cfg(test)]
+    scanned: Cell<usize>,
 }
 
 impl LineIndex {
     fn new(text: &str) -> Self {
         let mut starts = vec![0];
         starts.extend(text.match_indices('\n').map(|(i, _)| i + 1));
-        Self { starts }
+        Self {
+            starts,
+            cursor: Cell::new((0, 0)),
+            #[cfg(test)]
+            scanned: Cell::new(0),
+        }
     }
 
     fn position(&self, text: &str, offset: usize) -> (u32, u32) {
@@ -43,9 +59,25 @@ impl LineIndex {
             .partition_point(|&s| s <= offset)
             .saturating_sub(1);
         let start = self.starts[line];
-        let column = text
-            .get(start..offset)
-            .map_or(offset - start, |s| s.chars().count());
+        let (last, last_column) = self.cursor.get();
+        let (from, base) = if (start..=offset).contains(&last) {
+            (last, last_column)
+        } else {
+            (start, 0)
+        };
+        #[cfg(test)]
+        self.scanned.set(self.scanned.get() + (offset - from));
+        let column = match text.get(from..offset) {
+            Some(s) => {
+                let column = base + s.chars().count();
+                self.cursor.set((offset, column));
+                column
+            }
+            // Not a character boundary: the byte distance, as before.
+            None => text
+                .get(start..offset)
+                .map_or(offset - start, |s| s.chars().count()),
+        };
         (
             u32::try_from(line + 1).unwrap_or(u32::MAX),
             u32::try_from(column + 1).unwrap_or(u32::MAX),
@@ -395,5 +427,30 @@ mod tests {
         let again = parse_xml(&written, None).unwrap();
         assert_eq!(root, again);
         assert_eq!(written, write_xml(&again));
+    }
+
+    /// The old index counted each column from the start of its line: quadratic in a
+    /// one-line file (100,000 geoms on one line took 5–8 s in `cargo xtask graph`).
+    #[test]
+    fn regression_columns_of_a_one_line_file_are_counted_once() {
+        let text = format!("<a>{}</a>", "<g é=\"1\"/>".repeat(10_000));
+        let index = LineIndex::new(&text);
+        let offsets: Vec<usize> = text.match_indices('<').map(|(i, _)| i).collect();
+        for (k, &offset) in offsets.iter().enumerate() {
+            if k % 97 != 0 {
+                index.position(&text, offset);
+                continue;
+            }
+            let naive = text[..offset].chars().count() + 1;
+            assert_eq!(index.position(&text, offset), (1, naive as u32));
+        }
+        assert!(index.scanned.get() <= text.len(), "{}", index.scanned.get());
+        // An earlier offset (an error position) is still answered exactly.
+        assert_eq!(index.position(&text, 3), (1, 4));
+        let root = parse_xml(&text, None).unwrap();
+        assert_eq!(
+            root.children[9_999].span.column,
+            offsets[10_000] as u32 - 9_999 + 1
+        );
     }
 }
