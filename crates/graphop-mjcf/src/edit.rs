@@ -154,6 +154,16 @@ pub enum EditError {
         /// What is missing.
         what: &'static str,
     },
+    /// An edit gave a value that is not finite (a factor too large for the quantity).
+    #[error("{quantity}: {path}: edited `{field}` is not finite")]
+    NonFinite {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// Element path of the joint, actuator or body.
+        path: String,
+        /// The edited attribute.
+        field: &'static str,
+    },
     /// A geom whose length this crate cannot scale.
     #[error("{quantity}: {path}: cannot scale the length of a {kind} geom")]
     UnsupportedGeom {
@@ -203,11 +213,44 @@ pub fn apply(model: &Mjcf, edits: &[Edit]) -> Result<Mjcf, EditError> {
             }
             Quantity::ActuatorGear => scale_gear(&mut out, &resolved, &bodies, edit.factor, q)?,
         }
+        check_edited(&out, q)?;
     }
     if lengths_changed {
         keep_floor_clearance(&mut out, &canonical)?;
     }
     Ok(out)
+}
+
+/// The edited model must still resolve with finite, non-negative physics: a factor that
+/// overflows a length, mass, damping or gear is an error naming the quantity and element,
+/// never an `inf` written into the model.
+fn check_edited(model: &Mjcf, quantity: &'static str) -> Result<(), EditError> {
+    let resolved = model.resolve()?;
+    inertia::body_mass_properties(&resolved)?;
+    let non_finite = |path: &str, field| EditError::NonFinite {
+        quantity,
+        path: path.to_string(),
+        field,
+    };
+    for b in &resolved.bodies {
+        if !b.pos.iter().all(|x| x.is_finite()) {
+            return Err(non_finite(&b.path, "pos"));
+        }
+    }
+    for j in &resolved.joints {
+        if !j.pos.iter().all(|x| x.is_finite()) {
+            return Err(non_finite(&j.path, "pos"));
+        }
+        if !j.damping.is_finite() {
+            return Err(non_finite(&j.path, "damping"));
+        }
+    }
+    for a in &resolved.actuators {
+        if !a.gear.iter().all(|x| x.is_finite()) {
+            return Err(non_finite(&a.path, "gear"));
+        }
+    }
+    Ok(())
 }
 
 fn target_bodies(resolved: &ResolvedModel, edit: &Edit) -> Result<Vec<usize>, EditError> {
@@ -757,6 +800,22 @@ mod tests {
             apply(&m, &[Edit::new(Quantity::ActuatorGear, &["torso"], 1.1)]),
             Err(EditError::NothingToEdit { .. })
         ));
+    }
+
+    #[test]
+    fn regression_overflowing_factors_are_errors_not_infinite_values() {
+        // Lengths of 1e308 overflow the inertia; gears of 1e308 × 200 overflow to inf.
+        let m = model("hopper");
+        let length = apply(&m, &[edit_all("hopper", Quantity::LinkLength, 1e308)]);
+        assert!(
+            matches!(length, Err(EditError::Model(MjcfError::Unphysical { .. }))),
+            "{length:?}"
+        );
+        let gear = apply(&m, &[edit_all("hopper", Quantity::ActuatorGear, 1e308)]);
+        assert!(
+            matches!(gear, Err(EditError::NonFinite { field: "gear", .. })),
+            "{gear:?}"
+        );
     }
 
     #[test]

@@ -152,6 +152,18 @@ pub enum MjcfError {
         /// Which limit, and by how much.
         message: String,
     },
+    /// A computed physical quantity (mass, inertia, center of mass) that is not finite, or
+    /// negative where physics requires it to be positive; `field` names the attribute that
+    /// led to it.
+    #[error("{at}: `{field}`: {message}")]
+    Unphysical {
+        /// The geom or body concerned.
+        at: Location,
+        /// The attribute that caused it (`size`, `mass`, `density`, `pos`, …).
+        field: String,
+        /// What is wrong, with the computed value.
+        message: String,
+    },
     /// Valid MJCF that this crate does not handle (e.g. global coordinates, mesh inertia).
     #[error("{at}: unsupported: {message}")]
     Unsupported {

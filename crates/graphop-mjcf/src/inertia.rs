@@ -60,7 +60,9 @@ pub fn geom_volume(geom: &ResolvedGeom) -> Result<f64, MjcfError> {
 /// The geom's mass: explicit `mass`, else density × volume.
 pub fn geom_mass(geom: &ResolvedGeom) -> Result<f64, MjcfError> {
     let volume = geom_volume(geom)?;
-    Ok(geom.mass.unwrap_or(geom.density * volume))
+    let mass = geom.mass.unwrap_or(geom.density * volume);
+    check_geom(geom, mass, [0.0; 3])?;
+    Ok(mass)
 }
 
 /// The geom's density as MuJoCo uses it for the inertia (mass / volume when the mass is
@@ -112,7 +114,59 @@ pub fn geom_inertia(geom: &ResolvedGeom) -> Result<(f64, [f64; 3]), MjcfError> {
             return Err(unsupported(geom));
         }
     };
+    check_geom(geom, mass, i)?;
     Ok((mass, i))
+}
+
+/// Refuses a geom whose mass or moments are not finite or negative (e.g. `size="1e200
+/// 0.2"`, whose volume overflows), naming the attribute responsible.
+fn check_geom(geom: &ResolvedGeom, mass: f64, moments: [f64; 3]) -> Result<(), MjcfError> {
+    if mass.is_finite() && mass >= 0.0 && moments.iter().all(|m| m.is_finite() && *m >= 0.0) {
+        return Ok(());
+    }
+    let volume = geom_volume(geom)?;
+    let field = if !volume.is_finite() {
+        "size"
+    } else if geom.mass.is_some() {
+        "mass"
+    } else {
+        "density"
+    };
+    Err(MjcfError::Unphysical {
+        at: Location::new(&geom.span, &geom.path),
+        field: field.to_string(),
+        message: format!(
+            "geom mass {mass:e} and moments of inertia {moments:?} must be finite and >= 0 \
+             (size {:?}, volume {volume:e})",
+            geom.size
+        ),
+    })
+}
+
+/// Refuses compiled body mass properties that are not finite (sums and parallel-axis
+/// shifts of finite geoms can still overflow) or have a negative mass or moment.
+fn check_body(body: &crate::resolve::ResolvedBody, p: &MassProperties) -> Result<(), MjcfError> {
+    let finite = p.mass.is_finite()
+        && p.ipos.iter().all(|x| x.is_finite())
+        && p.iquat.iter().all(|x| x.is_finite())
+        && p.inertia.iter().all(|x| x.is_finite());
+    if finite && p.mass >= 0.0 && p.inertia.iter().all(|&x| x >= 0.0) {
+        return Ok(());
+    }
+    let field = if body.inertial.is_some() {
+        "inertial"
+    } else {
+        "pos"
+    };
+    Err(MjcfError::Unphysical {
+        at: Location::new(&body.span, &body.path),
+        field: field.to_string(),
+        message: format!(
+            "body mass {:e}, center of mass {:?} and principal moments {:?} must be finite \
+             and >= 0",
+            p.mass, p.ipos, p.inertia
+        ),
+    })
 }
 
 /// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations: eigenvalues
@@ -274,6 +328,9 @@ pub fn body_mass_properties(model: &ResolvedModel) -> Result<Vec<MassProperties>
                 p.inertia = frame::scale(p.inertia, s);
             }
         }
+    }
+    for (body, p) in model.bodies.iter().zip(&out) {
+        check_body(body, p)?;
     }
     Ok(out)
 }

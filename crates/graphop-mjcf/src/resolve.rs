@@ -308,12 +308,13 @@ impl Ctx<'_> {
     ) -> Result<Option<Quat>, MjcfError> {
         let mut specs = Vec::new();
         if let Some(q) = quat {
-            specs.push(("quat", Orientation::Quat(*q.value())));
+            specs.push(("quat", q.text(), Orientation::Quat(*q.value())));
         }
         if let Some(a) = axisangle {
             let v = a.value();
             specs.push((
                 "axisangle",
+                a.text(),
                 Orientation::AxisAngle([v[0], v[1], v[2]], self.to_radians(v[3])),
             ));
         }
@@ -321,6 +322,7 @@ impl Ctx<'_> {
             let v = e.value();
             specs.push((
                 "euler",
+                e.text(),
                 Orientation::Euler(
                     [
                         self.to_radians(v[0]),
@@ -335,30 +337,41 @@ impl Ctx<'_> {
             let v = x.value();
             specs.push((
                 "xyaxes",
+                x.text(),
                 Orientation::XyAxes([v[0], v[1], v[2]], [v[3], v[4], v[5]]),
             ));
         }
         if let Some(z) = zaxis {
-            specs.push(("zaxis", Orientation::ZAxis(*z.value())));
+            specs.push(("zaxis", z.text(), Orientation::ZAxis(*z.value())));
         }
         match specs.len() {
             0 => Ok(None),
             1 => {
-                let (name, spec) = &specs[0];
-                spec.to_quat()
-                    .map(Some)
-                    .map_err(|message| MjcfError::InvalidValue {
-                        at: at(),
-                        attribute: (*name).to_string(),
-                        value: String::new(),
-                        expected: format!("a valid orientation ({message})"),
-                    })
+                let (name, text, spec) = &specs[0];
+                let invalid = |message: String| MjcfError::InvalidValue {
+                    at: at(),
+                    attribute: (*name).to_string(),
+                    value: (*text).to_string(),
+                    expected: format!("a valid orientation ({message})"),
+                };
+                let q = spec.to_quat().map_err(invalid)?;
+                // Entries near f64::MAX overflow the norm: the "unit" result is then zero
+                // or NaN, not a rotation.
+                let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if (norm - 1.0).abs() > 1e-6 || !norm.is_finite() {
+                    return Err(invalid("its norm overflows".to_string()));
+                }
+                Ok(Some(q))
             }
             _ => Err(MjcfError::Structure {
                 at: at(),
                 message: format!(
                     "conflicting orientation attributes: {}",
-                    specs.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                    specs
+                        .iter()
+                        .map(|(n, _, _)| *n)
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
             }),
         }
@@ -441,6 +454,7 @@ fn geom(
         };
         (val(&eff.pos).unwrap_or([0.0; 3]), q)
     };
+    check_geom_physics(&eff, kind, size, &at)?;
     Ok(ResolvedGeom {
         name: val(&own.name),
         path: path.to_string(),
@@ -463,6 +477,63 @@ fn geom(
     })
 }
 
+/// An effective attribute that must not be negative (MuJoCo: "mass, inertia or density
+/// are negative"; for damping, armature and stiffness a negative value feeds energy in and
+/// the simulation explodes at its first step).
+fn non_negative(
+    attr: Option<&Attr<f64>>,
+    name: &str,
+    at: &dyn Fn() -> Location,
+) -> Result<(), MjcfError> {
+    match attr {
+        Some(a) if *a.value() < 0.0 => Err(MjcfError::InvalidValue {
+            at: at(),
+            attribute: name.to_string(),
+            value: a.text().to_string(),
+            expected: format!("a {name} >= 0"),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// MuJoCo's physical checks on a geom: mass and density not negative, and the sizes its
+/// shape uses (after `fromto`) positive ("sizes must be positive").
+fn check_geom_physics(
+    eff: &GeomAttrs,
+    kind: GeomType,
+    size: [f64; 3],
+    at: &dyn Fn() -> Location,
+) -> Result<(), MjcfError> {
+    non_negative(eff.mass.as_ref(), "mass", at)?;
+    non_negative(eff.density.as_ref(), "density", at)?;
+    let used = match kind {
+        GeomType::Sphere => 1,
+        GeomType::Capsule | GeomType::Cylinder => 2,
+        GeomType::Ellipsoid | GeomType::Box => 3,
+        GeomType::Plane | GeomType::Hfield | GeomType::Mesh | GeomType::Sdf => 0,
+    };
+    if size[..used].iter().all(|&s| s > 0.0 && s.is_finite()) {
+        return Ok(());
+    }
+    let (attribute, value) = match (&eff.fromto, &eff.size) {
+        (Some(_), s) if size[..used].iter().all(|s| s.is_finite()) => {
+            ("size", s.as_ref().map_or("", |s| s.text()))
+        }
+        (Some(f), _) => ("fromto", f.text()),
+        (None, s) => ("size", s.as_ref().map_or("", |s| s.text())),
+    };
+    Err(MjcfError::InvalidValue {
+        at: at(),
+        attribute: attribute.to_string(),
+        value: value.to_string(),
+        expected: format!(
+            "{used} positive finite size{} for a {} geom",
+            if used == 1 { "" } else { "s" },
+            kind.keyword()
+        ),
+    })
+}
+
 fn joint(
     ctx: &Ctx<'_>,
     own: &JointAttrs,
@@ -472,10 +543,14 @@ fn joint(
     path: &str,
 ) -> Result<ResolvedJoint, MjcfError> {
     let eff = own.inherit(&class.joint);
+    let at = || Location::new(span, path);
+    non_negative(eff.damping.as_ref(), "damping", &at)?;
+    non_negative(eff.armature.as_ref(), "armature", &at)?;
+    non_negative(eff.stiffness.as_ref(), "stiffness", &at)?;
     let kind = val(&eff.kind).unwrap_or(JointType::Hinge);
     let axis = val(&eff.axis).unwrap_or([0.0, 0.0, 1.0]);
     let n = frame::norm(axis);
-    if n < 1e-10 && matches!(kind, JointType::Hinge | JointType::Slide) {
+    if !n.is_finite() || (n < 1e-10 && matches!(kind, JointType::Hinge | JointType::Slide)) {
         return Err(MjcfError::InvalidValue {
             at: Location::new(span, path),
             attribute: "axis".to_string(),
@@ -483,7 +558,7 @@ fn joint(
                 .axis
                 .as_ref()
                 .map_or_else(String::new, |a| a.text().to_string()),
-            expected: "a non-zero axis".to_string(),
+            expected: "a non-zero axis whose norm is finite".to_string(),
         });
     }
     let angular = matches!(kind, JointType::Hinge | JointType::Ball);
@@ -526,6 +601,17 @@ fn inertial(
         at: at(),
         message: "inertial without `mass`".to_string(),
     })?;
+    non_negative(own.mass.as_ref(), "mass", &at)?;
+    if let Some(d) = &own.diaginertia
+        && d.value().iter().any(|&x| x < 0.0)
+    {
+        return Err(MjcfError::InvalidValue {
+            at: at(),
+            attribute: "diaginertia".to_string(),
+            value: d.text().to_string(),
+            expected: "moments of inertia >= 0".to_string(),
+        });
+    }
     let inertia = match (val(&own.diaginertia), val(&own.fullinertia)) {
         (Some(d), None) => InertiaSpec::Diagonal(d),
         (None, Some(f)) => InertiaSpec::Full(f),
@@ -898,5 +984,106 @@ mod tests {
             Mjcf::parse_str(&two).unwrap().resolve(),
             Err(MjcfError::Structure { .. })
         ));
+    }
+
+    /// A one-body model with `joint` and `geom` attributes spliced in.
+    fn one_body(joint: &str, geom: &str) -> String {
+        format!(
+            "<mujoco><worldbody><body name=\"b\"><joint name=\"j\" {joint}/>\
+             <geom name=\"g\" type=\"capsule\" {geom}/></body></worldbody></mujoco>"
+        )
+    }
+
+    fn resolve_err(text: &str) -> MjcfError {
+        let model = Mjcf::parse_str(text).unwrap();
+        match model.resolve() {
+            Err(e) => e,
+            Ok(r) => match crate::inertia::body_mass_properties(&r) {
+                Err(e) => e,
+                Ok(p) => panic!("accepted: {p:?}"),
+            },
+        }
+    }
+
+    fn invalid(e: &MjcfError) -> (&str, &str) {
+        match e {
+            MjcfError::InvalidValue {
+                attribute, value, ..
+            } => (attribute, value),
+            other => panic!("unexpected {other}"),
+        }
+    }
+
+    #[test]
+    fn regression_huge_size_is_an_error_not_an_infinite_mass() {
+        // size="1e200 0.2" gave mass and inertia inf/NaN, printed as JSON null.
+        let e = resolve_err(&one_body("", "size=\"1e200 0.2\""));
+        match &e {
+            MjcfError::Unphysical { at, field, .. } => {
+                assert_eq!(
+                    (field.as_str(), at.path.as_str()),
+                    ("size", "worldbody/body[b]/geom[g]")
+                );
+            }
+            other => panic!("unexpected {other}"),
+        }
+        let e = resolve_err(&one_body(
+            "",
+            "fromto=\"0 0 -1e308 0 0 1e308\" size=\"0.1\"",
+        ));
+        assert_eq!(invalid(&e).0, "fromto", "{e}");
+        let e = resolve_err(&one_body(
+            "",
+            "size=\"0.05 0.2\" pos=\"1e200 0 0\"/><geom size=\"0.1\"",
+        ));
+        assert!(
+            matches!(&e, MjcfError::Unphysical { field, .. } if field == "pos"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn regression_negative_mass_density_and_damping_are_refused_with_the_field() {
+        for (joint, geom, field, value) in [
+            ("", "size=\"0.05 0.2\" mass=\"-5.0\"", "mass", "-5.0"),
+            ("", "size=\"0.05 0.2\" density=\"-1e3\"", "density", "-1e3"),
+            ("", "size=\"-0.05 0.2\"", "size", "-0.05 0.2"),
+            ("", "size=\"0.05 0\"", "size", "0.05 0"),
+            ("damping=\"-2\"", "size=\"0.05 0.2\"", "damping", "-2"),
+            ("armature=\"-0.1\"", "size=\"0.05 0.2\"", "armature", "-0.1"),
+            ("stiffness=\"-3\"", "size=\"0.05 0.2\"", "stiffness", "-3"),
+        ] {
+            let e = resolve_err(&one_body(joint, geom));
+            assert_eq!(invalid(&e), (field, value), "{e}");
+        }
+        // From a default class: the error is at the element that uses it.
+        let text = one_body("", "size=\"0.05 0.2\"").replace(
+            "<worldbody>",
+            "<default><joint damping=\"-1\"/></default><worldbody>",
+        );
+        let e = resolve_err(&text);
+        assert_eq!(invalid(&e), ("damping", "-1"));
+        assert!(e.to_string().contains("joint[j]"), "{e}");
+        let inertial = "<mujoco><worldbody><body><joint/><inertial pos=\"0 0 0\" mass=\"-1\" \
+                        diaginertia=\"1 1 1\"/></body></worldbody></mujoco>";
+        assert_eq!(invalid(&resolve_err(inertial)).0, "mass");
+    }
+
+    #[test]
+    fn regression_zero_quaternion_is_reported_with_its_text() {
+        // It was reported as attribute `quat` = "".
+        let text = one_body("", "size=\"0.05 0.2\" quat=\"0 0 0 0\"");
+        assert_eq!(invalid(&resolve_err(&text)), ("quat", "0 0 0 0"));
+        let text = one_body("", "size=\"0.05 0.2\" zaxis=\"0 0 0\"");
+        assert_eq!(invalid(&resolve_err(&text)), ("zaxis", "0 0 0"));
+    }
+
+    #[test]
+    fn regression_overflowing_orientations_and_axes_are_refused() {
+        // Their norms overflow, so "normalizing" gave a zero quaternion or axis.
+        let text = one_body("", "size=\"0.05 0.2\" quat=\"1e200 0 0 0\"");
+        assert_eq!(invalid(&resolve_err(&text)).0, "quat");
+        let text = one_body("axis=\"1e200 0 0\"", "size=\"0.05 0.2\"");
+        assert_eq!(invalid(&resolve_err(&text)).0, "axis");
     }
 }
