@@ -15,7 +15,8 @@ use serde::Serialize;
 pub struct GraphArgs {
     /// MJCF model file, e.g. `data/models/hopper.xml`.
     pub model: PathBuf,
-    /// Print JSON (keys `nodes`, `joint_edges`, `actuator_edges`, …) instead of tables.
+    /// Print JSON (keys `nodes`, `joint_edges`, `actuator_edges`, `incidence` as
+    /// `{rows, columns, entries: [[node, edge, ±1], …]}`, …) instead of tables.
     #[arg(long)]
     pub json: bool,
 }
@@ -27,6 +28,14 @@ struct Attributes<'a> {
     rows: Vec<Vec<f64>>,
 }
 
+/// A sparse matrix: its shape and its nonzero entries as `[row, column, value]`.
+#[derive(Serialize)]
+struct Incidence {
+    rows: usize,
+    columns: usize,
+    entries: Vec<(usize, usize, f64)>,
+}
+
 #[derive(Serialize)]
 struct GraphJson<'a> {
     model: Option<&'a str>,
@@ -34,8 +43,8 @@ struct GraphJson<'a> {
     joint_edges: &'a [graphop_morph::JointEdge],
     actuator_edges: &'a [graphop_morph::ActuatorEdge],
     root_joints: &'a [graphop_morph::RootJoint],
-    /// Oriented incidence matrix, one row per node (+1 parent, −1 child).
-    incidence: Vec<Vec<f64>>,
+    /// Oriented incidence matrix N × |E_joint| (+1 parent, −1 child), sparse.
+    incidence: Incidence,
     node_static: Attributes<'a>,
     edge_static: Attributes<'a>,
 }
@@ -56,23 +65,16 @@ pub fn run(args: GraphArgs) -> Result<()> {
 }
 
 fn json(g: &MorphologyGraph) -> Result<String> {
-    let m = g.joint_edges.len();
-    let incidence = g
-        .incidence()
-        .chunks(m.max(1))
-        .take(g.nodes.len())
-        .map(<[f64]>::to_vec)
-        .collect();
     let doc = GraphJson {
         model: g.model.as_deref(),
         nodes: &g.nodes,
         joint_edges: &g.joint_edges,
         actuator_edges: &g.actuator_edges,
         root_joints: &g.root_joints,
-        incidence: if m == 0 {
-            vec![Vec::new(); g.nodes.len()]
-        } else {
-            incidence
+        incidence: Incidence {
+            rows: g.nodes.len(),
+            columns: g.joint_edges.len(),
+            entries: g.incidence_entries(),
         },
         node_static: Attributes {
             columns: &NODE_STATIC_NAMES,
@@ -243,9 +245,36 @@ mod tests {
             assert_eq!(first["name"], "torso");
             assert_eq!(first["mass"].as_f64().unwrap(), g.nodes[0].mass);
             assert_eq!(first["inertia"].as_array().unwrap().len(), 3);
-            assert_eq!(len("incidence"), counts.0);
+            assert_eq!(doc["incidence"]["rows"], counts.0);
+            assert_eq!(doc["incidence"]["columns"], counts.1);
+            let entries = doc["incidence"]["entries"].as_array().unwrap();
+            assert_eq!(entries.len(), 2 * counts.1);
+            assert_eq!(entries[0], serde_json::json!([0, 0, 1.0]));
+            assert_eq!(entries[1], serde_json::json!([1, 0, -1.0]));
         }
         let table = tables(&graph("hopper"));
         assert!(table.contains("torso -> thigh") && table.contains("actuator edges"));
+    }
+
+    /// The JSON carried a dense N × E incidence matrix: 182 MB for 4,000 sibling bodies,
+    /// 1.9 GB for 10,000. Sparse, its size is linear in the model.
+    #[test]
+    fn regression_json_size_is_linear_in_the_number_of_bodies() {
+        let siblings = |n: usize| {
+            let mut text =
+                String::from("<mujoco><worldbody><body name=\"root\"><geom size=\"0.1\"/>");
+            for i in 0..n {
+                text.push_str(&format!(
+                    "<body name=\"b{i}\"><joint name=\"j{i}\"/><geom size=\"0.1\"/></body>"
+                ));
+            }
+            text.push_str("</body></worldbody></mujoco>");
+            json(&MorphologyGraph::from_mjcf_str(&text).unwrap())
+                .unwrap()
+                .len()
+        };
+        let (small, large) = (siblings(200), siblings(400));
+        // Twice the bodies, at most a little over twice the bytes (dense: four times).
+        assert!(large < small * 21 / 10, "{small} -> {large} bytes");
     }
 }

@@ -61,7 +61,7 @@ pub fn geom_volume(geom: &ResolvedGeom) -> Result<f64, MjcfError> {
 pub fn geom_mass(geom: &ResolvedGeom) -> Result<f64, MjcfError> {
     let volume = geom_volume(geom)?;
     let mass = geom.mass.unwrap_or(geom.density * volume);
-    check_geom(geom, mass, [0.0; 3])?;
+    check_geom(geom, mass, None)?;
     Ok(mass)
 }
 
@@ -114,14 +114,15 @@ pub fn geom_inertia(geom: &ResolvedGeom) -> Result<(f64, [f64; 3]), MjcfError> {
             return Err(unsupported(geom));
         }
     };
-    check_geom(geom, mass, i)?;
+    check_geom(geom, mass, Some(i))?;
     Ok((mass, i))
 }
 
 /// Refuses a geom whose mass or moments are not finite or negative (e.g. `size="1e200
 /// 0.2"`, whose volume overflows), naming the attribute responsible.
-fn check_geom(geom: &ResolvedGeom, mass: f64, moments: [f64; 3]) -> Result<(), MjcfError> {
-    if mass.is_finite() && mass >= 0.0 && moments.iter().all(|m| m.is_finite() && *m >= 0.0) {
+fn check_geom(geom: &ResolvedGeom, mass: f64, moments: Option<[f64; 3]>) -> Result<(), MjcfError> {
+    let fine = |x: f64| x.is_finite() && x >= 0.0;
+    if fine(mass) && moments.is_none_or(|m| m.into_iter().all(fine)) {
         return Ok(());
     }
     let volume = geom_volume(geom)?;
@@ -136,8 +137,8 @@ fn check_geom(geom: &ResolvedGeom, mass: f64, moments: [f64; 3]) -> Result<(), M
         at: Location::new(&geom.span, &geom.path),
         field: field.to_string(),
         message: format!(
-            "geom mass {mass:e} and moments of inertia {moments:?} must be finite and >= 0 \
-             (size {:?}, volume {volume:e})",
+            "geom mass {mass:e}{} must be finite and >= 0 (size {:?}, volume {volume:e})",
+            moments.map_or_else(String::new, |m| format!(" and moments of inertia {m:?}")),
             geom.size
         ),
     })

@@ -815,6 +815,13 @@ impl Mjcf {
             }
         }
         let mut actuators = Vec::new();
+        // Joint names to their first index: one lookup per actuator, not a scan.
+        let mut joint_ids: HashMap<&str, usize> = HashMap::with_capacity(walk.joints.len());
+        for (i, j) in walk.joints.iter().enumerate() {
+            if let Some(name) = j.name.as_deref() {
+                joint_ids.entry(name).or_insert(i);
+            }
+        }
         for (section, path) in self.sections.iter().zip(&paths) {
             let Section::Actuator(a) = section else {
                 continue;
@@ -837,16 +844,15 @@ impl Mjcf {
                 let class = walk.ctx.class(act.attrs.class.as_ref(), None, at)?;
                 let eff = act.attrs.inherit(&class.actuator);
                 let joint = match &eff.joint {
-                    Some(j) => Some(
-                        walk.joints
-                            .iter()
-                            .position(|rj| rj.name.as_deref() == Some(j.value()))
-                            .ok_or_else(|| MjcfError::MissingReference {
+                    Some(j) => {
+                        Some(joint_ids.get(j.value().as_str()).copied().ok_or_else(|| {
+                            MjcfError::MissingReference {
                                 at: at(),
                                 kind: "joint",
                                 name: j.value().clone(),
-                            })?,
-                    ),
+                            }
+                        })?)
+                    }
                     None => None,
                 };
                 let ctrllimited = match val(&eff.ctrllimited) {

@@ -18,10 +18,21 @@ pub enum GraphError {
     #[error(transparent)]
     Mjcf(#[from] MjcfError),
     /// The graph needs exactly one body attached to the world (the root).
-    #[error("expected exactly one body attached to the world, found {found}")]
+    #[error("{at}: expected exactly one body attached to the world, found {found}")]
     RootCount {
         /// How many bodies hang from the world.
         found: usize,
+        /// The second root body (file, line, path), or `worldbody` when there is none.
+        at: String,
+    },
+    /// A static attribute that is not finite (a catch-all behind graphop-mjcf's own
+    /// physical checks: the graph never carries inf or NaN, which JSON prints as `null`).
+    #[error("{path}: `{field}` is not finite")]
+    NonFinite {
+        /// Element path of the body or joint.
+        path: String,
+        /// The attribute.
+        field: &'static str,
     },
     /// A non-root body has a joint that is not a hinge or slide.
     #[error("{path}: {kind} joint on a non-root body (only hinge and slide joints become edges)")]
@@ -225,7 +236,17 @@ impl MorphologyGraph {
             .filter(|&i| resolved.bodies[i].parent.is_none())
             .collect();
         let [root] = roots[..] else {
-            return Err(GraphError::RootCount { found: roots.len() });
+            let at = roots.get(1).map_or_else(
+                || "worldbody".to_string(),
+                |&b| {
+                    let body = &resolved.bodies[b];
+                    graphop_mjcf::Location::new(&body.span, &body.path).to_string()
+                },
+            );
+            return Err(GraphError::RootCount {
+                found: roots.len(),
+                at,
+            });
         };
         let mut nodes = Vec::with_capacity(resolved.bodies.len());
         for (body, p) in resolved.bodies.iter().zip(props) {
@@ -316,7 +337,7 @@ impl MorphologyGraph {
             });
         }
         let num_body_types = nodes.iter().map(|n| n.body_type + 1).max().unwrap_or(0);
-        Ok(Self {
+        let graph = Self {
             model,
             nodes,
             joint_edges,
@@ -324,7 +345,38 @@ impl MorphologyGraph {
             root_joints,
             root,
             num_body_types,
-        })
+        };
+        graph.check_finite(resolved)?;
+        Ok(graph)
+    }
+
+    /// Every number of the graph is finite (see [`GraphError::NonFinite`]).
+    fn check_finite(&self, resolved: &ResolvedModel) -> Result<(), GraphError> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        for (i, (n, row)) in self.nodes.iter().zip(self.node_static()).enumerate() {
+            let bad = if !finite(&row) {
+                Some("static attributes")
+            } else if !finite(&n.com) {
+                Some("center of mass")
+            } else {
+                None
+            };
+            if let Some(field) = bad {
+                return Err(GraphError::NonFinite {
+                    path: resolved.bodies[i].path.clone(),
+                    field,
+                });
+            }
+        }
+        for (e, row) in self.joint_edges.iter().zip(self.edge_static()) {
+            if !finite(&row) {
+                return Err(GraphError::NonFinite {
+                    path: resolved.joints[e.joint_id].path.clone(),
+                    field: "static attributes",
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Number of body nodes N.
@@ -342,6 +394,17 @@ impl MorphologyGraph {
             e[edge.child * m + k] = -1.0;
         }
         e
+    }
+
+    /// The nonzero entries of [`MorphologyGraph::incidence`] as (node, joint edge, value)
+    /// triplets, edge by edge: (parent, e, +1) then (child, e, −1). Size 2·|E_joint|, where
+    /// the dense matrix is N·|E_joint| (182 MB of JSON for 4,000 sibling bodies).
+    pub fn incidence_entries(&self) -> Vec<(usize, usize, f64)> {
+        self.joint_edges
+            .iter()
+            .enumerate()
+            .flat_map(|(k, edge)| [(edge.parent, k, 1.0), (edge.child, k, -1.0)])
+            .collect()
     }
 
     /// Static node attributes p_v, one row of [`NODE_STATIC_DIM`] per node (see
@@ -717,12 +780,28 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn incidence_entries_are_the_nonzeros_of_the_dense_matrix() {
+        for name in MODELS {
+            let g = MorphologyGraph::from_mjcf(&canonical(name)).unwrap();
+            let m = g.joint_edges.len();
+            let mut dense = vec![0.0; g.nodes.len() * m];
+            for (row, col, v) in g.incidence_entries() {
+                dense[row * m + col] = v;
+            }
+            assert_eq!(dense, g.incidence(), "{name}");
+            assert_eq!(g.incidence_entries().len(), 2 * m);
+        }
+    }
+
+    #[test]
     fn unsupported_structures_are_typed_errors() {
         let two_roots = "<mujoco><worldbody><body><geom size=\"1\"/></body><body><geom size=\"1\"/></body></worldbody></mujoco>";
-        assert!(matches!(
-            MorphologyGraph::from_mjcf_str(two_roots),
-            Err(GraphError::RootCount { found: 2 })
-        ));
+        match MorphologyGraph::from_mjcf_str(two_roots) {
+            Err(GraphError::RootCount { found: 2, at }) => {
+                assert_eq!(at, "<string>:1:49 (worldbody/body[2])");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
         let on_root = "<mujoco><worldbody><body><joint name=\"r\" type=\"slide\"/><geom size=\"1\"/></body></worldbody><actuator><motor joint=\"r\"/></actuator></mujoco>";
         assert!(matches!(
             MorphologyGraph::from_mjcf_str(on_root),
