@@ -413,7 +413,7 @@ impl Env for LocomotionEnv {
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
         // MuJoCo's own test of a bad state (`mj_checkPos`/`mj_checkVel`: NaN, infinite or
         // beyond mjMAXVAL), applied right away rather than at the next physics step.
-        let diverged = warnings.diverged()
+        let state_bad = warnings.diverged()
             || !qpos
                 .iter()
                 .chain(qvel)
@@ -423,6 +423,17 @@ impl Env for LocomotionEnv {
         let terms = self
             .spec
             .reward(x_before, x_after, self.dt, action, healthy);
+        // A finite action can still overflow a reward term (the control cost of 1e300 is
+        // inf): that ends the episode as a divergence too, never a silent inf or NaN.
+        let diverged = state_bad
+            || ![
+                terms.total,
+                terms.x_velocity,
+                terms.forward,
+                terms.ctrl_cost,
+            ]
+            .iter()
+            .all(|v| v.is_finite());
         let info = StepInfo {
             x_position: x_after,
             x_velocity: terms.x_velocity,
@@ -521,6 +532,7 @@ fn check_structure(task: Task, model: &Model) -> Result<(), SimError> {
     if model.nu() == 0 {
         return Err(fail("the model has no actuators".to_owned()));
     }
+    check_dof_physics(model)?;
     for a in 0..model.nu() {
         let [lo, hi] = model.actuator_ctrlrange()[a];
         if model.actuator_ctrllimited()[a] == 0 || lo >= hi || !lo.is_finite() || !hi.is_finite() {
@@ -530,6 +542,31 @@ fn check_structure(task: Task, model: &Model) -> Result<(), SimError> {
         }
         if !matches!(model.actuator_transmission(a), Transmission::Joint(_)) {
             return Err(fail(format!("actuator {a} does not drive a joint")));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses negative damping or armature of any degree of freedom (see
+/// [`SimError::Unphysical`]). The task models have hinge and slide joints only (checked
+/// before), so DOF `i` belongs to joint `i`.
+fn check_dof_physics(model: &Model) -> Result<(), SimError> {
+    let fields = [
+        ("dof_damping", model.dof_damping()),
+        ("dof_armature", model.dof_armature()),
+    ];
+    for (field, values) in fields {
+        if let Some((index, &value)) = values
+            .iter()
+            .enumerate()
+            .find(|(_, v)| v.is_nan() || **v < 0.0)
+        {
+            return Err(SimError::Unphysical {
+                field,
+                index,
+                joint: model.joint_name(index).unwrap_or("unnamed").to_string(),
+                value,
+            });
         }
     }
     Ok(())
@@ -1018,6 +1055,55 @@ mod tests {
             );
             assert!(matches!(env.step(&[0.0; 6]), Err(SimError::EpisodeOver)));
         }
+    }
+
+    #[test]
+    fn regression_overflowing_reward_ends_the_episode_with_the_flag() {
+        // An action of 1e300 gave "reward": null with exit code 0 in `xtask rollout`.
+        let xml = canonical_xml("hopper.xml");
+        let mut env = LocomotionEnv::from_mjcf(Task::Hopper, &xml, no_noise(Task::Hopper)).unwrap();
+        env.reset(0);
+        let s = env.step(&[1e300, 0.0, 0.0]).unwrap();
+        assert!(!s.reward.is_finite());
+        assert!(s.diverged && s.done(), "{:?}", s.warnings);
+        assert!(matches!(env.step(&[0.0; 3]), Err(SimError::EpisodeOver)));
+    }
+
+    #[test]
+    fn regression_negative_damping_and_armature_are_refused_at_load() {
+        // damping -1000 on the limb joints exploded from step 0 without the flag.
+        let xml = canonical_xml("hopper.xml");
+        assert!(xml.contains("armature=\"1\" damping=\"1\""));
+        let bad = xml.replace(
+            "armature=\"1\" damping=\"1\"",
+            "armature=\"1\" damping=\"-1000\"",
+        );
+        match LocomotionEnv::from_mjcf(Task::Hopper, &bad, no_noise(Task::Hopper)) {
+            Err(SimError::Unphysical {
+                field,
+                index,
+                joint,
+                value,
+            }) => {
+                assert_eq!(
+                    (field, index, joint.as_str(), value),
+                    ("dof_damping", 3, "thigh_joint", -1000.0)
+                );
+            }
+            Err(other) => panic!("unexpected {other}"),
+            Ok(_) => panic!("accepted"),
+        }
+        let bad = xml.replace(
+            "armature=\"1\" damping=\"1\"",
+            "armature=\"-1\" damping=\"1\"",
+        );
+        assert!(matches!(
+            LocomotionEnv::from_mjcf(Task::Hopper, &bad, no_noise(Task::Hopper)),
+            Err(SimError::Unphysical {
+                field: "dof_armature",
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -97,6 +97,21 @@ pub enum SimError {
         /// The second variant's value.
         b: usize,
     },
+    /// A compiled model value that makes the physics unstable by construction: a negative
+    /// damping or armature feeds energy in (at damping -1,000 on the hopper's limb joints a
+    /// joint is at 109 rad/s after the first step, finite and far below MuJoCo's own 1e10
+    /// divergence test, so no step could flag it).
+    #[error("the model's {field}[{index}] (joint `{joint}`) is {value}: it must be >= 0")]
+    Unphysical {
+        /// The mjModel field (`dof_damping`, `dof_armature`).
+        field: &'static str,
+        /// Index of the degree of freedom.
+        index: usize,
+        /// Name of its joint (`unnamed` if it has none).
+        joint: String,
+        /// The offending value.
+        value: f64,
+    },
     /// A rollout configuration value out of range.
     #[error("invalid rollout configuration: {field} {reason}")]
     InvalidConfig {
