@@ -52,7 +52,38 @@ enum Command {
     Online(online::OnlineArgs),
 }
 
-fn main() -> Result<()> {
+/// Runs the command; a user error prints its chain of causes only. anyhow's `Debug`
+/// (what `main() -> Result` prints) appends the captured backtrace whenever
+/// `RUST_BACKTRACE=1` is set — 44 lines for a bad path. Backtraces stay for panics, which
+/// are bugs.
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{}", error_report(&e));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// `Error: <message>` and its causes, in anyhow's layout without the backtrace.
+fn error_report(e: &anyhow::Error) -> String {
+    let mut out = format!("Error: {e}");
+    let causes: Vec<String> = e.chain().skip(1).map(ToString::to_string).collect();
+    if !causes.is_empty() {
+        out.push_str("\n\nCaused by:");
+        for (i, cause) in causes.iter().enumerate() {
+            if causes.len() == 1 {
+                out.push_str(&format!("\n    {cause}"));
+            } else {
+                out.push_str(&format!("\n    {i}: {cause}"));
+            }
+        }
+    }
+    out
+}
+
+fn run() -> Result<()> {
     let root = workspace_root()?;
     std::env::set_current_dir(&root)
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
@@ -78,4 +109,29 @@ fn workspace_root() -> Result<std::path::PathBuf> {
         .parent()
         .map(std::path::Path::to_path_buf)
         .context("xtask manifest has no parent directory")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn regression_user_errors_print_the_chain_without_a_backtrace() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let one = anyhow::Error::new(io).context("cannot read m.xml");
+        assert_eq!(
+            error_report(&one),
+            "Error: cannot read m.xml\n\nCaused by:\n    No such file"
+        );
+        let two = one.context("cannot build the graph");
+        let report = error_report(&two);
+        assert_eq!(
+            report,
+            "Error: cannot build the graph\n\nCaused by:\n    0: cannot read m.xml\n    1: No such file"
+        );
+        // anyhow's Debug, as `main() -> Result` printed it, matches except for the
+        // backtrace it appends when RUST_BACKTRACE=1 is set.
+        assert!(format!("Error: {two:?}").starts_with(&report), "{two:?}");
+        assert_eq!(error_report(&anyhow::anyhow!("plain")), "Error: plain");
+    }
 }

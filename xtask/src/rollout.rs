@@ -48,7 +48,9 @@ struct StepLine<'a> {
 }
 
 /// Parses the action CSV: `columns` numbers per row; errors name the file, line and column.
+/// A UTF-8 byte-order mark at the start (as spreadsheet programs write) is skipped.
 fn parse_actions(text: &str, columns: usize, source: &str) -> Result<Vec<Vec<f64>>> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut rows = Vec::new();
     for (index, line) in text.lines().enumerate() {
         let line_no = index + 1;
@@ -90,9 +92,18 @@ fn parse_actions(text: &str, columns: usize, source: &str) -> Result<Vec<Vec<f64
     Ok(rows)
 }
 
+/// Reads a text file, refusing at once anything but a regular file (a FIFO would block).
+fn read_regular(path: &std::path::Path) -> Result<String> {
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        bail!("not a regular file (a directory, FIFO, socket or device)");
+    }
+    Ok(std::fs::read_to_string(path)?)
+}
+
 /// Runs the command.
 pub fn run(args: RolloutArgs) -> Result<()> {
-    let mjcf = std::fs::read_to_string(&args.model)
+    let mjcf = read_regular(&args.model)
         .with_context(|| format!("cannot read model {}", args.model.display()))?;
     let config = EnvConfig {
         terminate_when_unhealthy: false,
@@ -102,7 +113,7 @@ pub fn run(args: RolloutArgs) -> Result<()> {
     };
     let mut env = LocomotionEnv::from_mjcf(args.task, &mjcf, config)
         .with_context(|| format!("cannot load {} as {}", args.model.display(), args.task))?;
-    let csv = std::fs::read_to_string(&args.actions)
+    let csv = read_regular(&args.actions)
         .with_context(|| format!("cannot read actions {}", args.actions.display()))?;
     let rows = parse_actions(&csv, env.action_dim(), &args.actions.display().to_string())?;
 
@@ -115,7 +126,14 @@ pub fn run(args: RolloutArgs) -> Result<()> {
             .with_context(|| format!("step {t} (action row {})", t + 1))?;
         let terminated = env.spec().terminated(step.healthy, true);
         let (qpos, qvel) = (env.data().qpos(), env.data().qvel());
-        if args.json {
+        // A diverged step may carry an overflowed reward: it is reported by the error
+        // below, never printed as JSON `null` or `inf`.
+        let printable = std::iter::once(&step.reward)
+            .chain(qpos)
+            .chain(qvel)
+            .all(|v| v.is_finite());
+        if !printable {
+        } else if args.json {
             let line = StepLine {
                 t,
                 qpos,
@@ -135,7 +153,8 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         if step.diverged {
             out.flush()?;
             bail!(
-                "the simulation diverged at step {t} (MuJoCo warnings {:?})",
+                "the simulation diverged at step {t} (reward {}, MuJoCo warnings {:?})",
+                step.reward,
                 step.warnings.fired().collect::<Vec<_>>()
             );
         }
@@ -152,6 +171,14 @@ mod tests {
     fn parses_rows_skipping_blank_and_comment_lines() {
         let rows = parse_actions("# a\n0.5, -1,1e-3\n\n0,0,0\n", 3, "a.csv").unwrap();
         assert_eq!(rows, vec![vec![0.5, -1.0, 1e-3], vec![0.0, 0.0, 0.0]]);
+    }
+
+    #[test]
+    fn regression_a_utf8_bom_is_accepted() {
+        // It was rejected: `"\u{feff}0" is not a number`.
+        let rows = parse_actions("\u{feff}0.5,0,0\n", 3, "a.csv").unwrap();
+        assert_eq!(rows, vec![vec![0.5, 0.0, 0.0]]);
+        assert!(parse_actions("0,\u{feff}0,0\n", 3, "a.csv").is_err());
     }
 
     #[test]
