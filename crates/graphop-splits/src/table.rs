@@ -11,6 +11,13 @@ use crate::groups::FamilyGroups;
 use crate::morphology::{Morphology, Override};
 use crate::quantity::{PartialMultipliers, Quantity};
 
+/// Smallest multiplier a table may name: a tenth of the canonical value.
+pub const MIN_MULTIPLIER: f64 = 0.1;
+/// Largest multiplier a table may name: ten times the canonical value. The paper's table
+/// spans 0.40–1.60; the bounds keep a table from writing models with link lengths of
+/// 1e300 (`extrapolation_high = [1.25, 1e300]` used to be accepted).
+pub const MAX_MULTIPLIER: f64 = 10.0;
+
 /// A closed interval `[lo, hi]` of multipliers, written `[lo, hi]` in TOML.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(from = "[f64; 2]", into = "[f64; 2]")]
@@ -203,11 +210,18 @@ impl Checker<'_> {
         }
     }
 
+    /// A multiplier must be finite and within [`MIN_MULTIPLIER`, `MAX_MULTIPLIER`].
     fn finite(&self, field: &str, v: f64) -> Result<(), SplitsError> {
-        if v.is_finite() && v > 0.0 {
+        if (MIN_MULTIPLIER..=MAX_MULTIPLIER).contains(&v) {
             Ok(())
         } else {
-            Err(self.fail(field, format!("must be finite and positive, got {v}")))
+            Err(self.fail(
+                field,
+                format!(
+                    "multipliers must be finite and within [{MIN_MULTIPLIER}, {MAX_MULTIPLIER}] \
+                     of the canonical value, got {v}"
+                ),
+            ))
         }
     }
 
@@ -349,6 +363,15 @@ impl SplitTable {
             }
             let morphology = Morphology::new(c.multipliers.complete(), c.overrides)
                 .map_err(|e| check.fail(base.clone(), e.to_string()))?;
+            for q in Quantity::ALL {
+                check.finite(
+                    &format!("{base}.multipliers.{q}"),
+                    morphology.multipliers().get(q),
+                )?;
+            }
+            for o in morphology.overrides() {
+                check.finite(&format!("{base}.overrides.{}", o.quantity), o.value)?;
+            }
             let changed = Quantity::ALL
                 .iter()
                 .filter(|&&q| morphology.multipliers().get(q) != 1.0)
@@ -667,6 +690,36 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn regression_multipliers_are_bounded() {
+        // [1.25, 1e300] was accepted and wrote models with 1e300 link lengths.
+        let high = SHIPPED.replace(
+            "extrapolation_high = [1.25, 1.40]",
+            "extrapolation_high = [1.25, 1e300]",
+        );
+        assert_ne!(high, SHIPPED);
+        expect_invalid(&high, "quantities.link_length.extrapolation_high");
+        let err = SplitTable::parse(&high, "t.toml").unwrap_err().to_string();
+        assert!(err.contains("within [0.1, 10]"), "{err}");
+        expect_invalid(
+            &SHIPPED.replace(
+                "extrapolation_low = [0.40, 0.60]",
+                "extrapolation_low = [0.05, 0.60]",
+            ),
+            "quantities.joint_damping.extrapolation_low",
+        );
+        assert!(
+            SplitTable::parse(
+                &SHIPPED.replace(
+                    "extrapolation_high = [1.25, 1.40]",
+                    "extrapolation_high = [1.25, 10.0]",
+                ),
+                "t.toml"
+            )
+            .is_ok()
+        );
+    }
+
+    #[test]
     fn composition_rules_are_enforced() {
         // The duplicated combination of the paper's first and last rows, kept twice.
         let split_rows = SHIPPED.replace(
@@ -742,7 +795,7 @@ pub(crate) mod tests {
                 && 1.0 < env.1
                 && interp.iter().all(|&v| env.0 < v && v < env.1)
                 && interp.windows(2).all(|w| w[0] < w[1])
-                && 0.0 < low.0
+                && MIN_MULTIPLIER <= low.0
                 && low.0 < low.1
                 && low.1 < env.0
                 && high.0 < high.1
