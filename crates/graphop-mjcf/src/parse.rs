@@ -339,21 +339,18 @@ fn body_child_paths(body: &Body, path: &str) -> Vec<String> {
 
 /// `tag[name]`, `tag[i]` (1-based, when the tag repeats) or `tag`, joined under `parent`.
 pub(crate) fn label_paths(parent: &str, labels: &[(String, Option<String>)]) -> Vec<String> {
-    // Few distinct tags per element: linear scans beat hashing here.
-    let mut counts: Vec<(&str, usize, usize)> = Vec::new();
+    // Per tag: (siblings with the tag, seen so far). Hashed, not scanned: a hostile file
+    // can give every sibling its own unknown tag.
+    let mut counts: HashMap<&str, (usize, usize)> = HashMap::new();
     for (tag, _) in labels {
-        match counts.iter_mut().find(|(t, _, _)| *t == tag.as_str()) {
-            Some(entry) => entry.1 += 1,
-            None => counts.push((tag.as_str(), 1, 0)),
-        }
+        counts.entry(tag.as_str()).or_default().0 += 1;
     }
     labels
         .iter()
         .map(|(tag, name)| {
-            let Some(entry) = counts.iter_mut().find(|(t, _, _)| *t == tag.as_str()) else {
-                unreachable!("every tag was counted above")
-            };
-            entry.2 += 1;
+            let entry = counts.entry(tag.as_str()).or_default();
+            entry.1 += 1;
+            let (total, index) = *entry;
             let mut out = String::with_capacity(parent.len() + tag.len() + 16);
             if !parent.is_empty() {
                 out.push_str(parent);
@@ -366,9 +363,9 @@ pub(crate) fn label_paths(parent: &str, labels: &[(String, Option<String>)]) -> 
                     out.push_str(n);
                     out.push(']');
                 }
-                None if entry.1 > 1 => {
+                None if total > 1 => {
                     out.push('[');
-                    out.push_str(&entry.2.to_string());
+                    out.push_str(&index.to_string());
                     out.push(']');
                 }
                 None => {}
@@ -619,6 +616,25 @@ mod tests {
             Err(MjcfError::Include { .. })
         ));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn label_paths_index_repeated_tags_only() {
+        let labels: Vec<(String, Option<String>)> = [
+            ("geom", None),
+            ("body", Some("a")),
+            ("geom", None),
+            ("site", None),
+            ("body", None),
+        ]
+        .iter()
+        .map(|(t, n)| ((*t).to_string(), n.map(str::to_string)))
+        .collect();
+        assert_eq!(
+            label_paths("p", &labels),
+            ["p/geom[1]", "p/body[a]", "p/geom[2]", "p/site", "p/body[2]"]
+        );
+        assert_eq!(label_paths("", &labels[3..4]), ["site"]);
     }
 
     /// `n` nested `<tag>`s in the worldbody (or the default section for `default`), one
