@@ -174,6 +174,8 @@ pub struct ResolvedJoint {
     pub reference: f64,
     /// Whether `ref` was set (explicitly or by a default class).
     pub has_reference: bool,
+    /// Source position.
+    pub span: Span,
 }
 
 /// An explicit `<inertial>` with angles converted.
@@ -216,6 +218,8 @@ pub struct ResolvedActuator {
     pub ctrlrange: [f64; 2],
     /// Whether controls are clamped.
     pub ctrllimited: bool,
+    /// Source position.
+    pub span: Span,
 }
 
 /// The model with every default applied: what the graph builder and the edits read.
@@ -587,6 +591,7 @@ fn joint(
         armature: val(&eff.armature).unwrap_or(0.0),
         reference: val(&eff.reference).map_or(0.0, conv),
         has_reference: eff.reference.is_some(),
+        span: span.clone(),
     })
 }
 
@@ -871,6 +876,7 @@ impl Mjcf {
                         .map_or(DEFAULT_GEAR, |g| g.value().overlay(DEFAULT_GEAR)),
                     ctrlrange: val(&eff.ctrlrange).unwrap_or([0.0, 0.0]),
                     ctrllimited,
+                    span: act.span.clone(),
                 });
             }
         }

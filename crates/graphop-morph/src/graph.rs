@@ -5,7 +5,8 @@
 
 use graphop_mjcf::inertia::{self, MassProperties};
 use graphop_mjcf::{
-    ActuatorChild, GeomType, JointType, Mjcf, MjcfError, ResolvedGeom, ResolvedModel, Section,
+    ActuatorChild, GeomType, JointType, Location, Mjcf, MjcfError, ResolvedGeom, ResolvedModel,
+    Section,
 };
 use serde::Serialize;
 
@@ -22,31 +23,31 @@ pub enum GraphError {
     RootCount {
         /// How many bodies hang from the world.
         found: usize,
-        /// The second root body (file, line, path), or `worldbody` when there is none.
-        at: String,
+        /// The second root body, or the `<mujoco>` root when there is none.
+        at: Location,
     },
     /// A static attribute that is not finite (a catch-all behind graphop-mjcf's own
     /// physical checks: the graph never carries inf or NaN, which JSON prints as `null`).
-    #[error("{path}: `{field}` is not finite")]
+    #[error("{at}: `{field}` is not finite")]
     NonFinite {
-        /// Element path of the body or joint.
-        path: String,
+        /// Where the body or joint is (file:line:column and element path).
+        at: Location,
         /// The attribute.
         field: &'static str,
     },
     /// A non-root body has a joint that is not a hinge or slide.
-    #[error("{path}: {kind} joint on a non-root body (only hinge and slide joints become edges)")]
+    #[error("{at}: {kind} joint on a non-root body (only hinge and slide joints become edges)")]
     UnsupportedJoint {
-        /// Element path of the joint.
-        path: String,
+        /// Where the joint is (file:line:column and element path).
+        at: Location,
         /// Joint kind.
         kind: &'static str,
     },
     /// An actuator the graph cannot place on a joint edge.
-    #[error("{path}: {reason}")]
+    #[error("{at}: {reason}")]
     UnsupportedActuator {
-        /// Element path of the actuator.
-        path: String,
+        /// Where the actuator is (file:line:column and element path).
+        at: Location,
         /// Why it has no joint edge.
         reason: String,
     },
@@ -207,7 +208,7 @@ impl MorphologyGraph {
                     .find(|c| matches!(c, ActuatorChild::Raw(_)))
             {
                 return Err(GraphError::UnsupportedActuator {
-                    path: format!("actuator/{}", r.name),
+                    at: Location::new(&r.span, &format!("actuator/{}", r.name)),
                     reason: format!("actuator kind <{}> is not supported", r.name),
                 });
             }
@@ -219,6 +220,13 @@ impl MorphologyGraph {
             &resolved,
             &props,
         )
+        .map_err(|e| match e {
+            GraphError::RootCount { found: 0, .. } => GraphError::RootCount {
+                found: 0,
+                at: Location::new(&model.span, ""),
+            },
+            other => other,
+        })
     }
 
     /// Parses MJCF text and builds its graph.
@@ -236,12 +244,11 @@ impl MorphologyGraph {
             .filter(|&i| resolved.bodies[i].parent.is_none())
             .collect();
         let [root] = roots[..] else {
+            // Without a root there is no element to point at here: `from_mjcf` puts the
+            // model's root element in.
             let at = roots.get(1).map_or_else(
-                || "worldbody".to_string(),
-                |&b| {
-                    let body = &resolved.bodies[b];
-                    graphop_mjcf::Location::new(&body.span, &body.path).to_string()
-                },
+                || Location::new(&Default::default(), "worldbody"),
+                |&b| Location::new(&resolved.bodies[b].span, &resolved.bodies[b].path),
             );
             return Err(GraphError::RootCount {
                 found: roots.len(),
@@ -285,7 +292,7 @@ impl MorphologyGraph {
             };
             if !matches!(j.kind, JointType::Hinge | JointType::Slide) {
                 return Err(GraphError::UnsupportedJoint {
-                    path: j.path.clone(),
+                    at: Location::new(&j.span, &j.path),
                     kind: j.kind.keyword(),
                 });
             }
@@ -310,19 +317,19 @@ impl MorphologyGraph {
         for (id, a) in resolved.actuators.iter().enumerate() {
             let Some(joint) = a.joint else {
                 return Err(GraphError::UnsupportedActuator {
-                    path: a.path.clone(),
+                    at: Location::new(&a.span, &a.path),
                     reason: "actuator without a joint transmission".to_string(),
                 });
             };
             let Some(edge) = edge_of_joint[joint] else {
                 return Err(GraphError::UnsupportedActuator {
-                    path: a.path.clone(),
+                    at: Location::new(&a.span, &a.path),
                     reason: "actuator drives a root joint, which is not an edge".to_string(),
                 });
             };
             if let Some(other) = joint_edges[edge].actuator {
                 return Err(GraphError::UnsupportedActuator {
-                    path: a.path.clone(),
+                    at: Location::new(&a.span, &a.path),
                     reason: format!("joint already driven by actuator {other}"),
                 });
             }
@@ -362,16 +369,18 @@ impl MorphologyGraph {
                 None
             };
             if let Some(field) = bad {
+                let body = &resolved.bodies[i];
                 return Err(GraphError::NonFinite {
-                    path: resolved.bodies[i].path.clone(),
+                    at: Location::new(&body.span, &body.path),
                     field,
                 });
             }
         }
         for (e, row) in self.joint_edges.iter().zip(self.edge_static()) {
             if !finite(&row) {
+                let joint = &resolved.joints[e.joint_id];
                 return Err(GraphError::NonFinite {
-                    path: resolved.joints[e.joint_id].path.clone(),
+                    at: Location::new(&joint.span, &joint.path),
                     field: "static attributes",
                 });
             }
@@ -798,15 +807,22 @@ pub(crate) mod tests {
         let two_roots = "<mujoco><worldbody><body><geom size=\"1\"/></body><body><geom size=\"1\"/></body></worldbody></mujoco>";
         match MorphologyGraph::from_mjcf_str(two_roots) {
             Err(GraphError::RootCount { found: 2, at }) => {
-                assert_eq!(at, "<string>:1:49 (worldbody/body[2])");
+                assert_eq!(at.to_string(), "<string>:1:49 (worldbody/body[2])");
             }
             other => panic!("unexpected {other:?}"),
         }
+        match MorphologyGraph::from_mjcf_str("<mujoco>\n<worldbody/></mujoco>") {
+            Err(GraphError::RootCount { found: 0, at }) => assert_eq!(at.line, 1),
+            other => panic!("unexpected {other:?}"),
+        }
         let on_root = "<mujoco><worldbody><body><joint name=\"r\" type=\"slide\"/><geom size=\"1\"/></body></worldbody><actuator><motor joint=\"r\"/></actuator></mujoco>";
-        assert!(matches!(
-            MorphologyGraph::from_mjcf_str(on_root),
-            Err(GraphError::UnsupportedActuator { .. })
-        ));
+        match MorphologyGraph::from_mjcf_str(on_root) {
+            Err(GraphError::UnsupportedActuator { at, .. }) => {
+                assert_eq!((at.line, at.column), (1, 101), "{at}");
+                assert_eq!(at.path, "actuator/motor");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
         let ball = "<mujoco><worldbody><body><geom size=\"1\"/><body><joint type=\"ball\"/><geom size=\"1\"/></body></body></worldbody></mujoco>";
         assert!(matches!(
             MorphologyGraph::from_mjcf_str(ball),

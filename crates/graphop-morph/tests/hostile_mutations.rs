@@ -144,7 +144,7 @@ fn apply_mutation(text: &str, m: &Mutation) -> String {
 }
 
 /// Whether an MJCF error points at a place in the model (file or string, line ≥ 1) or,
-/// for an I/O error, names the file.
+/// for an I/O error, names the file. Graph errors must point at a line too.
 fn mjcf_located(e: &MjcfError) -> bool {
     let at = match e {
         MjcfError::Io { path, .. } => return !path.as_os_str().is_empty(),
@@ -165,10 +165,10 @@ fn mjcf_located(e: &MjcfError) -> bool {
 fn graph_located(e: &GraphError) -> bool {
     match e {
         GraphError::Mjcf(inner) => mjcf_located(inner),
-        GraphError::RootCount { at, .. } => !at.is_empty(),
-        GraphError::UnsupportedJoint { path, .. }
-        | GraphError::UnsupportedActuator { path, .. }
-        | GraphError::NonFinite { path, .. } => !path.is_empty(),
+        GraphError::RootCount { at, .. }
+        | GraphError::UnsupportedJoint { at, .. }
+        | GraphError::UnsupportedActuator { at, .. }
+        | GraphError::NonFinite { at, .. } => at.line >= 1,
     }
 }
 
