@@ -172,12 +172,20 @@ impl Model {
         }
     }
 
-    /// Reads an MJCF file and compiles it with [`Model::from_xml_str`].
+    /// Reads an MJCF file and compiles it with [`Model::from_xml_str`]. Only a regular file
+    /// is read (following symlinks): a FIFO or device is refused at once, not waited on.
     pub fn from_xml_file(path: &Path) -> Result<Model, SimError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+        let io = |source| SimError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        if !std::fs::metadata(path).map_err(io)?.is_file() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "not a regular file (a directory, FIFO, socket or device)",
+            )));
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
         Model::from_xml_str(&text)
     }
 
@@ -498,6 +506,50 @@ pub(crate) mod tests {
     fn missing_file_is_an_io_error_naming_the_path() {
         let err = Model::from_xml_file(Path::new("/nonexistent/model.xml")).unwrap_err();
         assert!(err.to_string().contains("/nonexistent/model.xml"), "{err}");
+    }
+
+    #[test]
+    fn regression_a_fifo_is_refused_at_once() {
+        use std::io::{Read as _, Write as _};
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let dir = std::env::temp_dir().join(format!("graphop-sim-fifo-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("model.xml");
+        let status = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        // A writer feeds the FIFO a valid model once a reader opens it: without the check
+        // the load succeeds (and the assertion fails) instead of hanging.
+        let opened = std::sync::Arc::new(AtomicBool::new(false));
+        let (flag, path) = (std::sync::Arc::clone(&opened), fifo.clone());
+        let writer = std::thread::spawn(move || {
+            let mut w = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+            flag.store(true, Ordering::SeqCst);
+            let _ = w.write_all(PENDULUM.as_bytes());
+        });
+        let result = Model::from_xml_file(&fifo);
+        if !opened.load(Ordering::SeqCst) {
+            let mut drain = Vec::new();
+            std::fs::File::open(&fifo)
+                .unwrap()
+                .read_to_end(&mut drain)
+                .unwrap();
+        }
+        writer.join().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        match result {
+            Err(SimError::Io { source, .. }) => {
+                assert!(
+                    source.to_string().contains("not a regular file"),
+                    "{source}"
+                );
+            }
+            Err(other) => panic!("unexpected {other}"),
+            Ok(_) => panic!("the FIFO was read"),
+        }
     }
 
     #[test]
