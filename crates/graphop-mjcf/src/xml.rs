@@ -115,6 +115,32 @@ impl Default for Budget {
     }
 }
 
+impl Budget {
+    /// Takes one element at nesting `depth` (within its document) from the budget; an error
+    /// names the element when it is too deep or one too many.
+    fn take(&mut self, depth: usize, element: &XmlElement) -> Result<(), MjcfError> {
+        let limit = |message: String| MjcfError::Limit {
+            at: Location::new(&element.span, ""),
+            message,
+        };
+        let depth = self.base_depth + depth;
+        if depth > MAX_ELEMENT_DEPTH {
+            return Err(limit(format!(
+                "element <{}> is nested {depth} deep; MuJoCo accepts at most \
+                 {MAX_ELEMENT_DEPTH} levels (tinyxml2 XML_ELEMENT_DEPTH_EXCEEDED)",
+                element.name
+            )));
+        }
+        self.elements_left = self.elements_left.checked_sub(1).ok_or_else(|| {
+            limit(format!(
+                "element <{}> is past the limit of {MAX_ELEMENTS} elements per model",
+                element.name
+            ))
+        })?;
+        Ok(())
+    }
+}
+
 /// Parses `text` into its single root element.
 ///
 /// `file` only labels positions in errors and spans. Nesting deeper than
@@ -145,29 +171,6 @@ pub fn parse_xml_within(
         at: Location::new(&span_at(offset), ""),
         message,
     };
-    let base_depth = budget.base_depth;
-    let mut open = |depth: usize, element: &XmlElement| -> Result<(), MjcfError> {
-        let limit = |message: String| MjcfError::Limit {
-            at: Location::new(&element.span, ""),
-            message,
-        };
-        if base_depth + depth > MAX_ELEMENT_DEPTH {
-            return Err(limit(format!(
-                "element <{}> is nested {} deep; MuJoCo accepts at most {MAX_ELEMENT_DEPTH} \
-                 levels (tinyxml2 XML_ELEMENT_DEPTH_EXCEEDED)",
-                element.name,
-                base_depth + depth
-            )));
-        }
-        budget.elements_left = budget.elements_left.checked_sub(1).ok_or_else(|| {
-            limit(format!(
-                "element <{}> is past the limit of {MAX_ELEMENTS} elements per model",
-                element.name
-            ))
-        })?;
-        Ok(())
-    };
-
     let mut reader = quick_xml::Reader::from_str(text);
     reader.config_mut().check_end_names = true;
     let mut stack: Vec<XmlElement> = Vec::new();
@@ -181,13 +184,13 @@ pub fn parse_xml_within(
             Event::Start(start) => {
                 let element =
                     element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
-                open(stack.len() + 1, &element)?;
+                budget.take(stack.len() + 1, &element)?;
                 stack.push(element);
             }
             Event::Empty(start) => {
                 let element =
                     element_from_tag(&start, span_at(before)).map_err(|m| xml_error(before, m))?;
-                open(stack.len() + 1, &element)?;
+                budget.take(stack.len() + 1, &element)?;
                 attach(&mut stack, &mut root, element).map_err(|m| xml_error(before, m))?;
             }
             Event::End(_) => {
@@ -452,5 +455,20 @@ mod tests {
             root.children[9_999].span.column,
             offsets[10_000] as u32 - 9_999 + 1
         );
+    }
+
+    #[test]
+    fn element_count_is_bounded() {
+        // The root and MAX_ELEMENTS - 1 children fit; one more is refused where it starts.
+        let fits = format!("<r>{}</r>", "<a/>".repeat(MAX_ELEMENTS - 1));
+        assert!(parse_xml(&fits, None).is_ok());
+        let over = format!("<r>{}\n<b/></r>", "<a/>".repeat(MAX_ELEMENTS - 1));
+        match parse_xml(&over, None) {
+            Err(MjcfError::Limit { at, message }) => {
+                assert_eq!((at.line, at.column), (2, 1));
+                assert!(message.contains("<b>"), "{message}");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
     }
 }
