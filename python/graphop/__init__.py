@@ -40,6 +40,7 @@ __all__ = [
     "Variant",
     "canonical_id",
     "default_data_dir",
+    "family_name",
     "graph",
     "load_dataset",
     "make",

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -105,6 +106,36 @@ def test_variants_follow_the_same_rules_and_terminate(family):
     steps, _ = check_episode(family, env, 1000, seed=9, terminate=True)
     if family != "half_cheetah":
         assert steps < 1000, "an unhealthy state ends the episode"
+
+
+GYM_INFO_KEYS = {
+    "hopper": ["x_position", "z_distance_from_origin", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive"],
+    "walker2d": ["x_position", "z_distance_from_origin", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive"],
+    "half_cheetah": ["x_position", "x_velocity", "reward_forward", "reward_ctrl"],
+}
+
+
+@pytest.mark.parametrize("family", graphop.FAMILIES)
+def test_info_has_gymnasiums_keys_in_order_then_the_state(family):
+    env = graphop.make(family)
+    _, info = env.reset(seed=0)
+    assert list(info) == [k for k in GYM_INFO_KEYS[family] if k in ("x_position", "z_distance_from_origin")] + [
+        "qpos",
+        "qvel",
+    ]
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert list(info) == GYM_INFO_KEYS[family] + ["qpos", "qvel"]
+    assert info["qpos"].dtype == np.float64 and info["qvel"].dtype == np.float64
+
+
+def test_vector_envs_step_every_copy():
+    envs = gymnasium.make_vec("graphop/Walker2d-extrapolation-1", num_envs=2, vectorization_mode="sync")
+    obs, _ = envs.reset(seed=[3, 3])
+    assert obs.shape == (2, 17) and obs[0].tobytes() == obs[1].tobytes()
+    actions = np.array([np.zeros(6), np.ones(6)])
+    obs, rewards, _, _, _ = envs.step(actions)
+    assert obs[0].tobytes() != obs[1].tobytes() and rewards[0] != rewards[1]
+    envs.close()
 
 
 @pytest.mark.parametrize("family", graphop.FAMILIES)
