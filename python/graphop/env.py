@@ -62,8 +62,8 @@ class GraphopEnv(gymnasium.Env):
     an episode (terminated or diverged) raises :class:`graphop.GraphopError` until
     ``reset``.
 
-    Keyword arguments: ``terminate_when_unhealthy`` and ``reset_noise_scale`` as in
-    gymnasium; ``xml_file`` (a path) runs any MJCF model of the family; ``split``,
+    Keyword arguments: ``terminate_when_unhealthy``, ``reset_noise_scale`` and
+    ``exclude_current_positions_from_observation`` as in gymnasium; ``xml_file`` (a path) runs any MJCF model of the family; ``split``,
     ``variant`` (index inside the split or variant id) and ``profile`` pick a benchmark
     variant (see :func:`graphop.splits`). gymnasium's other reward and health arguments are
     accepted at their default values only, rendering arguments are ignored, and
@@ -89,8 +89,6 @@ class GraphopEnv(gymnasium.Env):
         self.family = family_name(family)
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} is not supported: graphop environments do not render")
-        if not exclude_current_positions_from_observation:
-            raise ValueError("exclude_current_positions_from_observation=False is not supported")
         self.render_mode = None
         self.variant: Variant | None = None
         mjcf = self._model_text(split, variant, profile, xml_file)
@@ -106,7 +104,9 @@ class GraphopEnv(gymnasium.Env):
         self.frame_skip: int = self.task_spec["frame_skip"]
         self.init_qpos = np.asarray(self._rust.qpos0, dtype=np.float64)
         self.metadata = {"render_modes": [], "render_fps": int(np.round(1.0 / self.dt))}
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self._rust.observation_dim,), dtype=np.float64)
+        self._with_x = not exclude_current_positions_from_observation
+        obs_dim = self._rust.observation_dim + self._with_x
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self._rust.action_dim,), dtype=np.float32)
         self._qpos = self.init_qpos.copy()
 
@@ -146,14 +146,19 @@ class GraphopEnv(gymnasium.Env):
         info["qvel"] = qvel
         return info
 
+    def _observation(self, obs: list[float], qpos: np.ndarray) -> np.ndarray:
+        if self._with_x:  # gymnasium's exclude_current_positions_from_observation=False
+            return np.concatenate([qpos[:1], np.asarray(obs, dtype=np.float64)])
+        return np.asarray(obs, dtype=np.float64)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts an episode; see the class documentation for how ``seed`` is used."""
         super().reset(seed=seed)
         rust_seed = seed if seed is not None else int(self.np_random.integers(0, 2**63))
-        obs = np.asarray(self._rust.reset(rust_seed, self._reset_noise_scale), dtype=np.float64)
+        obs = self._rust.reset(rust_seed, self._reset_noise_scale)
         qpos = np.asarray(self._rust.qpos(), dtype=np.float64)
         qvel = np.asarray(self._rust.qvel(), dtype=np.float64)
-        return obs, self._state_info(qpos, qvel)
+        return self._observation(obs, qpos), self._state_info(qpos, qvel)
 
     def step(self, action):
         """One environment step (``frame_skip`` MuJoCo steps) with a normalized action."""
@@ -167,7 +172,7 @@ class GraphopEnv(gymnasium.Env):
         if diverged:
             info["diverged"] = True
             info["mujoco_warnings"] = list(warnings)
-        return np.asarray(obs, dtype=np.float64), float(reward), bool(terminated), bool(diverged), info
+        return self._observation(obs, info["qpos"]), float(reward), bool(terminated), bool(diverged), info
 
     def render(self):
         """graphop environments do not render."""

@@ -128,6 +128,20 @@ def test_info_has_gymnasiums_keys_in_order_then_the_state(family):
     assert info["qpos"].dtype == np.float64 and info["qvel"].dtype == np.float64
 
 
+@pytest.mark.parametrize("family", graphop.FAMILIES)
+def test_observation_can_include_the_root_x(family):
+    plain = graphop.make(family)
+    with_x = graphop.make(family, exclude_current_positions_from_observation=False)
+    assert with_x.observation_space.shape[0] == plain.observation_space.shape[0] + 1
+    a, info = with_x.reset(seed=1)
+    b, _ = plain.reset(seed=1)
+    assert a[0] == info["qpos"][0] and a[1:].tobytes() == b.tobytes()
+    action = np.full(plain.action_space.shape, 0.5)
+    a, _, _, _, info = with_x.step(action)
+    b, _, _, _, _ = plain.step(action)
+    assert a[0] == info["qpos"][0] and a[1:].tobytes() == b.tobytes()
+
+
 def test_vector_envs_step_every_copy():
     envs = gymnasium.make_vec("graphop/Walker2d-extrapolation-1", num_envs=2, vectorization_mode="sync")
     obs, _ = envs.reset(seed=[3, 3])
