@@ -16,15 +16,15 @@ from ._splits import Variant, splits
 
 # gymnasium v5 keyword arguments whose value the Rust environment fixes: accepted only at
 # gymnasium's default (read from the Rust task constants), refused otherwise.
-_FIXED = {
-    "forward_reward_weight": "forward_reward_weight",
-    "ctrl_cost_weight": "ctrl_cost_weight",
-    "healthy_reward": "healthy_reward",
-    "healthy_z_range": "healthy_z_range",
-    "healthy_angle_range": "healthy_angle_range",
-    "healthy_state_range": "healthy_state_range",
-    "frame_skip": "frame_skip",
-}
+_FIXED = (
+    "forward_reward_weight",
+    "ctrl_cost_weight",
+    "healthy_reward",
+    "healthy_z_range",
+    "healthy_angle_range",
+    "healthy_state_range",
+    "frame_skip",
+)
 # Rendering arguments of gymnasium's MujocoEnv: meaningless without rendering, ignored.
 _RENDERING = ("default_camera_config", "camera_id", "camera_name", "width", "height", "max_geom", "visual_options")
 
@@ -99,7 +99,6 @@ class GraphopEnv(gymnasium.Env):
         if not (math.isfinite(scale) and scale >= 0.0):
             raise ValueError(f"reset_noise_scale must be finite and >= 0, got {reset_noise_scale!r}")
         self._reset_noise_scale = scale
-        self._terminate_when_unhealthy = bool(terminate_when_unhealthy)
         self.dt: float = self._rust.dt
         self.frame_skip: int = self.task_spec["frame_skip"]
         self.init_qpos = np.asarray(self._rust.qpos0, dtype=np.float64)
@@ -108,7 +107,6 @@ class GraphopEnv(gymnasium.Env):
         obs_dim = self._rust.observation_dim + self._with_x
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self._rust.action_dim,), dtype=np.float32)
-        self._qpos = self.init_qpos.copy()
 
     def _model_text(self, split, variant, profile, xml_file) -> str:
         if split is None:
@@ -131,7 +129,7 @@ class GraphopEnv(gymnasium.Env):
                 continue
             if name not in _FIXED:
                 raise TypeError(f"GraphopEnv got an unexpected keyword argument {name!r}")
-            default = self.task_spec[_FIXED[name]]
+            default = self.task_spec[name]
             if not _same(value, default):
                 raise ValueError(
                     f"{name}={value!r} is not supported: graphop's Rust environment fixes it at "
