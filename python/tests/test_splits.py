@@ -36,8 +36,9 @@ def test_variants_carry_their_mjcf_and_distances():
 
 def test_lookup_errors_name_the_problem():
     m = graphop.splits("hopper")
-    with pytest.raises(IndexError, match="has 6 variants"):
-        m.variant("extrapolation", 6)
+    n = m.counts()["extrapolation"]
+    with pytest.raises(IndexError, match=f"has {n} variants"):
+        m.variant("extrapolation", n)
     with pytest.raises(ValueError, match="unknown split"):
         m.split("validation")
     with pytest.raises(ValueError, match="no variant 'nope'"):
@@ -53,7 +54,8 @@ def test_profile_files_and_errors(root, tmp_path):
     smoke = graphop.splits("hopper", profile="smoke")
     assert mine.profile == "mine"
     assert mine.to_dict() == smoke.to_dict()
-    assert smoke.counts()["extrapolation"] <= 3
+    # smoke keeps one extrapolation variant per stratum: each side of 5 quantities, one multi-factor
+    assert smoke.counts()["extrapolation"] == 11
     bad = tmp_path / "bad.toml"
     bad.write_text("name = 'bad'\nsplit_seed = 0\n")
     with pytest.raises(graphop.GraphopError, match="missing field"):

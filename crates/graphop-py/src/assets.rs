@@ -15,9 +15,13 @@ use crate::error::{BindingError, Result};
 pub const SPLIT_TABLE: &str = include_str!("../../../data/splits.toml");
 
 /// The embedded profiles, by name.
-pub const PROFILES: [(&str, &str); 3] = [
+pub const PROFILES: [(&str, &str); 4] = [
     ("smoke", include_str!("../../../data/profiles/smoke.toml")),
     ("quick", include_str!("../../../data/profiles/quick.toml")),
+    (
+        "standard",
+        include_str!("../../../data/profiles/standard.toml"),
+    ),
     ("paper", include_str!("../../../data/profiles/paper.toml")),
 ];
 

@@ -1,10 +1,11 @@
 //! A benchmark profile's split set of one family, as `cargo xtask bench-splits` builds it:
-//! generated from the profile's sizes and split seed, test splits cut to the profile's
-//! `max_test_variants_per_split`, every variant's MJCF through graphop-mjcf's edits.
+//! generated from the profile's sizes and split seed, test splits reduced to the profile's
+//! stratified choice of `max_test_variants_per_split` (graphop-splits' `selection`), every
+//! variant's MJCF through graphop-mjcf's edits.
 
 use graphop_mjcf::Mjcf;
 use graphop_sim::Task;
-use graphop_splits::{FamilyModel, SplitSet, generate};
+use graphop_splits::{FamilyModel, SplitSet, generate, stratified};
 use pyo3::prelude::*;
 
 use crate::assets::{ProfileData, canonical, split_table};
@@ -24,12 +25,12 @@ pub fn family_model(family: &str) -> Result<(Task, FamilyModel)> {
     Ok((task, model))
 }
 
-/// The profile's split set of a family (test splits subsampled as the benchmark does).
+/// The profile's split set of a family (test splits chosen as the benchmark chooses them).
 pub fn profile_set(family: &str, profile: &ProfileData) -> Result<(FamilyModel, SplitSet)> {
     let (task, model) = family_model(family)?;
     let table = split_table()?;
     let mut set = generate(&table, task.name(), &profile.splits, profile.split_seed)?;
-    set.keep_test_variants(profile.max_test_variants_per_split);
+    stratified(&table, &mut set, profile.max_test_variants_per_split);
     Ok((model, set))
 }
 
