@@ -11,11 +11,11 @@ import graphop
 
 
 @pytest.mark.parametrize("family", graphop.FAMILIES)
-def test_quick_manifest_is_the_published_one(family, root):
-    published = json.loads((root / "docs/results/quick/manifest.json").read_text())
-    manifest = graphop.splits(family, profile="quick")
+def test_standard_manifest_is_the_published_one(family, root):
+    published = json.loads((root / "docs/results/standard/manifest.json").read_text())
+    manifest = graphop.splits(family, profile="standard")
     assert manifest.to_dict() == published["families"][family]["splits"]
-    assert manifest.profile == "quick" and manifest.family == family
+    assert manifest.profile == "standard" and manifest.family == family
 
 
 def test_variants_carry_their_mjcf_and_distances():

@@ -20,6 +20,22 @@ pub struct BenchArgs {
     /// `docs/benchmark.md`) into this directory.
     #[arg(long, value_name = "DIR")]
     pub emit_slurm: Option<PathBuf>,
+    /// With `--emit-slurm`: CPUs per preparation and cell task.
+    #[arg(long, default_value_t = 2, requires = "emit_slurm")]
+    pub cpus_per_task: usize,
+    /// With `--emit-slurm`: the partition of every job.
+    #[arg(long, requires = "emit_slurm")]
+    pub partition: Option<String>,
+    /// With `--emit-slurm`: the account of every job.
+    #[arg(long, requires = "emit_slurm")]
+    pub account: Option<String>,
+    /// With `--emit-slurm`: the time limit of every job (Slurm's format, e.g. `04:00:00`).
+    #[arg(long, requires = "emit_slurm")]
+    pub time: Option<String>,
+    /// With `--emit-slurm`: an extra `#SBATCH` option for every job (repeatable), e.g.
+    /// `--sbatch=--mem=8G`.
+    #[arg(long = "sbatch", value_name = "OPTION", requires = "emit_slurm")]
+    pub sbatch: Vec<String>,
 }
 
 /// Arguments of `report`.
@@ -75,7 +91,16 @@ pub fn run(args: BenchArgs) -> Result<()> {
         .out
         .unwrap_or_else(|| Path::new("results").join(&profile.name));
     if let Some(dir) = &args.emit_slurm {
-        let files = slurm::emit(&profile, &args.profile, &out, dir)?;
+        // The jobs run in this checkout (xtask has moved to its root) unless GRAPHOP_ROOT is set.
+        let opts = slurm::SlurmOptions {
+            cpus_per_task: args.cpus_per_task,
+            partition: args.partition.clone(),
+            account: args.account.clone(),
+            time: args.time.clone(),
+            extra: args.sbatch.clone(),
+            root: std::env::current_dir()?,
+        };
+        let files = slurm::emit(&profile, &args.profile, &out, dir, &opts)?;
         println!(
             "bench-splits {}: Slurm job array in {} ({} files); submit with {}",
             profile.name,

@@ -102,8 +102,19 @@ fn run() -> Result<()> {
     }
 }
 
-/// The workspace root: the parent of this crate's manifest directory.
+/// The workspace root: the checkout the command was started in (the nearest directory at or
+/// above the working directory holding `xtask/Cargo.toml` and `data/splits.toml`), so that a
+/// copy of the binary, or Slurm scripts it writes, act on the checkout the user is in; the
+/// checkout it was compiled in when started from elsewhere.
 fn workspace_root() -> Result<std::path::PathBuf> {
+    let is_root = |d: &std::path::Path| {
+        d.join("xtask/Cargo.toml").is_file() && d.join("data/splits.toml").is_file()
+    };
+    if let Ok(cwd) = std::env::current_dir()
+        && let Some(found) = cwd.ancestors().find(|d| is_root(d))
+    {
+        return Ok(found.to_path_buf());
+    }
     let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     manifest
         .parent()

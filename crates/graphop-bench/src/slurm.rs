@@ -27,7 +27,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::error::{BenchError, Result, ResultExt as _, bail};
+use crate::error::{BenchError, Result, ResultExt as _, bail, ensure};
 use graphop_splits::{SplitTable, sha256_hex, write_atomic};
 
 use super::csv::{self, Row};
@@ -364,10 +364,95 @@ pub fn finish(out: &Path) -> Result<Vec<Row>> {
     Ok(merged.rows)
 }
 
+/// What every emitted job asks Slurm for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SlurmOptions {
+    /// `--cpus-per-task` of the preparation and cell tasks (the report takes 1).
+    pub cpus_per_task: usize,
+    /// `--partition`, when set.
+    pub partition: Option<String>,
+    /// `--account`, when set.
+    pub account: Option<String>,
+    /// `--time` of every job, when set (else 12 h to prepare, 48 h per cell, 1 h to report).
+    pub time: Option<String>,
+    /// Extra `#SBATCH` lines, verbatim after `#SBATCH ` (for example `--mem=8G`).
+    pub extra: Vec<String>,
+    /// The checkout the jobs run in (unless `GRAPHOP_ROOT` is set when they run).
+    pub root: PathBuf,
+}
+
+impl SlurmOptions {
+    /// Two CPUs per task (what every profile is sized for), no partition, account or extra
+    /// lines, the default times, jobs running in `root`.
+    pub fn new(root: PathBuf) -> SlurmOptions {
+        SlurmOptions {
+            cpus_per_task: 2,
+            partition: None,
+            account: None,
+            time: None,
+            extra: Vec::new(),
+            root,
+        }
+    }
+
+    /// The `#SBATCH` lines of one job (`cpus`, default `time`).
+    fn header(&self, cpus: usize, time: &str) -> String {
+        let mut out = format!("#SBATCH --cpus-per-task={cpus}\n");
+        let _ = writeln!(
+            out,
+            "#SBATCH --time={}",
+            self.time.as_deref().unwrap_or(time)
+        );
+        for (flag, value) in [("partition", &self.partition), ("account", &self.account)] {
+            if let Some(v) = value {
+                let _ = writeln!(out, "#SBATCH --{flag}={v}");
+            }
+        }
+        for line in &self.extra {
+            let _ = writeln!(out, "#SBATCH {line}");
+        }
+        out
+    }
+
+    fn validate(&self) -> Result<()> {
+        ensure!(
+            self.cpus_per_task >= 1,
+            "--cpus-per-task: must be at least 1"
+        );
+        let bad = |v: &str| v.is_empty() || v.contains(['\n', '\r']);
+        for (flag, v) in [
+            ("partition", &self.partition),
+            ("account", &self.account),
+            ("time", &self.time),
+        ] {
+            if let Some(v) = v {
+                ensure!(
+                    !bad(v) && !v.contains(char::is_whitespace),
+                    "--{flag} `{v}`: one word expected"
+                );
+            }
+        }
+        for line in &self.extra {
+            ensure!(
+                !bad(line) && line.starts_with("--"),
+                "--sbatch `{line}`: one `--option[=value]` expected"
+            );
+        }
+        Ok(())
+    }
+}
+
 /// The Slurm scripts of a profile: `prepare.sbatch` (array over families), `cells.sbatch`
 /// (array over `cells.txt`: every family × model × seed and each family's reference unit),
 /// `report.sbatch`, and `submit.sh`, which chains them with `afterok` dependencies.
-pub fn emit(profile: &Profile, profile_arg: &str, out: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn emit(
+    profile: &Profile,
+    profile_arg: &str,
+    out: &Path,
+    dir: &Path,
+    opts: &SlurmOptions,
+) -> Result<Vec<PathBuf>> {
+    opts.validate()?;
     // Slurm resolves relative paths against the submission directory: write absolute ones.
     let dir = &std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
     let mut cells = String::new();
@@ -390,7 +475,7 @@ pub fn emit(profile: &Profile, profile_arg: &str, out: &Path, dir: &Path) -> Res
          set -euo pipefail\n\
          cd \"${{GRAPHOP_ROOT:-{root}}}\"\n",
         dir = dir.display(),
-        root = std::env::current_dir()?.display(),
+        root = opts.root.display(),
     );
     let bench = |extra: &str| {
         format!(
@@ -402,38 +487,38 @@ pub fn emit(profile: &Profile, profile_arg: &str, out: &Path, dir: &Path) -> Res
         "#!/bin/bash\n\
          #SBATCH --job-name=graphop-{name}-prepare\n\
          #SBATCH --array=0-{last_family}\n\
-         #SBATCH --cpus-per-task=8\n\
-         #SBATCH --time=12:00:00\n\
+         {header}\
          {common}\
          families=({families})\n\
          cargo build --release -p xtask\n\
          {cmd}\n",
         name = profile.name,
         last_family = profile.families.len() - 1,
+        header = opts.header(opts.cpus_per_task, "12:00:00"),
         cmd = bench("--family \"${families[$SLURM_ARRAY_TASK_ID]}\" --prepare"),
     );
     let cells_script = format!(
         "#!/bin/bash\n\
          #SBATCH --job-name=graphop-{name}-cells\n\
          #SBATCH --array=0-{last}\n\
-         #SBATCH --cpus-per-task=8\n\
-         #SBATCH --time=48:00:00\n\
+         {header}\
          {common}\
          line=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {list})\n\
          {cmd}\n",
         name = profile.name,
         last = n_cells - 1,
+        header = opts.header(opts.cpus_per_task, "48:00:00"),
         list = dir.join("cells.txt").display(),
         cmd = bench("$line"),
     );
     let report_script = format!(
         "#!/bin/bash\n\
          #SBATCH --job-name=graphop-{name}-report\n\
-         #SBATCH --cpus-per-task=1\n\
-         #SBATCH --time=01:00:00\n\
+         {header}\
          {common}\
          cargo xtask report {out}\n",
         name = profile.name,
+        header = opts.header(1, "01:00:00"),
         out = out.display(),
     );
     let submit = format!(
@@ -559,7 +644,8 @@ mod tests {
     fn the_slurm_script_has_one_array_task_per_cell() {
         let profile = smoke();
         let dir = scratch("emit");
-        let files = emit(&profile, "smoke", Path::new("results/smoke"), &dir).unwrap();
+        let mut opts = SlurmOptions::new(PathBuf::from("/srv/checkout"));
+        let files = emit(&profile, "smoke", Path::new("results/smoke"), &dir, &opts).unwrap();
         assert_eq!(files.len(), 5);
         let cells = std::fs::read_to_string(dir.join("cells.txt")).unwrap();
         let n = profile.families.len() * (profile.models.len() * profile.seeds.len() + 1);
@@ -573,11 +659,41 @@ mod tests {
         assert!(
             script.contains("cargo xtask bench-cell --profile smoke --out results/smoke $line")
         );
+        assert!(script.contains("#SBATCH --cpus-per-task=2\n"), "{script}");
+        assert!(
+            script.contains("cd \"${GRAPHOP_ROOT:-/srv/checkout}\""),
+            "{script}"
+        );
         let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
         assert!(
             submit.contains("--dependency=afterok:$prepare")
                 && submit.contains("--dependency=afterok:$cells")
         );
+        // The options reach every job; the report keeps one CPU.
+        opts.cpus_per_task = 4;
+        opts.partition = Some("short".into());
+        opts.account = Some("lab".into());
+        opts.time = Some("02:00:00".into());
+        opts.extra = vec!["--mem=8G".into()];
+        emit(&profile, "smoke", Path::new("results/smoke"), &dir, &opts).unwrap();
+        for (file, cpus) in [
+            ("prepare.sbatch", 4),
+            ("cells.sbatch", 4),
+            ("report.sbatch", 1),
+        ] {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap();
+            for line in [
+                format!("#SBATCH --cpus-per-task={cpus}\n"),
+                "#SBATCH --partition=short\n".into(),
+                "#SBATCH --account=lab\n".into(),
+                "#SBATCH --time=02:00:00\n".into(),
+                "#SBATCH --mem=8G\n".into(),
+            ] {
+                assert!(text.contains(&line), "{file}: no {line:?} in\n{text}");
+            }
+        }
+        opts.extra = vec!["--mem=8G\n#SBATCH --nodes=99".into()];
+        assert!(emit(&profile, "smoke", Path::new("results/smoke"), &dir, &opts).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
