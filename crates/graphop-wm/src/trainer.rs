@@ -528,13 +528,19 @@ impl<M: Trainable> Trainer<M> {
         Ok(())
     }
 
-    /// Loads the latest checkpoint if there is one and drops log rows past it.
+    /// Loads the latest checkpoint if there is one, and drops the log rows past the step it
+    /// resumes from (all of them when there is no checkpoint: a run killed before its first
+    /// checkpoint starts again at step 1).
     fn resume(&mut self) -> Result<()> {
         let latest = self.dir.join("latest");
-        if !latest.exists() {
-            return Ok(());
+        if latest.exists() {
+            self.load_checkpoint(&latest)?;
         }
-        let name = std::fs::read_to_string(&latest).map_err(|e| io_err(&latest, e))?;
+        self.truncate_log()
+    }
+
+    fn load_checkpoint(&mut self, latest: &Path) -> Result<()> {
+        let name = std::fs::read_to_string(latest).map_err(|e| io_err(latest, e))?;
         let ck = self.dir.join(name.trim());
         let params = ck.join("params.safetensors");
         let meta = self.model.params_mut().load(&params)?;
@@ -554,27 +560,32 @@ impl<M: Trainable> Trainer<M> {
             nonfinite_in_row: field("nonfinite_in_row")? as u32,
             skipped_total: field("skipped_total")?,
         };
-        let log = self.dir.join("losses.csv");
-        if log.exists() {
-            let text = std::fs::read_to_string(&log).map_err(|e| io_err(&log, e))?;
-            let kept: Vec<&str> = text
-                .lines()
-                .enumerate()
-                .filter(|(i, l)| {
-                    *i == 0
-                        || l.split(',')
-                            .next()
-                            .and_then(|s| s.parse::<u64>().ok())
-                            .is_some_and(|s| s <= self.state.step)
-                })
-                .map(|(_, l)| l)
-                .collect();
-            let tmp = self.dir.join("losses.csv.tmp");
-            std::fs::write(&tmp, kept.join("\n") + "\n").map_err(|e| io_err(&tmp, e))?;
-            std::fs::rename(&tmp, &log).map_err(|e| io_err(&log, e))?;
-        }
         tracing::info!(step = self.state.step, checkpoint = %ck.display(), "resumed");
         Ok(())
+    }
+
+    /// Keeps the header and the rows of steps up to the current one in `losses.csv`.
+    fn truncate_log(&self) -> Result<()> {
+        let log = self.dir.join("losses.csv");
+        if !log.exists() {
+            return Ok(());
+        }
+        let text = std::fs::read_to_string(&log).map_err(|e| io_err(&log, e))?;
+        let kept: Vec<&str> = text
+            .lines()
+            .enumerate()
+            .filter(|(i, l)| {
+                *i == 0
+                    || l.split(',')
+                        .next()
+                        .and_then(|s| s.parse::<u64>().ok())
+                        .is_some_and(|s| s <= self.state.step)
+            })
+            .map(|(_, l)| l)
+            .collect();
+        let tmp = self.dir.join("losses.csv.tmp");
+        std::fs::write(&tmp, kept.join("\n") + "\n").map_err(|e| io_err(&tmp, e))?;
+        std::fs::rename(&tmp, &log).map_err(|e| io_err(&log, e))
     }
 }
 
@@ -654,6 +665,29 @@ mod tests {
             "ckpt-000000006"
         );
         let _ = (std::fs::remove_dir_all(&a), std::fs::remove_dir_all(&b));
+    }
+
+    #[test]
+    fn regression_a_run_killed_before_its_first_checkpoint_logs_each_step_once() {
+        let dir = tmpdir("killed-early");
+        let mut src = SyntheticSource::new();
+        // Checkpoints every 2 steps: killed after step 1, before the first one.
+        let mut first =
+            Trainer::new(GraphOpWm::new(model_cfg(), 3).unwrap(), train_cfg(4), &dir).unwrap();
+        first.step(&mut src).unwrap();
+        drop(first);
+        let mut again =
+            Trainer::new(GraphOpWm::new(model_cfg(), 3).unwrap(), train_cfg(4), &dir).unwrap();
+        assert_eq!(again.step_count(), 0);
+        again.run(&mut src, |_| {}).unwrap();
+        let log = std::fs::read_to_string(dir.join("losses.csv")).unwrap();
+        let steps: Vec<&str> = log
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
+        assert_eq!(steps, ["1", "2", "3", "4"]);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
