@@ -156,8 +156,8 @@ fn budget_line(md: &mut String, curves: &[Curve], floor: f64) -> Result<()> {
         writeln!(
             md,
             "Budget: the best model (`{}`) errs {} at step {s2} and its error falls as steps^{slope:.2} \
-             over its last two points; at that rate it would reach the floor ({}) at ≈ {needed:.3e} \
-             steps ({:.0}× this budget).\n",
+             over its last two points; at that rate it would reach the floor ({}) at ≈ {needed:.1e} \
+             steps ({:.1e}× this budget).\n",
             c.model,
             fmt(e2),
             fmt(floor),

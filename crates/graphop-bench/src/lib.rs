@@ -45,6 +45,7 @@ mod error;
 pub mod evaluate;
 pub mod figures;
 pub mod headline;
+pub mod lock;
 pub mod pipeline;
 pub mod planning;
 pub mod profile;
@@ -87,6 +88,7 @@ impl Timings {
 /// data, then every cell and the family's references into their part files, then the merge.
 pub fn run_profile(profile: &Profile, out: &Path) -> Result<Timings> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _lock = lock::DirLock::acquire(&out.join(".lock"), &out.display().to_string())?;
     slurm::record_profile(profile, out, true)?;
     let mut timings = Timings::default();
     let table = SplitTable::from_path("data/splits.toml")?;

@@ -69,6 +69,16 @@ pub fn cell_part(out: &Path, family: &str, model: &str, seed: u64) -> PathBuf {
         .join(format!("seed-{seed}.csv"))
 }
 
+/// The lock file of one unit (beside its part file).
+fn unit_lock(out: &Path, family: &str, unit: &Unit) -> PathBuf {
+    let dir = parts_dir(out).join(family);
+    match unit {
+        Unit::Prepare => dir.join("prepare.lock"),
+        Unit::Reference => dir.join("reference.lock"),
+        Unit::Cell { model, seed } => dir.join(model).join(format!("seed-{seed}.lock")),
+    }
+}
+
 /// The part file of a family's reference rows.
 pub fn reference_part(out: &Path, family: &str) -> PathBuf {
     parts_dir(out).join(family).join("reference.csv")
@@ -235,6 +245,17 @@ pub fn run_unit(profile: &Profile, family: &str, unit: &Unit, out: &Path) -> Res
         _ => None,
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    if let Some(pid) = crate::lock::holder(&out.join(".lock")) {
+        bail!(
+            "{} is in use by process {pid} (a whole-profile run, lock file {}/.lock)",
+            out.display(),
+            out.display()
+        );
+    }
+    let _lock = crate::lock::DirLock::acquire(
+        &unit_lock(out, family, unit),
+        &format!("{family} {unit:?} of {}", out.display()),
+    )?;
     record_profile(profile, out, false)?;
     let mut timings = Timings::default();
     let table = SplitTable::from_path("data/splits.toml")?;
