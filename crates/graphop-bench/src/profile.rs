@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::error::{Result, ResultExt as _, bail, invalid};
+use crate::error::{Result, ResultExt as _, bail, ensure, invalid};
 use graphop_plan::{ConfigError, MppiConfig};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
 use graphop_wm::{Ablation, FeatureDims, WmConfig};
@@ -253,6 +253,126 @@ impl Profile {
         self.collection
             .validate()
             .map_err(|e| invalid!("field `collection`: {e}"))?;
+        self.validate_sizes()?;
+        self.validate_training()
+    }
+
+    /// Upper bounds on every count and size, checked before anything is allocated, so that a
+    /// typo such as `batch_size = 1e12` is a clear error instead of an abort or a run without
+    /// end. The bounds are far above any profile that fits a cluster node.
+    fn validate_sizes(&self) -> Result<()> {
+        let (s, c, t, p) = (&self.splits, &self.collection, &self.train, &self.planning);
+        let mut checks: Vec<(String, u64, u64)> = vec![
+            ("splits.train".into(), s.train as u64, 4096),
+            (
+                "splits.interpolation_combinations".into(),
+                s.interpolation_combinations as u64,
+                4096,
+            ),
+            (
+                "splits.extrapolation_per_side".into(),
+                s.extrapolation_per_side as u64,
+                256,
+            ),
+            (
+                "splits.extrapolation_multi_factor".into(),
+                s.extrapolation_multi_factor as u64,
+                4096,
+            ),
+            ("splits.corner_train".into(), s.corner_train as u64, 4096),
+            ("splits.corner_test".into(), s.corner_test as u64, 4096),
+            ("splits.lhs_restarts".into(), s.lhs_restarts as u64, 1000),
+            (
+                "splits.lhs_iterations_per_point".into(),
+                s.lhs_iterations_per_point as u64,
+                100_000,
+            ),
+            (
+                "collection.segments_per_variant".into(),
+                c.segments_per_variant as u64,
+                100_000,
+            ),
+            (
+                "collection.segment_length".into(),
+                c.segment_length as u64,
+                100_000,
+            ),
+            (
+                "collection.paired_pairs".into(),
+                c.paired_pairs as u64,
+                100_000,
+            ),
+            (
+                "collection.paired_segments_per_pair".into(),
+                c.paired_segments_per_pair as u64,
+                100_000,
+            ),
+            (
+                "collection: segments_per_variant × (segment_length + 1) states".into(),
+                c.segments_per_variant
+                    .saturating_mul(c.segment_length.saturating_add(1)) as u64,
+                4_000_000,
+            ),
+            ("train.steps".into(), t.steps, 100_000_000),
+            ("train.batch_size".into(), t.batch_size as u64, 65_536),
+            (
+                "train.paired_batch_size".into(),
+                t.paired_batch_size as u64,
+                65_536,
+            ),
+            ("planning.episodes".into(), p.episodes as u64, 10_000),
+            (
+                "planning.max_steps".into(),
+                p.max_steps as u64,
+                MAX_EPISODE_STEPS as u64,
+            ),
+            (
+                "planning.mppi.samples".into(),
+                p.mppi.samples as u64,
+                65_536,
+            ),
+            (
+                "planning.mppi.iterations".into(),
+                p.mppi.iterations as u64,
+                1000,
+            ),
+            ("planning.mppi.horizon".into(), p.mppi.horizon as u64, 1000),
+        ];
+        for (i, m) in self.models.iter().enumerate() {
+            checks.push((format!("models[{i}].latent_dim"), m.latent_dim as u64, 4096));
+            checks.push((
+                format!("models[{i}].hidden_dim"),
+                m.hidden_dim as u64,
+                16_384,
+            ));
+            checks.push((
+                format!("models[{i}].morph_dim"),
+                m.morph_dim.unwrap_or(1) as u64,
+                4096,
+            ));
+            checks.push((format!("models[{i}].rank"), m.rank.unwrap_or(1) as u64, 64));
+        }
+        for (field, value, max) in checks {
+            ensure!(
+                value <= max,
+                "field `{field}`: {value} exceeds the limit {max}"
+            );
+        }
+        // The trainer splits every batch into equal data-parallel shards.
+        let shards = graphop_wm::trainer::DEFAULT_SHARDS;
+        for (field, n) in [
+            ("train.batch_size", t.batch_size),
+            ("train.paired_batch_size", t.paired_batch_size),
+        ] {
+            ensure!(
+                n.is_multiple_of(shards),
+                "field `{field}`: {n} is not a multiple of {shards} (the trainer's data-parallel shards)"
+            );
+        }
+        Ok(())
+    }
+
+    fn validate_training(&self) -> Result<()> {
         let t = &self.train;
         if t.steps == 0 {
             bail!("field `train.steps`: must be at least 1");
@@ -494,9 +614,40 @@ mod tests {
                 .chain()
                 .contains("models[0].simnorm_group")
         );
-        let mut p = base;
+        let mut p = base.clone();
         p.seeds = vec![1, 1];
         assert!(p.validate().unwrap_err().chain().contains("seeds[1]"));
+    }
+
+    #[test]
+    fn regression_huge_sizes_are_refused_before_any_allocation() {
+        let base = Profile::parse(&shipped("smoke"), "smoke").unwrap();
+        type Edit = fn(&mut Profile);
+        let cases: [(&str, Edit); 7] = [
+            ("train.batch_size", |p| {
+                p.train.batch_size = 1_000_000_000_000
+            }),
+            ("models[0].latent_dim", |p| {
+                p.models[0].latent_dim = 100_000_000
+            }),
+            ("models[0].hidden_dim", |p| {
+                p.models[0].hidden_dim = 1_000_000
+            }),
+            ("planning.mppi.samples", |p| {
+                p.planning.mppi.samples = 1_000_000_000_000
+            }),
+            ("splits.lhs_iterations_per_point", |p| {
+                p.splits.lhs_iterations_per_point = 1_000_000_000_000
+            }),
+            ("train.steps", |p| p.train.steps = u64::MAX),
+            ("train.batch_size", |p| p.train.batch_size = 33),
+        ];
+        for (field, edit) in cases {
+            let mut p = base.clone();
+            edit(&mut p);
+            let err = p.validate().unwrap_err().chain();
+            assert!(err.contains(&format!("field `{field}`")), "{field}: {err}");
+        }
     }
 
     #[test]
