@@ -1,6 +1,8 @@
 //! safetensors checkpoints: f32 2-D tensors plus a string metadata map, written
 //! atomically (temporary file in the same directory, then rename), read back with checks
-//! of names, shapes and dtypes.
+//! of names, shapes and dtypes. Every file carries a SHA-256 of its metadata and tensors
+//! (metadata key [`CHECKSUM_KEY`]) that loading verifies: a flipped bit is an error naming
+//! the file, never a silently different model.
 
 use crate::error::{Result, TensorError};
 use crate::param::ParamStore;
@@ -13,6 +15,37 @@ use std::path::Path;
 
 /// Metadata key that records which kind of file this is.
 pub const FORMAT_KEY: &str = "graphop.format";
+
+/// Metadata key of the file's content hash: SHA-256 over the other metadata entries (in key
+/// order) and every tensor (in name order: name, shape, little-endian values).
+pub const CHECKSUM_KEY: &str = "graphop.checksum";
+
+/// The content hash of a checkpoint's metadata (without the checksum) and tensors.
+fn checksum<'a>(
+    metadata: &BTreeMap<String, String>,
+    tensors: impl IntoIterator<Item = (&'a str, &'a Tensor)>,
+) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for (k, v) in metadata.iter().filter(|(k, _)| k.as_str() != CHECKSUM_KEY) {
+        h.update(k.as_bytes());
+        h.update([0]);
+        h.update(v.as_bytes());
+        h.update([0]);
+    }
+    let mut sorted: Vec<(&str, &Tensor)> = tensors.into_iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    for (name, t) in sorted {
+        h.update(name.as_bytes());
+        h.update([0]);
+        h.update((t.rows() as u64).to_le_bytes());
+        h.update((t.cols() as u64).to_le_bytes());
+        for v in t.data() {
+            h.update(v.to_le_bytes());
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
 
 struct F32View<'a> {
     shape: [usize; 2],
@@ -56,10 +89,15 @@ pub fn save_tensors(
             },
         )
     });
-    let meta: HashMap<String, String> = metadata
+    let mut meta: HashMap<String, String> = metadata
         .iter()
+        .filter(|(k, _)| k.as_str() != CHECKSUM_KEY)
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
+    meta.insert(
+        CHECKSUM_KEY.into(),
+        checksum(metadata, tensors.iter().map(|(n, t)| (*n, *t))),
+    );
     let mut bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| ck(path, format!("cannot serialize: {e}")))?;
     canonical_header(&mut bytes).map_err(|e| ck(path, format!("cannot canonicalize: {e}")))?;
@@ -161,6 +199,22 @@ pub fn load_tensors(path: &Path) -> Result<Loaded> {
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect();
         out.push((name, Tensor::from_vec(rows, cols, data)?));
+    }
+    let mut metadata = metadata;
+    let stored = metadata.remove(CHECKSUM_KEY).ok_or_else(|| {
+        ck(
+            path,
+            "no checksum (not written by this graphop): delete it to recompute",
+        )
+    })?;
+    let actual = checksum(&metadata, out.iter().map(|(n, t)| (n.as_str(), t)));
+    if stored != actual {
+        return Err(ck(
+            path,
+            format!(
+                "checksum mismatch (stored {stored}, contents {actual}): the file is corrupted"
+            ),
+        ));
     }
     Ok((out, metadata))
 }
@@ -271,6 +325,41 @@ mod tests {
             assert_eq!(back.get(k), Some(v));
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn regression_a_flipped_bit_in_a_checkpoint_is_detected() {
+        let dir = tmpdir("flip");
+        let path = dir.join("p.safetensors");
+        let s = store();
+        s.save(&path, &BTreeMap::new()).unwrap();
+        let clean = std::fs::read(&path).unwrap();
+        // The last byte is tensor data; flipping one of its bits keeps a valid safetensors
+        // file with a different value.
+        let mut bytes = clean.clone();
+        *bytes.last_mut().unwrap() ^= 0x04;
+        std::fs::write(&path, &bytes).unwrap();
+        let err = store().load(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("checksum mismatch") && err.contains("p.safetensors"),
+            "{err}"
+        );
+        // A metadata value edited in place is caught too.
+        let mut edited = clean.clone();
+        let at = edited
+            .windows(17)
+            .position(|w| w == b"graphop.params.v1")
+            .unwrap();
+        edited[at + 16] = b'2';
+        std::fs::write(&path, &edited).unwrap();
+        assert!(
+            store()
+                .load(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("checksum mismatch")
+        );
+        std::fs::remove_dir_all(dir).unwrap();
     }
 
     #[test]
