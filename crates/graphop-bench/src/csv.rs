@@ -147,6 +147,39 @@ pub fn render(rows: &[Row]) -> String {
     out
 }
 
+/// `rows` as a sealed cache file: a first line `# <label>=<key> sha256=<hash of the rest>`,
+/// then the CSV. [`unseal`] gives the rows back only when both the key and the hash match,
+/// so a hand-edited or truncated cache is never used.
+pub fn seal(label: &str, key: &str, rows: &[Row]) -> String {
+    let body = render(rows);
+    format!(
+        "# {label}={key} sha256={}\n{body}",
+        graphop_splits::sha256_hex(&body)
+    )
+}
+
+/// Why a sealed file cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Unsealed {
+    /// It was written for another key (another profile, run or configuration).
+    OtherKey,
+    /// Its contents do not match its hash (edited, truncated or corrupted), or it has none.
+    Corrupted,
+}
+
+/// The CSV body of a file written by [`seal`] with `label` and `key`.
+pub fn unseal<'a>(text: &'a str, label: &str, key: &str) -> std::result::Result<&'a str, Unsealed> {
+    let (first, body) = text.split_once('\n').ok_or(Unsealed::Corrupted)?;
+    let rest = first
+        .strip_prefix(&format!("# {label}={key}"))
+        .ok_or(Unsealed::OtherKey)?;
+    let hash = rest.strip_prefix(" sha256=").ok_or(Unsealed::Corrupted)?;
+    if hash != graphop_splits::sha256_hex(body) {
+        return Err(Unsealed::Corrupted);
+    }
+    Ok(body)
+}
+
 /// Parses file contents written by [`render`].
 pub fn parse(text: &str, origin: &str) -> Result<Vec<Row>> {
     let mut lines = text.lines();
@@ -165,6 +198,37 @@ pub fn read(path: &Path) -> Result<Vec<Row>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     parse(&text, &path.display().to_string())
+}
+
+#[cfg(test)]
+mod seal_tests {
+    use super::*;
+
+    #[test]
+    fn regression_an_edited_cache_is_refused() {
+        let row = Row {
+            family: "hopper".into(),
+            split: "train".into(),
+            variant: "v".into(),
+            model: "mlp".into(),
+            seed: 0,
+            metric: "nmse".into(),
+            horizon: 1,
+            value: 0.25,
+        };
+        let text = seal("key", "abc", std::slice::from_ref(&row));
+        assert_eq!(
+            parse(unseal(&text, "key", "abc").unwrap(), "t").unwrap(),
+            vec![row]
+        );
+        assert_eq!(unseal(&text, "key", "xyz"), Err(Unsealed::OtherKey));
+        let edited = text.replace("0.25", "0.15");
+        assert_eq!(unseal(&edited, "key", "abc"), Err(Unsealed::Corrupted));
+        let truncated = &text[..text.len() - 3];
+        assert_eq!(unseal(truncated, "key", "abc"), Err(Unsealed::Corrupted));
+        let unsigned = format!("# key=abc\n{}", render(&[]));
+        assert_eq!(unseal(&unsigned, "key", "abc"), Err(Unsealed::Corrupted));
+    }
 }
 
 #[cfg(test)]

@@ -41,7 +41,7 @@ use graphop_morph::MorphologyGraph;
 use graphop_sim::{Env, EnvConfig, LocomotionEnv};
 use graphop_splits::{
     Morphology, Multipliers, PreparedVariant, Quantity, Split, SplitTable, Variant, VariantDataset,
-    sha256_hex, write_atomic,
+    sha256_hex,
 };
 use graphop_tensor::Tensor;
 use graphop_wm::baselines::{GnnWm, MlpWm, MlpWmConfig};
@@ -841,11 +841,7 @@ fn cache_path(out: &Path, family: &str, name: &str) -> PathBuf {
 }
 
 fn store(path: &Path, key: &str, rows: &[Row]) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let text = format!("# key={key}\n{}", csv::render(rows));
-    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    crate::pipeline::write_rows(path, key, rows)
 }
 
 /// The family's morphology and simulator rows: the `multiplier:*` / `override:*` rows of every
@@ -932,12 +928,7 @@ pub fn model_rows(
 }
 
 fn cached(path: &Path, key: &str) -> Option<Vec<Row>> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let (first, rest) = text.split_once('\n')?;
-    if first != format!("# key={key}") {
-        return None;
-    }
-    csv::parse(rest, &path.display().to_string()).ok()
+    crate::pipeline::cached_rows(path, key).ok().flatten()
 }
 
 fn operator_swap(ctx: &mut Ctx<'_>, setup: &Setup<'_>, l: &mut Loaded) -> Result<()> {

@@ -629,12 +629,14 @@ pub(crate) fn cached_rows(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(None);
     };
-    let Some((first, rest)) = text.split_once('\n') else {
-        return Ok(None);
+    let rest = match super::csv::unseal(&text, "key", key) {
+        Ok(body) => body,
+        Err(super::csv::Unsealed::OtherKey) => return Ok(None),
+        Err(super::csv::Unsealed::Corrupted) => {
+            tracing::warn!(path = %path.display(), "cache does not match its checksum: recomputing");
+            return Ok(None);
+        }
     };
-    if first != format!("# key={key}") {
-        return Ok(None);
-    }
     match super::csv::parse(rest, &path.display().to_string()) {
         Ok(rows) => Ok(Some(rows)),
         Err(e) => {
@@ -649,7 +651,7 @@ pub(crate) fn write_rows(path: &Path, key: &str, rows: &[Row]) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let text = format!("# key={key}\n{}", super::csv::render(rows));
+    let text = super::csv::seal("key", key, rows);
     write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -114,10 +114,11 @@ pub fn record_profile(profile: &Profile, out: &Path, replace: bool) -> Result<()
     write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Writes one part: `# profile=<hash>` then the rows as CSV, atomically.
+/// Writes one part, sealed ([`csv::seal`]: `# profile=<hash> sha256=<hash of the rows>`, then
+/// the rows as CSV), atomically.
 pub fn write_part(path: &Path, profile: &Profile, rows: &[Row]) -> Result<()> {
     let (_, key) = profile_json(profile);
-    let text = format!("# profile={key}\n{}", csv::render(rows));
+    let text = csv::seal("profile", &key, rows);
     write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
@@ -125,14 +126,17 @@ fn read_part(path: &Path, key: &str) -> Result<Option<Vec<Row>>> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(None);
     };
-    let (first, rest) = text.split_once('\n').unwrap_or((&text, ""));
-    if first != format!("# profile={key}") {
-        bail!(
+    match csv::unseal(&text, "profile", key) {
+        Ok(body) => csv::parse(body, &path.display().to_string()).map(Some),
+        Err(csv::Unsealed::OtherKey) => bail!(
             "{}: computed with another profile than parts/profile.json (rerun its unit)",
             path.display()
-        );
+        ),
+        Err(csv::Unsealed::Corrupted) => bail!(
+            "{}: does not match its checksum (edited, truncated or corrupted): rerun its unit",
+            path.display()
+        ),
     }
-    csv::parse(rest, &path.display().to_string()).map(Some)
 }
 
 /// The rows of one cell: every training split of the family, open-loop evaluation then
