@@ -14,6 +14,11 @@
 //! - [`graph`]: the morphology graph of an MJCF model;
 //! - [`dataset`]: a split's datasets (collected through the content-hash cache) as the
 //!   D4RL arrays of the `.npz` export.
+//!
+//! No `unsafe` is written here (`tests/tidy.rs` checks the sources); the lint cannot be
+//! forbidden because PyO3's macros expand to `unsafe` FFI glue.
+
+#![warn(missing_docs)]
 
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
