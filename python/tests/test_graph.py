@@ -21,7 +21,13 @@ def test_graph_matches_xtask_graph_json(family):
     assert list(g.edge_static_columns) == ref["edge_static"]["columns"]
     assert g.node_static.tolist() == ref["node_static"]["rows"]
     assert g.edge_static.tolist() == ref["edge_static"]["rows"]
-    assert g.incidence.tolist() == ref["incidence"]
+    # `xtask graph --json` writes the incidence sparsely: (node, edge, ±1) entries.
+    sparse = ref["incidence"]
+    dense = np.zeros((sparse["rows"], sparse["columns"]))
+    for node, edge, sign in sparse["entries"]:
+        dense[node, edge] = sign
+    assert g.incidence.shape == dense.shape
+    assert g.incidence.tolist() == dense.tolist()
     assert g.edges.tolist() == [[e["parent"], e["child"]] for e in ref["joint_edges"]]
     assert g.actuator_edges.tolist() == [a["joint_edge"] for a in ref["actuator_edges"]]
     assert g.node_parent.tolist() == [-1 if n["parent"] is None else n["parent"] for n in ref["nodes"]]
