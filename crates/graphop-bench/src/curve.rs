@@ -14,9 +14,8 @@ use graphop_wm::WorldModel;
 
 use crate::csv::{self, Row};
 use crate::error::{Result, ResultExt as _};
-use crate::evaluate;
 use crate::headline::HEADLINE_HORIZON;
-use crate::pipeline::{Cell, nmse_row, scoring_std};
+use crate::pipeline::{Cell, Scoring, eval_splits};
 use crate::profile::Profile;
 
 /// The metric prefix of learning-curve rows.
@@ -66,16 +65,24 @@ impl Curve {
         model: &mut dyn WorldModel,
     ) -> Result<()> {
         let horizon = HEADLINE_HORIZON.min(profile.max_horizon());
-        for d in cell.data.datasets.variants.iter().filter(|d| {
-            let split = d.info().split;
-            !split.is_training() && split.training_split() == cell.training
-        }) {
-            let std = scoring_std(cell.data, d)?;
-            let starts = profile.eval_starts(d)?;
-            let predicted = evaluate::predict(model, cell.data.task, d, &starts, horizon)
+        let held_out = eval_splits(cell)
+            .into_iter()
+            .filter(|d| !d.info().split.is_training());
+        for d in held_out {
+            let scoring = Scoring {
+                horizon,
+                ..Scoring::of(profile, d)?
+            };
+            let predicted = scoring
+                .predict(model, cell.data.task)
                 .with_context(|| format!("{}: curve at step {step}", cell.label()))?;
-            for e in evaluate::score(&predicted, d, &starts, horizon, &std, &[horizon])? {
-                let mut row = nmse_row(cell.data, d, &cell.spec.name, cell.seed, e.horizon, e.nmse);
+            for mut row in scoring.rows(
+                cell.data,
+                &cell.spec.name,
+                cell.seed,
+                &predicted,
+                &[horizon],
+            )? {
                 row.metric = format!("{CURVE}{step}");
                 self.rows.push(row);
             }

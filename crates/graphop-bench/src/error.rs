@@ -4,8 +4,6 @@
 //! adds what the benchmark was doing (the file, the cell, the field) around it, so the
 //! message reads as a chain from the outermost step to the root cause.
 
-use std::path::PathBuf;
-
 /// Errors of the benchmark crate.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
@@ -22,15 +20,6 @@ pub enum BenchError {
     /// file).
     #[error("{0}")]
     Invalid(String),
-    /// A file or directory could not be read or written.
-    #[error("{path}: {source}")]
-    File {
-        /// The path.
-        path: PathBuf,
-        /// The operating system's error.
-        #[source]
-        source: std::io::Error,
-    },
     /// Input or output failed.
     #[error(transparent)]
     Io(#[from] std::io::Error),

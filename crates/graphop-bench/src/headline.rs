@@ -51,16 +51,42 @@ pub fn write(md: &mut String, figures_dir: &Path, rows: &[Row]) -> Result<()> {
         let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
         writeln!(md, "### {family}\n")?;
         data_line(md, &fam)?;
-        table(md, &family, &fam)?;
-        verdict(md, &family, &fam)?;
-        learning_curves(md, figures_dir, &family, &fam)?;
+        let splits = split_order(distinct(
+            fam.iter()
+                .filter(|r| r.metric == "nmse")
+                .map(|r| r.split.as_str()),
+        ));
+        let per_split: Vec<(String, Vec<Line>)> = splits
+            .into_iter()
+            .map(|split| {
+                let lines = lines(&family, &split, &cell(&fam, &split))?;
+                Ok((split, lines))
+            })
+            .collect::<Result<_>>()?;
+        table(md, &per_split)?;
+        let extrapolation = per_split
+            .iter()
+            .find(|(s, _)| s == "extrapolation")
+            .map_or(&[][..], |(_, l)| l.as_slice());
+        verdict(md, &family, extrapolation)?;
+        let floor = extrapolation
+            .iter()
+            .find(|l| l.model == SIM_BLIND)
+            .map(|l| l.point);
+        learning_curves(md, figures_dir, &family, &fam, floor)?;
     }
     Ok(())
 }
 
 /// The extrapolation learning curve of every learned model beside the blind floor, and what
 /// budget the best model's last measured rate would need to reach the floor.
-fn learning_curves(md: &mut String, figures_dir: &Path, family: &str, fam: &[&Row]) -> Result<()> {
+fn learning_curves(
+    md: &mut String,
+    figures_dir: &Path,
+    family: &str,
+    fam: &[&Row],
+    floor: Option<f64>,
+) -> Result<()> {
     let split = "extrapolation";
     let rows: Vec<&Row> = fam
         .iter()
@@ -90,10 +116,6 @@ fn learning_curves(md: &mut String, figures_dir: &Path, family: &str, fam: &[&Ro
         }
         curves.push(Curve { model, points });
     }
-    let floor = lines(family, split, &cell(fam, split))?
-        .into_iter()
-        .find(|l| l.model == SIM_BLIND)
-        .map(|l| l.point);
     if let Some(f) = floor {
         let xs: Vec<usize> = curves
             .iter()
@@ -220,21 +242,13 @@ fn lines(family: &str, split: &str, cell: &[&Row]) -> Result<Vec<Line>> {
     for model in distinct(cell.iter().map(|r| r.model.as_str())) {
         let mr: Vec<&Row> = cell.iter().copied().filter(|r| r.model == model).collect();
         let ci = aggregate(&mr, &format!("headline/{family}/{split}/{model}"))?;
-        let seeds = distinct(
-            mr.iter()
-                .map(|r| r.seed.to_string())
-                .collect::<Vec<_>>()
-                .iter()
-                .map(String::as_str),
-        );
+        let mut seeds: Vec<u64> = mr.iter().map(|r| r.seed).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
         let per_seed: Vec<f64> = seeds
             .iter()
-            .map(|s| {
-                let v: Vec<f64> = mr
-                    .iter()
-                    .filter(|r| &r.seed.to_string() == s)
-                    .map(|r| r.value)
-                    .collect();
+            .map(|&s| {
+                let v: Vec<f64> = mr.iter().filter(|r| r.seed == s).map(|r| r.value).collect();
                 iqm(&v)
             })
             .collect::<Result<_, _>>()?;
@@ -261,22 +275,15 @@ fn cell<'a>(fam: &[&'a Row], split: &str) -> Vec<&'a Row> {
         .collect()
 }
 
-fn table(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
+fn table(md: &mut String, per_split: &[(String, Vec<Line>)]) -> Result<()> {
     writeln!(
         md,
         "| split | model | H={HEADLINE_HORIZON} IQM [95 % CI] | × floor | beats floor | seed spread |"
     )?;
     writeln!(md, "|---|---|---|---|---|---|")?;
-    let splits = split_order(distinct(
-        fam.iter()
-            .filter(|r| r.metric == "nmse")
-            .map(|r| r.split.as_str()),
-    ));
-    for split in splits {
-        let rows = cell(fam, &split);
-        let lines = lines(family, &split, &rows)?;
+    for (split, lines) in per_split {
         let floor = lines.iter().find(|l| l.model == SIM_BLIND).map(|l| l.point);
-        for l in &lines {
+        for l in lines {
             let ratio = floor
                 .filter(|f| *f > 0.0)
                 .map_or("–".into(), |f| format!("{:.1}", l.point / f));
@@ -307,9 +314,8 @@ fn table(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
     Ok(())
 }
 
-fn verdict(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
-    let rows = cell(fam, "extrapolation");
-    let lines = lines(family, "extrapolation", &rows)?;
+/// The family's verdict from its extrapolation lines at the headline horizon.
+fn verdict(md: &mut String, family: &str, lines: &[Line]) -> Result<()> {
     let floor = lines.iter().find(|l| l.model == SIM_BLIND);
     let best = lines
         .iter()

@@ -480,7 +480,7 @@ pub(crate) fn trained_model(
 }
 
 /// The datasets a cell is evaluated on: every variant whose split trains on the cell's split.
-fn eval_splits<'a>(cell: &Cell<'a>) -> Vec<&'a VariantDataset> {
+pub(crate) fn eval_splits<'a>(cell: &Cell<'a>) -> Vec<&'a VariantDataset> {
     cell.data
         .datasets
         .variants
@@ -501,8 +501,6 @@ fn evaluate_cell(
     cell: &Cell<'_>,
     model: &mut dyn WorldModel,
 ) -> Result<Vec<Row>> {
-    let std = normalizer(cell.data, cell.training)?.observation.scales();
-    let horizon = profile.max_horizon();
     let datasets = eval_splits(cell);
     let bar = ProgressBar::new(datasets.len() as u64);
     bar.set_prefix(format!("eval {}", cell.label()));
@@ -511,30 +509,79 @@ fn evaluate_cell(
     );
     let mut rows = Vec::new();
     for d in datasets {
-        let starts = profile.eval_starts(d)?;
-        let predicted = evaluate::predict(model, cell.data.task, d, &starts, horizon)
+        let scoring = Scoring::of(profile, d)?;
+        let predicted = scoring
+            .predict(model, cell.data.task)
             .with_context(|| format!("{}: predicting variant {}", cell.label(), d.info().id))?;
-        for e in evaluate::score(
+        rows.extend(scoring.rows(
+            cell.data,
+            &cell.spec.name,
+            cell.seed,
             &predicted,
-            d,
-            &starts,
-            horizon,
-            &std,
             &profile.eval.horizons,
-        )? {
-            rows.push(nmse_row(
-                cell.data,
-                d,
-                &cell.spec.name,
-                cell.seed,
-                e.horizon,
-                e.nmse,
-            ));
-        }
+        )?);
         bar.inc(1);
     }
     bar.finish_and_clear();
     Ok(rows)
+}
+
+/// What one variant's rows are scored on: its dataset, the rollout starts and their length.
+pub(crate) struct Scoring<'a> {
+    /// The variant's dataset.
+    pub(crate) dataset: &'a VariantDataset,
+    /// Where the rollouts start.
+    pub(crate) starts: Vec<evaluate::Start>,
+    /// Steps per rollout.
+    pub(crate) horizon: usize,
+}
+
+impl<'a> Scoring<'a> {
+    /// The profile's evaluation of `dataset`: its starts, rolled to the longest horizon.
+    pub(crate) fn of(profile: &Profile, dataset: &'a VariantDataset) -> Result<Scoring<'a>> {
+        Ok(Scoring {
+            dataset,
+            starts: profile.eval_starts(dataset)?,
+            horizon: profile.max_horizon(),
+        })
+    }
+
+    /// A world model's predicted rollouts ([`evaluate::predict`]).
+    pub(crate) fn predict(
+        &self,
+        model: &mut dyn WorldModel,
+        task: graphop_sim::Task,
+    ) -> Result<Vec<f64>> {
+        evaluate::predict(model, task, self.dataset, &self.starts, self.horizon)
+    }
+
+    /// The `nmse` rows of `model` (seed `seed`) at `horizons`: `predicted` scored against the
+    /// recorded rollouts with the training-split std.
+    pub(crate) fn rows(
+        &self,
+        data: &FamilyData,
+        model: &str,
+        seed: u64,
+        predicted: &[f64],
+        horizons: &[usize],
+    ) -> Result<Vec<Row>> {
+        let (d, std) = (self.dataset, scoring_std(data, self.dataset)?);
+        Ok(
+            evaluate::score(predicted, d, &self.starts, self.horizon, &std, horizons)?
+                .into_iter()
+                .map(|e| Row {
+                    family: data.family.clone(),
+                    split: d.info().split.to_string(),
+                    variant: d.info().id.clone(),
+                    model: model.to_string(),
+                    seed,
+                    metric: "nmse".into(),
+                    horizon: e.horizon,
+                    value: e.nmse,
+                })
+                .collect(),
+        )
+    }
 }
 
 /// The training-split std that scores a variant's errors (each observation dimension).
@@ -542,27 +589,6 @@ pub(crate) fn scoring_std(data: &FamilyData, d: &VariantDataset) -> Result<Vec<f
     Ok(normalizer(data, d.info().split.training_split())?
         .observation
         .scales())
-}
-
-/// An `nmse` row of `model` on the variant of `d`.
-pub(crate) fn nmse_row(
-    data: &FamilyData,
-    d: &VariantDataset,
-    model: &str,
-    seed: u64,
-    horizon: usize,
-    value: f64,
-) -> Row {
-    Row {
-        family: data.family.clone(),
-        split: d.info().split.to_string(),
-        variant: d.info().id.clone(),
-        model: model.to_string(),
-        seed,
-        metric: "nmse".into(),
-        horizon,
-        value,
-    }
 }
 
 /// What each variant's dataset shows: the share of healthy states and the mean forward
@@ -594,31 +620,17 @@ pub fn dataset_rows(profile: &Profile, data: &FamilyData) -> Vec<Row> {
 
 /// Rows of the "predict no change" reference on every split (one seed: the first).
 pub fn no_change_rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
-    let horizon = profile.max_horizon();
     let mut rows = Vec::new();
     for d in &data.datasets.variants {
-        let std = normalizer(data, d.info().split.training_split())?
-            .observation
-            .scales();
-        let starts = profile.eval_starts(d)?;
-        let predicted = evaluate::no_change(d, &starts, horizon);
-        for e in evaluate::score(
+        let scoring = Scoring::of(profile, d)?;
+        let predicted = evaluate::no_change(d, &scoring.starts, scoring.horizon);
+        rows.extend(scoring.rows(
+            data,
+            NO_CHANGE,
+            profile.seeds[0],
             &predicted,
-            d,
-            &starts,
-            horizon,
-            &std,
             &profile.eval.horizons,
-        )? {
-            rows.push(nmse_row(
-                data,
-                d,
-                NO_CHANGE,
-                profile.seeds[0],
-                e.horizon,
-                e.nmse,
-            ));
-        }
+        )?);
     }
     Ok(rows)
 }

@@ -29,7 +29,7 @@ use rayon::prelude::*;
 use crate::csv::Row;
 use crate::error::{Result, ResultExt as _, ensure};
 use crate::evaluate::{self, Start};
-use crate::pipeline::FamilyData;
+use crate::pipeline::{FamilyData, Scoring};
 use crate::profile::Profile;
 
 /// The variant's own simulator from the stored state (must score 0).
@@ -44,6 +44,7 @@ pub const SIM_CANONICAL: &str = "sim-canonical";
 /// A compiled morphology a reference simulates.
 struct Simulator {
     id: String,
+    morphology: Morphology,
     model: Arc<Model>,
 }
 
@@ -53,6 +54,7 @@ impl Simulator {
         let model = Model::from_xml_str(&mjcf).with_context(|| format!("compiling {id}"))?;
         Ok(Simulator {
             id: id.to_string(),
+            morphology: morphology.clone(),
             model: Arc::new(model),
         })
     }
@@ -166,18 +168,13 @@ fn predictions(
         "no {} morphologies",
         variant.split.training_split()
     );
-    let nearest = training
+    let distance = |s: &Simulator| {
+        data.table
+            .distance(&data.set.groups, &variant.morphology, &s.morphology)
+    };
+    let nearest = *training
         .iter()
-        .zip(simulators.morphologies(variant.split.training_split()))
-        .map(|(s, m)| {
-            (
-                s,
-                data.table
-                    .distance(&data.set.groups, &variant.morphology, m),
-            )
-        })
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(s, _)| *s)
+        .min_by(|a, b| distance(a).total_cmp(&distance(b)))
         .expect("training is not empty");
     let task = data.task;
     Ok(vec![
@@ -209,7 +206,7 @@ fn predictions(
 
 /// The compiled training morphologies of every training split, and the canonical model.
 struct References {
-    train: Vec<(Split, Simulator, Morphology)>,
+    train: Vec<(Split, Simulator)>,
     canonical: Simulator,
 }
 
@@ -217,11 +214,7 @@ impl References {
     fn compile(data: &FamilyData) -> Result<References> {
         let mut train = Vec::new();
         for v in data.set.variants.iter().filter(|v| v.split.is_training()) {
-            train.push((
-                v.split,
-                Simulator::compile(data, &v.id, &v.morphology)?,
-                v.morphology.clone(),
-            ));
+            train.push((v.split, Simulator::compile(data, &v.id, &v.morphology)?));
         }
         let canonical = Morphology::from_multipliers(Multipliers::CANONICAL)?;
         Ok(References {
@@ -237,48 +230,30 @@ impl References {
             .map(|t| &t.1)
             .collect()
     }
-
-    fn morphologies(&self, split: Split) -> impl Iterator<Item = &Morphology> {
-        self.train
-            .iter()
-            .filter(move |t| t.0 == split)
-            .map(|t| &t.2)
-    }
 }
 
 /// The `sim-*` rows of a family on every evaluated variant of every split (one seed: the
 /// profile's first, like the other references).
 pub fn rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
     let simulators = References::compile(data)?;
-    let horizon = profile.max_horizon();
     let per_variant: Vec<Vec<Row>> = data
         .datasets
         .variants
         .par_iter()
         .map(|d| -> Result<Vec<Row>> {
-            let std = crate::pipeline::scoring_std(data, d)?;
-            let starts = profile.eval_starts(d)?;
+            let scoring = Scoring::of(profile, d)?;
             let mut rows = Vec::new();
-            for (name, predicted) in predictions(data, &simulators, d, &starts, horizon)
-                .with_context(|| format!("simulator references on variant {}", d.info().id))?
+            for (name, predicted) in
+                predictions(data, &simulators, d, &scoring.starts, scoring.horizon)
+                    .with_context(|| format!("simulator references on variant {}", d.info().id))?
             {
-                for e in evaluate::score(
+                rows.extend(scoring.rows(
+                    data,
+                    name,
+                    profile.seeds[0],
                     &predicted,
-                    d,
-                    &starts,
-                    horizon,
-                    &std,
                     &profile.eval.horizons,
-                )? {
-                    rows.push(crate::pipeline::nmse_row(
-                        data,
-                        d,
-                        name,
-                        profile.seeds[0],
-                        e.horizon,
-                        e.nmse,
-                    ));
-                }
+                )?);
             }
             Ok(rows)
         })

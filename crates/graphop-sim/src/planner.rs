@@ -127,8 +127,7 @@ impl Planner {
         // Warm start: the best plan shifted by one step, the last step repeated.
         let n = self.plan.len();
         self.plan[..n - a].copy_from_slice(&self.best[a..]);
-        let last = self.best[n - a..].to_vec();
-        self.plan[n - a..].copy_from_slice(&last);
+        self.plan[n - a..].copy_from_slice(&self.best[n - a..]);
         Ok(())
     }
 

@@ -69,8 +69,7 @@ impl Aligner {
             });
         }
         let source_depth = depth_at(&mut self.from, qpos, qvel);
-        let q0_from = self.from.model().qpos0().to_vec();
-        let q0_to = self.to.model().qpos0().to_vec();
+        let (q0_from, q0_to) = (self.from.model().qpos0(), self.to.model().qpos0());
         let mut q: Vec<f64> = (0..nq).map(|i| q0_to[i] + (qpos[i] - q0_from[i])).collect();
         let depth = depth_at(&mut self.to, &q, qvel);
         let lift = (depth - source_depth).max(0.0);
