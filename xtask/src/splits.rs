@@ -279,7 +279,12 @@ fn measure(args: &SplitsArgs) -> Result<()> {
         for d in &data.pairs {
             let a = by_id(&d.meta.variants[0].id).context("a pair of an unknown variant")?;
             let b = by_id(&d.meta.variants[1].id).context("a pair of an unknown variant")?;
-            raw_paired.extend(paired_jobs(task, a, b, d));
+            let a_data = data
+                .variants
+                .iter()
+                .find(|v| v.info().id == a.info.id)
+                .context("a pair whose first variant has no dataset")?;
+            raw_paired.extend(paired_jobs(task, (a, a_data), b, d));
         }
     }
     let start = Instant::now();

@@ -52,6 +52,7 @@ pub mod profile;
 pub mod references;
 pub mod report;
 pub mod slurm;
+pub mod training_log;
 
 use std::path::Path;
 use std::time::Duration;

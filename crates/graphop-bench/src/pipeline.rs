@@ -253,7 +253,7 @@ pub struct Cell<'a> {
 /// models, their training objective, the evaluation rule or the planner change in a way the
 /// content keys (profile, model spec, training configuration, dataset hashes) cannot see, so
 /// that no stale result is reused. Part of every cell's content key.
-pub const SEMANTICS_VERSION: u32 = 5;
+pub const SEMANTICS_VERSION: u32 = 6;
 
 /// The run directory of (family, training split, model, seed): `out/runs/<Cell::label>`.
 pub fn run_dir(out: &Path, family: &str, training: Split, model: &str, seed: u64) -> PathBuf {
@@ -416,9 +416,28 @@ pub fn run_cell(
     let t0 = std::time::Instant::now();
     let mut rows = evaluate_cell(profile, cell, built.world_model())?;
     rows.extend(Curve::load(&cell.run_dir(out), u64::MAX)?.into_rows());
+    rows.extend(training_log_rows(cell, out)?);
     write_rows(&eval_path, &eval_key, &rows)?;
     timings.add("eval", t0.elapsed());
     Ok(rows)
+}
+
+/// The operator-diagnostic and loss-share rows of the cell's training log.
+fn training_log_rows(cell: &Cell<'_>, out: &Path) -> Result<Vec<Row>> {
+    let weights = match cell.spec.kind {
+        ModelKind::Graphop | ModelKind::Gnn => {
+            cell.spec.wm_config(shapes(cell.data)?.body_types)?.loss
+        }
+        ModelKind::Mlp | ModelKind::MlpContext => graphop_wm::LossWeights::default(),
+    };
+    let split = cell.training.to_string();
+    let id = crate::training_log::RunId {
+        family: &cell.data.family,
+        split: &split,
+        model: &cell.spec.name,
+        seed: cell.seed,
+    };
+    crate::training_log::rows(&cell.run_dir(out), &id, &weights)
 }
 
 /// The cell's trained model: training resumed from the run directory's last checkpoint, or

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Result, ResultExt as _, bail, ensure, invalid};
 use graphop_plan::{ConfigError, MppiConfig};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
-use graphop_wm::{Ablation, FeatureDims, WmConfig};
+use graphop_wm::{Ablation, FeatureDims, RolloutEdgeFeatures, WmConfig};
 use serde::{Deserialize, Serialize};
 
 /// The families the benchmark knows.
@@ -163,6 +163,9 @@ pub struct ModelSpec {
     /// Ablation switches (graphop only).
     #[serde(default)]
     pub ablation: Ablation,
+    /// The edge joint state of latent rollouts (graphop only; `frozen` when absent).
+    #[serde(default)]
+    pub rollout_edge_features: Option<RolloutEdgeFeatures>,
 }
 
 impl ModelSpec {
@@ -182,6 +185,7 @@ impl ModelSpec {
             init_std: self.init_std,
             dims: FeatureDims::morph_schema(body_types),
             ablation: self.ablation.clone(),
+            rollout_edge_features: self.rollout_edge_features.unwrap_or_default(),
             ..base
         };
         cfg.validate()
@@ -299,12 +303,17 @@ impl Profile {
             ),
             (
                 "collection.paired_pairs".into(),
-                c.paired_pairs as u64,
+                c.paired_pairs.unwrap_or(0) as u64,
                 100_000,
             ),
             (
                 "collection.paired_segments_per_pair".into(),
                 c.paired_segments_per_pair as u64,
+                100_000,
+            ),
+            (
+                "collection.paired_segment_length".into(),
+                c.paired_segment_length as u64,
                 100_000,
             ),
             (
@@ -445,6 +454,14 @@ impl Profile {
                         field("ablation")
                     );
                 }
+                ModelKind::Gnn | ModelKind::Mlp | ModelKind::MlpContext
+                    if m.rollout_edge_features.is_some() =>
+                {
+                    bail!(
+                        "field `{}`: applies to kind `graphop` only",
+                        field("rollout_edge_features")
+                    );
+                }
                 ModelKind::Graphop | ModelKind::Gnn => {
                     if m.morph_dim == Some(0) {
                         bail!("field `{}`: must be at least 1", field("morph_dim"));
@@ -576,7 +593,7 @@ mod tests {
 
     #[test]
     fn shipped_profiles_parse_and_validate() {
-        for name in ["smoke", "quick", "standard", "paper"] {
+        for name in ["smoke", "quick", "standard", "ablate", "paper"] {
             let p = Profile::parse(&shipped(name), name).unwrap();
             assert_eq!(p.name, name);
         }

@@ -187,6 +187,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
         planning(&mut md, &family, &fam)?;
         operator_swap(&mut md, &figures_dir, &family, &fam)?;
         spectrum(&mut md, &figures_dir, &family, &fam)?;
+        crate::training_log::section(&mut md, &family, &fam)?;
     }
     write_atomic(&dir.join("report.md"), md.as_bytes())
         .with_context(|| format!("writing {}", dir.join("report.md").display()))?;

@@ -688,14 +688,15 @@ pub trait SegmentSource {
         horizon: usize,
     ) -> Result<SegmentBatch, Self::Error>;
 
-    /// `batch_size` paired segments, drawn with `seed`; `None` if the source has no pairs.
+    /// `batch_size` paired segments, drawn with `seed`, each whole from its aligned start
+    /// (both sides start at one state at the aligned pose and share their actions); `None`
+    /// if the source has no pairs.
     fn next_paired_batch(
         &mut self,
         seed: u64,
         batch_size: usize,
-        horizon: usize,
     ) -> Result<Option<PairedSegmentBatch>, Self::Error> {
-        let _ = (seed, batch_size, horizon);
+        let _ = (seed, batch_size);
         Ok(None)
     }
 }

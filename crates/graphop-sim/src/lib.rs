@@ -41,7 +41,7 @@ pub use planner::{Planner, PlannerSpec};
 pub use policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
 pub use rollout::{
     PairedJob, RolloutJob, Trajectory, collect, collect_paired, noise_rollout, paired_rollout,
-    rollout, rollout_from, rollout_with_planner,
+    rollout, rollout_from, rollout_from_state, rollout_with_planner,
 };
 pub use task::{HealthRule, RewardTerms, Task, TaskSpec, UnknownTask, VelocityNoise};
 pub use transfer::{AlignedState, Aligner};

@@ -1,10 +1,9 @@
 //! Trajectories: single rollouts, paired rollouts of two morphology variants, and parallel
 //! collection over many (variant, seed) jobs.
 //!
-//! Paired rollouts are the paper's paired-morphology data: two variants start from the same
-//! normalized initial pose (the same [`ResetNoise`] draws, scaled by the task's noise scale
-//! and added to each variant's own `qpos0`) and are driven by the same normalized action
-//! sequence.
+//! Paired rollouts are the paper's paired-morphology data: two variants start from one state
+//! at the aligned pose (a state of the first variant and its counterpart on the second, see
+//! [`crate::transfer`]) and are driven by the same normalized action sequence.
 //!
 //! Parallel collection runs each job on its own [`LocomotionEnv`] (its own `mjData`, a shared
 //! read-only `Model`) inside the caller's rayon pool. Every random number of a job comes from
@@ -19,6 +18,7 @@ use crate::model::Model;
 use crate::planner::{Planner, PlannerSpec};
 use crate::policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
 use crate::task::Task;
+use crate::transfer::Aligner;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -154,7 +154,36 @@ pub fn rollout_from(
     steps: usize,
 ) -> Result<Trajectory, SimError> {
     let mut traj = Trajectory::start(env, seed, steps);
-    let mut obs = env.reset_with_noise(noise)?;
+    let obs = env.reset_with_noise(noise)?;
+    continue_rollout(env, &mut traj, obs, policy, steps)?;
+    Ok(traj)
+}
+
+/// Runs one episode of at most `steps` steps from the explicit state `(qpos, qvel)` under
+/// `policy`, stopping as [`rollout_from`] does.
+pub fn rollout_from_state(
+    env: &mut LocomotionEnv,
+    qpos: &[f64],
+    qvel: &[f64],
+    seed: u64,
+    policy: &mut dyn Policy,
+    steps: usize,
+) -> Result<Trajectory, SimError> {
+    let mut traj = Trajectory::start(env, seed, steps);
+    let obs = env.reset_to_state(qpos, qvel)?;
+    continue_rollout(env, &mut traj, obs, policy, steps)?;
+    Ok(traj)
+}
+
+/// Records the current state of a freshly reset `env`, then steps `policy` until `steps`
+/// steps, termination, truncation or divergence.
+fn continue_rollout(
+    env: &mut LocomotionEnv,
+    traj: &mut Trajectory,
+    mut obs: Observation,
+    policy: &mut dyn Policy,
+    steps: usize,
+) -> Result<(), SimError> {
     traj.push_state(env, &obs, env.is_healthy());
     let mut action = vec![0.0; env.action_dim()];
     for t in 0..steps {
@@ -176,7 +205,7 @@ pub fn rollout_from(
             break;
         }
     }
-    Ok(traj)
+    Ok(())
 }
 
 /// The reset noise of `seed` for `env`'s task and dimensions (zeros if the environment's
@@ -252,15 +281,16 @@ pub fn rollout_with_planner(
     Ok(traj)
 }
 
-/// Paired rollouts of two variants of one task: the same normalized initial pose (reset
-/// noise of `seed`) and the same normalized action sequence (noise policy of `seed`). Each
+/// Paired rollouts of two variants of one task from one state at the aligned pose: the first
+/// variant starts at `(qpos, qvel)`, the second at its counterpart ([`Aligner::align`]), and
+/// both replay the normalized action sequence `actions` (`steps × action_dim`). Each
 /// trajectory stops on its own termination or divergence.
 pub fn paired_rollout(
     a: &mut LocomotionEnv,
     b: &mut LocomotionEnv,
+    start: (&[f64], &[f64]),
     seed: u64,
-    noise: NoiseSpec,
-    steps: usize,
+    actions: &[f64],
 ) -> Result<(Trajectory, Trajectory), SimError> {
     let (ma, mb) = (a.model().clone(), b.model().clone());
     for (what, x, y) in [
@@ -282,19 +312,19 @@ pub fn paired_rollout(
             ),
         });
     }
-    let reset = reset_noise_for(a, seed);
-    if let NoiseSpec::Planner(spec) = noise {
-        // The planner drives the first variant; the second replays its actions.
-        let ta = rollout_with_planner(a, seed, spec, steps)?;
-        let mut replay = ReplayPolicy::new(ta.actions.clone(), a.action_dim());
-        let tb = rollout_from(b, &reset, seed, &mut replay, ta.len())?;
-        return Ok((ta, tb));
+    let dim = a.action_dim();
+    if !actions.len().is_multiple_of(dim) {
+        return Err(SimError::InvalidConfig {
+            field: "actions",
+            reason: format!("{} values are not whole steps of {dim}", actions.len()),
+        });
     }
-    let actions = NoisePolicy::new(noise, a.action_dim(), seed)?.sequence(steps);
-    let mut replay = ReplayPolicy::new(actions, a.action_dim());
-    let ta = rollout_from(a, &reset, seed, &mut replay, steps)?;
-    let mut replay_b = replay.clone();
-    let tb = rollout_from(b, &reset, seed, &mut replay_b, steps)?;
+    let (qpos, qvel) = start;
+    let aligned = Aligner::new(ma, mb)?.align(qpos, qvel)?;
+    let steps = actions.len() / dim;
+    let mut replay = ReplayPolicy::new(actions.to_vec(), dim);
+    let ta = rollout_from_state(a, qpos, qvel, seed, &mut replay.clone(), steps)?;
+    let tb = rollout_from_state(b, &aligned.qpos, &aligned.qvel, seed, &mut replay, steps)?;
     Ok((ta, tb))
 }
 
@@ -315,7 +345,8 @@ pub struct RolloutJob {
     pub steps: usize,
 }
 
-/// A paired job: two compiled variants of one task under a shared seed.
+/// A paired job: two compiled variants of one task, a start state of the first and the
+/// action sequence both replay ([`paired_rollout`]).
 #[derive(Clone, Debug)]
 pub struct PairedJob {
     /// The task whose rules apply.
@@ -326,12 +357,14 @@ pub struct PairedJob {
     pub b: Arc<Model>,
     /// Environment switches.
     pub config: EnvConfig,
-    /// Shared seed of the reset noise and the action sequence.
+    /// The seed recorded in both trajectories.
     pub seed: u64,
-    /// Exploration policy.
-    pub noise: NoiseSpec,
-    /// Maximum number of steps.
-    pub steps: usize,
+    /// The first variant's start state: qpos.
+    pub qpos: Vec<f64>,
+    /// The first variant's start state: qvel.
+    pub qvel: Vec<f64>,
+    /// Normalized actions, `steps × action_dim`.
+    pub actions: Vec<f64>,
 }
 
 impl RolloutJob {
@@ -347,7 +380,8 @@ impl PairedJob {
     pub fn run(&self) -> Result<(Trajectory, Trajectory), SimError> {
         let mut a = LocomotionEnv::new(self.task, self.a.clone(), self.config)?;
         let mut b = LocomotionEnv::new(self.task, self.b.clone(), self.config)?;
-        paired_rollout(&mut a, &mut b, self.seed, self.noise, self.steps)
+        let start = (self.qpos.as_slice(), self.qvel.as_slice());
+        paired_rollout(&mut a, &mut b, start, self.seed, &self.actions)
     }
 }
 
@@ -474,29 +508,41 @@ mod tests {
         assert_ne!(run(5).qpos, run(6).qpos);
     }
 
-    #[test]
-    fn paired_rollouts_share_initial_pose_and_actions() {
-        let mut a =
+    /// A state in the middle of a Hopper episode (mid-motion, not a reset state) and the next
+    /// `steps` actions of that episode.
+    fn mid_episode_start(steps: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let mut env =
             LocomotionEnv::new(Task::Hopper, model("hopper.xml"), segments(Task::Hopper)).unwrap();
-        let mut b =
-            LocomotionEnv::new(Task::Hopper, heavy_hopper(), segments(Task::Hopper)).unwrap();
         let spec = NoiseSpec::OrnsteinUhlenbeck {
             rho: 0.9,
             sigma: 0.4,
         };
-        let (ta, tb) = paired_rollout(&mut a, &mut b, 21, spec, 40).unwrap();
-        assert_eq!(ta.qpos_at(0), tb.qpos_at(0));
+        let t = noise_rollout(&mut env, 21, spec, 20 + steps).unwrap();
+        let actions = t.actions[20 * 3..(20 + steps) * 3].to_vec();
+        (t.qpos_at(20).to_vec(), t.qvel_at(20).to_vec(), actions)
+    }
+
+    #[test]
+    fn paired_rollouts_start_at_the_aligned_pose_with_shared_actions() {
+        let mut a =
+            LocomotionEnv::new(Task::Hopper, model("hopper.xml"), segments(Task::Hopper)).unwrap();
+        let mut b =
+            LocomotionEnv::new(Task::Hopper, heavy_hopper(), segments(Task::Hopper)).unwrap();
+        let (qpos, qvel, actions) = mid_episode_start(15);
+        let (ta, tb) = paired_rollout(&mut a, &mut b, (&qpos, &qvel), 21, &actions).unwrap();
+        assert_eq!(ta.qpos_at(0), qpos.as_slice());
+        assert_eq!(ta.qvel_at(0), qvel.as_slice());
+        // Joint angles and all velocities are shared; the root keeps its offset from qpos0.
+        assert_eq!(ta.qpos_at(0)[2..], tb.qpos_at(0)[2..]);
         assert_eq!(ta.qvel_at(0), tb.qvel_at(0));
-        assert_ne!(ta.qpos_at(0), a.model().qpos0(), "reset noise was applied");
+        assert_eq!(ta.edge_features(0), tb.edge_features(0));
+        assert_eq!((ta.actions.clone(), ta.len()), (actions.clone(), 15));
         assert_eq!(ta.actions, tb.actions);
         assert_ne!(
-            ta.qpos_at(40),
-            tb.qpos_at(40),
+            ta.qpos_at(15),
+            tb.qpos_at(15),
             "a heavier torso moves differently"
         );
-        // The pair's actions are exactly the noise policy's sequence of that seed.
-        let seq = NoisePolicy::new(spec, 3, 21).unwrap().sequence(40);
-        assert_eq!(ta.actions, seq);
     }
 
     #[test]
@@ -509,8 +555,9 @@ mod tests {
             segments(Task::Walker2d),
         )
         .unwrap();
+        let (qpos, qvel, actions) = mid_episode_start(5);
         assert!(matches!(
-            paired_rollout(&mut a, &mut b, 0, NoiseSpec::Uniform, 5),
+            paired_rollout(&mut a, &mut b, (&qpos, &qvel), 0, &actions),
             Err(SimError::PairMismatch {
                 what: "nq",
                 a: 6,
@@ -545,6 +592,7 @@ mod tests {
                 });
             }
         }
+        let (qpos, qvel, actions) = mid_episode_start(40);
         let paired = (0..3)
             .map(|seed| PairedJob {
                 task: Task::Hopper,
@@ -552,8 +600,9 @@ mod tests {
                 b: variants[1].clone(),
                 config: segments(Task::Hopper),
                 seed,
-                noise: NoiseSpec::Uniform,
-                steps: 40,
+                qpos: qpos.clone(),
+                qvel: qvel.clone(),
+                actions: actions[..(10 + 10 * seed as usize) * 3].to_vec(),
             })
             .collect();
         (jobs, paired)

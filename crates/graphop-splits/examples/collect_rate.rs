@@ -40,7 +40,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "config: {} segments x {} steps per variant, {} pairs x {} paired segments per training split, rayon threads {}",
         config.segments_per_variant,
         config.segment_length,
-        config.paired_pairs,
+        config
+            .paired_pairs
+            .map_or("all".to_string(), |n| n.to_string()),
         config.paired_segments_per_pair,
         rayon::current_num_threads()
     );
@@ -77,12 +79,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .pairs
             .iter()
             .flat_map(|d| {
-                paired_jobs(
-                    task,
-                    by_id(&d.meta.variants[0].id),
-                    by_id(&d.meta.variants[1].id),
-                    d,
-                )
+                let a = &d.meta.variants[0].id;
+                let a_data = data.variants.iter().find(|v| &v.info().id == a);
+                let a_data = a_data.expect("a pair's first variant has a dataset");
+                paired_jobs(task, (by_id(a), a_data), by_id(&d.meta.variants[1].id), d)
             })
             .collect();
         // Rounds alternate with the pipeline (the machine is shared): best time of each.

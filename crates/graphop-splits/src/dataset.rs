@@ -46,7 +46,7 @@ use crate::quantity::Multipliers;
 use crate::variant::{Split, Variant};
 
 /// The format tag of dataset files; part of every cache key.
-pub const FORMAT: &str = "graphop-dataset-v1";
+pub const FORMAT: &str = "graphop-dataset-v2";
 
 /// Segment collections stop retrying a segment whose simulation diverged after this many
 /// seeds.
@@ -178,12 +178,23 @@ pub struct CollectionConfig {
     /// The policy mix: segment `i` uses `policies[i % policies.len()]` (repeat an entry to
     /// weight it).
     pub policies: Vec<ExplorationPolicy>,
-    /// Random pairs of training variants that get paired segments.
-    pub paired_pairs: usize,
-    /// Paired segments per pair.
+    /// Pairs of training variants (per training split) that get paired segments, drawn
+    /// without repeats: every distinct pair when absent, none at 0.
+    #[serde(default)]
+    pub paired_pairs: Option<usize>,
+    /// Paired segments per pair. Each starts at a state of the first variant's own segments
+    /// and at its aligned counterpart on the second (the paper's aligned pose).
     pub paired_segments_per_pair: usize,
+    /// Steps of each paired segment (the transitions from the aligned start that the paired
+    /// loss uses).
+    #[serde(default = "default_paired_segment_length")]
+    pub paired_segment_length: usize,
     /// Seed of every random choice of the collection.
     pub seed: u64,
+}
+
+fn default_paired_segment_length() -> usize {
+    1
 }
 
 impl CollectionConfig {
@@ -201,8 +212,9 @@ impl CollectionConfig {
             segments_per_variant,
             segment_length,
             policies: vec![ExplorationPolicy::Uniform, ou(0.25), ou(0.5), ou(1.0)],
-            paired_pairs,
+            paired_pairs: Some(paired_pairs),
             paired_segments_per_pair,
+            paired_segment_length: default_paired_segment_length(),
             seed,
         }
     }
@@ -239,10 +251,16 @@ impl CollectionConfig {
                 return fail("policies", &e.to_string());
             }
         }
-        if self.paired_pairs > 0 && self.paired_segments_per_pair == 0 {
+        if self.paired_pairs != Some(0) && self.paired_segments_per_pair == 0 {
             return fail(
                 "paired_segments_per_pair",
                 "must be at least 1 when pairs are asked",
+            );
+        }
+        if self.paired_segment_length == 0 || self.paired_segment_length > self.segment_length {
+            return fail(
+                "paired_segment_length",
+                "must be at least 1 and at most segment_length",
             );
         }
         Ok(())
@@ -352,15 +370,22 @@ pub struct VariantDataset {
     pub data: SegmentArrays,
 }
 
-/// Paired segments of two variants: segment `i` of both sides shares its start and actions.
+/// Paired segments of two variants: segment `i` of both sides starts at one state at the
+/// aligned pose (state `origin_step[i]` of the first variant's own segment
+/// `origin_segment[i]`, and its counterpart on the second) and replays that segment's
+/// actions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairDataset {
     /// The metadata header (two variants).
     pub meta: DatasetMeta,
-    /// The shared seed of each segment.
+    /// The seed each segment's start was drawn with.
     pub seeds: Vec<u64>,
-    /// The policy of each segment.
+    /// The policy of the first variant's segment each start was taken from.
     pub policy: Vec<u64>,
+    /// The first variant's segment each start was taken from.
+    pub origin_segment: Vec<u64>,
+    /// The step of that segment the start is.
+    pub origin_step: Vec<u64>,
     /// First variant's segments.
     pub first: SegmentArrays,
     /// Second variant's segments.
@@ -614,64 +639,109 @@ pub fn collect_variant(
     })
 }
 
-/// Collects the paired segments of two variants (same reset draws, same actions).
+/// Collects the paired segments of two variants: segment `i` starts at a state of `a`'s own
+/// dataset `a_data` drawn from the collection seed (segment and step uniform), and at its
+/// aligned counterpart on `b`; both replay `a`'s next `paired_segment_length` actions.
 pub fn collect_pair(
     task: Task,
     family: &str,
-    a: &PreparedVariant,
+    (a, a_data): (&PreparedVariant, &VariantDataset),
     b: &PreparedVariant,
     config: &CollectionConfig,
 ) -> Result<PairDataset, DatasetError> {
     config.validate()?;
     let shas = [a.info.mjcf_sha256.as_str(), b.info.mjcf_sha256.as_str()];
     let pair_id = format!("{}_{}", a.info.id, b.info.id);
-    let results: Vec<Result<(u64, Trajectory, Trajectory), DatasetError>> = (0..config
-        .paired_segments_per_pair)
-        .into_par_iter()
-        .map(|i| {
-            let policy = config.policies[i % config.policies.len()];
-            for attempt in 0..MAX_ATTEMPTS {
-                let job = PairedJob {
-                    task,
-                    a: a.model.clone(),
-                    b: b.model.clone(),
-                    config: CollectionConfig::env_config(),
-                    seed: segment_seed(config, &shas, i, attempt),
-                    noise: policy.noise(),
-                    steps: config.segment_length,
-                };
-                let (ta, tb) = job.run().map_err(|source| DatasetError::Sim {
-                    id: pair_id.clone(),
-                    source,
-                })?;
-                let full = |t: &Trajectory| !t.diverged && t.len() == config.segment_length;
-                if full(&ta) && full(&tb) {
-                    return Ok((job.seed, ta, tb));
+    let results: Vec<Result<(PairOrigin, Trajectory, Trajectory), DatasetError>> =
+        (0..config.paired_segments_per_pair)
+            .into_par_iter()
+            .map(|i| {
+                for attempt in 0..MAX_ATTEMPTS {
+                    let origin = PairOrigin::draw(segment_seed(config, &shas, i, attempt), a_data);
+                    let (ta, tb) = origin.job(task, a, b, a_data).run().map_err(|source| {
+                        DatasetError::Sim {
+                            id: pair_id.clone(),
+                            source,
+                        }
+                    })?;
+                    let full =
+                        |t: &Trajectory| !t.diverged && t.len() == config.paired_segment_length;
+                    if full(&ta) && full(&tb) {
+                        return Ok((origin, ta, tb));
+                    }
                 }
-            }
-            Err(DatasetError::Diverged {
-                id: pair_id.clone(),
-                segment: i,
-                attempts: MAX_ATTEMPTS,
+                Err(DatasetError::Diverged {
+                    id: pair_id.clone(),
+                    segment: i,
+                    attempts: MAX_ATTEMPTS,
+                })
             })
-        })
-        .collect();
-    let (mut seeds, mut ta, mut tb) = (Vec::new(), Vec::new(), Vec::new());
+            .collect();
+    let mut origins = Vec::new();
+    let (mut ta, mut tb) = (Vec::new(), Vec::new());
     for r in results {
-        let (s, x, y) = r?;
-        seeds.push(s);
+        let (o, x, y) = r?;
+        origins.push(o);
         ta.push(x);
         tb.push(y);
     }
     Ok(PairDataset {
         meta: meta(family, &[a, b], config),
-        seeds,
-        policy: (0..config.paired_segments_per_pair)
-            .map(|i| (i % config.policies.len()) as u64)
-            .collect(),
+        seeds: origins.iter().map(|o| o.seed).collect(),
+        policy: origins.iter().map(|o| a_data.policy[o.segment]).collect(),
+        origin_segment: origins.iter().map(|o| o.segment as u64).collect(),
+        origin_step: origins.iter().map(|o| o.step as u64).collect(),
         first: SegmentArrays::from_trajectories(&ta, a.statics.clone()),
         second: SegmentArrays::from_trajectories(&tb, b.statics.clone()),
     })
+}
+
+/// Where a paired segment starts: state `step` of the first variant's segment `segment`.
+#[derive(Clone, Copy, Debug)]
+struct PairOrigin {
+    seed: u64,
+    segment: usize,
+    step: usize,
+}
+
+impl PairOrigin {
+    /// A start drawn from `seed`: a segment of `a_data`, then a step that leaves
+    /// `paired_segment_length` recorded actions.
+    fn draw(seed: u64, a_data: &VariantDataset) -> PairOrigin {
+        let length = a_data.meta.collection.paired_segment_length;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let segment = rng.random_range(0..a_data.data.segments);
+        let step = rng.random_range(0..=a_data.data.steps - length);
+        PairOrigin {
+            seed,
+            segment,
+            step,
+        }
+    }
+
+    /// The graphop-sim job of this start.
+    fn job(
+        &self,
+        task: Task,
+        a: &PreparedVariant,
+        b: &PreparedVariant,
+        a_data: &VariantDataset,
+    ) -> PairedJob {
+        let d = &a_data.data;
+        let length = a_data.meta.collection.paired_segment_length;
+        let state = self.segment * d.states() + self.step;
+        let act = (self.segment * d.steps + self.step) * d.action_dim;
+        PairedJob {
+            task,
+            a: a.model.clone(),
+            b: b.model.clone(),
+            config: CollectionConfig::env_config(),
+            seed: self.seed,
+            qpos: d.qpos[state * d.nq..(state + 1) * d.nq].to_vec(),
+            qvel: d.qvel[state * d.nv..(state + 1) * d.nv].to_vec(),
+            actions: d.actions[act..act + length * d.action_dim].to_vec(),
+        }
+    }
 }
 
 /// The graphop-sim jobs that reproduce a variant's stored segments (its recorded seeds and
@@ -696,25 +766,22 @@ pub fn rollout_jobs(
         .collect()
 }
 
-/// The graphop-sim jobs that reproduce a pair's stored segments.
+/// The graphop-sim jobs that reproduce a pair's stored segments from the first variant's
+/// dataset `a_data`.
 pub fn paired_jobs(
     task: Task,
-    a: &PreparedVariant,
+    (a, a_data): (&PreparedVariant, &VariantDataset),
     b: &PreparedVariant,
     data: &PairDataset,
 ) -> Vec<PairedJob> {
-    let config = &data.meta.collection;
-    data.seeds
-        .iter()
-        .zip(&data.policy)
-        .map(|(&seed, &policy)| PairedJob {
-            task,
-            a: a.model.clone(),
-            b: b.model.clone(),
-            config: CollectionConfig::env_config(),
-            seed,
-            noise: config.policies[policy as usize].noise(),
-            steps: config.segment_length,
+    (0..data.seeds.len())
+        .map(|i| {
+            PairOrigin {
+                seed: data.seeds[i],
+                segment: data.origin_segment[i] as usize,
+                step: data.origin_step[i] as usize,
+            }
+            .job(task, a, b, a_data)
         })
         .collect()
 }
@@ -1160,6 +1227,19 @@ impl PairDataset {
         self.first.arrays("a/", &mut arrays);
         self.second.arrays("b/", &mut arrays);
         push_provenance(&mut arrays, &self.seeds, &self.policy);
+        for (name, values) in [
+            ("origin_segment", &self.origin_segment),
+            ("origin_step", &self.origin_step),
+        ] {
+            let shape = vec![values.len()];
+            push(
+                &mut arrays,
+                name.into(),
+                Dtype::U64,
+                shape,
+                u64_bytes(values),
+            );
+        }
         encode(&self.meta, arrays)
     }
 
@@ -1179,6 +1259,8 @@ impl PairDataset {
         Ok(PairDataset {
             seeds: d.u64s("seeds", &[first.segments])?,
             policy: d.u64s("policy", &[first.segments])?,
+            origin_segment: d.u64s("origin_segment", &[first.segments])?,
+            origin_step: d.u64s("origin_step", &[first.segments])?,
             meta: d.meta.clone(),
             first,
             second,
@@ -1252,12 +1334,13 @@ pub fn ensure_variant(
     Ok((data, status))
 }
 
-/// The paired dataset of two variants from the cache (as [`ensure_variant`]).
+/// The paired dataset of two variants from the cache (as [`ensure_variant`]); `a_data` is
+/// the first variant's dataset, whose states the pairs start from.
 pub fn ensure_pair(
     dir: &Path,
     task: Task,
     family: &str,
-    a: &PreparedVariant,
+    (a, a_data): (&PreparedVariant, &VariantDataset),
     b: &PreparedVariant,
     config: &CollectionConfig,
 ) -> Result<(PairDataset, CacheStatus), DatasetError> {
@@ -1272,23 +1355,28 @@ pub fn ensure_pair(
     } else {
         CacheStatus::Collected
     };
-    let data = collect_pair(task, family, a, b, config)?;
+    let data = collect_pair(task, family, (a, a_data), b, config)?;
     data.save(&path)?;
     Ok((data, status))
 }
 
-/// The random pairs of distinct variants (indices into `count` training variants) that get
-/// paired segments: `config.paired_pairs` draws from the collection seed, without repeats
-/// while distinct pairs remain.
+/// The pairs of distinct variants (indices into `count` training variants) that get paired
+/// segments: every pair in order when `config.paired_pairs` is absent, else that many draws
+/// from the collection seed, without repeats while distinct pairs remain.
 pub fn plan_pairs(count: usize, config: &CollectionConfig) -> Vec<(usize, usize)> {
     if count < 2 {
         return Vec::new();
     }
+    let total = count * (count - 1) / 2;
+    let Some(wanted) = config.paired_pairs else {
+        return (0..count)
+            .flat_map(|a| (a + 1..count).map(move |b| (a, b)))
+            .collect();
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(7);
-    let total = count * (count - 1) / 2;
     let mut pairs: Vec<(usize, usize)> = Vec::new();
-    while pairs.len() < config.paired_pairs.min(total) {
+    while pairs.len() < wanted.min(total) {
         let a = rng.random_range(0..count);
         let b = rng.random_range(0..count - 1);
         let b = if b >= a { b + 1 } else { b };
@@ -1347,27 +1435,30 @@ impl Datasets {
             .collect::<Result<_, _>>()?;
         let mut jobs = Vec::new();
         for split in splits.iter().filter(|s| s.is_training()) {
-            let members: Vec<&PreparedVariant> =
-                prepared.iter().filter(|p| p.info.split == *split).collect();
+            let members: Vec<(&PreparedVariant, &VariantDataset)> = prepared
+                .iter()
+                .zip(&results)
+                .filter(|(p, _)| p.info.split == *split)
+                .map(|(p, (d, _))| (p, d))
+                .collect();
             for (a, b) in plan_pairs(members.len(), config) {
-                jobs.push((members[a], members[b]));
+                jobs.push((members[a], members[b].0));
             }
         }
         let pair_results: Vec<(PairDataset, CacheStatus)> = jobs
             .par_iter()
-            .map(|(a, b)| ensure_pair(dir, task, fm.family(), a, b, config))
+            .map(|&(a, b)| ensure_pair(dir, task, fm.family(), a, b, config))
             .collect::<Result<_, _>>()?;
         let mut out = Datasets::default();
-        let steps = config.segment_length;
-        let mut tally = |status: CacheStatus, path: PathBuf, segments: usize| match status {
+        let mut tally = |status: CacheStatus, path: PathBuf, steps: usize| match status {
             CacheStatus::Reused => out.reused += 1,
             CacheStatus::Collected => {
                 out.collected += 1;
-                out.simulated_steps += segments * steps;
+                out.simulated_steps += steps;
             }
             CacheStatus::Regenerated(reason) => {
                 out.regenerated.push((path, reason));
-                out.simulated_steps += segments * steps;
+                out.simulated_steps += steps;
             }
         };
         let mut variants = Vec::new();
@@ -1375,14 +1466,18 @@ impl Datasets {
             tally(
                 status,
                 variant_path(dir, &d.info().id),
-                config.segments_per_variant,
+                config.segments_per_variant * config.segment_length,
             );
             variants.push(d);
         }
         let mut pairs = Vec::new();
         for (d, status) in pair_results {
             let path = pair_path(dir, &d.meta.variants[0].id, &d.meta.variants[1].id);
-            tally(status, path, 2 * config.paired_segments_per_pair);
+            tally(
+                status,
+                path,
+                2 * config.paired_segments_per_pair * config.paired_segment_length,
+            );
             pairs.push(d);
         }
         out.variants = variants;
@@ -1464,24 +1559,50 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn pairs_share_starts_and_actions() {
+    fn pairs_start_at_aligned_states_of_the_first_variants_segments() {
         let (fm, set) = tiny_set("walker2d");
         let (a, b) = (prepared(&fm, &set, 0), prepared(&fm, &set, 1));
-        let pair = collect_pair(Task::Walker2d, "walker2d", &a, &b, &tiny_config()).unwrap();
+        let config = CollectionConfig {
+            paired_segment_length: 2,
+            ..tiny_config()
+        };
+        let a_data = collect_variant(Task::Walker2d, "walker2d", &a, &config).unwrap();
+        let pair = collect_pair(Task::Walker2d, "walker2d", (&a, &a_data), &b, &config).unwrap();
+        assert_eq!((pair.first.segments, pair.first.steps), (2, 2));
         assert_eq!(pair.first.actions, pair.second.actions);
         assert_ne!(pair.first.qpos, pair.second.qpos);
-        // Same normalized start: the reset offsets from each variant's qpos0 are equal.
-        let (ma, mb) = (a.model.qpos0(), b.model.qpos0());
-        for j in 0..pair.first.nq {
-            let da = pair.first.qpos[j] - ma[j];
-            let db = pair.second.qpos[j] - mb[j];
-            assert!((da - db).abs() < 1e-12, "qpos {j}: {da} vs {db}");
+        let (nq, nv, d) = (pair.first.nq, pair.first.nv, &a_data.data);
+        for i in 0..pair.first.segments {
+            // The first side starts exactly at the recorded state and replays its actions.
+            let state = pair.origin_segment[i] as usize * d.states() + pair.origin_step[i] as usize;
+            let start = i * pair.first.states();
+            assert_eq!(
+                pair.first.qpos[start * nq..(start + 1) * nq],
+                d.qpos[state * nq..(state + 1) * nq]
+            );
+            // The second side: the same joint angles and velocities (walker2d's qpos0 joint
+            // angles are zero), the root at its own offset.
+            assert_eq!(
+                pair.first.qpos[start * nq + 2..(start + 1) * nq],
+                pair.second.qpos[start * nq + 2..(start + 1) * nq]
+            );
+            assert_eq!(
+                pair.first.qvel[start * nv..(start + 1) * nv],
+                pair.second.qvel[start * nv..(start + 1) * nv]
+            );
         }
+        assert!(
+            pair.origin_step.iter().any(|&k| k > 0),
+            "starts are drawn along the segments, not only at resets: {:?}",
+            pair.origin_step
+        );
         let back = PairDataset::from_bytes(Path::new("p"), &pair.to_bytes()).unwrap();
         assert_eq!(back, pair);
-        let replayed = graphop_sim::collect_paired(&paired_jobs(Task::Walker2d, &a, &b, &pair));
-        let (ra, rb): (Vec<Trajectory>, Vec<Trajectory>) =
-            replayed.into_iter().map(Result::unwrap).unzip();
+        let jobs = paired_jobs(Task::Walker2d, (&a, &a_data), &b, &pair);
+        let (ra, rb): (Vec<Trajectory>, Vec<Trajectory>) = graphop_sim::collect_paired(&jobs)
+            .into_iter()
+            .map(Result::unwrap)
+            .unzip();
         assert_eq!(
             SegmentArrays::from_trajectories(&ra, a.statics.clone()),
             pair.first
@@ -1490,9 +1611,26 @@ pub(crate) mod tests {
             SegmentArrays::from_trajectories(&rb, b.statics.clone()),
             pair.second
         );
+    }
+
+    #[test]
+    fn all_pairs_unless_a_number_is_asked() {
         assert_eq!(plan_pairs(3, &tiny_config()).len(), 2);
-        let all = plan_pairs(3, &CollectionConfig::new(1, 1, 10, 1, 0));
-        assert_eq!(all.len(), 3, "at most the distinct pairs");
+        let ten = plan_pairs(3, &CollectionConfig::new(1, 1, 10, 1, 0));
+        assert_eq!(ten.len(), 3, "at most the distinct pairs");
+        let all = CollectionConfig {
+            paired_pairs: None,
+            ..tiny_config()
+        };
+        assert_eq!(
+            plan_pairs(4, &all),
+            [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+        );
+        let none = CollectionConfig {
+            paired_pairs: Some(0),
+            ..tiny_config()
+        };
+        assert!(plan_pairs(4, &none).is_empty());
     }
 
     #[test]
@@ -1531,7 +1669,8 @@ pub(crate) mod tests {
         let splits = [Split::Train];
         let first = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
         assert_eq!((first.collected, first.reused), (3 + 2, 0));
-        assert_eq!(first.simulated_steps, (3 * 3 + 2 * 2 * 2) * 6);
+        // 3 variants x 3 segments x 6 steps, 2 pairs x 2 one-step segments x 2 sides.
+        assert_eq!(first.simulated_steps, 3 * 3 * 6 + 2 * 2 * 2);
         let again = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
         assert_eq!((again.collected, again.reused), (0, 5));
         assert_eq!(again.variants, first.variants);

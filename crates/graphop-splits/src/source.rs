@@ -3,8 +3,8 @@
 //!
 //! A batch draws each segment independently from the seed: a variant uniformly (so batches
 //! mix morphologies), one of its segments uniformly, and a start step uniformly among those
-//! leaving `horizon` steps. Paired batches draw a pair file, a paired segment and a start the
-//! same way; both sides share the start step and the actions. Datasets are collected with
+//! leaving `horizon` steps. Paired batches draw a pair file and one of its paired segments,
+//! whole: both sides start at one state at the aligned pose and share the actions. Datasets are collected with
 //! health termination off, so a segment continues past unhealthy states; its `terminated`
 //! flag says where gymnasium would have terminated (the task's health rule at the next state).
 
@@ -219,13 +219,17 @@ impl SegmentSource for DatasetSource {
         &mut self,
         seed: u64,
         batch_size: usize,
-        horizon: usize,
     ) -> Result<Option<PairedSegmentBatch>, DatasetError> {
         if self.pairs.is_empty() {
             return Ok(None);
         }
-        let steps = self.pairs.iter().map(|p| p.first.steps).min().unwrap_or(0);
-        self.check(batch_size, horizon, steps)?;
+        let horizon = self.pairs[0].first.steps;
+        if self.pairs.iter().any(|p| p.first.steps != horizon) {
+            return Err(DatasetError::Request(
+                "paired segments of different lengths in one source".into(),
+            ));
+        }
+        self.check(batch_size, horizon, horizon)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (mut sa, mut sb) = (Statics::new(), Statics::new());
         let (mut first, mut second) = (Vec::new(), Vec::new());
@@ -233,11 +237,10 @@ impl SegmentSource for DatasetSource {
             let p = rng.random_range(0..self.pairs.len());
             let pair = &self.pairs[p];
             let s = rng.random_range(0..pair.first.segments);
-            let start = rng.random_range(0..=pair.first.steps - horizon);
             let ga = sa.index(p, &pair.first.statics);
             let gb = sb.index(p, &pair.second.statics);
-            first.push(segment(&self.spec, &pair.first, s, start, horizon, ga));
-            second.push(segment(&self.spec, &pair.second, s, start, horizon, gb));
+            first.push(segment(&self.spec, &pair.first, s, 0, horizon, ga));
+            second.push(segment(&self.spec, &pair.second, s, 0, horizon, gb));
         }
         let obs_dim = self.pairs[0].first.obs_dim;
         let pack = |statics: Statics, segs: &[Segment]| {
@@ -388,8 +391,15 @@ mod tests {
             "horizon beyond the segment length"
         );
         assert!(DatasetSource::new(&data, Split::Composition, Task::Hopper).is_err());
-        let paired = source.next_paired_batch(3, 8, 3).unwrap().unwrap();
+        let paired = source.next_paired_batch(3, 8).unwrap().unwrap();
+        assert_eq!(paired.first.horizon(), tiny_config().paired_segment_length);
         assert_eq!(paired.first.actions(), paired.second.actions());
+        // Both sides start at the aligned pose: the same joint state at step 0.
+        let joints = paired.first.edge_state().len() / (paired.first.horizon() + 1);
+        assert_eq!(
+            paired.first.edge_state()[..joints],
+            paired.second.edge_state()[..joints]
+        );
         assert_ne!(paired.first.statics(), paired.second.statics());
         assert_ne!(paired.first.observations(), paired.second.observations());
         std::fs::remove_dir_all(&dir).unwrap();

@@ -62,6 +62,26 @@ pub struct Ablation {
     /// Negative control: concatenate the static node attributes to the input of the local
     /// basis, breaking information separation on purpose.
     pub leak_static_into_basis: bool,
+    /// `A ≡ I` in Eq. (graph_transition): the transition is the basis alone, `Ẑ = Z + B̄`.
+    pub no_operator: bool,
+    /// The morphology encoder G_ψ receives constant static attributes (the training mean),
+    /// so the operator keeps its structure and gates but cannot see the morphology.
+    pub blind_operator: bool,
+    /// The body encoder's output without SimNorm (the paper does not prescribe it).
+    pub encoder_no_simnorm: bool,
+}
+
+/// The joint state `[q, q̇]` the basis and gates read on the edges at latent steps after the
+/// first (Eq. local_basis reads `[q_t, q̇_t, a_t]` at every step t).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RolloutEdgeFeatures {
+    /// The encoded observation's `[q_0, q̇_0]` at every step (the reference workload's form).
+    #[default]
+    Frozen,
+    /// `[q_t, q̇_t]` decoded from Ẑ_t by the observation decoder at every step (without
+    /// gradient through the decoded values).
+    Decoded,
 }
 
 /// Weights of Eq. (total_loss) and the TD settings.
@@ -165,6 +185,9 @@ pub struct WmConfig {
     /// Ablation switches.
     #[serde(default)]
     pub ablation: Ablation,
+    /// Edge joint state of latent rollouts.
+    #[serde(default)]
+    pub rollout_edge_features: RolloutEdgeFeatures,
     /// Loss weights.
     #[serde(default)]
     pub loss: LossWeights,
@@ -198,6 +221,7 @@ impl WmConfig {
                 root_qvel: 3,
             },
             ablation: Ablation::default(),
+            rollout_edge_features: RolloutEdgeFeatures::Frozen,
             loss: LossWeights::default(),
         }
     }

@@ -1,4 +1,5 @@
-//! The body encoder `z_{t,i} = E_φ(x^v_{t,i}, x^e_{t,ij}, type_i)` (Sec. 4.2), SimNorm output.
+//! The body encoder `z_{t,i} = E_φ(x^v_{t,i}, x^e_{t,ij}, type_i)` (Sec. 4.2), SimNorm output
+//! (unless the `encoder_no_simnorm` ablation is on).
 //!
 //! Per node: `[x^v_i, mean of incident joint-edge features [q, q̇, a], one-hot type]` →
 //! MLP → d channels → SimNorm. It takes only a [`DynamicInput`]: masses, lengths, inertias
@@ -16,6 +17,7 @@ use rand::Rng;
 pub struct BodyEncoder {
     mlp: Mlp,
     group: usize,
+    simnorm: bool,
 }
 
 impl BodyEncoder {
@@ -38,6 +40,7 @@ impl BodyEncoder {
                 rng,
             )?,
             group: cfg.simnorm_group,
+            simnorm: !cfg.ablation.encoder_no_simnorm,
         })
     }
 
@@ -60,7 +63,11 @@ impl BodyEncoder {
         let agg = tape.segment_mean(both, topo.incident)?;
         let inp = tape.concat_cols(&[x.node_features(), agg, topo.node_type])?;
         let h = self.mlp.forward_mode(tape, inp, mode)?;
-        Ok(tape.simnorm(h, self.group)?)
+        if self.simnorm {
+            Ok(tape.simnorm(h, self.group)?)
+        } else {
+            Ok(h)
+        }
     }
 }
 

@@ -56,7 +56,7 @@ pub mod readout;
 pub mod trainer;
 pub mod world_model;
 
-pub use config::{Ablation, FeatureDims, LossWeights, WmConfig};
+pub use config::{Ablation, FeatureDims, LossWeights, RolloutEdgeFeatures, WmConfig};
 pub use error::{Result, WmError};
 pub use model::GraphOpWm;
 pub use world_model::{

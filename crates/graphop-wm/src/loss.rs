@@ -181,6 +181,64 @@ pub struct LossTerms {
     pub op: f32,
     /// Policy loss.
     pub policy: f32,
+    /// How the operator acts at the first rollout step (zeros for models without one).
+    pub operator: OperatorDiagnostics,
+}
+
+/// How the structured operator acts at the first step of a training rollout: is `A` near the
+/// identity, and does `A B̄` have the size of the step it must predict? Means over the batch.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OperatorDiagnostics {
+    /// Mean over nodes of `1 + d_{m,t,i}`, the diagonal of Eq. (structured_operator) without
+    /// the graph and low-rank terms.
+    pub one_plus_d_mean: f32,
+    /// Standard deviation over nodes of `1 + d_{m,t,i}`.
+    pub one_plus_d_std: f32,
+    /// `‖A B̄‖_F / ‖Z_{t+1} − Z_t‖_F`: the predicted step's size against the target step's.
+    pub step_ratio: f32,
+    /// `‖A B̄‖_F / ‖B̄‖_F`: how much the operator scales the normalized basis.
+    pub gain: f32,
+    /// Mean `|tanh g_d|` (`Σ|d_{m,t}| / Σ|d_m|`): how open the node gates are.
+    pub gate_d: f32,
+    /// Mean `|tanh g_e|` (`Σ|w_{m,t}| / Σ|w_m|`).
+    pub gate_w: f32,
+    /// Mean `|tanh g_s|` (`Σ|s_{m,t}| / Σ|s_m|`).
+    pub gate_s: f32,
+}
+
+impl OperatorDiagnostics {
+    /// The diagnostics of one transition from `z` to `z_next` with basis `b_bar`, operator
+    /// `op` (gated) and static factors `f`, against the target `z_target`.
+    fn measure(
+        tape: &Tape<'_>,
+        (z, z_next, z_target, b_bar): (Var, Var, Var, Var),
+        op: &StructuredOperator,
+        f: &OperatorFactors,
+    ) -> Self {
+        let norm = |x: &[f32]| x.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let diff = |a: Var, b: Var| -> Vec<f32> {
+            let (a, b) = (tape.value(a), tape.value(b));
+            a.iter().zip(b).map(|(x, y)| x - y).collect()
+        };
+        let step = norm(&diff(z_next, z));
+        let d = tape.value(op.d);
+        let n = d.len().max(1) as f32;
+        let mean = d.iter().map(|v| 1.0 + v).sum::<f32>() / n;
+        let var = d.iter().map(|v| (1.0 + v - mean).powi(2)).sum::<f32>() / n;
+        let ratio = |gated: Var, fixed: Var| {
+            let abs_sum = |v: Var| tape.value(v).iter().map(|x| x.abs()).sum::<f32>();
+            abs_sum(gated) / abs_sum(fixed).max(f32::MIN_POSITIVE)
+        };
+        Self {
+            one_plus_d_mean: mean,
+            one_plus_d_std: var.sqrt(),
+            step_ratio: step / norm(&diff(z_target, z)).max(f32::MIN_POSITIVE),
+            gain: step / norm(tape.value(b_bar)).max(f32::MIN_POSITIVE),
+            gate_d: ratio(op.d, f.d),
+            gate_w: ratio(op.w, f.w),
+            gate_s: ratio(op.s, f.s),
+        }
+    }
 }
 
 /// The recorded total loss and its terms.
@@ -345,7 +403,44 @@ pub fn paired_deltas(
     Ok((b_bar, d1, d2, a1, a2))
 }
 
-/// Eq. (pair_loss) averaged over pairs and the H teacher-forced steps.
+/// Largest difference of the standardized start joint states `[q, q̇]` of a pair's two sides
+/// that still counts as one aligned pose (the data carry the same f64 values on both sides;
+/// this only absorbs rounding).
+pub const ALIGNED_POSE_TOLERANCE: f32 = 1e-4;
+
+/// Refuses pairs that do not start at the aligned pose: Eq. (pair_loss) applies one basis to
+/// both operators, which is meaningful only where both variants share the dynamic state the
+/// basis reads (joint angles, velocities and actions).
+fn check_aligned(p1: &TrainingBatch, p2: &TrainingBatch) -> Result<()> {
+    let (j1, j2) = (p1.joint_state[0].data(), p2.joint_state[0].data());
+    let worst = j1
+        .iter()
+        .zip(j2)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    let finite = j1.iter().chain(j2).all(|v| v.is_finite());
+    if j1.len() != j2.len() || !finite || worst > ALIGNED_POSE_TOLERANCE {
+        return Err(input_err(
+            "pairs",
+            format!(
+                "the two sides do not start at the aligned pose: start joint states differ by \
+                 {worst} (tolerance {ALIGNED_POSE_TOLERANCE})"
+            ),
+        ));
+    }
+    if p1.actions != p2.actions {
+        return Err(input_err(
+            "pairs",
+            "the two sides are not driven by the same actions",
+        ));
+    }
+    Ok(())
+}
+
+/// Eq. (pair_loss) averaged over pairs and the transitions of the paired segments. The
+/// rule: a paired segment is the first transition(s) after one aligned start (its length is
+/// the data's `paired_segment_length`, 1 by default), so the basis B̄_t computed from the
+/// first variant's state serves both operators where the two states coincide in joint space.
 fn pair_loss(model: &GraphOpWm, tape: &mut Tape<'_>, pairs: &TrainingPairs) -> Result<Var> {
     let (p1, p2) = (&pairs.first, &pairs.second);
     p1.validate("pairs.first")?;
@@ -359,6 +454,7 @@ fn pair_loss(model: &GraphOpWm, tape: &mut Tape<'_>, pairs: &TrainingPairs) -> R
             "both sides must have the same family, size and horizon",
         ));
     }
+    check_aligned(p1, p2)?;
     let b1 = bind(model, tape, &p1.morphology)?;
     let b2 = bind(model, tape, &p2.morphology)?;
     let h = p1.horizon();
@@ -667,6 +763,7 @@ pub(crate) fn combine(
         pair: value_of(tape, pair.0),
         op: value_of(tape, op),
         policy: value_of(tape, heads.policy),
+        operator: OperatorDiagnostics::default(),
     };
     Ok(LossOutput {
         total,
@@ -709,17 +806,20 @@ pub fn total_loss(
     // The rollout Ẑ_0..H from the only encoding with gradient, L_dyn and L_op.
     let mut z = encode_step(model, tape, &topo, batch, 0, ParamMode::Train)?;
     let js0 = tape.constant(&batch.joint_state[0]);
+    let mut js = js0;
     let mut roll = GraphRollout {
         latents: vec![z],
         readouts: Vec::with_capacity(h),
     };
     let (mut l_dyn, mut l_op) = (None, None);
+    let mut diagnostics = OperatorDiagnostics::default();
     let mut rho = 1.0f32;
     for (k, &zt) in z_tar.iter().enumerate() {
         let a = tape.constant(&batch.actions[k]);
-        let ex = edge_features_with_actions(tape, &topo, js0, a)?;
+        let ex = edge_features_with_actions(tape, &topo, js, a)?;
         let edges = DynamicEdges::new(topo, ex)?;
         let t = model.transition(tape, z, &edges, &b.factors, leak)?;
+        js = model.rollout_joint_state(tape, &topo, t.z_next, js0)?;
         roll.readouts.push(t.readout.g);
         let op = &t.operator;
         let d2 = tape.square(op.d)?;
@@ -732,6 +832,10 @@ pub fn total_loss(
         lo = acc(tape, Some(lo), w2, w.op_w / g as f32)?.expect("set");
         lo = acc(tape, Some(lo), s1, w.op_s / g as f32)?.expect("set");
         l_op = acc(tape, l_op, lo, 1.0 / h as f32)?;
+        if k == 0 {
+            let vars = (z, t.z_next, zt, t.b_bar);
+            diagnostics = OperatorDiagnostics::measure(tape, vars, op, &b.factors);
+        }
         z = t.z_next;
         let ld = per_node_sq(tape, z, zt)?;
         l_dyn = acc(tape, l_dyn, ld, rho)?;
@@ -754,14 +858,16 @@ pub fn total_loss(
         Some(p) if cfg.pair_weight() > 0.0 => Some(pair_loss(model, tape, p)?),
         _ => None,
     };
-    combine(
+    let mut out = combine(
         tape,
         w,
         l_dyn.expect("horizon ≥ 1"),
         heads,
         (l_pair, cfg.pair_weight()),
         l_op,
-    )
+    )?;
+    out.terms.operator = diagnostics;
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -833,6 +939,29 @@ mod tests {
             out.terms.reward
         );
         assert_eq!(out.terms.pair, 0.0);
+    }
+
+    #[test]
+    fn pairs_that_do_not_start_at_the_aligned_pose_are_refused() {
+        let cfg = WmConfig::tiny();
+        let model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+        let batch = training_batch(&cfg, 2, 2, 1);
+        let loss = |p: &TrainingPairs| {
+            let mut ws = Workspace::new();
+            let mut tape = Tape::new(model.params(), &mut ws);
+            total_loss(&model, &mut tape, &batch, Some(p), &LossOptions::default())
+                .map(|out| out.terms.pair)
+        };
+        let aligned = pairs(&cfg, 2, 2);
+        assert!(loss(&aligned).unwrap() > 0.0);
+        // The second side starting one step later (the old uniform start draw) is refused.
+        let mut late = aligned.clone();
+        late.second.joint_state[0] = late.second.joint_state[1].clone();
+        let err = loss(&late).unwrap_err().to_string();
+        assert!(err.contains("aligned pose"), "{err}");
+        let mut other_actions = aligned.clone();
+        other_actions.second.actions[0] = other_actions.second.actions[1].clone();
+        assert!(loss(&other_actions).is_err());
     }
 
     #[test]

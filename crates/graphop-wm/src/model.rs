@@ -7,7 +7,7 @@
 
 use crate::basis::LocalBasis;
 use crate::basis_norm::basis_norm;
-use crate::config::WmConfig;
+use crate::config::{RolloutEdgeFeatures, WmConfig};
 use crate::encoder::BodyEncoder;
 use crate::error::{Result, input_err};
 use crate::gates::{GatedCoefficients, StateGates};
@@ -151,12 +151,24 @@ impl GraphOpWm {
         self.encoder.forward(tape, x)
     }
 
-    /// `(d_m, w_m, U_m, s_m)`: G_ψ followed by the per-graph QR.
+    /// `(d_m, w_m, U_m, s_m)`: G_ψ followed by the per-graph QR. Under the `blind_operator`
+    /// ablation G_ψ reads constant (standardized zero, the training mean) attributes.
     pub fn operator_factors(
         &self,
         tape: &mut Tape<'_>,
         s: &StaticInput,
     ) -> Result<OperatorFactors> {
+        let blind;
+        let s = if self.cfg.ablation.blind_operator {
+            let topo = *s.topology();
+            let d = &self.cfg.dims;
+            let nodes = tape.full(topo.node_rows(), d.node_static, 0.0);
+            let edges = tape.full(topo.edge_rows(), d.edge_static, 0.0);
+            blind = StaticInput::new(topo, nodes, edges, d.node_static, d.edge_static)?;
+            &blind
+        } else {
+            s
+        };
         let c = self.morphology.forward(tape, s)?;
         let u = orthonormal_modes(tape, c.u_tilde, s.topology())?;
         Ok(OperatorFactors {
@@ -215,11 +227,11 @@ impl GraphOpWm {
         };
         let gated = self.gates.forward(tape, z, x, r.h_g, &c)?;
         let a = &self.cfg.ablation;
-        Ok(StructuredOperator::new(
-            gated,
-            f.u,
-            !a.no_graph_term,
-            !a.no_low_rank,
+        let keep = !a.no_operator;
+        Ok(StructuredOperator::new(gated, f.u).with_terms(
+            keep,
+            keep && !a.no_graph_term,
+            keep && !a.no_low_rank,
         ))
     }
 
@@ -244,6 +256,44 @@ impl GraphOpWm {
             operator,
             readout,
         })
+    }
+
+    /// The standardized joint state `[q, q̇]` (G·E × 2) decoded from tokens `z` (the
+    /// observation decoder's joint columns mapped to the joint-state statistics), without
+    /// gradient: the edge features of [`RolloutEdgeFeatures::Decoded`] rollouts.
+    pub fn decoded_joint_state(
+        &self,
+        tape: &mut Tape<'_>,
+        topo: &PackedTopology,
+        z: Var,
+    ) -> Result<Var> {
+        let j = self.heads.decoder.joints(tape, topo, z)?;
+        let map = self
+            .normalization
+            .observation_joint_to_joint_state(&self.params);
+        let mut cols = Vec::with_capacity(2);
+        for (c, (scale, offset)) in map.into_iter().enumerate() {
+            let x = tape.slice_cols(j, c, 1)?;
+            let x = tape.scale(x, scale)?;
+            cols.push(tape.add_scalar(x, offset)?);
+        }
+        let js = tape.concat_cols(&cols)?;
+        Ok(tape.stop_gradient(js)?)
+    }
+
+    /// The edge joint state of the latent step after `z`'s: the decoded one under
+    /// [`RolloutEdgeFeatures::Decoded`], else `frozen` (the encoded observation's).
+    pub fn rollout_joint_state(
+        &self,
+        tape: &mut Tape<'_>,
+        topo: &PackedTopology,
+        z_next: Var,
+        frozen: Var,
+    ) -> Result<Var> {
+        match self.cfg.rollout_edge_features {
+            RolloutEdgeFeatures::Frozen => Ok(frozen),
+            RolloutEdgeFeatures::Decoded => self.decoded_joint_state(tape, topo, z_next),
+        }
     }
 
     /// The actuated edges' static attributes p_e (G·A × edge_static).

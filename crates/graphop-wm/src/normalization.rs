@@ -366,6 +366,14 @@ impl Normalization {
         Self::apply(x, m, s, true)
     }
 
+    /// The affine map `(scale, offset)` per column from the standardized observation's joint
+    /// columns `(q, q̇)` to the standardized joint state: `x_js = x_obs · scale + offset`.
+    pub fn observation_joint_to_joint_state(&self, store: &ParamStore) -> [(f32, f32); 2] {
+        let (om, os) = Self::stats(store, self.obs_joint);
+        let (jm, js) = Self::stats(store, self.joint);
+        [0, 1].map(|c| (os[c] / js[c], (om[c] - jm[c]) / js[c]))
+    }
+
     /// Standardized joint state `[q, q̇]` (G·E × 2).
     pub fn joint_state(&self, store: &ParamStore, x: &Tensor) -> Result<Tensor> {
         let (m, s) = Self::stats(store, self.joint);

@@ -22,6 +22,8 @@ pub struct StructuredOperator {
     pub u: Var,
     /// s_{m,t} (G × r).
     pub s: Var,
+    /// Whether the local term `Diag(d)` is present (off only under `no_operator`).
+    pub local_term: bool,
     /// Whether the graph term `E Diag(w) Eᵀ` is present (ablation `no_graph_term`).
     pub graph_term: bool,
     /// Whether the low-rank term `U Diag(s) Uᵀ` is present (ablation `no_low_rank`).
@@ -29,16 +31,32 @@ pub struct StructuredOperator {
 }
 
 impl StructuredOperator {
-    /// The operator of gated coefficients and orthonormal modes `u`.
-    pub fn new(gated: GatedCoefficients, u: Var, graph_term: bool, low_rank_term: bool) -> Self {
+    /// The operator of gated coefficients and orthonormal modes `u`, with every term.
+    pub fn new(gated: GatedCoefficients, u: Var) -> Self {
         Self {
             d: gated.d,
             w: gated.w,
             u,
             s: gated.s,
-            graph_term,
-            low_rank_term,
+            local_term: true,
+            graph_term: true,
+            low_rank_term: true,
         }
+    }
+
+    /// This operator with the ablated terms dropped.
+    pub fn with_terms(self, local: bool, graph: bool, low_rank: bool) -> Self {
+        Self {
+            local_term: local,
+            graph_term: graph,
+            low_rank_term: low_rank,
+            ..self
+        }
+    }
+
+    /// Whether A is the identity (every term dropped).
+    pub fn is_identity(&self) -> bool {
+        !(self.local_term || self.graph_term || self.low_rank_term)
     }
 
     /// `A · B̄` per graph (G·N × d): the dense `N × N` blocks of [`Self::dense`] times B̄ in
@@ -46,6 +64,9 @@ impl StructuredOperator {
     /// (`(I + Diag(d)) B̄ + E (w ⊙ Eᵀ B̄) + U (s ⊙ Uᵀ B̄)`) makes a dozen passes over
     /// G·N × d intermediates.
     pub fn apply(&self, tape: &mut Tape<'_>, topo: &PackedTopology, b_bar: Var) -> Result<Var> {
+        if self.is_identity() {
+            return Ok(b_bar);
+        }
         let a = self.dense(tape, topo)?;
         Ok(tape.batched_matmul(a, false, b_bar, false, topo.graphs)?)
     }
@@ -55,7 +76,11 @@ impl StructuredOperator {
     /// onto its four entries (`topo.operator_slots`), `U Diag(s) Uᵀ` per graph.
     pub fn dense(&self, tape: &mut Tape<'_>, topo: &PackedTopology) -> Result<Var> {
         let (g, n) = (topo.graphs, topo.nodes);
-        let one_plus_d = tape.add_scalar(self.d, 1.0)?;
+        let one_plus_d = if self.local_term {
+            tape.add_scalar(self.d, 1.0)?
+        } else {
+            tape.full(g * n, 1, 1.0)
+        };
         let mut a = tape.block_diag(one_plus_d, n)?;
         if self.graph_term && topo.joints > 0 {
             let neg_w = tape.neg(self.w)?;
@@ -134,7 +159,7 @@ mod tests {
         };
         let uv = tape.constant(u);
         let uq = tape.thin_qr(uv, topo.nodes).unwrap();
-        let op = StructuredOperator::new(gated, uq, graph_term, low_rank);
+        let op = StructuredOperator::new(gated, uq).with_terms(true, graph_term, low_rank);
         let b = tape.constant(&uniform(graphs * 4, 5, 77));
         let a = op.dense(&mut tape, &topo).unwrap();
         let ab = op.apply(&mut tape, &topo, b).unwrap();

@@ -79,7 +79,9 @@ impl TrainStepWorkload {
         let grads = Gradients::new(model.params());
         let first = synthetic_batch(&cfg, family, paired, 3, seed + 2)?;
         let mut second = synthetic_batch(&cfg, family, paired, 3, seed + 3)?;
+        // Same start pose (joint state) and actions: the paired loss refuses unaligned pairs.
         second.actions = first.actions.clone();
+        second.joint_state[0] = first.joint_state[0].clone();
         Ok(Self {
             batch: synthetic_batch(&cfg, family, batch, 3, seed + 1)?,
             pairs: TrainingPairs { first, second },

@@ -177,8 +177,9 @@ impl graphop_morph::SegmentSource for SyntheticSource {
         &mut self,
         seed: u64,
         batch_size: usize,
-        horizon: usize,
     ) -> Result<Option<graphop_morph::PairedSegmentBatch>, Self::Error> {
+        // Both sides draw the same edge states and actions: aligned at every step.
+        let horizon = 1;
         Ok(Some(graphop_morph::PairedSegmentBatch {
             first: self.segments(seed, batch_size, horizon, 0),
             second: self.segments(seed, batch_size, horizon, 1),
@@ -186,10 +187,12 @@ impl graphop_morph::SegmentSource for SyntheticSource {
     }
 }
 
-/// `g` random pairs of horizon `h`: two Hopper batches (seeds 40, 41) sharing their actions.
+/// `g` random pairs of horizon `h`: two Hopper batches (seeds 40, 41) sharing their actions
+/// and their start joint state (the aligned pose).
 pub(crate) fn training_pairs(cfg: &WmConfig, g: usize, h: usize) -> TrainingPairs {
     let first = training_batch(cfg, g, h, 40);
     let mut second = training_batch(cfg, g, h, 41);
     second.actions = first.actions.clone();
+    second.joint_state[0] = first.joint_state[0].clone();
     TrainingPairs { first, second }
 }

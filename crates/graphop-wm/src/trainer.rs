@@ -13,7 +13,10 @@
 
 use crate::data_parallel::{DataParallel, ShardedLoss};
 use crate::error::{Result, WmError};
-use crate::loss::{LossOptions, LossOutput, LossTerms, TrainingBatch, TrainingPairs, total_loss};
+use crate::loss::{
+    LossOptions, LossOutput, LossTerms, OperatorDiagnostics, TrainingBatch, TrainingPairs,
+    total_loss,
+};
 use crate::model::GraphOpWm;
 use graphop_morph::{SegmentBatch, SegmentSource};
 use graphop_tensor::{Adam, AdamConfig, Gradients, ParamId, ParamStore, Tape};
@@ -349,11 +352,7 @@ impl<M: Trainable> Trainer<M> {
         let batch = TrainingBatch::from_segments(&seg)?;
         let pairs = if self.cfg.paired_batch_size > 0 && self.model.uses_pairs() {
             source
-                .next_paired_batch(
-                    step_seed(seed, k, 2),
-                    self.cfg.paired_batch_size,
-                    self.cfg.horizon,
-                )
+                .next_paired_batch(step_seed(seed, k, 2), self.cfg.paired_batch_size)
                 .map_err(src)?
                 .map(|p| -> Result<TrainingPairs> {
                     Ok(TrainingPairs {
@@ -456,12 +455,33 @@ impl<M: Trainable> Trainer<M> {
             .open(&path)
             .map_err(|e| io_err(&path, e))?;
         if new {
-            writeln!(f, "step,total,dynamics,observation,decode,reward,value,q,pair,op,policy,grad_norm,skipped").map_err(|e| io_err(&path, e))?;
+            writeln!(
+                f,
+                "step,total,dynamics,observation,decode,reward,value,q,pair,op,policy,grad_norm,\
+                 skipped,one_plus_d_mean,one_plus_d_std,step_ratio,gain,gate_d,gate_w,gate_s"
+            )
+            .map_err(|e| io_err(&path, e))?;
         }
         let t = &r.terms;
+        // The operator columns stay empty for models without a structured operator.
+        let o = &t.operator;
+        let operator = if *o == OperatorDiagnostics::default() {
+            ",,,,,,".to_string()
+        } else {
+            format!(
+                "{},{},{},{},{},{},{}",
+                o.one_plus_d_mean,
+                o.one_plus_d_std,
+                o.step_ratio,
+                o.gain,
+                o.gate_d,
+                o.gate_w,
+                o.gate_s
+            )
+        };
         writeln!(
             f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{operator}",
             r.step,
             t.total,
             t.dynamics,

@@ -189,15 +189,16 @@ impl ObservationBatch {
     }
 }
 
-/// A batch of latent states: the tokens and the joint state `[q, q̇]` of the encoded
-/// observation, which the rollout keeps as edge features (reference workload).
+/// A batch of latent states: the tokens and the joint state `[q, q̇]` the next transition
+/// reads on the edges: the encoded observation's, kept through the rollout (reference
+/// workload), or decoded from the tokens at each step ([`crate::config::RolloutEdgeFeatures`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Latent {
     /// Number of graphs G.
     pub graphs: usize,
     /// Body tokens (G·N × d) for graph models, one row per graph for flat models.
     pub tokens: Tensor,
-    /// `[q, q̇]` of the encoded observation (G·E × 2).
+    /// Standardized `[q, q̇]` per joint edge (G·E × 2).
     pub joint_state: Tensor,
 }
 
@@ -510,14 +511,15 @@ impl WorldModel for GraphOpWm {
 
     fn next(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Latent> {
         Self::check_actions(ctx, actions)?;
-        let tokens = self.no_grad(|model, tape| {
-            let (_, _, t) = model.bound_transition(tape, ctx, z, actions)?;
-            Ok(tape.to_tensor(t.z_next))
+        let (tokens, joint_state) = self.no_grad(|model, tape| {
+            let (b, _, t) = model.bound_transition(tape, ctx, z, actions)?;
+            let js = model.rollout_joint_state(tape, &b.topo, t.z_next, b.joint_state)?;
+            Ok((tape.to_tensor(t.z_next), tape.to_tensor(js)))
         })?;
         Ok(Latent {
             graphs: z.graphs,
             tokens,
-            joint_state: z.joint_state.clone(),
+            joint_state,
         })
     }
 
@@ -607,12 +609,17 @@ impl WorldModel for GraphOpWm {
                 .heads
                 .reward
                 .forward(tape, &b.topo, t.readout.g, b.z, ze, a)?;
-            Ok((tape.to_tensor(t.z_next), tape.to_tensor(rew)))
+            let js = model.rollout_joint_state(tape, &b.topo, t.z_next, b.joint_state)?;
+            Ok((
+                (tape.to_tensor(t.z_next), tape.to_tensor(js)),
+                tape.to_tensor(rew),
+            ))
         })?;
+        let (tokens, joint_state) = tokens;
         let next = Latent {
             graphs: z.graphs,
             tokens,
-            joint_state: z.joint_state.clone(),
+            joint_state,
         };
         Ok((next, r))
     }
@@ -680,7 +687,7 @@ impl FamilyTopology {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::WmConfig;
+    use crate::config::{RolloutEdgeFeatures, WmConfig};
     use crate::loss::{LossOptions, TrainingBatch, total_loss};
     use crate::testutil::uniform;
     use graphop_morph::{EDGE_STATIC_DIM, NODE_DYNAMIC_DIM, NODE_STATIC_DIM, Segment, Topology};
@@ -727,6 +734,103 @@ mod tests {
         // Distinct actions give distinct candidates; the latent keeps its joint state.
         assert_ne!(a.tokens.row(0), a.tokens.row(4));
         assert_eq!(a.joint_state, z.joint_state);
+    }
+
+    /// One latent step of a fresh `cfg` model on Hopper graphs: `(z, next)`.
+    fn one_step(cfg: &WmConfig, statics_seed: u64) -> (Latent, Latent) {
+        let mut model = GraphOpWm::new(cfg.clone(), 2).unwrap();
+        let ctx = model
+            .prepare(&hopper_morphologies(cfg, 2, statics_seed))
+            .unwrap();
+        let z = model.encode(&ctx, &observations(cfg, 2, 5)).unwrap();
+        let next = model.next(&ctx, &z, &uniform(2, 3, 8)).unwrap();
+        let (step, _) = model.step(&ctx, &z, &uniform(2, 3, 8)).unwrap();
+        assert_eq!(step, next, "step and next agree in every mode");
+        (z, next)
+    }
+
+    #[test]
+    fn decoded_rollouts_read_the_joint_state_decoded_from_the_latent() {
+        let cfg = WmConfig {
+            rollout_edge_features: RolloutEdgeFeatures::Decoded,
+            ..WmConfig::tiny()
+        };
+        let (z, next) = one_step(&cfg, 3);
+        assert_ne!(next.joint_state, z.joint_state);
+        // The decoder's joint columns of Ẑ_1 (untrained statistics: identity map).
+        let mut model = GraphOpWm::new(cfg.clone(), 2).unwrap();
+        let ctx = model.prepare(&hopper_morphologies(&cfg, 2, 3)).unwrap();
+        let decoded = model.decode(&ctx, &next).unwrap();
+        let e = 3;
+        for g in 0..2 {
+            for j in 0..e {
+                let q = decoded.row(g).unwrap()[cfg.dims.root_qpos + j];
+                let qd = decoded.row(g).unwrap()[cfg.dims.root_qpos + e + cfg.dims.root_qvel + j];
+                let js = next.joint_state.row(g * e + j).unwrap();
+                assert!((q - js[0]).abs() < 1e-5 && (qd - js[1]).abs() < 1e-5);
+            }
+        }
+        let (frozen_z, frozen_next) = one_step(&WmConfig::tiny(), 3);
+        assert_eq!(frozen_next.joint_state, frozen_z.joint_state);
+    }
+
+    #[test]
+    fn without_the_operator_the_transition_is_the_basis_alone() {
+        let mut cfg = WmConfig::tiny();
+        cfg.ablation.no_operator = true;
+        let model = GraphOpWm::new(cfg.clone(), 2).unwrap();
+        let batch = crate::testutil::training_batch(&cfg, 2, 1, 4);
+        let mut ws = Workspace::new();
+        let mut tape = graphop_tensor::Tape::no_grad(model.params(), &mut ws);
+        let out = total_loss(&model, &mut tape, &batch, None, &LossOptions::default()).unwrap();
+        // A ≡ I: ‖A B̄‖ = ‖B̄‖.
+        assert!(
+            (out.terms.operator.gain - 1.0).abs() < 1e-5,
+            "{:?}",
+            out.terms.operator
+        );
+        let full = GraphOpWm::new(WmConfig::tiny(), 2).unwrap();
+        let mut ws = Workspace::new();
+        let mut tape = graphop_tensor::Tape::no_grad(full.params(), &mut ws);
+        let out = total_loss(&full, &mut tape, &batch, None, &LossOptions::default()).unwrap();
+        assert!(
+            (out.terms.operator.gain - 1.0).abs() > 1e-4,
+            "{:?}",
+            out.terms.operator
+        );
+        assert!(out.terms.operator.gate_d > 0.0 && out.terms.operator.gate_d < 1.0);
+    }
+
+    #[test]
+    fn a_blind_operator_does_not_see_the_morphology() {
+        let mut blind = WmConfig::tiny();
+        blind.ablation.blind_operator = true;
+        let (_, a) = one_step(&blind, 3);
+        let (_, b) = one_step(&blind, 30);
+        assert_eq!(a, b, "other static attributes, same prediction");
+        let (_, c) = one_step(&WmConfig::tiny(), 3);
+        let (_, d) = one_step(&WmConfig::tiny(), 30);
+        assert_ne!(c, d);
+    }
+
+    #[test]
+    fn the_encoder_without_simnorm_is_not_on_the_simplex() {
+        let group_sums = |cfg: &WmConfig| -> Vec<f32> {
+            let (z, _) = one_step(cfg, 3);
+            z.tokens
+                .data()
+                .chunks(cfg.simnorm_group)
+                .map(|c| c.iter().sum())
+                .collect()
+        };
+        assert!(
+            group_sums(&WmConfig::tiny())
+                .iter()
+                .all(|s| (s - 1.0).abs() < 1e-5)
+        );
+        let mut raw = WmConfig::tiny();
+        raw.ablation.encoder_no_simnorm = true;
+        assert!(group_sums(&raw).iter().any(|s| (s - 1.0).abs() > 1e-3));
     }
 
     #[test]

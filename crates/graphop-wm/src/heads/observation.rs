@@ -79,12 +79,18 @@ impl ObservationDecoder {
         })
     }
 
-    /// The gymnasium observation (G × (root_qpos + root_qvel + 2E)).
-    pub fn forward(&self, tape: &mut Tape<'_>, topo: &PackedTopology, z: Var) -> Result<Var> {
+    /// The joint columns `(q, q̇)` of every joint edge (G·E × 2), in standardized observation
+    /// units.
+    pub fn joints(&self, tape: &mut Tape<'_>, topo: &PackedTopology, z: Var) -> Result<Var> {
         let zi = tape.gather_rows(z, topo.edge_parent)?;
         let zj = tape.gather_rows(z, topo.edge_child)?;
         let inp = tape.concat_cols(&[zi, zj])?;
-        let j = self.joint.forward(tape, inp)?;
+        self.joint.forward(tape, inp)
+    }
+
+    /// The gymnasium observation (G × (root_qpos + root_qvel + 2E)).
+    pub fn forward(&self, tape: &mut Tape<'_>, topo: &PackedTopology, z: Var) -> Result<Var> {
+        let j = self.joints(tape, topo, z)?;
         let q = tape.slice_cols(j, 0, 1)?;
         let q = tape.reshape(q, topo.graphs, topo.joints)?;
         let qd = tape.slice_cols(j, 1, 1)?;
