@@ -966,7 +966,23 @@ fn encode(meta: &DatasetMeta, arrays: Vec<Array>) -> Vec<u8> {
             (a.name.clone(), view)
         })
         .collect();
-    safetensors::serialize(tensors, Some(info)).expect("a dataset always serializes")
+    let mut bytes =
+        safetensors::serialize(tensors, Some(info)).expect("a dataset always serializes");
+    sort_header(&mut bytes);
+    bytes
+}
+
+/// safetensors writes its metadata map in `HashMap` order, which differs between processes;
+/// the header re-serialized through serde_json's key-sorted map (same length, the space
+/// padding kept) makes a file's bytes a function of its contents only.
+fn sort_header(bytes: &mut [u8]) {
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("an 8-byte length")) as usize;
+    let text = std::str::from_utf8(&bytes[8..8 + n]).expect("safetensors writes UTF-8");
+    let header: serde_json::Value =
+        serde_json::from_str(text.trim_end()).expect("safetensors writes JSON");
+    let sorted = serde_json::to_string(&header).expect("JSON serializes");
+    bytes[8..8 + sorted.len()].copy_from_slice(sorted.as_bytes());
+    bytes[8 + sorted.len()..8 + n].fill(b' ');
 }
 
 /// A parsed, checksum-verified dataset file.
@@ -1631,6 +1647,20 @@ pub(crate) mod tests {
             ..tiny_config()
         };
         assert!(plan_pairs(4, &none).is_empty());
+    }
+
+    #[test]
+    fn regression_a_dataset_file_is_a_function_of_its_contents() {
+        // Every encode builds a fresh HashMap (its own random order) for the metadata.
+        let (fm, set) = tiny_set("hopper");
+        let p = prepared(&fm, &set, 0);
+        let data = collect_variant(Task::Hopper, "hopper", &p, &tiny_config()).unwrap();
+        let first = data.to_bytes();
+        for _ in 0..20 {
+            assert_eq!(data.to_bytes(), first);
+        }
+        let back = VariantDataset::from_bytes(Path::new("v"), &first).unwrap();
+        assert_eq!(back, data);
     }
 
     #[test]
