@@ -580,7 +580,12 @@ impl<M: Trainable> Trainer<M> {
             nonfinite_in_row: field("nonfinite_in_row")? as u32,
             skipped_total: field("skipped_total")?,
         };
-        tracing::info!(step = self.state.step, checkpoint = %ck.display(), "resumed");
+        // A finished run loaded again (to use the model) is not a resume.
+        if self.finished() {
+            tracing::debug!(step = self.state.step, checkpoint = %ck.display(), "finished checkpoint loaded");
+        } else {
+            tracing::info!(checkpoint = %ck.display(), "resumed from step {}", self.state.step);
+        }
         Ok(())
     }
 
