@@ -21,6 +21,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use graphop_morph::{
     EDGE_STATIC_DIM, EDGE_STATIC_NAMES, MorphologyGraph, NODE_STATIC_DIM, NODE_STATIC_NAMES,
@@ -1431,6 +1432,20 @@ impl Datasets {
         splits: &[Split],
         config: &CollectionConfig,
     ) -> Result<Datasets, DatasetError> {
+        Self::ensure_reporting(dir, fm, set, splits, config, |_, _| {})
+    }
+
+    /// [`Datasets::ensure`], calling `on_file(0, total)` before the first file (a variant's or
+    /// a pair's dataset) and `on_file(done, total)` each time one is ready, reused or
+    /// collected, from the thread that made it ready.
+    pub fn ensure_reporting(
+        dir: &Path,
+        fm: &FamilyModel,
+        set: &crate::generate::SplitSet,
+        splits: &[Split],
+        config: &CollectionConfig,
+        on_file: impl Fn(usize, usize) + Sync,
+    ) -> Result<Datasets, DatasetError> {
         config.validate()?;
         let task: Task = fm
             .family()
@@ -1445,9 +1460,20 @@ impl Datasets {
             .par_iter()
             .map(|v| PreparedVariant::new(fm, v))
             .collect::<Result<_, _>>()?;
+        let pairs: usize = splits
+            .iter()
+            .filter(|s| s.is_training())
+            .map(|s| {
+                let members = prepared.iter().filter(|p| p.info.split == *s).count();
+                plan_pairs(members, config).len()
+            })
+            .sum();
+        let (done, total) = (AtomicUsize::new(0), prepared.len() + pairs);
+        let ready = || on_file(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+        on_file(0, total);
         let results: Vec<(VariantDataset, CacheStatus)> = prepared
             .par_iter()
-            .map(|p| ensure_variant(dir, task, fm.family(), p, config))
+            .map(|p| ensure_variant(dir, task, fm.family(), p, config).inspect(|_| ready()))
             .collect::<Result<_, _>>()?;
         let mut jobs = Vec::new();
         for split in splits.iter().filter(|s| s.is_training()) {
@@ -1463,7 +1489,7 @@ impl Datasets {
         }
         let pair_results: Vec<(PairDataset, CacheStatus)> = jobs
             .par_iter()
-            .map(|&(a, b)| ensure_pair(dir, task, fm.family(), a, b, config))
+            .map(|&(a, b)| ensure_pair(dir, task, fm.family(), a, b, config).inspect(|_| ready()))
             .collect::<Result<_, _>>()?;
         let mut out = Datasets::default();
         let mut tally = |status: CacheStatus, path: PathBuf, steps: usize| match status {
@@ -1701,8 +1727,15 @@ pub(crate) mod tests {
         assert_eq!((first.collected, first.reused), (3 + 2, 0));
         // 3 variants x 3 segments x 6 steps, 2 pairs x 2 one-step segments x 2 sides.
         assert_eq!(first.simulated_steps, 3 * 3 * 6 + 2 * 2 * 2);
-        let again = Datasets::ensure(&dir, &fm, &set, &splits, &config).unwrap();
+        let reports = std::sync::Mutex::new(Vec::new());
+        let again = Datasets::ensure_reporting(&dir, &fm, &set, &splits, &config, |done, total| {
+            reports.lock().unwrap().push((done, total));
+        })
+        .unwrap();
         assert_eq!((again.collected, again.reused), (0, 5));
+        let mut reports = reports.into_inner().unwrap();
+        reports.sort_unstable();
+        assert_eq!(reports, (0..=5).map(|k| (k, 5)).collect::<Vec<_>>());
         assert_eq!(again.variants, first.variants);
         assert_eq!(again.pairs, first.pairs);
         // Truncate one file, flip a byte of another: both are regenerated, never used.
