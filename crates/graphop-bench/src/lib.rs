@@ -9,6 +9,7 @@
 //! - [`slurm`]: the same work as independent units ([`slurm::run_unit`]), their merge
 //!   ([`slurm::finish`]) and a Slurm job array ([`slurm::emit`]).
 //! - [`pipeline`], [`evaluate`], [`planning`], [`diagnostics`]: the stages.
+//! - [`progress`]: what a run says while it runs (bars on a terminal, log lines off one).
 //! - [`csv`], [`report`], [`figures`]: `metrics.csv`, `report.md` and the SVG figures;
 //!   [`regenerate_report`] rebuilds the report from `metrics.csv` alone.
 //! - [`BenchError`]: the one error type, keeping every lower crate's error as its source.
@@ -49,6 +50,7 @@ pub mod lock;
 pub mod pipeline;
 pub mod planning;
 pub mod profile;
+pub mod progress;
 pub mod references;
 pub mod report;
 pub mod slurm;
@@ -92,6 +94,10 @@ pub fn run_profile(profile: &Profile, out: &Path) -> Result<Timings> {
     let _lock = lock::DirLock::acquire(&out.join(".lock"), &out.display().to_string())?;
     slurm::record_profile(profile, out, true)?;
     let mut timings = Timings::default();
+    let _run = progress::begin_run(training_steps(
+        profile,
+        profile.families.len() * profile.models.len() * profile.seeds.len(),
+    ));
     let table = SplitTable::from_path("data/splits.toml")?;
     for family in &profile.families {
         let data = pipeline::prepare_family(profile, &table, family, out, &mut timings)?;
@@ -114,6 +120,13 @@ pub fn run_profile(profile: &Profile, out: &Path) -> Result<Timings> {
     slurm::finish(out)?;
     timings.add("report", t0.elapsed());
     Ok(timings)
+}
+
+/// The training steps of `cells` (family, model, seed) cells of `profile`: each trains on
+/// `train`, and on `corner_train` when the profile has one.
+pub(crate) fn training_steps(profile: &Profile, cells: usize) -> u64 {
+    let splits = 1 + u64::from(profile.splits.corner_train > 0);
+    profile.train.steps * splits * cells as u64
 }
 
 pub(crate) fn git_revision() -> String {

@@ -14,13 +14,13 @@ use graphop_splits::{
 use graphop_wm::baselines::{GnnWm, MlpWm, MlpWmConfig};
 use graphop_wm::trainer::{TrainConfig, Trainable, Trainer};
 use graphop_wm::{GraphOpWm, WorldModel};
-use indicatif::{ProgressBar, ProgressStyle};
 
 use super::csv::Row;
 use super::curve::{self, Curve};
 use super::evaluate;
 use super::headline::{FORWARD_VELOCITY, HEALTHY_SHARE};
 use super::profile::{ModelKind, ModelSpec, Profile};
+use super::progress::{Counts, Work};
 
 /// Name of the "predict no change" reference in the results.
 pub const NO_CHANGE: &str = "no-change";
@@ -87,25 +87,7 @@ pub fn prepare_family(
     let t0 = std::time::Instant::now();
     let data_dir = out.join("data").join(family);
     std::fs::create_dir_all(&data_dir)?;
-    let splits: Vec<Split> = Split::ALL.to_vec();
-    let bar = spinner(format!(
-        "{family}: datasets of {} variants",
-        set.variants.len()
-    ));
-    let datasets = Datasets::ensure(&data_dir, &fm, &set, &splits, &profile.collection)
-        .with_context(|| format!("collecting the datasets of {family}"))?;
-    bar.finish_and_clear();
-    for (path, reason) in &datasets.regenerated {
-        tracing::warn!(path = %path.display(), reason, "dataset regenerated");
-    }
-    tracing::info!(
-        family,
-        reused = datasets.reused,
-        collected = datasets.collected,
-        regenerated = datasets.regenerated.len(),
-        simulated_steps = datasets.simulated_steps,
-        "datasets ready"
-    );
+    let datasets = collect(profile, family, &fm, &set, &data_dir)?;
     timings.add("data", t0.elapsed());
 
     let t0 = std::time::Instant::now();
@@ -130,11 +112,64 @@ pub fn prepare_family(
     })
 }
 
-fn spinner(message: String) -> ProgressBar {
-    let bar = ProgressBar::new_spinner();
-    bar.set_message(message);
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    bar
+/// The datasets of every split of the family (stage `data`, one unit per file), with a line
+/// saying which were collected now and which were found in the cache.
+fn collect(
+    profile: &Profile,
+    family: &str,
+    fm: &FamilyModel,
+    set: &SplitSet,
+    data_dir: &Path,
+) -> Result<Datasets> {
+    let task = std::sync::Mutex::new(None::<Work>);
+    let datasets = Datasets::ensure_reporting(
+        data_dir,
+        fm,
+        set,
+        &Split::ALL,
+        &profile.collection,
+        |done, total| {
+            task.lock()
+                .expect("progress lock")
+                .get_or_insert_with(|| {
+                    Work::start("data", family, "files", Counts::Own, total as u64, 0)
+                })
+                .set(done as u64);
+        },
+    )
+    .with_context(|| format!("collecting the datasets of {family}"))?;
+    if let Some(task) = task.into_inner().expect("progress lock") {
+        task.finish();
+    }
+    for (path, reason) in &datasets.regenerated {
+        tracing::warn!(path = %path.display(), reason, "dataset regenerated");
+    }
+    let (reused, made) = (
+        datasets.reused,
+        datasets.collected + datasets.regenerated.len(),
+    );
+    let steps = datasets.simulated_steps;
+    match (reused, made) {
+        (0, _) => tracing::info!(
+            family,
+            files = made,
+            simulated_steps = steps,
+            "datasets collected"
+        ),
+        (_, 0) => tracing::info!(
+            family,
+            files = reused,
+            "datasets reused (found in the cache)"
+        ),
+        _ => tracing::info!(
+            family,
+            collected = made,
+            simulated_steps = steps,
+            found_in_cache = reused,
+            "datasets collected, the rest reused"
+        ),
+    }
+    Ok(datasets)
 }
 
 /// Shapes a model needs from the family's graphs.
@@ -318,13 +353,23 @@ fn train_config(profile: &Profile, cell: &Cell<'_>) -> TrainConfig {
     }
 }
 
-/// What a training run needs besides its model: where it lives, what it is called, and
-/// what its learning curve is scored on.
+/// Why a stage wants a cell's trained model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Want {
+    /// The training stage: a finished checkpoint found there is work of an earlier run.
+    Training,
+    /// A later stage (planning) loads the model the training stage left.
+    Loading,
+}
+
+/// What a training run needs besides its model: where it lives, what it is called, what its
+/// learning curve is scored on, and which stage asks for it.
 struct Run<'a, 'c> {
     profile: &'a Profile,
     cell: &'a Cell<'c>,
     dir: &'a Path,
     label: &'a str,
+    want: Want,
 }
 
 fn train_model<M: Trainable>(
@@ -336,7 +381,8 @@ fn train_model<M: Trainable>(
 ) -> Result<M> {
     let label = run.label;
     let (every, steps) = (cfg.checkpoint_every, cfg.steps);
-    let mut trainer = Trainer::new(model, cfg, run.dir)
+    let mut trainer = tracing::info_span!("cell", label)
+        .in_scope(|| Trainer::new(model, cfg, run.dir))
         .with_context(|| format!("{label}: cannot start or resume training"))?;
     let start = trainer.step_count();
     let mut curve = Curve::load(run.dir, start)?;
@@ -348,37 +394,44 @@ fn train_model<M: Trainable>(
         point(&mut curve, &trainer, start)?;
     }
     if trainer.finished() {
-        tracing::info!(
-            label,
-            steps = start,
-            "training reused (finished checkpoint)"
-        );
+        match run.want {
+            Want::Training => {
+                super::progress::found_done(start);
+                tracing::info!(
+                    label,
+                    steps = start,
+                    "training reused (finished checkpoint)"
+                );
+            }
+            Want::Loading => tracing::debug!(label, steps = start, "trained model loaded"),
+        }
         return Ok(trainer.into_model());
     }
-    if start > 0 {
-        tracing::info!(label, step = start, "training resumed");
-    }
-    let bar = ProgressBar::new(steps);
-    bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} loss {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(label.to_string());
-    bar.set_position(start);
+    let t0 = std::time::Instant::now();
+    let task = Work::start("train", label, "steps", Counts::RunSteps, steps, start);
     while !trainer.finished() {
         let r = trainer
             .step(source)
             .with_context(|| format!("{label}: training failed"))?;
-        bar.set_position(r.step);
-        if r.step % 10 == 0 {
-            bar.set_message(format!("{:.4}", r.terms.total));
-        }
+        task.set(r.step);
         if curve::is_point(r.step, every, steps) {
             point(&mut curve, &trainer, r.step)?;
         }
     }
-    bar.finish_and_clear();
+    task.finish();
+    let seconds = (t0.elapsed().as_secs_f64() * 10.0).round() / 10.0;
+    let trained = steps - start;
+    if start == 0 {
+        tracing::info!(label, steps = trained, seconds, "trained");
+    } else {
+        tracing::info!(
+            label,
+            steps = trained,
+            seconds,
+            resumed_from = start,
+            "trained"
+        );
+    }
     if trainer.skipped_total() > 0 {
         tracing::warn!(
             label,
@@ -412,7 +465,7 @@ pub fn run_cell(
         tracing::info!(label, "evaluation reused");
         return Ok(rows);
     }
-    let mut built = trained_model(profile, cell, out, timings)?;
+    let mut built = trained_model(profile, cell, out, Want::Training, timings)?;
     let t0 = std::time::Instant::now();
     let mut rows = evaluate_cell(profile, cell, built.world_model())?;
     rows.extend(Curve::load(&cell.run_dir(out), u64::MAX)?.into_rows());
@@ -442,10 +495,12 @@ fn training_log_rows(cell: &Cell<'_>, out: &Path) -> Result<Vec<Row>> {
 
 /// The cell's trained model: training resumed from the run directory's last checkpoint, or
 /// the finished checkpoint reused (a run directory with another content key is restarted).
+/// `want` says which stage asks, and so what the log says of a finished checkpoint.
 pub(crate) fn trained_model(
     profile: &Profile,
     cell: &Cell<'_>,
     out: &Path,
+    want: Want,
     timings: &mut super::Timings,
 ) -> Result<Built> {
     let label = cell.label();
@@ -479,6 +534,7 @@ pub(crate) fn trained_model(
         cell,
         dir: &dir,
         label: &label,
+        want,
     };
     let spec = cell.spec;
     let built = match build(spec, &shapes, init_seed)? {
@@ -521,10 +577,13 @@ fn evaluate_cell(
     model: &mut dyn WorldModel,
 ) -> Result<Vec<Row>> {
     let datasets = eval_splits(cell);
-    let bar = ProgressBar::new(datasets.len() as u64);
-    bar.set_prefix(format!("eval {}", cell.label()));
-    bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len}").expect("valid template"),
+    let task = Work::start(
+        "eval",
+        &cell.label(),
+        "variants",
+        Counts::Own,
+        datasets.len() as u64,
+        0,
     );
     let mut rows = Vec::new();
     for d in datasets {
@@ -539,9 +598,9 @@ fn evaluate_cell(
             &predicted,
             &profile.eval.horizons,
         )?);
-        bar.inc(1);
+        task.inc();
     }
-    bar.finish_and_clear();
+    task.finish();
     Ok(rows)
 }
 

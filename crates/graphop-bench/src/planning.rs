@@ -31,6 +31,7 @@ use rayon::prelude::*;
 use super::csv::Row;
 use super::pipeline::{self, Built, Cell, FamilyData, derive_seed};
 use super::profile::{PlanningSection, Profile};
+use super::progress::{Counts, Work};
 
 /// Model name of the uniform-random policy's rows.
 pub const RANDOM: &str = "random";
@@ -225,6 +226,11 @@ fn play<C: Controller<LocomotionEnv>>(
     Ok(out)
 }
 
+/// The progress of planning on `variants` variants (stage `plan`).
+fn variants_task(label: &str, variants: usize) -> Work {
+    Work::start("plan", label, "variants", Counts::Own, variants as u64, 0)
+}
+
 /// The `return` and `episode_length` rows of one variant's episodes.
 fn rows_of(
     data: &FamilyData,
@@ -280,13 +286,14 @@ pub fn plan_cell(
         tracing::info!(label, "planning reused");
         return Ok(rows);
     }
-    let built = pipeline::trained_model(profile, cell, out, timings)?;
+    let built = pipeline::trained_model(profile, cell, out, pipeline::Want::Loading, timings)?;
     let t0 = std::time::Instant::now();
     let shapes = pipeline::shapes(cell.data)?;
     let replicas = targets
         .iter()
         .map(|_| built.replica(cell.spec, &shapes))
         .collect::<Result<Vec<Built>>>()?;
+    let task = variants_task(&label, targets.len());
     let per_target: Vec<Vec<Row>> = targets
         .par_iter()
         .zip(replicas)
@@ -300,9 +307,11 @@ pub fn plan_cell(
                 c.reseed(stream(e));
             })
             .with_context(|| format!("{label}: planning on variant {}", t.id))?;
+            task.inc();
             Ok(rows_of(cell.data, t, &cell.spec.name, cell.seed, &episodes))
         })
         .collect::<Result<_>>()?;
+    task.finish();
     let rows: Vec<Row> = per_target.into_iter().flatten().collect();
     pipeline::write_rows(&path, &key, &rows)?;
     let elapsed = t0.elapsed();
@@ -355,6 +364,7 @@ pub fn reference_rows(
         })
         .collect();
     let family = &data.family;
+    let task = variants_task(&format!("{family}/{RANDOM}+{ORACLE}"), targets.len());
     let per_target: Vec<Vec<Row>> = targets
         .par_iter()
         .zip(&oracle)
@@ -378,9 +388,11 @@ pub fn reference_rows(
                 .with_context(|| format!("{family}: oracle on variant {}", t.id))?;
                 rows.extend(rows_of(data, t, ORACLE, seed, &episodes));
             }
+            task.inc();
             Ok(rows)
         })
         .collect::<Result<_>>()?;
+    task.finish();
     let rows: Vec<Row> = per_target.into_iter().flatten().collect();
     pipeline::write_rows(&path, &key, &rows)?;
     let elapsed = t0.elapsed();

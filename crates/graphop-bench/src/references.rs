@@ -31,6 +31,7 @@ use crate::error::{Result, ResultExt as _, ensure};
 use crate::evaluate::{self, Start};
 use crate::pipeline::{FamilyData, Scoring};
 use crate::profile::Profile;
+use crate::progress::{Counts, Work};
 
 /// The variant's own simulator from the stored state (must score 0).
 pub const SIM_TRUE: &str = "sim-true";
@@ -236,6 +237,14 @@ impl References {
 /// profile's first, like the other references).
 pub fn rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
     let simulators = References::compile(data)?;
+    let work = Work::start(
+        "references",
+        &data.family,
+        "variants",
+        Counts::Own,
+        data.datasets.variants.len() as u64,
+        0,
+    );
     let per_variant: Vec<Vec<Row>> = data
         .datasets
         .variants
@@ -255,8 +264,10 @@ pub fn rows(profile: &Profile, data: &FamilyData) -> Result<Vec<Row>> {
                     &profile.eval.horizons,
                 )?);
             }
+            work.inc();
             Ok(rows)
         })
         .collect::<Result<_>>()?;
+    work.finish();
     Ok(per_variant.into_iter().flatten().collect())
 }

@@ -261,6 +261,8 @@ pub fn run_unit(profile: &Profile, family: &str, unit: &Unit, out: &Path) -> Res
         &format!("{family} {unit:?} of {}", out.display()),
     )?;
     record_profile(profile, out, false)?;
+    let cells = usize::from(matches!(unit, Unit::Cell { .. }));
+    let _run = crate::progress::begin_run(crate::training_steps(profile, cells));
     let mut timings = Timings::default();
     let table = SplitTable::from_path("data/splits.toml")?;
     let data = pipeline::prepare_family(profile, &table, family, out, &mut timings)?;
