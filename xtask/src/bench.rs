@@ -72,19 +72,8 @@ pub struct CellArgs {
     pub out: Option<PathBuf>,
 }
 
-/// Logs through `tracing` to stderr (`RUST_LOG` filters; default `info`).
-pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
-}
-
 /// `cargo xtask bench-splits`.
 pub fn run(args: BenchArgs) -> Result<()> {
-    init_tracing();
     let path = profile::resolve(&args.profile);
     let profile = Profile::load(&path)?;
     let out = args
@@ -124,7 +113,6 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
 /// `cargo xtask bench-cell`.
 pub fn run_cell(args: CellArgs) -> Result<()> {
-    init_tracing();
     let profile = Profile::load(&profile::resolve(&args.profile))?;
     let out = args
         .out
@@ -149,7 +137,6 @@ pub fn run_cell(args: CellArgs) -> Result<()> {
 
 /// `cargo xtask report DIR` (a directory with `parts/` is merged into `metrics.csv` first).
 pub fn run_report(args: ReportArgs) -> Result<()> {
-    init_tracing();
     if graphop_bench::regenerate_report(&args.dir)? {
         println!(
             "report: merged parts into {}",

@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod export;
 mod graph;
+mod log;
 mod online;
 mod perf;
 mod rollout;
@@ -24,6 +25,8 @@ mod train;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    log: log::LogArgs,
 }
 
 #[derive(Subcommand)]
@@ -88,6 +91,7 @@ fn run() -> Result<()> {
     std::env::set_current_dir(&root)
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;
     let cli = Cli::parse();
+    log::init(&cli.log)?;
     match cli.command {
         Command::BenchSplits(args) => bench::run(args),
         Command::BenchCell(args) => bench::run_cell(args),

@@ -22,10 +22,10 @@ use graphop_sim::{EnvConfig, LocomotionEnv, Task};
 use graphop_splits::{FamilyModel, PreparedVariant, Split, SplitSet, SplitTable, generate, iqm};
 use graphop_wm::GraphOpWm;
 use graphop_wm::trainer::TrainConfig;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use graphop_bench::profile::{self, ModelKind, Profile};
+use graphop_bench::progress::{self, Counts, Work};
 
 /// Arguments of `cargo xtask online`.
 #[derive(clap::Args, Debug)]
@@ -187,7 +187,6 @@ fn model(profile: &Profile, body_types: usize, seed: u64) -> Result<GraphOpWm> {
 
 /// Runs `cargo xtask online`.
 pub fn run(args: OnlineArgs) -> Result<()> {
-    crate::bench::init_tracing();
     let profile = Profile::load(&profile::resolve(&args.profile))?;
     if !profile.families.contains(&args.family) {
         bail!(
@@ -256,36 +255,46 @@ pub fn run(args: OnlineArgs) -> Result<()> {
         args.seed_steps,
         out.display()
     );
-    let bar = ProgressBar::new(args.steps as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({eta} left) {msg}",
-        )
-        .expect("static template")
-        .progress_chars("=> "),
-    );
+    let label = format!("{}/seed-{}", args.family, args.seed);
+    let run = progress::begin_run(args.steps as u64);
+    let mut work: Option<Work> = None;
     let t0 = Instant::now();
-    let (report, _buffer) = run_online_with(&mut train_envs, &mut agent, &online, |done, r| {
-        bar.set_position(done as u64);
-        if done % 100 == 0 {
-            let recent: Vec<f64> = r.episodes.iter().rev().take(20).map(|e| e.1).collect();
-            if !recent.is_empty() {
-                #[allow(clippy::cast_precision_loss)]
-                let mean = recent.iter().sum::<f64>() / recent.len() as f64;
-                bar.set_message(format!(
-                    "{} episodes, last-20 return {mean:.1}",
-                    r.episodes.len()
+    let (report, _buffer) = run_online_with(&mut train_envs, &mut agent, &online, |done, _| {
+        let done = done as u64;
+        match &work {
+            Some(w) => w.set(done),
+            None => {
+                let total = args.steps as u64;
+                if done >= total {
+                    tracing::info!(label, steps = done, "online training reused (finished run)");
+                } else if done > 0 {
+                    tracing::info!(label, "online training resumed from step {done}");
+                }
+                work = Some(Work::start(
+                    "online",
+                    &label,
+                    "steps",
+                    Counts::RunSteps,
+                    total,
+                    done,
                 ));
             }
         }
     })?;
-    bar.finish_and_clear();
+    if let Some(w) = work {
+        w.finish();
+    }
     let train_seconds = t0.elapsed().as_secs_f64();
     let recent: Vec<f64> = report.episodes.iter().rev().take(20).map(|e| e.1).collect();
     #[allow(clippy::cast_precision_loss)]
     let recent_mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+    let what = if report.resumed_at >= args.steps {
+        "reused (a finished run)"
+    } else {
+        "trained"
+    };
     println!(
-        "trained: {} episodes, {} updates in {train_seconds:.0} s (resumed at step {}), \
+        "{what}: {} episodes, {} updates in {train_seconds:.0} s (resumed at step {}), \
          last-20 training return {recent_mean:.1}",
         report.episodes.len(),
         report.updates,
@@ -295,7 +304,14 @@ pub fn run(args: OnlineArgs) -> Result<()> {
     let t1 = Instant::now();
     agent.set_mode(ActMode::Eval);
     let eval_envs = environments(&fm, &set, Split::Interpolation, task, args.eval_variants)?;
-    let eval_bar = ProgressBar::new(eval_envs.len() as u64);
+    let eval_work = Work::start(
+        "eval",
+        &label,
+        "variants",
+        Counts::Own,
+        eval_envs.len() as u64,
+        0,
+    );
     let mut variants = Vec::new();
     for (i, (id, mut env)) in eval_envs.into_iter().enumerate() {
         let seeds: Vec<u64> = (0..args.episodes as u64)
@@ -313,7 +329,7 @@ pub fn run(args: OnlineArgs) -> Result<()> {
         } else {
             None
         };
-        eval_bar.inc(1);
+        eval_work.inc();
         variants.push(VariantResult {
             id,
             agent: planned,
@@ -321,7 +337,8 @@ pub fn run(args: OnlineArgs) -> Result<()> {
             known_reward,
         });
     }
-    eval_bar.finish_and_clear();
+    eval_work.finish();
+    drop(run);
     let all = |f: fn(&VariantResult) -> Option<&Vec<Episode>>| -> Vec<&Episode> {
         variants.iter().filter_map(f).flatten().collect()
     };

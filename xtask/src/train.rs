@@ -1,7 +1,7 @@
 //! `cargo xtask train --family hopper --model graphop --profile quick [--seed S] [--out DIR]`:
 //! one training run of the benchmark, alone. The profile's splits and datasets are prepared
 //! (cached by content hash, as in `bench-splits`), the named model is trained on the `train`
-//! split with a progress bar, checkpointed atomically and resumed when interrupted, its loss
+//! split with its progress shown (see `--progress-every`), checkpointed atomically and resumed when interrupted, its loss
 //! log written as CSV next to the checkpoints, and evaluated on every split trained on
 //! `train`. The held-out error at every evaluation horizon is printed beside that of
 //! predicting no change.
@@ -37,7 +37,6 @@ pub struct TrainArgs {
 
 /// Runs `cargo xtask train`.
 pub fn run(args: TrainArgs) -> Result<()> {
-    crate::bench::init_tracing();
     let profile = Profile::load(&profile::resolve(&args.profile))?;
     if !profile.families.contains(&args.family) {
         bail!(
@@ -69,7 +68,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         spec,
         seed: args.seed,
     };
+    let run = graphop_bench::progress::begin_run(profile.train.steps);
     let rows = pipeline::run_cell(&profile, &cell, &out, &mut timings)?;
+    drop(run);
     let reference = pipeline::no_change_rows(&profile, &data)?;
     println!(
         "{} on {} (seed {}): checkpoints and losses.csv under {}",
