@@ -497,13 +497,17 @@ pub fn emit(
     }
     let n_cells = cells.lines().count();
     let families = profile.families.join(" ");
-    let common = format!(
-        "#SBATCH --output={dir}/logs/%x-%A_%a.out\n\
-         set -euo pipefail\n\
-         cd \"${{GRAPHOP_ROOT:-{root}}}\"\n",
-        dir = dir.display(),
-        root = opts.root.display(),
-    );
+    // Array tasks log to `<job name>-<array job id>_<task>.out`, the report to
+    // `<job name>-<job id>.out`.
+    let common = |log: &str| {
+        format!(
+            "#SBATCH --output={dir}/logs/%x-{log}.out\n\
+             set -euo pipefail\n\
+             cd \"${{GRAPHOP_ROOT:-{root}}}\"\n",
+            dir = dir.display(),
+            root = opts.root.display(),
+        )
+    };
     let bench = |extra: &str| {
         format!(
             "cargo xtask bench-cell --profile {profile_arg} --out {} {extra}",
@@ -522,6 +526,7 @@ pub fn emit(
         name = profile.name,
         last_family = profile.families.len() - 1,
         header = opts.header(opts.cpus_per_task, "12:00:00"),
+        common = common("%A_%a"),
         cmd = bench("--family \"${families[$SLURM_ARRAY_TASK_ID]}\" --prepare"),
     );
     let cells_script = format!(
@@ -535,6 +540,7 @@ pub fn emit(
         name = profile.name,
         last = n_cells - 1,
         header = opts.header(opts.cpus_per_task, "48:00:00"),
+        common = common("%A_%a"),
         list = dir.join("cells.txt").display(),
         cmd = bench("$line"),
     );
@@ -546,6 +552,7 @@ pub fn emit(
          cargo xtask report {out}\n",
         name = profile.name,
         header = opts.header(1, "01:00:00"),
+        common = common("%j"),
         out = out.display(),
     );
     let submit = format!(
@@ -691,6 +698,9 @@ mod tests {
             script.contains("cd \"${GRAPHOP_ROOT:-/srv/checkout}\""),
             "{script}"
         );
+        assert!(script.contains("/logs/%x-%A_%a.out\n"), "{script}");
+        let report = std::fs::read_to_string(dir.join("report.sbatch")).unwrap();
+        assert!(report.contains("/logs/%x-%j.out\n"), "{report}");
         let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
         assert!(
             submit.contains("--dependency=afterok:$prepare")
