@@ -10,6 +10,8 @@
 //!   ([`slurm::finish`]) and a Slurm job array ([`slurm::emit`]).
 //! - [`pipeline`], [`evaluate`], [`planning`], [`diagnostics`]: the stages.
 //! - [`progress`]: what a run says while it runs (bars on a terminal, log lines off one).
+//! - [`external`]: a predictor outside the workspace (the Python package's
+//!   `graphop.evaluate`) scored on a split by the same path as the Rust models.
 //! - [`csv`], [`report`], [`figures`]: `metrics.csv`, `report.md` and the SVG figures;
 //!   [`regenerate_report`] rebuilds the report from `metrics.csv` alone.
 //! - [`BenchError`]: the one error type, keeping every lower crate's error as its source.
@@ -44,6 +46,7 @@ pub mod curve;
 pub mod diagnostics;
 mod error;
 pub mod evaluate;
+pub mod external;
 pub mod figures;
 pub mod headline;
 pub mod lock;

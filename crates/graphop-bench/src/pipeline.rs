@@ -56,7 +56,8 @@ pub fn training_splits(set: &SplitSet) -> Vec<Split> {
 }
 
 /// Splits, MJCF variants (written to `out/mjcf/<family>/`), datasets (cached under
-/// `out/data/<family>/`) and normalizers of one family.
+/// `out/data/<family>/`) and normalizers of one family, its canonical model read from
+/// `data/models/`.
 pub fn prepare_family(
     profile: &Profile,
     table: &SplitTable,
@@ -64,7 +65,21 @@ pub fn prepare_family(
     out: &Path,
     timings: &mut super::Timings,
 ) -> Result<FamilyData> {
+    let fm = FamilyModel::load(table, family, "data/models")?;
+    prepare_family_model(profile, table, fm, out, timings)
+}
+
+/// [`prepare_family`] of the family of `fm`, a canonical model already loaded (the Python
+/// package's embedded copy).
+pub fn prepare_family_model(
+    profile: &Profile,
+    table: &SplitTable,
+    fm: FamilyModel,
+    out: &Path,
+    timings: &mut super::Timings,
+) -> Result<FamilyData> {
     let t0 = std::time::Instant::now();
+    let family = fm.family();
     let task: Task = family
         .parse()
         .map_err(|e: graphop_sim::UnknownTask| BenchError::Invalid(e.to_string()))?;
@@ -72,7 +87,6 @@ pub fn prepare_family(
         .with_context(|| format!("generating the splits of {family}"))?;
     let selection =
         graphop_splits::stratified(table, &mut set, profile.max_test_variants_per_split);
-    let fm = FamilyModel::load(table, family, "data/models")?;
     let mjcf_dir = out.join("mjcf").join(family);
     let manifest = fm
         .write_variants(&set, &mjcf_dir)

@@ -65,6 +65,18 @@ pub(crate) fn aggregate(rows: &[&Row], label: &str) -> Result<ConfidenceInterval
         .with_context(|| format!("aggregating {label}"))
 }
 
+/// The IQM with its interval of one entry of the error table: the rows of one family,
+/// split, model and horizon `h`.
+pub(crate) fn error_interval(
+    rows: &[&Row],
+    family: &str,
+    split: &str,
+    model: &str,
+    h: usize,
+) -> Result<ConfidenceInterval> {
+    aggregate(rows, &format!("{family}/{split}/{model}/{h}"))
+}
+
 pub(crate) fn fmt(v: f64) -> String {
     if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e4) {
         format!("{v:.3e}")
@@ -139,7 +151,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
                     .map(|h| {
                         let hr: Vec<&Row> =
                             mr.iter().copied().filter(|r| r.horizon == *h).collect();
-                        aggregate(&hr, &format!("{family}/{split}/{m}/{h}"))
+                        error_interval(&hr, &family, &split, m, *h)
                     })
                     .collect::<Result<Vec<_>>>()?;
                 table.push((m.clone(), seeds, cis));
