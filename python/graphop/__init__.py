@@ -1,6 +1,7 @@
 """graphop from Python: gymnasium environments of the MuJoCo morphology-parameter
 benchmark (Hopper, Walker2d, HalfCheetah on MuJoCo 2.2.2, stepped by graphop's Rust code),
-the benchmark's split manifests, morphology graphs and datasets.
+the benchmark's split manifests, morphology graphs and datasets, and the benchmark's own
+scoring of a world model written in Python (:func:`evaluate`).
 
 >>> import graphop
 >>> env = graphop.make("hopper", "extrapolation", 0)   # a gymnasium.Env
@@ -19,6 +20,7 @@ from typing import Any
 import gymnasium
 
 from ._dataset import default_data_dir, load_dataset
+from ._evaluate import Evaluation, Interval, Rollouts, Row, evaluate
 from ._graph import MorphologyGraph, graph
 from ._graphop import MUJOCO_VERSION, GraphopError
 from ._names import FAMILIES, GYM_NAMES, family_name
@@ -28,18 +30,23 @@ from .env import GraphopEnv
 
 __all__ = [
     "DEFAULT_PROFILE",
+    "Evaluation",
     "FAMILIES",
     "GYM_NAMES",
     "MUJOCO_VERSION",
     "SPLITS",
     "GraphopEnv",
     "GraphopError",
+    "Interval",
     "MorphologyGraph",
     "Override",
+    "Rollouts",
+    "Row",
     "SplitManifest",
     "Variant",
     "canonical_id",
     "default_data_dir",
+    "evaluate",
     "family_name",
     "graph",
     "load_dataset",

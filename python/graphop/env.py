@@ -158,6 +158,13 @@ class GraphopEnv(gymnasium.Env):
         qvel = np.asarray(self._rust.qvel(), dtype=np.float64)
         return self._observation(obs, qpos), self._state_info(qpos, qvel)
 
+    def set_state(self, qpos, qvel) -> np.ndarray:
+        """Starts an episode from the MuJoCo state ``(qpos, qvel)`` (gymnasium's
+        ``MujocoEnv.set_state`` after a reset) and returns its observation."""
+        qpos = np.asarray(qpos, dtype=np.float64)
+        obs = self._rust.reset_to_state(qpos.tolist(), np.asarray(qvel, dtype=np.float64).tolist())
+        return self._observation(obs, qpos)
+
     def step(self, action):
         """One environment step (``frame_skip`` MuJoCo steps) with a normalized action."""
         a = np.asarray(action, dtype=np.float64)

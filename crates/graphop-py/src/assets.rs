@@ -69,28 +69,34 @@ pub struct ProfileData {
     pub collection: CollectionConfig,
 }
 
+/// The TOML text of an embedded profile by name, or of a profile file by path, and the
+/// name errors give it.
+pub fn profile_text(profile: &str) -> Result<(String, String)> {
+    Ok(match PROFILES.iter().find(|(name, _)| *name == profile) {
+        Some((_, text)) => ((*text).to_string(), format!("`{profile}`")),
+        None if profile.ends_with(".toml") || Path::new(profile).is_file() => {
+            let text = std::fs::read_to_string(profile).map_err(|source| BindingError::Io {
+                path: profile.into(),
+                source,
+            })?;
+            (text, profile.to_string())
+        }
+        None => {
+            return Err(BindingError::Profile {
+                origin: format!("`{profile}`"),
+                message: format!(
+                    "not an embedded profile ({}) nor a .toml file",
+                    profile_names().join(", ")
+                ),
+            });
+        }
+    })
+}
+
 impl ProfileData {
     /// An embedded profile by name, or a profile TOML file by path.
     pub fn load(profile: &str) -> Result<ProfileData> {
-        let (text, origin) = match PROFILES.iter().find(|(name, _)| *name == profile) {
-            Some((_, text)) => ((*text).to_string(), format!("`{profile}`")),
-            None if profile.ends_with(".toml") || Path::new(profile).is_file() => {
-                let text = std::fs::read_to_string(profile).map_err(|source| BindingError::Io {
-                    path: profile.into(),
-                    source,
-                })?;
-                (text, profile.to_string())
-            }
-            None => {
-                return Err(BindingError::Profile {
-                    origin: format!("`{profile}`"),
-                    message: format!(
-                        "not an embedded profile ({}) nor a .toml file",
-                        profile_names().join(", ")
-                    ),
-                });
-            }
-        };
+        let (text, origin) = profile_text(profile)?;
         let data: ProfileData = toml::from_str(&text).map_err(|e| BindingError::Profile {
             origin: origin.clone(),
             message: e.to_string(),

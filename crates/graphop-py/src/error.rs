@@ -28,6 +28,10 @@ pub enum BindingError {
     /// An MJCF text could not be parsed.
     #[error(transparent)]
     Mjcf(#[from] graphop_mjcf::MjcfError),
+    /// The benchmark refused a profile, could not prepare a family's data or could not score
+    /// a prediction.
+    #[error(transparent)]
+    Bench(#[from] graphop_bench::BenchError),
     /// A benchmark profile could not be read or lacks a field.
     #[error("profile {origin}: {message}")]
     Profile {

@@ -13,7 +13,9 @@
 //! - [`splits`]: a profile's split set as the manifest JSON plus every variant's MJCF;
 //! - [`graph`]: the morphology graph of an MJCF model;
 //! - [`dataset`]: a split's datasets (collected through the content-hash cache) as the
-//!   D4RL arrays of the `.npz` export.
+//!   D4RL arrays of the `.npz` export;
+//! - [`evaluate`]: `RustScoring`, a split scored by the benchmark's own path
+//!   (`graphop_bench::external`) for a predictor written in Python.
 //!
 //! No `unsafe` is written here (`tests/tidy.rs` checks the sources); the lint cannot be
 //! forbidden because PyO3's macros expand to `unsafe` FFI glue.
@@ -27,6 +29,7 @@ pub mod assets;
 pub mod dataset;
 pub mod env;
 pub mod error;
+pub mod evaluate;
 pub mod graph;
 pub mod splits;
 
@@ -51,5 +54,7 @@ fn _graphop(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(graph::graph_from_file, m)?)?;
     m.add_function(wrap_pyfunction!(graph::graph_from_str, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::d4rl_dataset, m)?)?;
+    m.add_class::<evaluate::RustScoring>()?;
+    m.add_function(wrap_pyfunction!(evaluate::summarize, m)?)?;
     Ok(())
 }
