@@ -4,7 +4,8 @@
 //! splits — a rerun in the same directory reuses every finished stage and reproduces it byte
 //! for byte, and running every unit separately (as `bench-cell` does, in reverse order) into
 //! another directory and merging (as `report` does) gives the same bytes too. `report`
-//! regenerates `report.md` from `metrics.csv` alone.
+//! regenerates `report.md` from `metrics.csv` alone, and every figure's labels read (no two
+//! overlap) with a PNG beside each SVG.
 
 use graphop::bench;
 
@@ -18,6 +19,25 @@ fn scratch(name: &str) -> PathBuf {
         std::fs::remove_dir_all(&dir).unwrap();
     }
     dir
+}
+
+/// Every figure of the report: no two labels' (estimated) boxes intersect, none leaves the
+/// canvas, and a PNG sits beside the SVG.
+fn figures_read(dir: &std::path::Path) {
+    let mut svgs = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "svg") {
+            continue;
+        }
+        let svg = std::fs::read_to_string(&path).unwrap();
+        let problems = bench::figures::label_problems(&svg).unwrap();
+        assert!(problems.is_empty(), "{}: {problems:#?}", path.display());
+        let png = std::fs::read(path.with_extension("png")).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{}", path.display());
+        svgs += 1;
+    }
+    assert!(svgs >= 10, "only {svgs} figures in {}", dir.display());
 }
 
 #[test]
@@ -91,6 +111,7 @@ fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
     for file in ["manifest.json", "report.md"] {
         assert!(a.join(file).is_file(), "{file} missing");
     }
+    figures_read(&a.join("figures"));
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("manifest.json")).unwrap()).unwrap();
     assert!(

@@ -71,6 +71,12 @@ pub enum BenchError {
     /// A batch could not be packed.
     #[error(transparent)]
     Batch(#[from] graphop_morph::BatchError),
+    /// A figure's SVG could not be parsed for rendering.
+    #[error(transparent)]
+    Svg(#[from] resvg::usvg::Error),
+    /// A figure's SVG is not well-formed XML.
+    #[error(transparent)]
+    Xml(#[from] roxmltree::Error),
 }
 
 impl BenchError {

@@ -35,9 +35,113 @@ pub fn is_reference(model: &str) -> bool {
     [NO_CHANGE, SIM_TRUE, SIM_BLIND, SIM_NEAREST, SIM_CANONICAL].contains(&model)
 }
 
+/// One family's headline lines: every split with nmse rows, in the benchmark's order, and
+/// the line of every model and reference evaluated on it at [`HEADLINE_HORIZON`].
+pub struct FamilyHeadline {
+    family: String,
+    per_split: Vec<(String, Vec<Line>)>,
+}
+
+/// The headline lines of every family of `rows`, computed once for the summary figures and
+/// the headline tables.
+pub fn compute(rows: &[Row]) -> Result<Vec<FamilyHeadline>> {
+    distinct(rows.iter().map(|r| r.family.as_str()))
+        .into_iter()
+        .map(|family| {
+            let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
+            let splits = split_order(distinct(
+                fam.iter()
+                    .filter(|r| r.metric == "nmse")
+                    .map(|r| r.split.as_str()),
+            ));
+            let per_split = splits
+                .into_iter()
+                .map(|split| {
+                    let lines = lines(&family, &split, &cell(&fam, &split))?;
+                    Ok((split, lines))
+                })
+                .collect::<Result<_>>()?;
+            Ok(FamilyHeadline { family, per_split })
+        })
+        .collect()
+}
+
+/// The references of the summary figures, with their legend labels.
+const SUMMARY_REFERENCES: [(&str, &str); 2] = [
+    (SIM_BLIND, "sim-blind (blind floor)"),
+    (NO_CHANGE, "no-change"),
+];
+
+/// Appends the summary section (one figure per family, written into `figures_dir`).
+pub fn summary(md: &mut String, figures_dir: &Path, headlines: &[FamilyHeadline]) -> Result<()> {
+    if headlines.is_empty() {
+        return Ok(());
+    }
+    writeln!(md, "## Summary\n")?;
+    writeln!(
+        md,
+        "Per family and split: each learned model's open-loop error at H = {HEADLINE_HORIZON} \
+         (normalized MSE, IQM over variants × seeds, dot) with its 95 % interval (bars), beside \
+         the morphology-blind floor `{SIM_BLIND}` (solid black) and `{NO_CHANGE}` (dashed grey). \
+         A model below the floor uses morphology.\n"
+    )?;
+    for h in headlines {
+        let splits: Vec<String> = h.per_split.iter().map(|(s, _)| s.clone()).collect();
+        let mut names: Vec<String> = Vec::new();
+        for (_, lines) in &h.per_split {
+            for l in lines.iter().filter(|l| !is_reference(&l.model)) {
+                if !names.contains(&l.model) {
+                    names.push(l.model.clone());
+                }
+            }
+        }
+        let labelled = names
+            .iter()
+            .map(|n| (n.as_str(), n.as_str()))
+            .chain(SUMMARY_REFERENCES);
+        let models: Vec<figures::SummaryModel> = labelled
+            .map(|(model, label)| figures::SummaryModel {
+                model: model.to_string(),
+                label: label.to_string(),
+                per_split: h
+                    .per_split
+                    .iter()
+                    .map(|(_, lines)| {
+                        lines
+                            .iter()
+                            .find(|l| l.model == model)
+                            .map(|l| ConfidenceInterval {
+                                point: l.point,
+                                lo: l.lo,
+                                hi: l.hi,
+                                level: 0.95,
+                            })
+                    })
+                    .collect(),
+            })
+            .filter(|m| m.per_split.iter().any(Option::is_some))
+            .collect();
+        let name = format!("summary_{}.svg", h.family);
+        figures::summary(
+            &figures_dir.join(&name),
+            &format!("{}: error at H = {HEADLINE_HORIZON} per split", h.family),
+            "normalized H-step MSE (IQM)",
+            &splits,
+            &models,
+        )?;
+        writeln!(md, "![{} summary](figures/{name})\n", h.family)?;
+    }
+    Ok(())
+}
+
 /// Appends the headline section of every family to `md` (learning-curve figures into
-/// `figures_dir`).
-pub fn write(md: &mut String, figures_dir: &Path, rows: &[Row]) -> Result<()> {
+/// `figures_dir`) from the lines of [`compute`].
+pub fn write(
+    md: &mut String,
+    figures_dir: &Path,
+    rows: &[Row],
+    headlines: &[FamilyHeadline],
+) -> Result<()> {
     writeln!(md, "## Headline: is the benchmark limited by morphology?\n")?;
     writeln!(
         md,
@@ -47,33 +151,23 @@ pub fn write(md: &mut String, figures_dir: &Path, rows: &[Row]) -> Result<()> {
          `seed spread`: range of the per-seed IQMs. A family is morphology-limited when the best \
          learned model reaches the floor on extrapolation.\n"
     )?;
-    for family in distinct(rows.iter().map(|r| r.family.as_str())) {
-        let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
+    for h in headlines {
+        let family = &h.family;
+        let fam: Vec<&Row> = rows.iter().filter(|r| &r.family == family).collect();
         writeln!(md, "### {family}\n")?;
         data_line(md, &fam)?;
-        let splits = split_order(distinct(
-            fam.iter()
-                .filter(|r| r.metric == "nmse")
-                .map(|r| r.split.as_str()),
-        ));
-        let per_split: Vec<(String, Vec<Line>)> = splits
-            .into_iter()
-            .map(|split| {
-                let lines = lines(&family, &split, &cell(&fam, &split))?;
-                Ok((split, lines))
-            })
-            .collect::<Result<_>>()?;
-        table(md, &per_split)?;
-        let extrapolation = per_split
+        table(md, &h.per_split)?;
+        let extrapolation = h
+            .per_split
             .iter()
             .find(|(s, _)| s == "extrapolation")
             .map_or(&[][..], |(_, l)| l.as_slice());
-        verdict(md, &family, extrapolation)?;
+        verdict(md, family, extrapolation)?;
         let floor = extrapolation
             .iter()
             .find(|l| l.model == SIM_BLIND)
             .map(|l| l.point);
-        learning_curves(md, figures_dir, &family, &fam, floor)?;
+        learning_curves(md, figures_dir, family, &fam, floor)?;
     }
     Ok(())
 }

@@ -79,6 +79,8 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
     std::fs::create_dir_all(&figures_dir)?;
     let mut md = String::new();
     writeln!(md, "# Benchmark report: `{}`\n", dir.display())?;
+    let headlines = super::headline::compute(rows)?;
+    super::headline::summary(&mut md, &figures_dir, &headlines)?;
     writeln!(
         md,
         "Metric `nmse`: open-loop H-step prediction error in the gymnasium observation layout \
@@ -94,7 +96,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
          seeds are resampled.\n",
         super::pipeline::NO_CHANGE
     )?;
-    super::headline::write(&mut md, &figures_dir, rows)?;
+    super::headline::write(&mut md, &figures_dir, rows, &headlines)?;
     writeln!(md, "{}", RULES)?;
     for family in distinct(rows.iter().map(|r| r.family.as_str())) {
         writeln!(md, "## {family}\n")?;
@@ -196,15 +198,20 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
 
 /// The rules of the sections below, stated once at the top of the report.
 const RULES: &str = "\
+Figures (`figures/*.svg`, each with a PNG beside it): one colour per model in every figure, \
+references dashed; `sim-true`, `sim-nearest-train` and `sim-canonical` are not drawn (they score \
+≈ 0 by construction on the variant itself, a training or the canonical morphology, which would \
+collapse a log axis) but are in the tables.\n\n\
 Error vs multiplier (figures `error_vs_multiplier_<family>_<quantity>.svg`): every variant of \
 the splits trained on `train` (train, interpolation, extrapolation, composition) at its factor of \
 the quantity (the override on a body group where the variant has one, else the family-wide \
 multiplier, both from the `multiplier:*` / `override:*` rows), the error averaged over seeds; \
 filled dots and the line are the one-factor variants (every other quantity canonical), open \
-dots the others; grey: the range of the quantity over the training morphologies. The heatmap \
+dots the others; shaded: the range of the quantity over the training morphologies. The heatmap \
 (`error_heatmap_<family>.svg`) bins the test variants over the two quantities with the widest \
-range, cells colored by the mean log10 error of `graphop` (or the first model) at the longest \
-horizon, training morphologies as black dots, their range as a rectangle.\n\n\
+range, cells coloured by the geometric-mean error of `graphop` (or the first model) at the \
+longest horizon, bins without a variant hatched grey (not evaluated), training morphologies as \
+black dots, their range as a rectangle.\n\n\
 Planning: `return` is the mean undiscounted episode return of a variant; per split and model \
 the values of every variant and seed are summarized by the IQM with a 95 % stratified-bootstrap \
 interval as above. `normalized` is `(R - R_random) / (R_oracle - R_random)` per variant and \
