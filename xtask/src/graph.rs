@@ -1,6 +1,6 @@
-//! `cargo xtask graph <model.xml> [--json]`: the morphology graph of an MJCF model — body
-//! nodes (MuJoCo body order, world excluded), joint edges and actuator edges with their
-//! static attributes — as tables or as JSON.
+//! `cargo xtask graph <model.xml> [--json [--mask]]`: the morphology graph of an MJCF
+//! model — body nodes (MuJoCo body order, world excluded), joint edges and actuator edges
+//! with their static attributes — as tables or as JSON.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -16,16 +16,33 @@ pub struct GraphArgs {
     /// MJCF model file, e.g. `data/models/hopper.xml`.
     pub model: PathBuf,
     /// Print JSON (keys `nodes`, `joint_edges`, `actuator_edges`, `incidence` as
-    /// `{rows, columns, entries: [[node, edge, ±1], …]}`, …) instead of tables.
+    /// `{rows, columns, entries: [[node, edge, ±1], …]}`, …) instead of tables. A model
+    /// with several bodies on the world also has `roots` (the root nodes), and each of its
+    /// `root_joints` names its `node`; an edge from the world has `"parent": null`.
     #[arg(long)]
     pub json: bool,
+    /// With `--json`: add `mask` to `node_static` and `edge_static`, rows of 1 (the
+    /// attribute exists) and 0 (the body or joint has no such attribute; its value is 0).
+    #[arg(long, requires = "json")]
+    pub mask: bool,
 }
 
-/// Static attribute rows with their column names.
+/// Static attribute rows with their column names (and, on request, their mask).
 #[derive(Serialize)]
 struct Attributes<'a> {
     columns: &'a [&'a str],
     rows: Vec<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mask: Option<Vec<Vec<u8>>>,
+}
+
+/// A root joint, with its node when the graph has several roots.
+#[derive(Serialize)]
+struct RootJointJson<'a> {
+    #[serde(flatten)]
+    joint: &'a graphop_morph::RootJoint,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    node: Option<usize>,
 }
 
 /// A sparse matrix: its shape and its nonzero entries as `[row, column, value]`.
@@ -42,7 +59,10 @@ struct GraphJson<'a> {
     nodes: &'a [graphop_morph::BodyNode],
     joint_edges: &'a [graphop_morph::JointEdge],
     actuator_edges: &'a [graphop_morph::ActuatorEdge],
-    root_joints: &'a [graphop_morph::RootJoint],
+    root_joints: Vec<RootJointJson<'a>>,
+    /// The root node of each tree, for a forest only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    roots: Option<&'a [usize]>,
     /// Oriented incidence matrix N × |E_joint| (+1 parent, −1 child), sparse.
     incidence: Incidence,
     node_static: Attributes<'a>,
@@ -56,7 +76,7 @@ pub fn run(args: GraphArgs) -> Result<()> {
     let graph = MorphologyGraph::from_mjcf(&model)
         .with_context(|| format!("cannot build the graph of {}", args.model.display()))?;
     let text = if args.json {
-        json(&graph)?
+        json(&graph, args.mask)?
     } else {
         tables(&graph)
     };
@@ -64,13 +84,29 @@ pub fn run(args: GraphArgs) -> Result<()> {
     Ok(())
 }
 
-fn json(g: &MorphologyGraph) -> Result<String> {
+/// Mask rows as 0/1.
+fn bits<const N: usize>(rows: Vec<[bool; N]>) -> Vec<Vec<u8>> {
+    rows.iter()
+        .map(|r| r.iter().map(|&b| u8::from(b)).collect())
+        .collect()
+}
+
+fn json(g: &MorphologyGraph, mask: bool) -> Result<String> {
+    let forest = g.roots.len() > 1;
     let doc = GraphJson {
         model: g.model.as_deref(),
         nodes: &g.nodes,
         joint_edges: &g.joint_edges,
         actuator_edges: &g.actuator_edges,
-        root_joints: &g.root_joints,
+        root_joints: g
+            .root_joints
+            .iter()
+            .map(|joint| RootJointJson {
+                joint,
+                node: forest.then_some(joint.node),
+            })
+            .collect(),
+        roots: forest.then_some(g.roots.as_slice()),
         incidence: Incidence {
             rows: g.nodes.len(),
             columns: g.joint_edges.len(),
@@ -79,10 +115,12 @@ fn json(g: &MorphologyGraph) -> Result<String> {
         node_static: Attributes {
             columns: &NODE_STATIC_NAMES,
             rows: g.node_static().iter().map(|r| r.to_vec()).collect(),
+            mask: mask.then(|| bits(g.node_static_mask())),
         },
         edge_static: Attributes {
             columns: &EDGE_STATIC_NAMES,
             rows: g.edge_static().iter().map(|r| r.to_vec()).collect(),
+            mask: mask.then(|| bits(g.edge_static_mask())),
         },
     };
     let mut s = serde_json::to_string_pretty(&doc)?;
@@ -110,16 +148,19 @@ fn tables(g: &MorphologyGraph) -> String {
         g.actuator_edges.len(),
         g.num_body_types
     );
-    let _ = writeln!(
-        out,
-        "root joints (state of node {}): {}",
-        g.nodes[g.root].name,
-        g.root_joints
-            .iter()
-            .map(|j| format!("{} ({})", j.name, j.kind.keyword()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
+    for &root in &g.roots {
+        let _ = writeln!(
+            out,
+            "root joints (state of node {}): {}",
+            g.nodes[root].name,
+            g.root_joints
+                .iter()
+                .filter(|j| j.node == root)
+                .map(|j| format!("{} ({})", j.name, j.kind.keyword()))
+                .reduce(|a, b| format!("{a}, {b}"))
+                .unwrap_or_else(|| "none".to_string())
+        );
+    }
     let _ = writeln!(out, "\nnodes");
     let _ = writeln!(
         out,
@@ -185,7 +226,7 @@ fn tables(g: &MorphologyGraph) -> String {
             out,
             "{i:>3} {:<18} {:<26} {:<6} {:<26} {:<26} {:<22} {:>8} {:>8} {:>9} {:>8}",
             e.name,
-            format!("{} -> {}", g.nodes[e.parent].name, g.nodes[e.child].name),
+            format!("{} -> {}", name(e.parent), g.nodes[e.child].name),
             e.kind.keyword(),
             fmt3(&e.axis),
             fmt3(&e.origin),
@@ -234,7 +275,7 @@ mod tests {
             ("half_cheetah", (7, 6, 6)),
         ] {
             let g = graph(name);
-            let doc: serde_json::Value = serde_json::from_str(&json(&g).unwrap()).unwrap();
+            let doc: serde_json::Value = serde_json::from_str(&json(&g, false).unwrap()).unwrap();
             let len = |k: &str| doc[k].as_array().unwrap().len();
             assert_eq!(
                 (len("nodes"), len("joint_edges"), len("actuator_edges")),
@@ -256,6 +297,64 @@ mod tests {
         assert!(table.contains("torso -> thigh") && table.contains("actuator edges"));
     }
 
+    /// Forests, edges from the world and masks left the three families' JSON byte for byte
+    /// as it was (SHA-256 of `graph --json` before they existed, commit bdae2c1).
+    #[test]
+    fn canonical_json_is_unchanged() {
+        use sha2::{Digest, Sha256};
+        for (name, sha) in [
+            (
+                "hopper",
+                "adb80d2c03927404d366e758569abf83431fb91900b1c208793160d11f290ce0",
+            ),
+            (
+                "walker2d",
+                "a054147c3584f595b886b1e622f25f66a9653839007f22b9e021a1c8bc9808c2",
+            ),
+            (
+                "half_cheetah",
+                "e1b8b8ef25d48d256e9002f625090cfcc87156d135d6562ae67cf2012e77bce1",
+            ),
+        ] {
+            let text = json(&graph(name), false).unwrap();
+            let got: String = Sha256::digest(text.as_bytes())
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            assert_eq!(got, sha, "{name}");
+        }
+    }
+
+    /// A forest with an edge from the world: `roots`, root joints' `node`, `parent: null`,
+    /// and with `--mask` the masks beside the rows.
+    #[test]
+    fn forest_json_names_its_roots_and_masks() {
+        let g = MorphologyGraph::from_mjcf_str(
+            "<mujoco><worldbody><body name=\"arm\"><joint name=\"j\"/><geom size=\"0.1\"/></body>\
+             <body name=\"target\"><joint name=\"tx\" type=\"slide\"/><geom size=\"0.1\"/></body>\
+             </worldbody><actuator><motor joint=\"j\"/></actuator></mujoco>",
+        )
+        .unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&json(&g, true).unwrap()).unwrap();
+        assert_eq!(doc["roots"], serde_json::json!([0, 1]));
+        assert_eq!(doc["root_joints"][0]["node"], 1);
+        assert_eq!(doc["root_joints"][0]["name"], "tx");
+        assert!(doc["joint_edges"][0]["parent"].is_null());
+        assert_eq!(
+            doc["incidence"]["entries"],
+            serde_json::json!([[0, 0, -1.0]])
+        );
+        let mask = doc["edge_static"]["mask"][0].as_array().unwrap();
+        assert_eq!(mask.len(), EDGE_STATIC_NAMES.len());
+        assert_eq!(
+            doc["node_static"]["mask"][0][11], 0,
+            "a sphere has one size"
+        );
+        let plain: serde_json::Value = serde_json::from_str(&json(&g, false).unwrap()).unwrap();
+        assert!(plain["edge_static"].get("mask").is_none());
+        assert!(tables(&g).contains("world -> arm"));
+    }
+
     /// The JSON carried a dense N × E incidence matrix: 182 MB for 4,000 sibling bodies,
     /// 1.9 GB for 10,000. Sparse, its size is linear in the model.
     #[test]
@@ -269,7 +368,7 @@ mod tests {
                 ));
             }
             text.push_str("</body></worldbody></mujoco>");
-            json(&MorphologyGraph::from_mjcf_str(&text).unwrap())
+            json(&MorphologyGraph::from_mjcf_str(&text).unwrap(), false)
                 .unwrap()
                 .len()
         };

@@ -567,7 +567,7 @@ fn sim_blocks(graph: &MorphologyGraph, model: &graphop_sim::Model) -> Result<Blo
         .joint_edges
         .iter()
         .map(|e| (e.joint_id, e.child))
-        .chain(graph.root_joints.iter().map(|r| (r.joint_id, graph.root)));
+        .chain(graph.root_joints.iter().map(|r| (r.joint_id, r.node)));
     for (joint, node) in joints {
         let adr = *model
             .jnt_qposadr()
@@ -592,7 +592,8 @@ fn adjacency(graph: &MorphologyGraph) -> Vec<(usize, usize)> {
     graph
         .joint_edges
         .iter()
-        .map(|e| (e.parent, e.child))
+        // An edge from the world joins no two bodies.
+        .filter_map(|e| e.parent.map(|p| (p, e.child)))
         .collect()
 }
 

@@ -209,9 +209,12 @@ pub struct ResolvedActuator {
     pub path: String,
     /// Actuator kind.
     pub kind: ActuatorKind,
-    /// Index of the driven joint in [`ResolvedModel::joints`], `None` for non-joint
-    /// transmissions.
+    /// Index of the driven joint in [`ResolvedModel::joints`] (`joint` or
+    /// `jointinparent`), `None` for other transmissions.
     pub joint: Option<usize>,
+    /// A transmission other than a joint: its attribute (`tendon`, `site`, `cranksite` or
+    /// `body`) and the element it names.
+    pub other_transmission: Option<(String, String)>,
     /// Gear.
     pub gear: [f64; 6],
     /// Control range.
@@ -595,6 +598,31 @@ fn joint(
     })
 }
 
+/// `<freejoint>`: a free joint that, as in MuJoCo, takes no default class (zero damping,
+/// armature and stiffness, unlimited, anchored at the body frame origin).
+fn free_joint(raw: &crate::tree::RawElement, body: usize, path: &str) -> ResolvedJoint {
+    ResolvedJoint {
+        name: raw
+            .attrs
+            .iter()
+            .find(|(k, _)| k == "name")
+            .map(|(_, v)| v.clone()),
+        path: path.to_string(),
+        body,
+        kind: JointType::Free,
+        axis: [0.0, 0.0, 1.0],
+        pos: [0.0; 3],
+        range: [0.0, 0.0],
+        limited: false,
+        damping: 0.0,
+        stiffness: 0.0,
+        armature: 0.0,
+        reference: 0.0,
+        has_reference: false,
+        span: raw.span.clone(),
+    }
+}
+
 fn inertial(
     ctx: &Ctx<'_>,
     own: &InertialAttrs,
@@ -723,6 +751,11 @@ impl Walk<'_> {
                     self.bodies[i].joints.push(self.joints.len());
                     self.joints.push(rj);
                 }
+                BodyChild::Raw(r) if r.name == "freejoint" => {
+                    let Some(i) = me else { continue };
+                    self.bodies[i].joints.push(self.joints.len());
+                    self.joints.push(free_joint(r, i, p));
+                }
                 BodyChild::Inertial(inr) => {
                     if let Some(i) = me {
                         self.bodies[i].inertial =
@@ -848,18 +881,30 @@ impl Mjcf {
                 let at = || Location::new(&act.span, &p);
                 let class = walk.ctx.class(act.attrs.class.as_ref(), None, at)?;
                 let eff = act.attrs.inherit(&class.actuator);
-                let joint = match &eff.joint {
-                    Some(j) => {
-                        Some(joint_ids.get(j.value().as_str()).copied().ok_or_else(|| {
-                            MjcfError::MissingReference {
-                                at: at(),
-                                kind: "joint",
-                                name: j.value().clone(),
-                            }
-                        })?)
-                    }
+                let extra = |key: &str| {
+                    eff.extra
+                        .iter()
+                        .find(|(k, _)| k == key)
+                        .map(|(_, v)| v.clone())
+                };
+                let joint_name = eff
+                    .joint
+                    .as_ref()
+                    .map(|j| j.value().clone())
+                    .or_else(|| extra("jointinparent"));
+                let joint = match joint_name {
+                    Some(j) => Some(joint_ids.get(j.as_str()).copied().ok_or_else(|| {
+                        MjcfError::MissingReference {
+                            at: at(),
+                            kind: "joint",
+                            name: j,
+                        }
+                    })?),
                     None => None,
                 };
+                let other_transmission = ["tendon", "site", "cranksite", "body"]
+                    .into_iter()
+                    .find_map(|key| extra(key).map(|v| (key.to_string(), v)));
                 let ctrllimited = match val(&eff.ctrllimited) {
                     Some(TriBool::True) => true,
                     Some(TriBool::False) => false,
@@ -870,6 +915,7 @@ impl Mjcf {
                     path: p.clone(),
                     kind: act.kind,
                     joint,
+                    other_transmission,
                     gear: eff
                         .gear
                         .as_ref()

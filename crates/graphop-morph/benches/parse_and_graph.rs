@@ -85,7 +85,9 @@ fn bench(c: &mut Criterion) {
             BenchmarkId::new("text_to_static_graph", name),
             &text,
             |b, t| {
-                b.iter(|| StaticGraph::of(&MorphologyGraph::from_mjcf_str(black_box(t)).unwrap()))
+                b.iter(|| {
+                    StaticGraph::of(&MorphologyGraph::from_mjcf_str(black_box(t)).unwrap()).unwrap()
+                })
             },
         );
         group.bench_with_input(BenchmarkId::new("edit", name), &model, |b, m| {

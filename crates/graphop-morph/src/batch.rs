@@ -36,6 +36,10 @@ pub enum BatchError {
     /// Parts that must agree do not.
     #[error("{0}")]
     Mismatch(String),
+    /// A morphology graph that packed batches cannot carry: they hold one tree per graph,
+    /// rooted at a body on the world, with every joint edge between two bodies.
+    #[error("the world models take one tree of bodies per morphology: {0}")]
+    NotATree(String),
 }
 
 fn check_len(what: &str, got: usize, expected: usize) -> Result<(), BatchError> {
@@ -106,20 +110,39 @@ impl Topology {
         })
     }
 
-    /// The topology of a morphology graph.
-    pub fn of(graph: &MorphologyGraph) -> Self {
-        Self {
-            num_nodes: graph.nodes.len(),
-            edges: graph
-                .joint_edges
+    /// The topology of a morphology graph; refused when the graph is a forest (several
+    /// bodies on the world) or has a joint edge from the world.
+    pub fn of(graph: &MorphologyGraph) -> Result<Self, BatchError> {
+        if graph.roots.len() != 1 {
+            let names: Vec<&str> = graph
+                .roots
                 .iter()
-                .map(|e| (e.parent, e.child))
-                .collect(),
+                .map(|&r| graph.nodes[r].name.as_str())
+                .collect();
+            return Err(BatchError::NotATree(format!(
+                "{} bodies are attached to the world ({})",
+                names.len(),
+                names.join(", ")
+            )));
+        }
+        let mut edges = Vec::with_capacity(graph.joint_edges.len());
+        for e in &graph.joint_edges {
+            let Some(parent) = e.parent else {
+                return Err(BatchError::NotATree(format!(
+                    "joint `{}` is an actuated joint of the root body, an edge from the world",
+                    e.name
+                )));
+            };
+            edges.push((parent, e.child));
+        }
+        Ok(Self {
+            num_nodes: graph.nodes.len(),
+            edges,
             actuator_edges: graph.actuator_edges.iter().map(|a| a.joint_edge).collect(),
             root: graph.root,
             node_type: graph.nodes.iter().map(|n| n.body_type).collect(),
             num_types: graph.num_body_types,
-        }
+        })
     }
 
     /// Number of nodes N.
@@ -325,18 +348,19 @@ impl StaticGraph {
         })
     }
 
-    /// The static graph of a morphology graph (attributes rounded to `f32`).
-    pub fn of(graph: &MorphologyGraph) -> Self {
+    /// The static graph of a morphology graph (attributes rounded to `f32`); refused as
+    /// [`Topology::of`] refuses.
+    pub fn of(graph: &MorphologyGraph) -> Result<Self, BatchError> {
         // Rounding to f32 is intended: the model computes in single precision.
         #[allow(clippy::cast_possible_truncation)]
         let to_f32 = |rows: &[f64]| rows.iter().map(|&v| v as f32).collect::<Vec<f32>>();
         let nodes: Vec<f64> = graph.node_static().concat();
         let edges: Vec<f64> = graph.edge_static().concat();
-        Self {
-            topology: Topology::of(graph),
+        Ok(Self {
+            topology: Topology::of(graph)?,
             node_attrs: to_f32(&nodes),
             edge_attrs: to_f32(&edges),
-        }
+        })
     }
 
     /// Topology.
@@ -712,8 +736,8 @@ mod tests {
 
     #[test]
     fn packing_offsets_membership_and_global_endpoints() {
-        let hopper = Topology::of(&graph("hopper"));
-        let walker = Topology::of(&graph("walker2d"));
+        let hopper = Topology::of(&graph("hopper")).unwrap();
+        let walker = Topology::of(&graph("walker2d")).unwrap();
         let b = GraphBatch::pack([&hopper, &walker, &hopper]).unwrap();
         assert_eq!(b.num_graphs(), 3);
         assert_eq!(b.node_offsets(), &[0, 4, 11, 15]);
@@ -736,7 +760,7 @@ mod tests {
 
     #[test]
     fn constructors_check_shapes_and_indices() {
-        let t = Topology::of(&graph("hopper"));
+        let t = Topology::of(&graph("hopper")).unwrap();
         assert!(
             StaticGraph::new(
                 t.clone(),
@@ -790,7 +814,7 @@ mod tests {
     fn segments_pack_time_major_and_give_dynamic_steps() {
         let statics: Vec<StaticGraph> = MODELS[..2]
             .iter()
-            .map(|m| StaticGraph::of(&graph(m)))
+            .map(|m| StaticGraph::of(&graph(m)).unwrap())
             .collect();
         let h = 3;
         let segs = [
@@ -837,7 +861,10 @@ mod tests {
 
     #[test]
     fn static_batches_concatenate_attributes() {
-        let statics: Vec<StaticGraph> = MODELS.iter().map(|m| StaticGraph::of(&graph(m))).collect();
+        let statics: Vec<StaticGraph> = MODELS
+            .iter()
+            .map(|m| StaticGraph::of(&graph(m)).unwrap())
+            .collect();
         let sb = StaticBatch::pack(statics.iter()).unwrap();
         assert_eq!(sb.batch().num_nodes(), 18);
         assert_eq!(sb.node_attrs().len(), 18 * NODE_STATIC_DIM);

@@ -1,7 +1,15 @@
 //! The morphology graph G_m = (V_m, E_joint, E_act) of Section 4.1 built from a parsed MJCF
 //! model: one node per body (world excluded, MuJoCo body order), one joint edge per
-//! non-root hinge or slide joint (parent body → child body), one actuator edge per actuator,
-//! mapped onto the joint edge it drives.
+//! hinge, slide or ball joint of a non-root body (parent body → child body), one actuator
+//! edge per actuator, mapped onto the joint edge it drives.
+//!
+//! The world is not a node: every body attached to the world is the root of one tree of a
+//! forest (one tree for Hopper, Walker2d and HalfCheetah; an arm and its target for
+//! Reacher). A root body's joints are its free-floating state ([`RootJoint`]), except an
+//! actuated one (the cart's slider of a cart-pole, a fixed-base arm's first joint): that is
+//! a joint edge from the world, with no parent node (in the incidence matrix, a column with
+//! only its child's −1 — the grounded incidence of a graph whose world row is dropped).
+//! Several joints between one body pair are parallel edges.
 
 use graphop_mjcf::inertia::{self, MassProperties};
 use graphop_mjcf::{
@@ -18,12 +26,12 @@ pub enum GraphError {
     /// The model itself is invalid or unsupported.
     #[error(transparent)]
     Mjcf(#[from] MjcfError),
-    /// The graph needs exactly one body attached to the world (the root).
-    #[error("{at}: expected exactly one body attached to the world, found {found}")]
+    /// The graph needs at least one body attached to the world.
+    #[error("{at}: expected at least one body attached to the world, found {found}")]
     RootCount {
-        /// How many bodies hang from the world.
+        /// How many bodies hang from the world (0).
         found: usize,
-        /// The second root body, or the `<mujoco>` root when there is none.
+        /// The `<mujoco>` root element.
         at: Location,
     },
     /// A static attribute that is not finite (a catch-all behind graphop-mjcf's own
@@ -35,8 +43,8 @@ pub enum GraphError {
         /// The attribute.
         field: &'static str,
     },
-    /// A non-root body has a joint that is not a hinge or slide.
-    #[error("{at}: {kind} joint on a non-root body (only hinge and slide joints become edges)")]
+    /// A non-root body has a free joint (MuJoCo allows free joints on root bodies only).
+    #[error("{at}: {kind} joint on a non-root body (free joints belong to bodies on the world)")]
     UnsupportedJoint {
         /// Where the joint is (file:line:column and element path).
         at: Location,
@@ -107,14 +115,15 @@ pub struct JointEdge {
     pub name: String,
     /// MuJoCo joint id.
     pub joint_id: usize,
-    /// Parent node.
-    pub parent: usize,
+    /// Parent node, `None` for an edge from the world (an actuated joint of a root body).
+    pub parent: Option<usize>,
     /// Child node (the body that carries the joint).
     pub child: usize,
-    /// Hinge or slide.
+    /// Hinge, slide or ball.
     #[serde(serialize_with = "ser_joint_type")]
     pub kind: JointType,
-    /// Unit axis in the child frame.
+    /// Unit axis in the child frame (MuJoCo's value; a ball joint has no axis, see
+    /// [`MorphologyGraph::edge_static_mask`]).
     pub axis: [f64; 3],
     /// Anchor in the child frame.
     pub origin: [f64; 3],
@@ -149,13 +158,17 @@ pub struct ActuatorEdge {
     pub ctrllimited: bool,
 }
 
-/// A root joint: dynamic state of the root node, not an edge.
+/// An unactuated joint of a root body: dynamic state of that root node, not an edge.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RootJoint {
     /// Joint name.
     pub name: String,
     /// MuJoCo joint id.
     pub joint_id: usize,
+    /// The root node it belongs to (not printed by `graph --json` unless the graph has
+    /// several roots).
+    #[serde(skip)]
+    pub node: usize,
     /// Joint kind.
     #[serde(serialize_with = "ser_joint_type")]
     pub kind: JointType,
@@ -174,10 +187,12 @@ pub struct MorphologyGraph {
     pub joint_edges: Vec<JointEdge>,
     /// Actuator edges in MuJoCo actuator order.
     pub actuator_edges: Vec<ActuatorEdge>,
-    /// Joints of the root body (dynamic state of the root node).
+    /// Unactuated joints of the root bodies (dynamic state of the root nodes).
     pub root_joints: Vec<RootJoint>,
-    /// The root node (the single body attached to the world).
+    /// The root node of the first tree (the first body attached to the world).
     pub root: usize,
+    /// The root node of every tree, in MuJoCo order (`roots[0] == root`).
+    pub roots: Vec<usize>,
     /// Number of body types (maximum depth + 1).
     pub num_body_types: usize,
 }
@@ -195,6 +210,138 @@ fn primary_geom(geoms: &[ResolvedGeom]) -> Result<Option<&ResolvedGeom>, MjcfErr
 
 fn label(name: Option<&String>, path: &str) -> String {
     name.cloned().unwrap_or_else(|| path.to_string())
+}
+
+/// One node per body, in MuJoCo order.
+fn body_nodes(
+    resolved: &ResolvedModel,
+    props: &[MassProperties],
+) -> Result<Vec<BodyNode>, GraphError> {
+    let mut nodes = Vec::with_capacity(resolved.bodies.len());
+    for (body, p) in resolved.bodies.iter().zip(props) {
+        let geom = primary_geom(&body.geoms)?.map(|g| GeomSummary {
+            kind: g.kind,
+            size: g.size,
+            contype: g.contype,
+            conaffinity: g.conaffinity,
+        });
+        nodes.push(BodyNode {
+            name: label(body.name.as_ref(), &body.path),
+            parent: body.parent,
+            body_type: body.depth,
+            mass: p.mass,
+            inertia: p.inertia,
+            com: p.ipos,
+            geom,
+            geom_count: body.geoms.len(),
+            pos: body.pos,
+            quat: body.quat,
+        });
+    }
+    Ok(nodes)
+}
+
+/// The joint edges in MuJoCo joint order, the unactuated root joints, and the edge of each
+/// joint (`None` for a root joint that stays root state).
+type JointSplit = (Vec<JointEdge>, Vec<RootJoint>, Vec<Option<usize>>);
+
+fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, GraphError> {
+    let mut actuated = vec![false; resolved.joints.len()];
+    for a in &resolved.actuators {
+        if let Some(j) = a.joint {
+            actuated[j] = true;
+        }
+    }
+    let mut edges = Vec::new();
+    let mut root_joints = Vec::new();
+    let mut edge_of_joint = vec![None; resolved.joints.len()];
+    for (id, j) in resolved.joints.iter().enumerate() {
+        let name = label(j.name.as_ref(), &j.path);
+        let parent = resolved.bodies[j.body].parent;
+        if parent.is_none() && !actuated[id] {
+            root_joints.push(RootJoint {
+                name,
+                joint_id: id,
+                node: j.body,
+                kind: j.kind,
+                axis: j.axis,
+            });
+            continue;
+        }
+        if parent.is_some() && j.kind == JointType::Free {
+            return Err(GraphError::UnsupportedJoint {
+                at: Location::new(&j.span, &j.path),
+                kind: j.kind.keyword(),
+            });
+        }
+        edge_of_joint[id] = Some(edges.len());
+        edges.push(JointEdge {
+            name,
+            joint_id: id,
+            parent,
+            child: j.body,
+            kind: j.kind,
+            axis: j.axis,
+            origin: j.pos,
+            range: if j.limited { j.range } else { [0.0, 0.0] },
+            limited: j.limited,
+            damping: j.damping,
+            armature: j.armature,
+            stiffness: j.stiffness,
+            actuator: None,
+        });
+    }
+    Ok((edges, root_joints, edge_of_joint))
+}
+
+/// The actuator edges in MuJoCo actuator order, each recorded on its joint edge.
+fn actuator_edges(
+    resolved: &ResolvedModel,
+    edge_of_joint: &[Option<usize>],
+    joint_edges: &mut [JointEdge],
+) -> Result<Vec<ActuatorEdge>, GraphError> {
+    let mut actuator_edges = Vec::with_capacity(resolved.actuators.len());
+    for (id, a) in resolved.actuators.iter().enumerate() {
+        let refuse = |reason: String| GraphError::UnsupportedActuator {
+            at: Location::new(&a.span, &a.path),
+            reason,
+        };
+        let Some(joint) = a.joint else {
+            return Err(refuse(match &a.other_transmission {
+                Some((attr, target)) => format!(
+                    "{attr} transmission ({attr}=\"{target}\"): only joint actuators become \
+                     edges (tendon, site and slider-crank actuators are not supported)"
+                ),
+                None => "actuator without a transmission (no joint, tendon or site)".to_string(),
+            }));
+        };
+        // Every actuated joint is an edge (`joint_edges` makes actuated root joints edges).
+        let Some(edge) = edge_of_joint[joint] else {
+            return Err(refuse(format!("joint {joint} is not an edge")));
+        };
+        let kind = joint_edges[edge].kind;
+        if !matches!(kind, JointType::Hinge | JointType::Slide) {
+            return Err(refuse(format!(
+                "actuator on a {} joint: its gear acts on {} degrees of freedom, an edge \
+                 carries one",
+                kind.keyword(),
+                if kind == JointType::Ball { 3 } else { 6 }
+            )));
+        }
+        if let Some(other) = joint_edges[edge].actuator {
+            return Err(refuse(format!("joint already driven by actuator {other}")));
+        }
+        joint_edges[edge].actuator = Some(actuator_edges.len());
+        actuator_edges.push(ActuatorEdge {
+            name: a.name.clone(),
+            actuator_id: id,
+            joint_edge: edge,
+            gear: a.gear[0],
+            ctrlrange: a.ctrlrange,
+            ctrllimited: a.ctrllimited,
+        });
+    }
+    Ok(actuator_edges)
 }
 
 impl MorphologyGraph {
@@ -243,106 +390,17 @@ impl MorphologyGraph {
         let roots: Vec<usize> = (0..resolved.bodies.len())
             .filter(|&i| resolved.bodies[i].parent.is_none())
             .collect();
-        let [root] = roots[..] else {
-            // Without a root there is no element to point at here: `from_mjcf` puts the
+        let Some(&root) = roots.first() else {
+            // Without a body there is no element to point at here: `from_mjcf` puts the
             // model's root element in.
-            let at = roots.get(1).map_or_else(
-                || Location::new(&Default::default(), "worldbody"),
-                |&b| Location::new(&resolved.bodies[b].span, &resolved.bodies[b].path),
-            );
             return Err(GraphError::RootCount {
-                found: roots.len(),
-                at,
+                found: 0,
+                at: Location::new(&Default::default(), "worldbody"),
             });
         };
-        let mut nodes = Vec::with_capacity(resolved.bodies.len());
-        for (body, p) in resolved.bodies.iter().zip(props) {
-            let geom = primary_geom(&body.geoms)?.map(|g| GeomSummary {
-                kind: g.kind,
-                size: g.size,
-                contype: g.contype,
-                conaffinity: g.conaffinity,
-            });
-            nodes.push(BodyNode {
-                name: label(body.name.as_ref(), &body.path),
-                parent: body.parent,
-                body_type: body.depth,
-                mass: p.mass,
-                inertia: p.inertia,
-                com: p.ipos,
-                geom,
-                geom_count: body.geoms.len(),
-                pos: body.pos,
-                quat: body.quat,
-            });
-        }
-        let mut joint_edges = Vec::new();
-        let mut root_joints = Vec::new();
-        let mut edge_of_joint = vec![None; resolved.joints.len()];
-        for (id, j) in resolved.joints.iter().enumerate() {
-            let name = label(j.name.as_ref(), &j.path);
-            let Some(parent) = resolved.bodies[j.body].parent else {
-                root_joints.push(RootJoint {
-                    name,
-                    joint_id: id,
-                    kind: j.kind,
-                    axis: j.axis,
-                });
-                continue;
-            };
-            if !matches!(j.kind, JointType::Hinge | JointType::Slide) {
-                return Err(GraphError::UnsupportedJoint {
-                    at: Location::new(&j.span, &j.path),
-                    kind: j.kind.keyword(),
-                });
-            }
-            edge_of_joint[id] = Some(joint_edges.len());
-            joint_edges.push(JointEdge {
-                name,
-                joint_id: id,
-                parent,
-                child: j.body,
-                kind: j.kind,
-                axis: j.axis,
-                origin: j.pos,
-                range: if j.limited { j.range } else { [0.0, 0.0] },
-                limited: j.limited,
-                damping: j.damping,
-                armature: j.armature,
-                stiffness: j.stiffness,
-                actuator: None,
-            });
-        }
-        let mut actuator_edges = Vec::with_capacity(resolved.actuators.len());
-        for (id, a) in resolved.actuators.iter().enumerate() {
-            let Some(joint) = a.joint else {
-                return Err(GraphError::UnsupportedActuator {
-                    at: Location::new(&a.span, &a.path),
-                    reason: "actuator without a joint transmission".to_string(),
-                });
-            };
-            let Some(edge) = edge_of_joint[joint] else {
-                return Err(GraphError::UnsupportedActuator {
-                    at: Location::new(&a.span, &a.path),
-                    reason: "actuator drives a root joint, which is not an edge".to_string(),
-                });
-            };
-            if let Some(other) = joint_edges[edge].actuator {
-                return Err(GraphError::UnsupportedActuator {
-                    at: Location::new(&a.span, &a.path),
-                    reason: format!("joint already driven by actuator {other}"),
-                });
-            }
-            joint_edges[edge].actuator = Some(actuator_edges.len());
-            actuator_edges.push(ActuatorEdge {
-                name: a.name.clone(),
-                actuator_id: id,
-                joint_edge: edge,
-                gear: a.gear[0],
-                ctrlrange: a.ctrlrange,
-                ctrllimited: a.ctrllimited,
-            });
-        }
+        let nodes = body_nodes(resolved, props)?;
+        let (mut joint_edges, root_joints, edge_of_joint) = joint_edges(resolved)?;
+        let actuator_edges = actuator_edges(resolved, &edge_of_joint, &mut joint_edges)?;
         let num_body_types = nodes.iter().map(|n| n.body_type + 1).max().unwrap_or(0);
         let graph = Self {
             model,
@@ -351,6 +409,7 @@ impl MorphologyGraph {
             actuator_edges,
             root_joints,
             root,
+            roots,
             num_body_types,
         };
         graph.check_finite(resolved)?;
@@ -394,26 +453,30 @@ impl MorphologyGraph {
     }
 
     /// Oriented incidence matrix E (N × |E_joint|, row-major): column e has +1 at the
-    /// parent node and −1 at the child node of joint edge e.
+    /// parent node and −1 at the child node of joint edge e (only the −1 for an edge from
+    /// the world, which is not a node).
     pub fn incidence(&self) -> Vec<f64> {
         let (n, m) = (self.nodes.len(), self.joint_edges.len());
         let mut e = vec![0.0; n * m];
-        for (k, edge) in self.joint_edges.iter().enumerate() {
-            e[edge.parent * m + k] = 1.0;
-            e[edge.child * m + k] = -1.0;
+        for (row, col, v) in self.incidence_entries() {
+            e[row * m + col] = v;
         }
         e
     }
 
     /// The nonzero entries of [`MorphologyGraph::incidence`] as (node, joint edge, value)
-    /// triplets, edge by edge: (parent, e, +1) then (child, e, −1). Size 2·|E_joint|, where
-    /// the dense matrix is N·|E_joint| (182 MB of JSON for 4,000 sibling bodies).
+    /// triplets, edge by edge: (parent, e, +1) then (child, e, −1). Size at most
+    /// 2·|E_joint|, where the dense matrix is N·|E_joint| (182 MB of JSON for 4,000 sibling
+    /// bodies).
     pub fn incidence_entries(&self) -> Vec<(usize, usize, f64)> {
-        self.joint_edges
-            .iter()
-            .enumerate()
-            .flat_map(|(k, edge)| [(edge.parent, k, 1.0), (edge.child, k, -1.0)])
-            .collect()
+        let mut out = Vec::with_capacity(2 * self.joint_edges.len());
+        for (k, edge) in self.joint_edges.iter().enumerate() {
+            if let Some(p) = edge.parent {
+                out.push((p, k, 1.0));
+            }
+            out.push((edge.child, k, -1.0));
+        }
+        out
     }
 
     /// Static node attributes p_v, one row of [`NODE_STATIC_DIM`] per node (see
@@ -456,10 +519,14 @@ impl MorphologyGraph {
             .map(|e| {
                 let mut row = [0.0; EDGE_STATIC_DIM];
                 match e.kind {
+                    JointType::Hinge => row[0] = 1.0,
                     JointType::Slide => row[1] = 1.0,
-                    _ => row[0] = 1.0,
+                    // Neither one-hot; the axis does not exist (see the mask).
+                    JointType::Ball | JointType::Free => {}
                 }
-                row[2..5].copy_from_slice(&e.axis);
+                if matches!(e.kind, JointType::Hinge | JointType::Slide) {
+                    row[2..5].copy_from_slice(&e.axis);
+                }
                 row[5..8].copy_from_slice(&e.origin);
                 row[8..10].copy_from_slice(&e.range);
                 row[10] = e.damping;
@@ -519,7 +586,7 @@ pub(crate) mod tests {
                 (n, e, a),
                 "{name}"
             );
-            assert_eq!(g.root, 0);
+            assert_eq!((g.root, g.roots.as_slice()), (0, &[0][..]));
             assert_eq!(
                 g.root_joints.len(),
                 3,
@@ -741,12 +808,12 @@ pub(crate) mod tests {
         for (k, edge) in g.joint_edges.iter().enumerate() {
             let col: Vec<f64> = (0..n).map(|i| e[i * m + k]).collect();
             assert_eq!(col.iter().sum::<f64>(), 0.0);
-            assert_eq!(col[edge.parent], 1.0);
+            assert_eq!(col[edge.parent.unwrap()], 1.0);
             assert_eq!(col[edge.child], -1.0);
             assert_eq!(col.iter().filter(|&&v| v != 0.0).count(), 2);
         }
         assert_eq!(g.nodes[g.joint_edges[3].child].name, "thigh_left");
-        assert_eq!(g.joint_edges[3].parent, 0);
+        assert_eq!(g.joint_edges[3].parent, Some(0));
     }
 
     #[test]
@@ -804,34 +871,97 @@ pub(crate) mod tests {
 
     #[test]
     fn unsupported_structures_are_typed_errors() {
-        let two_roots = "<mujoco><worldbody><body><geom size=\"1\"/></body><body><geom size=\"1\"/></body></worldbody></mujoco>";
-        match MorphologyGraph::from_mjcf_str(two_roots) {
-            Err(GraphError::RootCount { found: 2, at }) => {
-                assert_eq!(at.to_string(), "<string>:1:49 (worldbody/body[2])");
-            }
-            other => panic!("unexpected {other:?}"),
-        }
         match MorphologyGraph::from_mjcf_str("<mujoco>\n<worldbody/></mujoco>") {
             Err(GraphError::RootCount { found: 0, at }) => assert_eq!(at.line, 1),
             other => panic!("unexpected {other:?}"),
         }
-        let on_root = "<mujoco><worldbody><body><joint name=\"r\" type=\"slide\"/><geom size=\"1\"/></body></worldbody><actuator><motor joint=\"r\"/></actuator></mujoco>";
-        match MorphologyGraph::from_mjcf_str(on_root) {
-            Err(GraphError::UnsupportedActuator { at, .. }) => {
-                assert_eq!((at.line, at.column), (1, 101), "{at}");
-                assert_eq!(at.path, "actuator/motor");
+        let free = "<mujoco><worldbody><body><geom size=\"1\"/><body><freejoint/><geom size=\"1\"/></body></body></worldbody></mujoco>";
+        match MorphologyGraph::from_mjcf_str(free) {
+            Err(GraphError::UnsupportedJoint { at, kind: "free" }) => {
+                assert_eq!(at.path, "worldbody/body/body/freejoint");
             }
             other => panic!("unexpected {other:?}"),
         }
-        let ball = "<mujoco><worldbody><body><geom size=\"1\"/><body><joint type=\"ball\"/><geom size=\"1\"/></body></body></worldbody></mujoco>";
-        assert!(matches!(
-            MorphologyGraph::from_mjcf_str(ball),
-            Err(GraphError::UnsupportedJoint { .. })
-        ));
         let raw = "<mujoco><worldbody><body><geom size=\"1\"/></body></worldbody><actuator><muscle/></actuator></mujoco>";
         assert!(matches!(
             MorphologyGraph::from_mjcf_str(raw),
             Err(GraphError::UnsupportedActuator { .. })
+        ));
+        for (target, actuated) in [
+            ("tendon=\"t\"", "tendon transmission (tendon=\"t\")"),
+            ("site=\"s\"", "site transmission (site=\"s\")"),
+            ("", "without a transmission"),
+        ] {
+            let text = format!(
+                "<mujoco><worldbody><body><geom size=\"1\"/><site name=\"s\"/></body></worldbody>\
+                 <actuator><motor name=\"m\" {target}/></actuator></mujoco>"
+            );
+            match MorphologyGraph::from_mjcf_str(&text) {
+                Err(e @ GraphError::UnsupportedActuator { .. }) => {
+                    let message = e.to_string();
+                    assert!(message.contains("actuator/motor[m]"), "{message}");
+                    assert!(message.contains(actuated), "{message}");
+                }
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+        let ball = "<mujoco><worldbody><body><geom size=\"1\"/><body><joint name=\"b\" type=\"ball\"/><geom size=\"1\"/></body></body></worldbody><actuator><motor joint=\"b\"/></actuator></mujoco>";
+        match MorphologyGraph::from_mjcf_str(ball) {
+            Err(e @ GraphError::UnsupportedActuator { .. }) => {
+                assert!(e.to_string().contains("ball joint"), "{e}");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    /// Several bodies on the world make a forest; an actuated root joint is an edge from
+    /// the world, an unactuated one the root's state; parallel joints are parallel edges.
+    #[test]
+    fn forests_world_edges_and_parallel_joints() {
+        let text = "<mujoco><worldbody>\
+            <body name=\"arm\"><joint name=\"shoulder\"/><geom size=\"0.1\"/>\
+              <body name=\"hand\"><joint name=\"wx\" axis=\"1 0 0\"/><joint name=\"wy\" axis=\"0 1 0\"/>\
+                <joint name=\"ball\" type=\"ball\"/><geom size=\"0.1\"/></body></body>\
+            <body name=\"target\"><joint name=\"tx\" type=\"slide\"/><geom size=\"0.1\"/></body>\
+          </worldbody><actuator><motor joint=\"shoulder\"/><motor joint=\"wy\"/></actuator></mujoco>";
+        let g = MorphologyGraph::from_mjcf_str(text).unwrap();
+        assert_eq!((g.root, g.roots.clone()), (0, vec![0, 2]));
+        let edges: Vec<(Option<usize>, usize, &str)> = g
+            .joint_edges
+            .iter()
+            .map(|e| (e.parent, e.child, e.name.as_str()))
+            .collect();
+        assert_eq!(
+            edges,
+            [
+                (None, 0, "shoulder"),
+                (Some(0), 1, "wx"),
+                (Some(0), 1, "wy"),
+                (Some(0), 1, "ball")
+            ]
+        );
+        assert_eq!(g.root_joints.len(), 1);
+        assert_eq!(
+            (g.root_joints[0].name.as_str(), g.root_joints[0].node),
+            ("tx", 2)
+        );
+        assert_eq!(g.actuator_edges[1].joint_edge, 2);
+        assert_eq!(
+            g.incidence_entries(),
+            [
+                (0, 0, -1.0),
+                (0, 1, 1.0),
+                (1, 1, -1.0),
+                (0, 2, 1.0),
+                (1, 2, -1.0),
+                (0, 3, 1.0),
+                (1, 3, -1.0)
+            ]
+        );
+        assert_eq!(g.num_body_types, 2);
+        assert!(matches!(
+            crate::Topology::of(&g),
+            Err(crate::BatchError::NotATree(_))
         ));
     }
 }

@@ -19,6 +19,7 @@
 
 pub mod batch;
 pub mod graph;
+pub mod mask;
 pub mod schema;
 
 pub use batch::{

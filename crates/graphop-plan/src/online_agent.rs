@@ -89,7 +89,11 @@ impl MorphologyEnv {
                 name: "mjcf",
                 reason: format!("morphology graph: {e}"),
             })?;
-        MorphologyEnv::new(env, StaticGraph::of(&graph))
+        let statics = StaticGraph::of(&graph).map_err(|e| PlanError::InvalidArgument {
+            name: "mjcf",
+            reason: format!("morphology graph: {e}"),
+        })?;
+        MorphologyEnv::new(env, statics)
     }
 
     /// The simulator environment.

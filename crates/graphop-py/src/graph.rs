@@ -46,7 +46,12 @@ fn to_dict<'py>(py: Python<'py>, g: &MorphologyGraph) -> PyResult<Bound<'py, PyD
     d.set_item("node_static_columns", NODE_STATIC_NAMES.to_vec())?;
     let names: Vec<&str> = g.joint_edges.iter().map(|e| e.name.as_str()).collect();
     d.set_item("edge_names", names)?;
-    let pairs: Vec<[usize; 2]> = g.joint_edges.iter().map(|e| [e.parent, e.child]).collect();
+    // An edge from the world (an actuated joint of a root body) has parent -1.
+    let pairs: Vec<[i64; 2]> = g
+        .joint_edges
+        .iter()
+        .map(|e| [index_or_minus_one(e.parent), e.child as i64])
+        .collect();
     d.set_item("edges", pairs)?;
     let acts: Vec<i64> = g
         .joint_edges

@@ -1,10 +1,11 @@
 //! Dynamic features per body (graph node) and per joint edge, read from the simulation state.
 //!
 //! Nodes are the bodies of the model except the world, in MuJoCo body order. Edges are the
-//! hinge and slide joints of non-root bodies (the root's own joints — rootx, rootz, rooty —
-//! are the free-floating base, not edges), in MuJoCo joint order; each connects the joint's
-//! body to its parent body. The column orders below are the contract with graphop-morph's
-//! feature schema.
+//! hinge and slide joints of non-root bodies and the actuated joints of root bodies (the
+//! roots' unactuated joints — rootx, rootz, rooty — are the free-floating base, not
+//! edges), in MuJoCo joint order; each connects the joint's body to its parent body (the
+//! world, body 0, for an actuated root joint). The column orders below are the contract with
+//! graphop-morph's feature schema and its graph.
 //!
 //! Frames and conventions:
 //! - positions are the body frame origins (`xpos`); x is taken relative to the x of the
@@ -65,7 +66,7 @@ pub struct JointEdge {
     pub name: String,
     /// Body the joint moves (the edge's child node is `child_body - 1`).
     pub child_body: usize,
-    /// Parent of `child_body`.
+    /// Parent of `child_body` (0, the world, for an actuated joint of a root body).
     pub parent_body: usize,
     /// Hinge or slide.
     pub kind: JointType,
@@ -87,20 +88,26 @@ pub struct FeatureLayout {
 }
 
 impl FeatureLayout {
-    /// Derives the layout of `model`. Errors when a non-root joint is a ball or free joint,
-    /// when two actuators drive the same joint, or when an actuator does not act on a joint
-    /// edge.
+    /// Derives the layout of `model`. Errors when an edge is a ball or free joint (its
+    /// position is not one coordinate), when two actuators drive the same joint, or when an
+    /// actuator does not act on a joint.
     pub fn new(model: &Model) -> Result<FeatureLayout, SimError> {
         let incompatible = |reason: String| SimError::IncompatibleModel {
             task: "dynamic features",
             reason,
         };
         let parent = model.body_parentid();
+        let mut actuated = vec![false; model.njnt()];
+        for actuator in 0..model.nu() {
+            if let Transmission::Joint(joint) = model.actuator_transmission(actuator) {
+                actuated[joint] = true;
+            }
+        }
         let mut edges = Vec::new();
-        for joint in 0..model.njnt() {
+        for (joint, &driven) in actuated.iter().enumerate() {
             let body = model.jnt_bodyid()[joint] as usize;
-            if parent[body] == 0 {
-                continue; // a joint of a root body: the floating base
+            if parent[body] == 0 && !driven {
+                continue; // an unactuated joint of a root body: the floating base
             }
             let kind = model.jnt_type(joint);
             if !matches!(kind, JointType::Hinge | JointType::Slide) {

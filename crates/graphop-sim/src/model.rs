@@ -368,7 +368,8 @@ impl Model {
         let kind = self.array(self.m().actuator_trntype, self.m().nu)[actuator];
         // actuator_trnid holds two ids per actuator; the first is the joint for mjTRN_JOINT.
         let id = self.array(self.m().actuator_trnid, 2 * self.m().nu)[2 * actuator];
-        if kind as u32 == sys::mjTRN_JOINT {
+        // `jointinparent` differs from `joint` only for ball and free joints.
+        if kind as u32 == sys::mjTRN_JOINT || kind as u32 == sys::mjTRN_JOINTINPARENT {
             Transmission::Joint(id as usize)
         } else {
             Transmission::Other(kind)

@@ -166,3 +166,40 @@ fn each_edit_shows_up_in_the_compiled_model_and_only_where_it_should() {
         assert!(changed > 0, "{name}: the edited link has geoms");
     }
 }
+
+/// A forest with a `<freejoint>` body, an actuated root slider (an edge from the world) and
+/// two hinges between one body pair: graph, MuJoCo and the dynamic-feature layout agree.
+#[test]
+fn forest_world_edge_and_freejoint_agree_with_mujoco() {
+    let text = r#"<mujoco><default><joint damping="2"/></default><worldbody>
+        <body name="cart"><joint name="slider" type="slide" axis="1 0 0"/><geom size="0.1"/>
+          <body name="pole" pos="0 0 0.5"><joint name="hx" axis="1 0 0"/><joint name="hy" axis="0 1 0"/>
+            <geom type="capsule" fromto="0 0 0 0 0 0.6" size="0.05"/></body></body>
+        <body name="ball" pos="1 0 0"><freejoint name="free"/><geom size="0.1"/></body>
+      </worldbody><actuator><motor joint="slider"/><motor joint="hy"/></actuator></mujoco>"#;
+    let graph = MorphologyGraph::from_mjcf_str(text).expect("graph");
+    let model = Model::from_xml_str(text).expect("MuJoCo compiles it");
+    assert_eq!(model.njnt(), 4);
+    assert_eq!(
+        model.dof_damping()[3..],
+        [0.0; 6],
+        "a freejoint takes no default class"
+    );
+    assert_eq!(graph.roots, [0, 2]);
+    assert_eq!(graph.root_joints.len(), 1);
+    assert_eq!(graph.root_joints[0].joint_id, 3);
+    let layout = graphop_sim::FeatureLayout::new(&model).expect("layout");
+    let ours: Vec<(usize, usize)> = graph
+        .joint_edges
+        .iter()
+        .map(|e| (e.parent.map_or(0, |p| p + 1), e.child + 1))
+        .collect();
+    let sim: Vec<(usize, usize)> = layout
+        .edges()
+        .iter()
+        .map(|e| (e.parent_body, e.child_body))
+        .collect();
+    assert_eq!(ours, [(0, 1), (1, 2), (1, 2)]);
+    assert_eq!(ours, sim);
+    assert_eq!(layout.edges()[0].actuator, Some(0));
+}

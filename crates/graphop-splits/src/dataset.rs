@@ -491,6 +491,7 @@ impl PreparedVariant {
                 )));
             }
         }
+        let statics = StaticGraph::of(&graph).map_err(|e| mismatch(e.to_string()))?;
         Ok(PreparedVariant {
             info: VariantInfo {
                 id,
@@ -501,7 +502,7 @@ impl PreparedVariant {
             },
             mjcf,
             model,
-            statics: StaticGraph::of(&graph),
+            statics,
         })
     }
 }
