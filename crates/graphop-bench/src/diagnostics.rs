@@ -750,19 +750,19 @@ struct Setup<'a> {
 
 impl<'a> Setup<'a> {
     fn new(profile: &Profile, data: &'a FamilyData) -> Result<Setup<'a>> {
-        let table = SplitTable::from_path("data/splits.toml")?;
-        let base = base_variant(&table, data)?.clone();
+        let table = &data.table;
+        let base = base_variant(table, data)?.clone();
         let base_data = data
             .datasets
             .variants
             .iter()
             .find(|d| d.info().id == base.id)
             .with_context(|| format!("{}: no dataset of base variant {}", data.family, base.id))?;
-        let controlled = controlled_variants(&table, &data.family, &base)?;
-        let fm = graphop_splits::FamilyModel::load(&table, &data.family, "data/models")?;
+        let controlled = controlled_variants(table, &data.family, &base)?;
+        let fm = &data.family_model;
         let prepared: Vec<PreparedVariant> = std::iter::once(&base)
             .chain(&controlled)
-            .map(|v| PreparedVariant::new(&fm, v).with_context(|| format!("variant {}", v.id)))
+            .map(|v| PreparedVariant::new(fm, v).with_context(|| format!("variant {}", v.id)))
             .collect::<Result<_>>()?;
         let std = data
             .normalizers

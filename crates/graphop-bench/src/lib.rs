@@ -62,8 +62,6 @@ pub mod training_log;
 use std::path::Path;
 use std::time::Duration;
 
-use graphop_splits::SplitTable;
-
 pub use error::{BenchError, Result, ResultExt};
 use profile::Profile;
 
@@ -101,7 +99,7 @@ pub fn run_profile(profile: &Profile, out: &Path) -> Result<Timings> {
         profile,
         profile.families.len() * profile.models.len() * profile.seeds.len(),
     ));
-    let table = SplitTable::from_path("data/splits.toml")?;
+    let table = profile.split_table()?;
     for family in &profile.families {
         let data = pipeline::prepare_family(profile, &table, family, out, &mut timings)?;
         pipeline::check_training(&data)?;

@@ -56,8 +56,8 @@ pub fn training_splits(set: &SplitSet) -> Vec<Split> {
 }
 
 /// Splits, MJCF variants (written to `out/mjcf/<family>/`), datasets (cached under
-/// `out/data/<family>/`) and normalizers of one family, its canonical model read from
-/// `data/models/`.
+/// `out/data/<family>/`) and normalizers of one family, its canonical model read from its
+/// table entry's `model` or `data/models/`.
 pub fn prepare_family(
     profile: &Profile,
     table: &SplitTable,
@@ -80,9 +80,7 @@ pub fn prepare_family_model(
 ) -> Result<FamilyData> {
     let t0 = std::time::Instant::now();
     let family = fm.family();
-    let task: Task = family
-        .parse()
-        .map_err(|e: graphop_sim::UnknownTask| BenchError::Invalid(e.to_string()))?;
+    let task: Task = fm.task();
     let mut set = generate(table, family, &profile.splits, profile.split_seed)
         .with_context(|| format!("generating the splits of {family}"))?;
     let selection =

@@ -11,8 +11,11 @@ use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
 use graphop_wm::{Ablation, FeatureDims, RolloutEdgeFeatures, WmConfig};
 use serde::{Deserialize, Serialize};
 
-/// The families the benchmark knows.
+/// The families of the benchmark's own split table (`data/splits.toml`).
 pub const FAMILIES: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+
+/// The split table a profile reads unless it names its own.
+pub const DEFAULT_TABLE: &str = "data/splits.toml";
 
 /// A benchmark profile.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,8 +25,13 @@ pub struct Profile {
     pub name: String,
     /// Seed of the split generation (the collection seed lives in `collection`).
     pub split_seed: u64,
-    /// Families to run (`hopper`, `walker2d`, `half_cheetah`).
+    /// Families to run: entries of the split table (`hopper`, `walker2d`, `half_cheetah`,
+    /// or one's own).
     pub families: Vec<String>,
+    /// The split table whose families and quantities the profile runs, relative to the
+    /// working directory; `None`: [`DEFAULT_TABLE`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table: Option<PathBuf>,
     /// Training seeds of every model.
     pub seeds: Vec<u64>,
     /// Split sizes (graphop-splits `SplitSpec`).
@@ -222,7 +230,27 @@ impl Profile {
         Ok(profile)
     }
 
-    /// Range checks of every field (errors name the field).
+    /// The profile's split table, with every family of the profile defined in it.
+    pub fn split_table(&self) -> Result<graphop_splits::SplitTable> {
+        let path = self
+            .table
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_TABLE));
+        let table = graphop_splits::SplitTable::from_path(&path)?;
+        for (i, f) in self.families.iter().enumerate() {
+            if table.family(f).is_err() {
+                let known: Vec<&str> = table.family_names().collect();
+                bail!(
+                    "field `families[{i}]`: unknown family {f:?} (the split table {} defines {known:?})",
+                    path.display()
+                );
+            }
+        }
+        Ok(table)
+    }
+
+    /// Range checks of every field (errors name the field; the families are checked
+    /// against the split table by [`Profile::split_table`]).
     pub fn validate(&self) -> Result<()> {
         if self.name.is_empty()
             || !self
@@ -239,8 +267,15 @@ impl Profile {
             bail!("field `families`: must list at least one family");
         }
         for (i, f) in self.families.iter().enumerate() {
-            if !FAMILIES.contains(&f.as_str()) {
-                bail!("field `families[{i}]`: unknown family {f:?} (expected one of {FAMILIES:?})");
+            // Family names become directory names.
+            if f.is_empty()
+                || !f
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                bail!(
+                    "field `families[{i}]`: must be non-empty ASCII letters, digits, `-` or `_`, got {f:?}"
+                );
             }
             if self.families[..i].contains(f) {
                 bail!("field `families[{i}]`: {f:?} listed twice");

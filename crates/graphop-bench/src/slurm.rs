@@ -28,7 +28,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::error::{BenchError, Result, ResultExt as _, bail, ensure};
-use graphop_splits::{SplitTable, sha256_hex, write_atomic};
+use graphop_splits::{sha256_hex, write_atomic};
 
 use super::csv::{self, Row};
 use super::pipeline::{self, FamilyData};
@@ -264,7 +264,7 @@ pub fn run_unit(profile: &Profile, family: &str, unit: &Unit, out: &Path) -> Res
     let cells = usize::from(matches!(unit, Unit::Cell { .. }));
     let _run = crate::progress::begin_run(crate::training_steps(profile, cells));
     let mut timings = Timings::default();
-    let table = SplitTable::from_path("data/splits.toml")?;
+    let table = profile.split_table()?;
     let data = pipeline::prepare_family(profile, &table, family, out, &mut timings)?;
     pipeline::check_training(&data)?;
     write_family_part(&data, out)?;

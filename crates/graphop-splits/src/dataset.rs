@@ -1448,10 +1448,7 @@ impl Datasets {
         on_file: impl Fn(usize, usize) + Sync,
     ) -> Result<Datasets, DatasetError> {
         config.validate()?;
-        let task: Task = fm
-            .family()
-            .parse()
-            .map_err(|e: graphop_sim::UnknownTask| DatasetError::Request(e.to_string()))?;
+        let task = fm.task();
         let chosen: Vec<&Variant> = set
             .variants
             .iter()

@@ -42,6 +42,15 @@ pub enum SplitsError {
         /// The families the table defines, comma separated.
         known: String,
     },
+    /// A family names no task and is not named like one.
+    #[error(
+        "family `{family}` of the split table has no `task`, and its name is not a task \
+         (hopper, walker2d, half_cheetah)"
+    )]
+    NoTask {
+        /// The family.
+        family: String,
+    },
     /// A morphology (multipliers plus overrides) is malformed.
     #[error("invalid morphology: {0}")]
     Morphology(String),

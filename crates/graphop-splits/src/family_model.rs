@@ -19,6 +19,7 @@ use crate::table::SplitTable;
 #[derive(Debug, Clone)]
 pub struct FamilyModel {
     family: String,
+    task: graphop_sim::Task,
     origin: String,
     groups: FamilyGroups,
     canonical: Mjcf,
@@ -49,14 +50,18 @@ pub fn model_path(models_dir: &Path, family: &str) -> PathBuf {
 }
 
 impl FamilyModel {
-    /// Reads `<models_dir>/<family>.xml` and checks the table's body groups of the family
+    /// Reads the family's canonical model — its table entry's `model`, else
+    /// `<models_dir>/<family>.xml` — and checks the table's body groups of the family
     /// against its bodies ([`FamilyGroups::check_bodies`]).
     pub fn load(
         table: &SplitTable,
         family: &str,
         models_dir: impl AsRef<Path>,
     ) -> Result<FamilyModel, SplitsError> {
-        let path = model_path(models_dir.as_ref(), family);
+        let path = match &table.family(family)?.model {
+            Some(file) => PathBuf::from(file),
+            None => model_path(models_dir.as_ref(), family),
+        };
         let origin = path.display().to_string();
         let canonical = Mjcf::parse_file(&path).map_err(|e| SplitsError::Mjcf {
             origin: origin.clone(),
@@ -73,6 +78,7 @@ impl FamilyModel {
         origin: String,
     ) -> Result<FamilyModel, SplitsError> {
         let groups = table.family(family)?.clone();
+        let task = table.task(family)?;
         let resolved = canonical.resolve().map_err(|e| SplitsError::Mjcf {
             origin: origin.clone(),
             source: Box::new(e),
@@ -91,6 +97,7 @@ impl FamilyModel {
             })?;
         Ok(FamilyModel {
             family: family.to_string(),
+            task,
             origin,
             groups,
             canonical,
@@ -100,6 +107,11 @@ impl FamilyModel {
     /// The family name.
     pub fn family(&self) -> &str {
         &self.family
+    }
+
+    /// The family's task (reward, termination, observation).
+    pub fn task(&self) -> graphop_sim::Task {
+        self.task
     }
 
     /// Where the canonical model came from.

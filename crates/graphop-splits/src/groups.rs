@@ -48,10 +48,19 @@ impl BodyGroup {
     }
 }
 
-/// The body groups of one family, with body names as in its canonical MJCF model.
+/// One family of the split table: the body groups the edits act on, with body names as in
+/// its canonical MJCF model, and for a family of one's own the model file and the task.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FamilyGroups {
+    /// The canonical MJCF file (absolute, or relative to the working directory); `None`:
+    /// `data/models/<family>.xml`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
+    /// The task, reward and termination included: one of graphop-sim's tasks (`hopper`,
+    /// `walker2d`, `half_cheetah`); `None`: the task named like the family.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
     /// The torso (root) body.
     pub torso: String,
     /// All non-torso bodies, in model order.
@@ -104,6 +113,15 @@ impl FamilyGroups {
         if self.torso.is_empty() {
             return Err(("torso", "must not be empty".into()));
         }
+        if let Some(task) = &self.task
+            && task.parse::<graphop_sim::Task>().is_err()
+        {
+            let known: Vec<&str> = graphop_sim::Task::ALL.iter().map(|t| t.name()).collect();
+            return Err(("task", format!("unknown task `{task}` (one of {known:?})")));
+        }
+        if self.model.as_deref() == Some("") {
+            return Err(("model", "must not be empty".into()));
+        }
         if self.limbs.is_empty() {
             return Err(("limbs", "must list at least one body".into()));
         }
@@ -146,6 +164,8 @@ mod tests {
 
     fn hopper() -> FamilyGroups {
         FamilyGroups {
+            model: None,
+            task: None,
             torso: "torso".into(),
             limbs: vec!["thigh".into(), "leg".into(), "foot".into()],
             distal: vec!["foot".into()],

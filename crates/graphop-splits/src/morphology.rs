@@ -232,6 +232,8 @@ mod tests {
 
     fn walker() -> FamilyGroups {
         FamilyGroups {
+            model: None,
+            task: None,
             torso: "torso".into(),
             limbs: [
                 "thigh",

@@ -506,6 +506,20 @@ impl SplitTable {
             })
     }
 
+    /// The task of a family: its entry's `task`, else the task named like the family.
+    pub fn task(&self, family: &str) -> Result<graphop_sim::Task, SplitsError> {
+        let groups = self.family(family)?;
+        // `validate` checked an entry's own task name.
+        groups
+            .task
+            .as_deref()
+            .unwrap_or(family)
+            .parse()
+            .map_err(|_| SplitsError::NoTask {
+                family: family.to_string(),
+            })
+    }
+
     /// The family names, sorted.
     pub fn family_names(&self) -> impl Iterator<Item = &str> {
         self.families.keys().map(String::as_str)
