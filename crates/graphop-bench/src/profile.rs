@@ -653,8 +653,20 @@ mod tests {
                 .contains("eval.horizons[1]")
         );
         let mut p = base.clone();
-        p.families.push("ant".into());
+        p.families.push("../ant".into());
         assert!(p.validate().unwrap_err().chain().contains("families[1]"));
+        let mut p = base.clone();
+        p.families.push("ant".into());
+        p.table = Some(crate::test_root().join(DEFAULT_TABLE));
+        assert!(
+            p.validate().is_ok(),
+            "the table decides which families exist"
+        );
+        let err = p.split_table().unwrap_err().chain();
+        assert!(
+            err.contains("families[1]") && err.contains("\"ant\""),
+            "{err}"
+        );
         let mut p = base.clone();
         p.train.horizon = p.collection.segment_length + 1;
         assert!(p.validate().unwrap_err().chain().contains("train.horizon"));
