@@ -59,15 +59,10 @@ pub fn operator_swap(path: &Path, title: &str, models: &[(String, Vec<SwapCurve>
         for (m, (name, curves)) in models.iter().enumerate() {
             let cosine = axis::linear_ticks(-1.05, 1.05);
             let panels = [
-                (
-                    &areas[2 * m],
-                    format!("{name}: cosine(model, simulator change)"),
-                    &cosine,
-                    false,
-                ),
+                (&areas[2 * m], format!("{name}: cosine"), &cosine, false),
                 (
                     &areas[2 * m + 1],
-                    format!("{name}: |model| / |simulator change|"),
+                    format!("{name}: norm ratio"),
                     &ratio,
                     true,
                 ),
