@@ -126,7 +126,8 @@ fn weight(w: &LossWeights, term: &str) -> f32 {
         "q" => w.q,
         "pair" => w.pair,
         "op" => w.op,
-        _ => w.policy,
+        "policy" => w.policy,
+        _ => unreachable!("TERMS lists only loss terms"),
     }
 }
 
@@ -142,7 +143,6 @@ pub fn section(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
         return Ok(());
     }
     let mut models: Vec<&str> = logged.iter().map(|r| r.model.as_str()).collect();
-    models.dedup();
     models.sort_unstable();
     models.dedup();
     let cell = |model: &str, metric: &str| -> String {

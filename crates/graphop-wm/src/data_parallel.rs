@@ -75,14 +75,7 @@ impl LossTerms {
             t.pair += w * p.pair;
             t.op += w * p.op;
             t.policy += w * p.policy;
-            let (o, q) = (&mut t.operator, &p.operator);
-            o.one_plus_d_mean += w * q.one_plus_d_mean;
-            o.one_plus_d_std += w * q.one_plus_d_std;
-            o.step_ratio += w * q.step_ratio;
-            o.gain += w * q.gain;
-            o.gate_d += w * q.gate_d;
-            o.gate_w += w * q.gate_w;
-            o.gate_s += w * q.gate_s;
+            t.operator.add_scaled(&p.operator, w);
         }
         t
     }

@@ -207,6 +207,17 @@ pub struct OperatorDiagnostics {
 }
 
 impl OperatorDiagnostics {
+    /// Adds `w` times `other`, field by field (the mean over equal shards).
+    pub(crate) fn add_scaled(&mut self, other: &Self, w: f32) {
+        self.one_plus_d_mean += w * other.one_plus_d_mean;
+        self.one_plus_d_std += w * other.one_plus_d_std;
+        self.step_ratio += w * other.step_ratio;
+        self.gain += w * other.gain;
+        self.gate_d += w * other.gate_d;
+        self.gate_w += w * other.gate_w;
+        self.gate_s += w * other.gate_s;
+    }
+
     /// The diagnostics of one transition from `z` to `z_next` with basis `b_bar`, operator
     /// `op` (gated) and static factors `f`, against the target `z_target`.
     fn measure(
