@@ -300,7 +300,7 @@ pub struct Cell<'a> {
 /// models, their training objective, the evaluation rule or the planner change in a way the
 /// content keys (profile, model spec, training configuration, dataset hashes) cannot see, so
 /// that no stale result is reused. Part of every cell's content key.
-pub const SEMANTICS_VERSION: u32 = 6;
+pub const SEMANTICS_VERSION: u32 = 7;
 
 /// The run directory of (family, training split, model, seed): `out/runs/<Cell::label>`.
 pub fn run_dir(out: &Path, family: &str, training: Split, model: &str, seed: u64) -> PathBuf {
@@ -336,6 +336,9 @@ impl Cell<'_> {
     pub(crate) fn key(&self, profile: &Profile) -> String {
         let mut text = format!("semantics={SEMANTICS_VERSION}\n");
         text.push_str(&serde_json::to_string(self.spec).expect("spec serializes"));
+        // The resolved choice, so that a changed default is a changed key.
+        let features = self.spec.rollout_edge_features();
+        text.push_str(&format!("\nrollout_edge_features={features:?}\n"));
         text.push_str(&serde_json::to_string(&profile.train).expect("train serializes"));
         text.push_str(
             &serde_json::to_string(&train_config(profile, self)).expect("config serializes"),

@@ -171,12 +171,25 @@ pub struct ModelSpec {
     /// Ablation switches (graphop only).
     #[serde(default)]
     pub ablation: Ablation,
-    /// The edge joint state of latent rollouts (graphop only; `frozen` when absent).
+    /// The edge joint state of latent rollouts (graphop only): `decoded` when absent, the
+    /// better of the two in the `ablate` profile (Hopper extrapolation at H = 10: 0.202
+    /// against 0.244 frozen; HalfCheetah within the seed spread).
     #[serde(default)]
     pub rollout_edge_features: Option<RolloutEdgeFeatures>,
 }
 
 impl ModelSpec {
+    /// The rollout edge features this spec trains with: the profile's choice, else
+    /// `Decoded` for GraphOp-WM (the benchmark's default) and `Frozen` for the other kinds,
+    /// which have no basis to feed.
+    pub fn rollout_edge_features(&self) -> RolloutEdgeFeatures {
+        match (self.rollout_edge_features, self.kind) {
+            (Some(choice), _) => choice,
+            (None, ModelKind::Graphop) => RolloutEdgeFeatures::Decoded,
+            (None, _) => RolloutEdgeFeatures::Frozen,
+        }
+    }
+
     /// The graph world model configuration of this spec (graphop and gnn kinds) for graphs
     /// with `body_types` body types: the spec's sizes and ablation over `WmConfig::reference`,
     /// validated.
@@ -193,7 +206,7 @@ impl ModelSpec {
             init_std: self.init_std,
             dims: FeatureDims::morph_schema(body_types),
             ablation: self.ablation.clone(),
-            rollout_edge_features: self.rollout_edge_features.unwrap_or_default(),
+            rollout_edge_features: self.rollout_edge_features(),
             ..base
         };
         cfg.validate()
@@ -632,6 +645,17 @@ mod tests {
             let p = Profile::parse(&shipped(name), name).unwrap();
             assert_eq!(p.name, name);
         }
+    }
+
+    #[test]
+    fn graphop_rolls_out_with_decoded_edges_unless_the_profile_says_frozen() {
+        let p = Profile::parse(&shipped("smoke"), "smoke").unwrap();
+        let spec = |name: &str| p.models.iter().find(|m| m.name == name).unwrap();
+        let features = |name: &str| spec(name).wm_config(3).unwrap().rollout_edge_features;
+        assert_eq!(spec("graphop").rollout_edge_features, None);
+        assert_eq!(features("graphop"), RolloutEdgeFeatures::Decoded);
+        assert_eq!(features("graphop-frozen"), RolloutEdgeFeatures::Frozen);
+        assert_eq!(features("gnn"), RolloutEdgeFeatures::Frozen);
     }
 
     #[test]
