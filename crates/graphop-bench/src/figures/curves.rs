@@ -68,7 +68,7 @@ pub fn error_curves(path: &Path, title: &str, x_desc: &str, curves: &[Curve]) ->
                 .iter()
                 .map(|(h, ci)| (*h as f64, floor(ci.lo), floor(ci.point), floor(ci.hi)))
                 .collect();
-            intervals(&mut ch, &bars, i.color, 1, 7)?;
+            intervals(&mut ch, &bars, i, 1, 7)?;
         }
         Ok(())
     })
@@ -170,7 +170,11 @@ fn multiplier_panel(
     .plot()?;
     mesh(&mut ch, (x_desc, "normalized H-step MSE"), &tick)?;
     for m in models {
-        let Ink { color: c, dashed } = ink(&m.model);
+        let Ink {
+            color: c,
+            marker,
+            dashed,
+        } = ink(&m.model);
         let mut line: Vec<(f64, f64)> = m
             .points
             .iter()
@@ -179,15 +183,16 @@ fn multiplier_panel(
             .collect();
         line.sort_by(|a, b| a.0.total_cmp(&b.0));
         polyline(&mut ch, line, c, dashed)?;
-        ch.draw_series(m.points.iter().map(|v| {
-            let style = if v.one_factor {
+        for one_factor in [true, false] {
+            let style = if one_factor {
                 c.filled()
             } else {
                 c.stroke_width(1)
             };
-            Circle::new((v.x, v.y.max(y.lo)), 3, style)
-        }))
-        .plot()?;
+            let pts = m.points.iter().filter(|v| v.one_factor == one_factor);
+            let pts = pts.map(|v| (v.x, v.y.max(y.lo)));
+            super::marker::draw_markers(&mut ch, pts, marker, 3, style)?;
+        }
     }
     Ok(())
 }

@@ -8,17 +8,18 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::labels::EM_PER_CHAR;
-use super::palette::{GREY, ink};
+use super::marker::{Marker, draw_marker_at};
+use super::palette::{GREY, Ink, ink};
 use super::{LEGEND_FONT, Plot as _, font};
 use crate::error::Result;
 
 /// What a legend row shows beside its label.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Glyph {
-    /// A line (dashed for a reference) with a dot for a learned model.
-    Series(RGBColor, bool),
-    /// A dot with a vertical interval (the summary's models).
-    Interval(RGBColor),
+    /// A line (dashed for a reference) with the marker of a learned model.
+    Series(Ink),
+    /// A marker with a vertical interval (the summary's models).
+    Interval(Ink),
     /// A horizontal bar (a reference level).
     Level(RGBColor, bool),
     /// A shaded band (a range of x).
@@ -45,10 +46,9 @@ pub(crate) struct Entry {
 impl Entry {
     /// A row for a model or reference name with its fixed ink.
     pub(crate) fn model(name: &str) -> Entry {
-        let i = ink(name);
         Entry {
             label: name.to_string(),
-            glyph: Glyph::Series(i.color, i.dashed),
+            glyph: Glyph::Series(ink(name)),
         }
     }
 
@@ -128,22 +128,19 @@ fn glyph(area: &DrawingArea<SVGBackend<'_>, Shift>, (x, y): (i32, i32), g: Glyph
     let mid = (x + GLYPH / 2, y);
     let square = [(x + 4, y - 7), (x + GLYPH - 4, y + 7)];
     match g {
-        Glyph::Series(c, dashed) => {
-            line(area, (x, y), c, dashed)?;
-            if !dashed {
-                area.draw(&Circle::new(mid, 3, c.filled())).plot()?;
+        Glyph::Series(i) => {
+            line(area, (x, y), i.color, i.dashed)?;
+            if !i.dashed {
+                draw_marker_at(area, mid, i.marker, 3, i.color.filled())?;
             }
         }
-        Glyph::Interval(c) => {
-            area.draw(&ErrorBar::new_vertical(
-                mid.0,
-                y - 8,
-                y,
-                y + 8,
-                c.filled().stroke_width(2),
-                8,
-            ))
-            .plot()?;
+        Glyph::Interval(i) => {
+            let style = i.color.filled().stroke_width(2);
+            area.draw(&ErrorBar::new_vertical(mid.0, y - 8, y, y + 8, style, 8))
+                .plot()?;
+            if i.marker != Marker::Circle {
+                draw_marker_at(area, mid, i.marker, 4, style)?;
+            }
         }
         Glyph::Level(c, dashed) => line(area, (x, y), c, dashed)?,
         Glyph::Band(c) => area.draw(&Rectangle::new(square, c.filled())).plot()?,

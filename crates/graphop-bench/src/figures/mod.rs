@@ -19,6 +19,7 @@ mod curves;
 mod heatmap;
 mod labels;
 mod legend;
+mod marker;
 mod palette;
 mod png;
 mod spectrum;
@@ -258,16 +259,17 @@ fn polyline(
     Ok(())
 }
 
-/// Each `(x, lo, mid, hi)` as a dot at `mid` with its interval as a capped bar (the dot
-/// alone where the interval has no width: a zero-length stroke cannot be rendered).
+/// Each `(x, lo, mid, hi)` as the ink's marker at `mid` with its interval as a capped bar
+/// (the marker alone where the interval has no width: a zero-length stroke cannot be
+/// rendered).
 fn intervals(
     ch: &mut Chart<'_>,
     points: &[(f64, f64, f64, f64)],
-    color: RGBColor,
+    ink: palette::Ink,
     stroke: u32,
     width: u32,
 ) -> Result<()> {
-    let style = color.filled().stroke_width(stroke);
+    let style = ink.color.filled().stroke_width(stroke);
     ch.draw_series(
         points
             .iter()
@@ -275,13 +277,10 @@ fn intervals(
             .map(|&(x, lo, mid, hi)| ErrorBar::new_vertical(x, lo, mid, hi, style, width)),
     )
     .plot()?;
-    ch.draw_series(
-        points
-            .iter()
-            .map(|&(x, _, mid, _)| Circle::new((x, mid), width / 2, style)),
-    )
-    .plot()?;
-    Ok(())
+    #[allow(clippy::cast_possible_wrap)] // a few pixels
+    let r = (width / 2) as i32;
+    let mids = points.iter().map(|&(x, _, mid, _)| (x, mid));
+    marker::draw_markers(ch, mids, ink.marker, r, style)
 }
 
 /// [`axis::tick_label`] as a plotters formatter.

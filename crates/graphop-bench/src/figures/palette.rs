@@ -1,8 +1,10 @@
 //! The colours of every figure: the Okabe–Ito palette (distinguishable under the common
-//! colour-vision deficiencies), one fixed colour per model name so that a model looks the
-//! same in every figure, references drawn dashed, and a viridis ramp for heatmaps.
+//! colour-vision deficiencies), one fixed colour and marker per model name so that a model
+//! looks the same in every figure, references drawn dashed, and a viridis ramp for heatmaps.
 
 use plotters::style::RGBColor;
+
+use super::marker::Marker;
 
 use crate::diagnostics::SIMULATOR;
 use crate::pipeline::NO_CHANGE;
@@ -24,8 +26,8 @@ pub(crate) const OKABE_ITO: [RGBColor; 8] = [
 /// Neutral grey (the no-change reference, "not evaluated" cells).
 pub(crate) const GREY: RGBColor = RGBColor(153, 153, 153);
 
-/// Paul Tol's "muted" colours, also colour-blind safe, for model names without a fixed
-/// colour (the ablations of the paper profile).
+/// Paul Tol's "muted" colours, also colour-blind safe, for the ablations and for model names
+/// without a fixed colour.
 const MUTED: [RGBColor; 9] = [
     RGBColor(204, 102, 119),
     RGBColor(51, 34, 136),
@@ -38,17 +40,49 @@ const MUTED: [RGBColor; 9] = [
     RGBColor(170, 68, 153),
 ];
 
-/// How a name is drawn: its colour and whether it is a reference (dashed line).
+/// The ablation and variant rows of the shipped profiles, each with its own muted colour
+/// and marker pair, never the main models' circle (the `ablate` report draws eleven models
+/// at once).
+const ABLATIONS: [(&str, usize, Marker); 11] = [
+    ("graphop-decoded", 0, Marker::Square),
+    ("graphop-frozen", 0, Marker::Diamond),
+    ("graphop-no-low-rank", 1, Marker::Triangle),
+    ("graphop-no-graph-term", 2, Marker::Diamond),
+    ("graphop-no-basis-norm", 3, Marker::Square),
+    ("graphop-no-paired-loss", 4, Marker::Triangle),
+    ("graphop-no-operator", 5, Marker::Diamond),
+    ("graphop-blind-operator", 6, Marker::Square),
+    ("graphop-encoder-no-simnorm", 7, Marker::Triangle),
+    ("graphop-leak-static", 8, Marker::Diamond),
+    ("graphop-rank-4", 5, Marker::Square),
+];
+
+/// How a name is drawn: its colour, its marker and whether it is a reference (dashed line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Ink {
     /// The colour.
     pub color: RGBColor,
+    /// The shape of its points.
+    pub marker: Marker,
     /// Drawn dashed: a reference rather than a learned model.
     pub dashed: bool,
 }
 
-/// The fixed ink of a model or reference name; names without a fixed colour get one of
-/// [`MUTED`] chosen by a hash of the name (the same in every figure and run).
+impl Ink {
+    /// A solid line with circles in `color` (series that are not models).
+    pub(crate) fn line(color: RGBColor) -> Ink {
+        Ink {
+            color,
+            marker: Marker::Circle,
+            dashed: false,
+        }
+    }
+}
+
+/// The fixed ink of a model or reference name: the main models and references a circle in
+/// their Okabe–Ito colour, the shipped ablations their entry of [`ABLATIONS`]; any other
+/// name a colour of [`MUTED`] and a non-circle marker chosen by a hash of the name (the same
+/// in every figure and run).
 pub(crate) fn ink(name: &str) -> Ink {
     let [
         _black,
@@ -72,15 +106,36 @@ pub(crate) fn ink(name: &str) -> Ink {
         SIM_TRUE => Some((OKABE_ITO[4], true)),
         _ => None,
     };
-    let (color, dashed) = fixed.unwrap_or_else(|| {
-        // FNV-1a: stable across runs and platforms, unlike std's hasher.
-        let h = name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-        });
-        #[allow(clippy::cast_possible_truncation)] // the remainder is below 9
-        (MUTED[(h % MUTED.len() as u64) as usize], false)
+    if let Some((color, dashed)) = fixed {
+        let marker = Marker::Circle;
+        return Ink {
+            color,
+            marker,
+            dashed,
+        };
+    }
+    if let Some(&(_, c, marker)) = ABLATIONS.iter().find(|a| a.0 == name) {
+        let (color, dashed) = (MUTED[c], false);
+        return Ink {
+            color,
+            marker,
+            dashed,
+        };
+    }
+    // FNV-1a: stable across runs and platforms, unlike std's hasher.
+    let h = name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
     });
-    Ink { color, dashed }
+    #[allow(clippy::cast_possible_truncation)] // remainders below 9 and 3
+    let (c, m) = (
+        (h % MUTED.len() as u64) as usize,
+        ((h / MUTED.len() as u64) % Marker::OTHERS.len() as u64) as usize,
+    );
+    Ink {
+        color: MUTED[c],
+        marker: Marker::OTHERS[m],
+        dashed: false,
+    }
 }
 
 /// The `i`-th colour of a figure whose series are not models (quantities): Okabe–Ito
@@ -138,6 +193,29 @@ mod tests {
         }
         assert!(!ink("graphop").dashed && ink(SIM_BLIND).dashed);
         assert_eq!(ink("graphop-rank-4"), ink("graphop-rank-4"));
+        assert_ne!(ink("graphop-rank-4").marker, Marker::Circle);
+    }
+
+    /// Every model of every shipped profile (the `ablate` report draws eleven at once) and
+    /// every reference looks different from every other: colour, marker or dash.
+    #[test]
+    fn every_shipped_model_has_its_own_ink() {
+        let root = crate::test_root();
+        let mut names: Vec<String> = [SIM_BLIND, NO_CHANGE, SIM_NEAREST, SIM_CANONICAL, SIM_TRUE]
+            .map(String::from)
+            .to_vec();
+        for p in ["smoke", "quick", "standard", "ablate", "paper"] {
+            let path = root.join(format!("data/profiles/{p}.toml"));
+            let profile = crate::profile::Profile::load(&path).unwrap();
+            names.extend(profile.models.iter().map(|m| m.name.clone()));
+        }
+        names.sort();
+        names.dedup();
+        for (i, a) in names.iter().enumerate() {
+            for b in &names[i + 1..] {
+                assert_ne!(ink(a), ink(b), "{a} and {b} look the same");
+            }
+        }
     }
 
     #[test]

@@ -79,7 +79,7 @@ pub fn spectrum(path: &Path, title: &str, curves: &[SpectrumCurve], rank: usize)
                 .iter()
                 .map(|p| (p.0 as f64, floor(p.2), floor(p.1), floor(p.3)))
                 .collect();
-            intervals(&mut ch, &bars, i.color, 1, 6)?;
+            intervals(&mut ch, &bars, i, 1, 6)?;
         }
         Ok(())
     })

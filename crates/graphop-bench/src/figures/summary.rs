@@ -52,7 +52,7 @@ pub fn summary(
             let glyph = if is_reference(&m.model) {
                 Glyph::Level(i.color, i.dashed && m.model != crate::references::SIM_BLIND)
             } else {
-                Glyph::Interval(i.color)
+                Glyph::Interval(i)
             };
             Entry::new(m.label.clone(), glyph)
         })
@@ -111,7 +111,7 @@ pub fn summary(
         #[allow(clippy::cast_precision_loss)]
         let gap = 0.64 / learned.len().max(1) as f64;
         for (k, m) in learned.iter().enumerate() {
-            let c = ink(&m.model).color;
+            let c = ink(&m.model);
             #[allow(clippy::cast_precision_loss)]
             let dx = (k as f64 - (learned.len() as f64 - 1.0) / 2.0) * gap;
             #[allow(clippy::cast_precision_loss)]

@@ -8,7 +8,7 @@ use plotters::prelude::*;
 
 use super::axis::{self, Axis};
 use super::legend::{Entry, Glyph};
-use super::palette::series;
+use super::palette::{Ink, series};
 use super::{
     Area, Plot as _, canvas, chart, label_chars, lin_coord, log_coord, mesh, polyline, save, tick,
 };
@@ -48,7 +48,7 @@ pub fn operator_swap(path: &Path, title: &str, models: &[(String, Vec<SwapCurve>
     let entries: Vec<Entry> = quantities
         .iter()
         .enumerate()
-        .map(|(i, q)| Entry::new(*q, Glyph::Series(series(i), false)))
+        .map(|(i, q)| Entry::new(*q, Glyph::Series(Ink::line(series(i)))))
         .collect();
     let colour = |q: &str| series(quantities.iter().position(|n| *n == q).unwrap_or(0));
     #[allow(clippy::cast_possible_truncation)] // a handful of models
