@@ -261,36 +261,63 @@ fn budget_line(md: &mut String, curves: &[Curve], floor: f64) -> Result<()> {
         (c.points[n - 1].0 as f64, c.points[n - 1].1.point),
     );
     let slope = (e2 / e1).ln() / (s2 / s1).ln();
-    if e2 <= floor {
-        writeln!(
-            md,
-            "The best model (`{}`) is at the floor by step {s2}.\n",
-            c.model
-        )?;
-    } else if slope < 0.0 && slope.is_finite() {
-        let needed = s2 * (floor / e2).powf(1.0 / slope);
-        writeln!(
-            md,
-            "Budget: the best model (`{}`) errs {} at step {s2} and its error falls as steps^{slope:.2} \
-             over its last two points; at that rate it would reach the floor ({}) at ≈ {needed:.1e} \
-             steps ({:.1e}× this budget).\n",
-            c.model,
-            fmt(e2),
-            fmt(floor),
+    let (model, last, f) = (&c.model, fmt(e2), fmt(floor));
+    let line = match budget_verdict(s2, e2, slope, floor) {
+        Budget::AtFloor => format!("The best model (`{model}`) is at the floor by step {s2}."),
+        Budget::Reachable(needed) => format!(
+            "Budget: the best model (`{model}`) errs {last} at step {s2} and its error falls as \
+             steps^{slope:.2} over its last two points; at that rate it would reach the floor \
+             ({f}) at ≈ {needed:.1e} steps ({:.0}× this budget).",
             needed / s2
-        )?;
-    } else {
-        writeln!(
-            md,
-            "Budget: the best model's (`{}`) held-out error no longer falls over its last two points \
-             ({} → {}): more steps alone would not reach the floor ({}).\n",
-            c.model,
-            fmt(e1),
-            fmt(e2),
-            fmt(floor)
-        )?;
-    }
+        ),
+        Budget::OutOfReach => format!(
+            "Budget: the best model's (`{model}`) held-out error falls as steps^{slope:.2} over \
+             its last two points ({} → {last}); at that rate more than \
+             {MAX_BUDGET_FACTOR}× this budget would not reach the floor ({f}): more steps \
+             alone are not the way there.",
+            fmt(e1)
+        ),
+        Budget::Stalled => format!(
+            "Budget: the best model's (`{model}`) held-out error no longer falls over its last \
+             two points ({} → {last}): more steps alone would not reach the floor ({f}).",
+            fmt(e1)
+        ),
+    };
+    writeln!(md, "{line}\n")?;
     Ok(())
+}
+
+/// The largest multiple of the run's budget the report extrapolates a learning curve to.
+const MAX_BUDGET_FACTOR: f64 = 1000.0;
+
+/// What a learning curve's last power-law rate says of reaching the floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Budget {
+    /// The last error is at or below the floor.
+    AtFloor,
+    /// The floor is reached at this many steps, within [`MAX_BUDGET_FACTOR`]× the budget.
+    Reachable(f64),
+    /// The error falls, too slowly to reach the floor within [`MAX_BUDGET_FACTOR`]×.
+    OutOfReach,
+    /// The error does not fall.
+    Stalled,
+}
+
+/// The verdict for a curve at `steps` with error `error`, falling as `steps^slope`:
+/// the floor is reached at `steps · (floor / error)^(1 / slope)`.
+fn budget_verdict(steps: f64, error: f64, slope: f64, floor: f64) -> Budget {
+    if error <= floor {
+        return Budget::AtFloor;
+    }
+    if !(slope < 0.0 && slope.is_finite()) {
+        return Budget::Stalled;
+    }
+    let needed = steps * (floor / error).powf(1.0 / slope);
+    if needed <= MAX_BUDGET_FACTOR * steps {
+        Budget::Reachable(needed)
+    } else {
+        Budget::OutOfReach
+    }
 }
 
 /// The healthy share and forward velocity of the family's datasets, per split.
@@ -440,4 +467,29 @@ fn verdict(md: &mut String, family: &str, lines: &[Line]) -> Result<()> {
         )?,
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn budget_verdict_extrapolates_only_within_a_thousand_budgets() {
+        assert_eq!(budget_verdict(2000.0, 0.01, -0.5, 0.02), Budget::AtFloor);
+        // Error 0.4 falling as steps^-0.5: 4x the steps halve it, so 0.1 needs 16x.
+        let Budget::Reachable(n) = budget_verdict(2000.0, 0.4, -0.5, 0.1) else {
+            panic!("reachable")
+        };
+        assert!((n - 32_000.0).abs() < 1e-6, "{n}");
+        // The standard profile's Hopper curve: steps^-0.02 from 0.19 to 0.01 is 1e59 budgets.
+        assert_eq!(
+            budget_verdict(2000.0, 0.1931, -0.02, 0.0101),
+            Budget::OutOfReach
+        );
+        assert_eq!(budget_verdict(2000.0, 0.48, 0.03, 0.05), Budget::Stalled);
+        assert_eq!(
+            budget_verdict(2000.0, 0.48, f64::NAN, 0.05),
+            Budget::Stalled
+        );
+    }
 }
