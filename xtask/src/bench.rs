@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
-use graphop_bench::profile::{self, Profile};
+use graphop_bench::profile::Profile;
 use graphop_bench::slurm::{self, Unit};
 
 /// Arguments of `bench-splits`.
@@ -14,11 +14,11 @@ pub struct BenchArgs {
     #[arg(long, default_value = "quick")]
     pub profile: String,
     /// Output directory (default `results/<profile name>`).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     pub out: Option<PathBuf>,
     /// Do not run: write a Slurm job array (one task per family × model × seed, see
     /// `docs/benchmark.md`) into this directory.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_parser = crate::paths::from_caller, value_name = "DIR")]
     pub emit_slurm: Option<PathBuf>,
     /// With `--emit-slurm`: CPUs per preparation and cell task.
     #[arg(long, default_value_t = 2, requires = "emit_slurm")]
@@ -42,6 +42,7 @@ pub struct BenchArgs {
 #[derive(clap::Args, Clone, Debug)]
 pub struct ReportArgs {
     /// A results directory holding `metrics.csv`.
+    #[arg(value_parser = crate::paths::from_caller)]
     pub dir: PathBuf,
 }
 
@@ -68,13 +69,13 @@ pub struct CellArgs {
     #[arg(long)]
     pub prepare: bool,
     /// Output directory shared by all cells (default `results/<profile name>`).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     pub out: Option<PathBuf>,
 }
 
 /// `cargo xtask bench-splits`.
 pub fn run(args: BenchArgs) -> Result<()> {
-    let path = profile::resolve(&args.profile);
+    let path = crate::paths::profile(&args.profile);
     let profile = Profile::load(&path)?;
     let out = args
         .out
@@ -113,7 +114,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
 /// `cargo xtask bench-cell`.
 pub fn run_cell(args: CellArgs) -> Result<()> {
-    let profile = Profile::load(&profile::resolve(&args.profile))?;
+    let profile = Profile::load(&crate::paths::profile(&args.profile))?;
     let out = args
         .out
         .unwrap_or_else(|| Path::new("results").join(&profile.name));

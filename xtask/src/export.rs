@@ -33,7 +33,7 @@ pub struct ExportArgs {
     #[arg(long, value_enum, default_value = "npz")]
     pub format: Format,
     /// Output file (default `<data>/<family>/<family>_<split>.npz`).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_parser = crate::paths::from_caller, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
 

@@ -14,6 +14,7 @@ use serde::Serialize;
 #[derive(clap::Args)]
 pub struct GraphArgs {
     /// MJCF model file, e.g. `data/models/hopper.xml`.
+    #[arg(value_parser = crate::paths::from_caller)]
     pub model: PathBuf,
     /// Print JSON (keys `nodes`, `joint_edges`, `actuator_edges`, `incidence` as
     /// `{rows, columns, entries: [[node, edge, ±1], …]}`, …) instead of tables. A model

@@ -12,6 +12,7 @@ mod export;
 mod graph;
 mod log;
 mod online;
+mod paths;
 mod perf;
 mod rollout;
 mod splits;
@@ -87,6 +88,7 @@ fn error_report(e: &anyhow::Error) -> String {
 }
 
 fn run() -> Result<()> {
+    paths::record_invocation_dir();
     let root = workspace_root()?;
     std::env::set_current_dir(&root)
         .with_context(|| format!("cannot enter workspace root {}", root.display()))?;

@@ -24,7 +24,7 @@ use graphop_wm::GraphOpWm;
 use graphop_wm::trainer::TrainConfig;
 use serde::Serialize;
 
-use graphop_bench::profile::{self, ModelKind, Profile};
+use graphop_bench::profile::{ModelKind, Profile};
 use graphop_bench::progress::{self, Counts, Work};
 
 /// Arguments of `cargo xtask online`.
@@ -69,7 +69,7 @@ pub struct OnlineArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output directory (default `results/<profile>/online/<family>-seed<seed>`).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     out: Option<PathBuf>,
 }
 
@@ -187,7 +187,7 @@ fn model(profile: &Profile, body_types: usize, seed: u64) -> Result<GraphOpWm> {
 
 /// Runs `cargo xtask online`.
 pub fn run(args: OnlineArgs) -> Result<()> {
-    let profile = Profile::load(&profile::resolve(&args.profile))?;
+    let profile = Profile::load(&crate::paths::profile(&args.profile))?;
     if !profile.families.contains(&args.family) {
         bail!(
             "--family {}: the profile `{}` has families {:?}",

@@ -18,13 +18,13 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug)]
 pub struct RolloutArgs {
     /// MJCF model file (e.g. data/models/hopper.xml, or any morphology variant).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     model: PathBuf,
     /// Task whose rules apply: hopper, walker2d or half_cheetah.
     #[arg(long)]
     task: Task,
     /// CSV file with one row of actions per environment step.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     actions: PathBuf,
     /// Start exactly at qpos0 with zero velocity.
     #[arg(long)]

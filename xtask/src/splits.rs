@@ -28,7 +28,7 @@ pub struct SplitSetArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// A `SplitSpec` TOML file (overrides the size flags below).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     pub spec: Option<PathBuf>,
     /// Training morphologies (maximin Latin hypercube).
     #[arg(long, default_value_t = 16)]
@@ -49,10 +49,10 @@ pub struct SplitSetArgs {
     #[arg(long, default_value_t = 8)]
     pub corner_test: usize,
     /// The split table.
-    #[arg(long, default_value = "data/splits.toml")]
+    #[arg(long, value_parser = crate::paths::from_caller, default_value_os_t = crate::paths::in_root("data/splits.toml"))]
     pub table: PathBuf,
     /// Folder of the canonical models (`<family>.xml`).
-    #[arg(long, default_value = "data/models")]
+    #[arg(long, value_parser = crate::paths::from_caller, default_value_os_t = crate::paths::in_root("data/models"))]
     pub models: PathBuf,
 }
 
@@ -92,10 +92,10 @@ impl SplitSetArgs {
 #[derive(clap::Args, Clone, Debug)]
 pub struct CollectArgs {
     /// Cache directory of the datasets (one subfolder per family).
-    #[arg(long, value_name = "DIR", default_value = "results/datasets")]
+    #[arg(long, value_parser = crate::paths::from_caller, value_name = "DIR", default_value_os_t = crate::paths::in_root("results/datasets"))]
     pub data: PathBuf,
     /// A `CollectionConfig` TOML file (overrides the size flags below).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_parser = crate::paths::from_caller, value_name = "FILE")]
     pub collection: Option<PathBuf>,
     /// Segments per variant.
     #[arg(long, default_value_t = 32)]
@@ -179,7 +179,7 @@ pub struct SplitsArgs {
     #[arg(long)]
     pub json: bool,
     /// Write `DIR/<id>.xml` per variant and `DIR/manifest.json` (atomically).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_parser = crate::paths::from_caller, value_name = "DIR")]
     pub write: Option<PathBuf>,
 }
 

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use graphop_splits::{Split, SplitTable};
 
 use graphop_bench::csv::Row;
-use graphop_bench::profile::{self, Profile};
+use graphop_bench::profile::Profile;
 use graphop_bench::{Timings, pipeline};
 
 /// Arguments of `cargo xtask train`.
@@ -31,13 +31,13 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output directory (default `results/<profile name>`, shared with `bench-splits`).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::paths::from_caller)]
     out: Option<PathBuf>,
 }
 
 /// Runs `cargo xtask train`.
 pub fn run(args: TrainArgs) -> Result<()> {
-    let profile = Profile::load(&profile::resolve(&args.profile))?;
+    let profile = Profile::load(&crate::paths::profile(&args.profile))?;
     if !profile.families.contains(&args.family) {
         bail!(
             "--family {}: the profile `{}` has families {:?}",
