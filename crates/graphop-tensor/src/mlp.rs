@@ -3,8 +3,9 @@
 //! An [`Mlp`] with dims `[d0, d1, …, dL]` has `L − 1` hidden layers, each
 //! Linear → LayerNorm → Mish (fused, [`Tape::linear_ln_mish`]), and a plain Linear output —
 //! the convention of the reference configuration. Weights are `in × out` (`y = x·W + b`).
-//! Parameter paths: `{prefix}.layer{i}.weight`, `.bias`, and for hidden layers
-//! `{prefix}.layer{i}.ln.weight`, `.ln.bias`.
+//! Parameter paths (those of GraphOp-WM's checkpoints): `{prefix}.layer{k}.weight`, `.bias`,
+//! `.ln_gamma`, `.ln_beta` for the hidden layers and `{prefix}.out.weight`, `.bias` for the
+//! output layer.
 
 use crate::error::{Result, TensorError};
 use crate::ops::Op;
@@ -95,9 +96,23 @@ impl Linear {
 
     /// Applies the layer to `x: n × in`.
     pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
-        let w = t.param(self.weight);
-        let b = self.bias.map(|b| t.param(b));
+        self.forward_read(t, x, false)
+    }
+
+    /// [`Linear::forward`] with the parameters read as constants when `detached`.
+    fn forward_read(&self, t: &mut Tape<'_>, x: Var, detached: bool) -> Result<Var> {
+        let w = read(t, self.weight, detached);
+        let b = self.bias.map(|b| read(t, b, detached));
         t.linear(x, w, b)
+    }
+}
+
+/// A parameter on `t`: with gradient, or as a constant copy when `detached`.
+fn read(t: &mut Tape<'_>, id: ParamId, detached: bool) -> Var {
+    if detached {
+        t.param_detached(id)
+    } else {
+        t.param(id)
     }
 }
 
@@ -120,7 +135,7 @@ pub struct NormedLinear {
 }
 
 impl NormedLinear {
-    /// Registers `{prefix}.weight`, `{prefix}.bias`, `{prefix}.ln.weight`, `{prefix}.ln.bias`.
+    /// Registers `{prefix}.weight`, `{prefix}.bias`, `{prefix}.ln_gamma`, `{prefix}.ln_beta`.
     pub fn new<R: Rng + ?Sized>(
         store: &mut ParamStore,
         prefix: &str,
@@ -130,9 +145,8 @@ impl NormedLinear {
         rng: &mut R,
     ) -> Result<Self> {
         let linear = Linear::new(store, prefix, in_dim, out_dim, true, init, rng)?;
-        let ln = join(prefix, "ln");
-        let ln_weight = store.add(join(&ln, "weight"), Tensor::full(1, out_dim, 1.0))?;
-        let ln_bias = store.add(join(&ln, "bias"), Tensor::zeros(1, out_dim))?;
+        let ln_weight = store.add(join(prefix, "ln_gamma"), Tensor::full(1, out_dim, 1.0))?;
+        let ln_bias = store.add(join(prefix, "ln_beta"), Tensor::zeros(1, out_dim))?;
         Ok(Self {
             linear,
             ln_weight,
@@ -142,10 +156,15 @@ impl NormedLinear {
 
     /// Applies the block (one fused op).
     pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
-        let w = t.param(self.linear.weight);
-        let b = self.linear.bias.map(|b| t.param(b));
-        let g = t.param(self.ln_weight);
-        let be = t.param(self.ln_bias);
+        self.forward_read(t, x, false)
+    }
+
+    /// [`NormedLinear::forward`] with the parameters read as constants when `detached`.
+    fn forward_read(&self, t: &mut Tape<'_>, x: Var, detached: bool) -> Result<Var> {
+        let w = read(t, self.linear.weight, detached);
+        let b = self.linear.bias.map(|b| read(t, b, detached));
+        let g = read(t, self.ln_weight, detached);
+        let be = read(t, self.ln_bias, detached);
         t.linear_ln_mish(x, w, b, Some(g), Some(be))
     }
 }
@@ -196,7 +215,7 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Registers the parameters under `prefix` (`{prefix}.layer0.weight`, …).
+    /// Registers the parameters under `prefix` (`{prefix}.layer0.weight`, …, `{prefix}.out.bias`).
     pub fn new<R: Rng + ?Sized>(
         store: &mut ParamStore,
         prefix: &str,
@@ -230,7 +249,7 @@ impl Mlp {
         };
         let output = Linear::new(
             store,
-            &join(prefix, &format!("layer{}", l - 1)),
+            &join(prefix, "out"),
             d[l - 1],
             d[l],
             true,
@@ -256,14 +275,27 @@ impl Mlp {
     /// [`Mlp::forward_into`] (panel by panel through all layers, the same bits as layer by
     /// layer) and records only its output.
     pub fn forward(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        self.forward_read(t, x, false)
+    }
+
+    /// [`Mlp::forward`] with the parameters read as constants (gradients reach `x` only; the
+    /// detached Q and latent of TD-MPC2's policy loss). On a no-grad tape the same as
+    /// [`Mlp::forward`].
+    pub fn forward_detached(&self, t: &mut Tape<'_>, x: Var) -> Result<Var> {
+        self.forward_read(t, x, true)
+    }
+
+    /// Layer by layer on a recording tape (parameters detached or not), else
+    /// [`Mlp::forward_untaped`].
+    fn forward_read(&self, t: &mut Tape<'_>, x: Var, detached: bool) -> Result<Var> {
         if !t.grad_enabled() {
             return self.forward_untaped(t, x);
         }
         let mut h = x;
         for layer in &self.hidden {
-            h = layer.forward(t, h)?;
+            h = layer.forward_read(t, h, detached)?;
         }
-        self.output.forward(t, h)
+        self.output.forward_read(t, h, detached)
     }
 
     /// [`Mlp::forward`] on a no-grad tape: `x`'s value goes to [`Mlp::forward_into`] without
@@ -418,10 +450,10 @@ mod tests {
             [
                 "basis.layer0.weight",
                 "basis.layer0.bias",
-                "basis.layer0.ln.weight",
-                "basis.layer0.ln.bias",
-                "basis.layer1.weight",
-                "basis.layer1.bias"
+                "basis.layer0.ln_gamma",
+                "basis.layer0.ln_beta",
+                "basis.out.weight",
+                "basis.out.bias"
             ]
         );
         assert_eq!(store.get(mlp.output.weight).shape(), (128, 64));
@@ -605,6 +637,38 @@ mod tests {
             store.get(w).data(),
             "the input is left as it was"
         );
+    }
+
+    #[test]
+    fn forward_detached_sends_gradient_to_the_input_only() {
+        let mut store = ParamStore::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mlp = Mlp::new(&mut store, "d", &MlpConfig::new(&[3, 6, 2]), &mut rng).unwrap();
+        let x = rand_t(4, 3, -1.0, 1.0, 8);
+        let mut ws = Workspace::new();
+        let mut run = |detached: bool| {
+            let mut grads = Gradients::new(&store);
+            let mut t = Tape::new(&store, &mut ws);
+            let xv = t.variable(&x);
+            let y = if detached {
+                mlp.forward_detached(&mut t, xv).unwrap()
+            } else {
+                mlp.forward(&mut t, xv).unwrap()
+            };
+            let y2 = t.square(y).unwrap();
+            let loss = t.sum(y2).unwrap();
+            t.backward(loss, &mut grads).unwrap();
+            let out = (t.value(y).to_vec(), t.grad(xv).unwrap().to_vec());
+            (out, grads)
+        };
+        let ((y_d, gx_d), grads_d) = run(true);
+        let ((y, gx), grads) = run(false);
+        assert_eq!(y_d, y, "the same forward");
+        assert_eq!(gx_d, gx, "the same input gradient");
+        for id in mlp.params() {
+            assert!(grads_d.get(id).data().iter().all(|&g| g == 0.0));
+            assert!(grads.get(id).data().iter().any(|&g| g != 0.0));
+        }
     }
 
     #[test]

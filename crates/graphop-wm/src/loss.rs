@@ -935,6 +935,28 @@ mod tests {
     }
 
     #[test]
+    fn the_no_grad_loss_equals_the_recorded_loss_bit_for_bit() {
+        // A recording tape runs every MLP layer by layer; a no-grad tape runs each as one
+        // paneled `graphop_tensor::Mlp::forward_into` call (70 Hopper graphs: 280 node rows,
+        // more than one 256-row panel). Both must give the same bits.
+        for cfg in [WmConfig::tiny(), WmConfig::reference()] {
+            let mut model = GraphOpWm::new(cfg.clone(), 5).unwrap();
+            randomize(&mut model, 300);
+            let batch = training_batch(&cfg, 70, 2, 4);
+            let p = pairs(&cfg, 2, 2);
+            let mut ws = Workspace::new();
+            let mut tape = Tape::new(model.params(), &mut ws);
+            let opts = LossOptions::default();
+            let recorded = total_loss(&model, &mut tape, &batch, Some(&p), &opts).unwrap();
+            drop(tape);
+            let mut tape = Tape::no_grad(model.params(), &mut ws);
+            let untaped = total_loss(&model, &mut tape, &batch, Some(&p), &opts).unwrap();
+            assert!(recorded.terms.total.is_finite());
+            assert_eq!(untaped.terms, recorded.terms);
+        }
+    }
+
+    #[test]
     fn untrained_heads_predict_zero_so_the_reward_loss_is_the_mean_square_reward() {
         let cfg = WmConfig::tiny();
         let model = GraphOpWm::new(cfg.clone(), 5).unwrap();

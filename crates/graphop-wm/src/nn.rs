@@ -2,7 +2,7 @@
 //! plain Linear output), registered by path in a [`ParamStore`].
 
 use crate::error::Result;
-use graphop_tensor::{Module, ParamId, ParamStore, Tape, Tensor, Var};
+use graphop_tensor::{Init, MlpConfig, Module, ParamId, ParamStore, Tape, Tensor, Var};
 use rand::Rng;
 
 /// How a module reads its parameters on a tape.
@@ -110,20 +110,13 @@ impl Module for Linear {
     }
 }
 
-#[derive(Clone, Debug)]
-struct Hidden {
-    w: ParamId,
-    b: ParamId,
-    gamma: ParamId,
-    beta: ParamId,
-}
-
-/// TD-MPC2's `mlp(in, hidden, out)`: each hidden layer is the fused
-/// Linear → LayerNorm (affine) → Mish block, the output a plain Linear.
+/// TD-MPC2's `mlp(in, hidden, out)`: the tensor core's [`graphop_tensor::Mlp`] (each hidden
+/// layer the fused Linear → LayerNorm (affine) → Mish block, the output a plain Linear) with
+/// the parameter modes and the FLOP counter on top. On a no-grad tape the whole MLP is one
+/// paneled call of [`graphop_tensor::Mlp::forward_into`] (the same bits as layer by layer).
 #[derive(Clone, Debug)]
 pub struct Mlp {
-    hidden: Vec<Hidden>,
-    out: Linear,
+    inner: graphop_tensor::Mlp,
 }
 
 impl Mlp {
@@ -165,36 +158,23 @@ impl Mlp {
         rng: &mut R,
         zero_out: bool,
     ) -> Result<Self> {
-        let mut layers = Vec::with_capacity(hidden.len());
-        let mut fan_in = in_dim;
-        for (k, &h) in hidden.iter().enumerate() {
-            let p = format!("{name}.layer{k}");
-            layers.push(Hidden {
-                w: store.add(
-                    format!("{p}.weight"),
-                    Tensor::trunc_normal(fan_in, h, std, rng),
-                )?,
-                b: store.add(format!("{p}.bias"), Tensor::zeros(1, h))?,
-                gamma: store.add(format!("{p}.ln_gamma"), Tensor::full(1, h, 1.0))?,
-                beta: store.add(format!("{p}.ln_beta"), Tensor::zeros(1, h))?,
-            });
-            fan_in = h;
-        }
-        let oname = format!("{name}.out");
-        let out = if zero_out {
-            Linear::new_zero(store, &oname, fan_in, out_dim)?
-        } else {
-            Linear::new(store, &oname, fan_in, out_dim, std, rng)?
+        let mut dims = Vec::with_capacity(hidden.len() + 2);
+        dims.push(in_dim);
+        dims.extend_from_slice(hidden);
+        dims.push(out_dim);
+        let cfg = MlpConfig {
+            dims,
+            init: Init::TruncNormal(std),
+            zero_output: zero_out,
         };
         Ok(Self {
-            hidden: layers,
-            out,
+            inner: graphop_tensor::Mlp::new(store, name, &cfg, rng)?,
         })
     }
 
     /// Output width.
     pub fn out_dim(&self) -> usize {
-        self.out.out_dim()
+        self.inner.out_dim()
     }
 
     /// Applies the MLP to each row of `x`.
@@ -204,26 +184,21 @@ impl Mlp {
 
     /// Applies the MLP reading the parameters in `mode`.
     pub fn forward_mode(&self, tape: &mut Tape<'_>, x: Var, mode: ParamMode) -> Result<Var> {
-        let mut h = x;
-        for l in &self.hidden {
-            let (w, b, g, be) = (
-                read(tape, l.w, mode),
-                read(tape, l.b, mode),
-                read(tape, l.gamma, mode),
-                read(tape, l.beta, mode),
-            );
-            count(tape, h.rows(), w.rows(), w.cols(), mode);
-            h = tape.linear_ln_mish(h, w, Some(b), Some(g), Some(be))?;
+        let mut fan_in = x.cols();
+        let hidden = self.inner.hidden.iter().map(|h| h.linear.out_dim());
+        for fan_out in hidden.chain([self.inner.out_dim()]) {
+            count(tape, x.rows(), fan_in, fan_out, mode);
+            fan_in = fan_out;
         }
-        self.out.forward_mode(tape, h, mode)
+        Ok(match mode {
+            ParamMode::Train => self.inner.forward(tape, x)?,
+            ParamMode::Detached => self.inner.forward_detached(tape, x)?,
+        })
     }
 }
 
 impl Module for Mlp {
     fn collect_params(&self, out: &mut Vec<ParamId>) {
-        for l in &self.hidden {
-            out.extend([l.w, l.b, l.gamma, l.beta]);
-        }
-        self.out.collect_params(out);
+        self.inner.collect_params(out);
     }
 }
