@@ -5,10 +5,17 @@
 //! matrix-product FLOPs of one call as the model's dense layers record them
 //! (`PlanStepWorkload::flops`; `graphop_plan::perf::plan_call_flops` writes the same count
 //! out analytically and documents what is counted).
+//!
+//! Floor: `floor_ms` is the median wall time of the call's dense products alone (those the
+//! FLOP counter recorded on the replay, all candidates at once), called directly through
+//! faer with `graphop_tensor::perf::ProductFloor` on `threads` workers (the list split in
+//! order into runs of equal FLOPs, each product sequential, as the model copies run), timed
+//! alternately with the call; `ratio_to_floor` is the call's median over it.
 
 use anyhow::{Context, Result, bail};
 use graphop_plan::MppiConfig;
 use graphop_plan::perf::PlanStepWorkload;
+use graphop_tensor::perf::ProductFloor;
 use graphop_wm::WmConfig;
 use graphop_wm::graph_input::FamilyTopology;
 use std::time::Instant;
@@ -45,7 +52,7 @@ pub struct PlanArgs {
     /// Seed of the model's initialization, the random graph and observation, and the planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Print one JSON object {"plan_ms_median","threads","gflops"}.
+    /// Print one JSON object {"plan_ms_median","threads","gflops","floor_ms","ratio_to_floor"}.
     #[arg(long)]
     json: bool,
 }
@@ -77,26 +84,41 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let mppi = MppiConfig::reference();
     let mut workload = PlanStepWorkload::new(cfg, &family, mppi.clone(), args.seed)?;
     let flops = workload.flops();
+    let products: Vec<_> = workload
+        .dense_layers()
+        .iter()
+        .flat_map(|l| l.products())
+        .collect();
+    let mut floor = ProductFloor::new(&products, threads);
     let mut bound = workload.bind(threads)?;
     for _ in 0..args.warmup {
         bound.plan()?;
+        floor.run();
     }
-    let mut times = Vec::with_capacity(args.iters);
+    // Call and floor take turns, so that a change of load affects both alike.
+    let (mut times, mut floor_times) = (Vec::new(), Vec::new());
     for _ in 0..args.iters {
         let start = Instant::now();
         bound.plan()?;
         times.push(start.elapsed().as_secs_f64() * 1e3);
+        let start = Instant::now();
+        floor.run();
+        floor_times.push(start.elapsed().as_secs_f64() * 1e3);
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
+    let floor_ms = super::median(&mut floor_times);
+    let ratio_to_floor = median / floor_ms;
     let gflops = flops / (median * 1e6);
     if args.json {
         // Keys in the documented order (serde_json's map would sort them).
         let num = |v: f64| serde_json::Value::from(v).to_string();
         println!(
-            "{{\"plan_ms_median\":{},\"threads\":{threads},\"gflops\":{}}}",
+            "{{\"plan_ms_median\":{},\"threads\":{threads},\"gflops\":{},\"floor_ms\":{},\"ratio_to_floor\":{}}}",
             num(median),
-            num(gflops)
+            num(gflops),
+            num(floor_ms),
+            num(ratio_to_floor)
         );
     } else {
         println!(
@@ -116,6 +138,10 @@ pub fn run(args: PlanArgs) -> Result<()> {
             times[0],
             times[times.len() - 1],
             flops / 1e9
+        );
+        println!(
+            "  floor (its {} dense products alone through faer) {floor_ms:.3} ms, ratio to floor {ratio_to_floor:.2}",
+            products.len()
         );
     }
     Ok(())

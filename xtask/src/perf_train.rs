@@ -20,10 +20,17 @@
 //! `cpu_ms_per_step` is the process CPU time per timed step and `gflops_cpu` the FLOP count
 //! over it (wall-clock medians are inflated when the cores are shared with other work; CPU
 //! time is not).
+//!
+//! Floor: `floor_ms` is the median wall time of the step's dense products alone — every
+//! product the FLOP counter recorded in the counted step (forward, `dX`, `dW` in the tape's
+//! layouts, `graphop_wm::flops::DenseLayer::products`), called directly through faer with
+//! `graphop_tensor::perf::ProductFloor` on `threads` workers (the list split in order into
+//! runs of equal FLOPs, each product sequential, as the shards run), timed alternately with
+//! the step; `ratio_to_floor` is the step's median over it.
 
 use anyhow::{Context, Result, bail};
 use graphop_tensor::Par;
-use graphop_tensor::perf::MlpStepBench;
+use graphop_tensor::perf::{MlpStepBench, ProductFloor};
 use graphop_wm::WmConfig;
 use graphop_wm::graph_input::FamilyTopology;
 use graphop_wm::perf::TrainStepWorkload;
@@ -53,7 +60,7 @@ pub struct TrainArgs {
     threads: Option<usize>,
     /// Print one JSON object {"train_steps_per_s", "step_ms_median", "threads", "gflops",
     /// "gflops_per_thread", "faer_gemm_gflops", "cpu_ms_per_step", "gflops_cpu",
-    /// "flops_per_step", "shards"}.
+    /// "flops_per_step", "shards", "floor_ms", "ratio_to_floor"}.
     #[arg(long)]
     json: bool,
 }
@@ -87,25 +94,37 @@ pub fn run(a: TrainArgs) -> Result<()> {
         )?
     };
     let (_, flops) = workload.step_counted()?;
+    let products: Vec<_> = flops.layers.iter().flat_map(|l| l.products()).collect();
+    let mut floor = ProductFloor::new(&products, threads);
+    floor.run();
     for _ in 1..a.warmup {
         workload.step()?;
+        floor.run();
     }
-    let mut ms = Vec::with_capacity(a.iters);
-    let cpu0 = process_cpu_seconds();
+    // Step and floor take turns, so that a change of load affects both alike.
+    let (mut ms, mut floor_ms) = (Vec::with_capacity(a.iters), Vec::with_capacity(a.iters));
+    let mut cpu_s = 0.0;
+    let mut cpu_known = true;
     for _ in 0..a.iters {
+        let cpu0 = process_cpu_seconds();
         let start = Instant::now();
         let loss = workload.step()?;
         ms.push(start.elapsed().as_secs_f64() * 1e3);
+        match (cpu0, process_cpu_seconds()) {
+            (Some(c0), Some(c1)) => cpu_s += c1 - c0,
+            _ => cpu_known = false,
+        }
         if !loss.is_finite() {
             bail!("the training step produced a non-finite loss ({loss})");
         }
+        let start = Instant::now();
+        floor.run();
+        floor_ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
-    let cpu_ms = match (cpu0, process_cpu_seconds()) {
-        (Some(a0), Some(a1)) => Some((a1 - a0) * 1e3 / a.iters as f64),
-        _ => None,
-    };
-    ms.sort_by(f64::total_cmp);
-    let median = ms[ms.len() / 2];
+    let cpu_ms = cpu_known.then(|| cpu_s * 1e3 / a.iters as f64);
+    let median = super::median(&mut ms);
+    let floor_ms = super::median(&mut floor_ms);
+    let ratio_to_floor = median / floor_ms;
     let steps_per_s = 1e3 / median;
     let gflops = flops.total() / (median * 1e6);
     let faer = faer_gemm_gflops(a.iters.max(5))?;
@@ -123,13 +142,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 "flops_per_step": flops.total(),
                 "cpu_ms_per_step": cpu_ms,
                 "gflops_cpu": cpu_ms.map(|c| flops.total() / (c * 1e6)),
+                "floor_ms": floor_ms,
+                "ratio_to_floor": ratio_to_floor,
             })
         );
     } else {
         println!(
             "training step ({:?}, config {}): median {median:.1} ms = {steps_per_s:.2} steps/s on {} thread(s); \
              {:.2} GFLOP/step ({:.2} forward) = {gflops:.1} GFLOP/s ({:.1} per thread) beside \
-             faer's single-thread GEMM {faer:.1} GFLOP/s{}",
+             faer's single-thread GEMM {faer:.1} GFLOP/s{}; floor (its {} products alone) \
+             {floor_ms:.1} ms, ratio to floor {ratio_to_floor:.2}",
             a.family,
             a.config,
             threads,
@@ -137,6 +159,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             flops.forward / 1e9,
             gflops / threads as f64,
             cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
+            products.len(),
         );
     }
     Ok(())

@@ -16,6 +16,7 @@ use crate::mppi::{Mppi, Plan, PlanOptions, WarmStart};
 use crate::wm_parallel::ParallelWorldModelPlanner;
 use crate::wm_planner::WorldModelPlanner;
 use graphop_tensor::Tensor;
+use graphop_wm::flops::{DenseLayer, FlopCount};
 use graphop_wm::graph_input::FamilyTopology;
 use graphop_wm::{GraphOpWm, MorphologyBatch, ObservationBatch, WmConfig, WmError};
 use rand::SeedableRng;
@@ -93,6 +94,7 @@ pub struct PlanStepWorkload {
     mppi: Mppi,
     warm: WarmStart,
     flops: f64,
+    layers: Vec<DenseLayer>,
 }
 
 impl PlanStepWorkload {
@@ -121,14 +123,15 @@ impl PlanStepWorkload {
             flat: None,
         };
         let mut model = GraphOpWm::new(cfg, seed).map_err(wm)?;
-        let flops = counted_call_flops(&mut model, &morphology, &observation, &mppi, seed)?;
+        let count = counted_call_flops(&mut model, &morphology, &observation, &mppi, seed)?;
         Ok(Self {
             model,
             morphology,
             observation,
             mppi: Mppi::new(mppi, seed)?,
             warm: WarmStart::new(),
-            flops,
+            flops: count.forward,
+            layers: count.layers,
         })
     }
 
@@ -173,6 +176,12 @@ impl PlanStepWorkload {
     pub fn flops(&self) -> f64 {
         self.flops
     }
+
+    /// The dense layers of one planning call in the order the single-worker replay recorded
+    /// them (`rows` are all candidates at once; no backward products).
+    pub fn dense_layers(&self) -> &[DenseLayer] {
+        &self.layers
+    }
 }
 
 /// The dense-layer FLOPs of one planning call (`graphop_wm::flops`), recorded on a
@@ -184,7 +193,7 @@ fn counted_call_flops(
     observation: &ObservationBatch,
     mppi: &MppiConfig,
     seed: u64,
-) -> Result<f64, PlanError> {
+) -> Result<FlopCount, PlanError> {
     let mut planner = WorldModelPlanner::for_config(model, morphology, mppi)
         .map_err(|e| PlanError::model("prepare", e))?;
     let mut replay = Mppi::new(mppi.clone(), seed)?;
@@ -193,7 +202,7 @@ fn counted_call_flops(
         replay.plan(&mut planner, observation, &mut warm, &PlanOptions::eval())
     });
     plan?;
-    Ok(count.forward)
+    Ok(count)
 }
 
 /// A [`PlanStepWorkload`] bound for an episode: [`BoundPlanStep::plan`] is the timed unit.

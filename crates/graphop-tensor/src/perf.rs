@@ -248,3 +248,140 @@ impl MlpStepBench {
         self.forward_flops() * 2.0 + 2.0 * n * (128.0 * 128.0 + 128.0 * 64.0)
     }
 }
+
+/// One matrix product `C = op(A)·op(B)` with `C: m × n` and inner size `k`, as a step's dense
+/// layer makes it (`a_t`: `A` is stored `k × m` and read transposed, as `Xᵀ` in `dW = Xᵀ·dY`;
+/// `b_t`: `B` is stored `n × k` and read transposed, as `Wᵀ` in `dX = dY·Wᵀ`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Product {
+    /// Rows of `C`.
+    pub m: usize,
+    /// The inner size.
+    pub k: usize,
+    /// Columns of `C`.
+    pub n: usize,
+    /// `A` read transposed.
+    pub a_t: bool,
+    /// `B` read transposed.
+    pub b_t: bool,
+}
+
+impl Product {
+    /// `2·m·k·n`.
+    pub fn flops(&self) -> f64 {
+        2.0 * self.m as f64 * self.k as f64 * self.n as f64
+    }
+}
+
+/// The products one worker runs, in order, with buffers for the largest of them.
+struct FloorWorker {
+    products: Vec<Product>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+}
+
+impl FloorWorker {
+    fn new(products: Vec<Product>) -> Self {
+        let max = |f: fn(&Product) -> usize| products.iter().map(f).max().unwrap_or(0);
+        // Inputs of moderate size (no denormals, no overflow over any inner size).
+        Self {
+            a: vec![0.25; max(|p| p.m * p.k)],
+            b: vec![0.5; max(|p| p.k * p.n)],
+            c: vec![0.0; max(|p| p.m * p.n)],
+            products,
+        }
+    }
+
+    fn run(&mut self) {
+        for p in &self.products {
+            gemm(
+                &mut self.c[..p.m * p.n],
+                false,
+                true,
+                &self.a[..p.m * p.k],
+                if p.a_t { (p.k, p.m) } else { (p.m, p.k) },
+                p.a_t,
+                &self.b[..p.k * p.n],
+                if p.b_t { (p.n, p.k) } else { (p.k, p.n) },
+                p.b_t,
+                Par::Seq,
+            );
+        }
+        std::hint::black_box(&self.c);
+    }
+}
+
+/// The floor of a workload: its dense products alone, called directly through faer.
+///
+/// The products are split, in their order, into `workers` contiguous runs of about equal
+/// FLOPs; [`ProductFloor::run`] runs the runs at once on rayon's pool, each product
+/// sequential (`Par::Seq`) — the way GraphOp-WM's data-parallel shards and planner model
+/// copies run their layers. Its wall time is what the workload would take if everything but
+/// its matrix products were free.
+pub struct ProductFloor {
+    workers: Vec<FloorWorker>,
+    flops: f64,
+}
+
+impl ProductFloor {
+    /// Buffers for `products` split over `workers` (at least one).
+    pub fn new(products: &[Product], workers: usize) -> Self {
+        let workers = workers.max(1);
+        let flops: f64 = products.iter().map(Product::flops).sum();
+        let mut runs: Vec<Vec<Product>> = vec![Vec::new(); workers];
+        let mut done = 0.0;
+        for p in products {
+            // The run whose share of the FLOPs this product starts in.
+            let w = ((done / flops.max(f64::MIN_POSITIVE)) * workers as f64) as usize;
+            runs[w.min(workers - 1)].push(*p);
+            done += p.flops();
+        }
+        Self {
+            workers: runs.into_iter().map(FloorWorker::new).collect(),
+            flops,
+        }
+    }
+
+    /// Runs every product once (the runs in parallel).
+    pub fn run(&mut self) {
+        use rayon::prelude::*;
+        match &mut self.workers[..] {
+            [one] => one.run(),
+            many => many.par_iter_mut().for_each(FloorWorker::run),
+        }
+    }
+
+    /// The FLOPs of one [`ProductFloor::run`].
+    pub fn flops(&self) -> f64 {
+        self.flops
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_floor_splits_the_products_by_flops_in_order() {
+        let p = |m, a_t| Product {
+            m,
+            k: 4,
+            n: 3,
+            a_t,
+            b_t: !a_t,
+        };
+        let products = [p(10, false), p(10, true), p(5, false), p(15, true)];
+        let mut floor = ProductFloor::new(&products, 2);
+        assert_eq!(floor.flops(), 2.0 * 40.0 * 12.0);
+        let runs: Vec<Vec<Product>> = floor.workers.iter().map(|w| w.products.clone()).collect();
+        assert_eq!(runs, [products[..2].to_vec(), products[2..].to_vec()]);
+        assert_eq!(floor.workers[1].c.len(), 45);
+        floor.run();
+        // Every entry of the last product on worker 1 is k · 0.25 · 0.5.
+        assert!(floor.workers[1].c.iter().all(|&v| v == 0.5));
+        let mut empty = ProductFloor::new(&[], 3);
+        empty.run();
+        assert_eq!(empty.flops(), 0.0);
+    }
+}

@@ -17,9 +17,9 @@ pub enum ParamMode {
 /// Records a dense layer on `tape` read in `mode` with the FLOP counter.
 fn count(tape: &Tape<'_>, rows: usize, fan_in: usize, fan_out: usize, mode: ParamMode) {
     let backward = match (tape.grad_enabled(), mode) {
-        (false, _) => 0.0,
-        (true, ParamMode::Train) => 2.0,
-        (true, ParamMode::Detached) => 1.0,
+        (false, _) => 0,
+        (true, ParamMode::Train) => 2,
+        (true, ParamMode::Detached) => 1,
     };
     crate::flops::record(rows, fan_in, fan_out, backward);
 }
