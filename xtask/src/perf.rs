@@ -68,6 +68,38 @@ fn median(t: &mut [f64]) -> f64 {
     t[t.len() / 2]
 }
 
+/// Prints `p` as a table, largest share first: phase, kind, milliseconds, share of the
+/// profiled total, calls; `wall_s` is the profiled unit's wall time. To stderr when `json`
+/// (stdout then holds the JSON object alone).
+fn print_profile(title: &str, p: &graphop_tensor::profile::OpProfile, wall_s: f64, json: bool) {
+    let total = p.total();
+    let mut rows: Vec<_> = p.entries.iter().collect();
+    rows.sort_by(|a, b| b.1.seconds.total_cmp(&a.1.seconds));
+    let mut out = format!(
+        "{title}: profiled {:.1} ms of thread time (wall {:.1} ms)\n{:<9} {:<54} {:>9} {:>6} {:>7}\n",
+        total * 1e3,
+        wall_s * 1e3,
+        "phase",
+        "kind",
+        "ms",
+        "share",
+        "calls"
+    );
+    for ((phase, kind), e) in rows {
+        out.push_str(&format!(
+            "{phase:<9} {kind:<54} {:>9.2} {:>5.1}% {:>7}\n",
+            e.seconds * 1e3,
+            100.0 * e.seconds / total.max(f64::MIN_POSITIVE),
+            e.calls
+        ));
+    }
+    if json {
+        eprint!("{out}");
+    } else {
+        print!("{out}");
+    }
+}
+
 /// Wall time of one call in milliseconds.
 fn time_ms(f: impl FnOnce() -> Result<()>) -> Result<f64> {
     let s = Instant::now();

@@ -55,6 +55,10 @@ pub struct PlanArgs {
     /// Print one JSON object {"plan_ms_median","threads","gflops","floor_ms","ratio_to_floor"}.
     #[arg(long)]
     json: bool,
+    /// After timing, profile one call per op kind on a single-worker planner
+    /// (`graphop_tensor::profile`) and print the table (to stderr with `--json`).
+    #[arg(long)]
+    profile: bool,
 }
 
 fn load_config(name: &str) -> Result<WmConfig> {
@@ -143,6 +147,12 @@ pub fn run(args: PlanArgs) -> Result<()> {
             "  floor (its {} dense products alone through faer) {floor_ms:.3} ms, ratio to floor {ratio_to_floor:.2}",
             products.len()
         );
+    }
+    drop(bound);
+    if args.profile {
+        let (p, wall) = workload.profile_call()?;
+        let title = format!("planning call per op kind ({:?}, one worker)", args.family);
+        super::print_profile(&title, &p, wall, args.json);
     }
     Ok(())
 }

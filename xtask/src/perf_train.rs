@@ -63,6 +63,10 @@ pub struct TrainArgs {
     /// "flops_per_step", "shards", "floor_ms", "ratio_to_floor"}.
     #[arg(long)]
     json: bool,
+    /// After timing, profile one more step per op kind (`graphop_tensor::profile`) and print
+    /// the table (to stderr with `--json`).
+    #[arg(long)]
+    profile: bool,
 }
 
 /// Runs `cargo xtask perf train`.
@@ -161,6 +165,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
             cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
             products.len(),
         );
+    }
+    if a.profile {
+        let start = Instant::now();
+        let (_, p) = workload.step_profiled()?;
+        let wall = start.elapsed().as_secs_f64();
+        let title = format!(
+            "training step per op kind ({:?}, {threads} thread(s), shards' time summed)",
+            a.family
+        );
+        super::print_profile(&title, &p, wall, a.json);
     }
     Ok(())
 }

@@ -16,6 +16,7 @@ use crate::mppi::{Mppi, Plan, PlanOptions, WarmStart};
 use crate::wm_parallel::ParallelWorldModelPlanner;
 use crate::wm_planner::WorldModelPlanner;
 use graphop_tensor::Tensor;
+use graphop_tensor::profile::OpProfile;
 use graphop_wm::flops::{DenseLayer, FlopCount};
 use graphop_wm::graph_input::FamilyTopology;
 use graphop_wm::{GraphOpWm, MorphologyBatch, ObservationBatch, WmConfig, WmError};
@@ -175,6 +176,27 @@ impl PlanStepWorkload {
     /// Matrix-product FLOPs of one planning call, as the model's dense layers record them.
     pub fn flops(&self) -> f64 {
         self.flops
+    }
+
+    /// One planning call on a single-worker planner of its own (as for the FLOP count: the
+    /// timed workload is untouched) under [`graphop_tensor::profile`], with its wall time in
+    /// seconds.
+    pub fn profile_call(&mut self) -> Result<(OpProfile, f64), PlanError> {
+        let mut planner =
+            WorldModelPlanner::for_config(&mut self.model, &self.morphology, self.mppi.config())
+                .map_err(|e| PlanError::model("prepare", e))?;
+        let mut replay = Mppi::new(self.mppi.config().clone(), 0)?;
+        let mut warm = WarmStart::new();
+        let options = PlanOptions::eval();
+        // One untimed call warms the buffers, as in the timed runs.
+        replay.plan(&mut planner, &self.observation, &mut warm, &options)?;
+        let start = std::time::Instant::now();
+        let (plan, prof) = graphop_tensor::profile::profile(|| {
+            replay.plan(&mut planner, &self.observation, &mut warm, &options)
+        });
+        let wall = start.elapsed().as_secs_f64();
+        plan?;
+        Ok((prof, wall))
     }
 
     /// The dense layers of one planning call in the order the single-worker replay recorded

@@ -73,6 +73,7 @@ pub mod ops;
 pub mod optim;
 pub mod param;
 pub mod perf;
+pub mod profile;
 pub mod tape;
 pub mod tensor;
 #[cfg(test)]

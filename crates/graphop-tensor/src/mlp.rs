@@ -317,6 +317,7 @@ impl Mlp {
         t.with_value_and_ws(x, |xs, ws| {
             self.forward_into(params, ws, xs, rows, &mut out)
         })?;
+        crate::profile::forward("mlp, no grad (paneled forward_into)");
         Ok(t.push(rows, dout, out, Vec::new(), Op::Constant, false))
     }
 

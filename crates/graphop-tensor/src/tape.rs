@@ -215,6 +215,7 @@ impl<'a> Tape<'a> {
     }
 
     fn start(params: &'a ParamStore, ws: &'a mut Workspace, grad_enabled: bool) -> Self {
+        crate::profile::restart();
         ws.generation = ws.generation.wrapping_add(1);
         ws.param_nodes.clear();
         ws.param_nodes.resize(params.len(), u32::MAX);
@@ -523,7 +524,9 @@ impl<'a> Tape<'a> {
                 continue;
             }
             let g = std::mem::take(&mut ctx.grads[i]);
+            let clock = crate::profile::clock();
             crate::ops::backward(&mut ctx, node, i, &g);
+            crate::profile::backward(node.op.kind(), clock);
             ctx.pool.give(g);
         }
         Ok(())
@@ -610,6 +613,8 @@ impl<'a> Tape<'a> {
         if needs_grad && self.grad_enabled {
             self.push_node(rows, cols, value, aux, op, true)
         } else {
+            // Profiled as the op that computed it, then recorded as a constant.
+            crate::profile::forward(op.kind());
             self.ws.pool.give(aux);
             self.push_node(rows, cols, value, Vec::new(), Op::Constant, false)
         }
@@ -625,6 +630,7 @@ impl<'a> Tape<'a> {
         needs_grad: bool,
     ) -> Var {
         debug_assert!(matches!(op, Op::Param(_) | Op::Lent(_)) || value.len() == rows * cols);
+        crate::profile::forward(op.kind());
         let id = self.ws.nodes.len();
         self.ws.nodes.push(Node {
             op,

@@ -15,6 +15,7 @@ use crate::flops::{self, FlopCount};
 use crate::loss::{LossOptions, LossTerms, TrainingBatch, TrainingPairs};
 use crate::trainer::Trainable;
 use crate::world_model::MorphologyBatch;
+use graphop_tensor::profile::{self, OpProfile};
 use graphop_tensor::{Gradients, ParamStore, Tape, Tensor, Workspace};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -153,57 +154,67 @@ impl DataParallel {
             .map(|p| split("pairs of the paired batch", p.first.graphs()))
             .transpose()?;
         let weight = 1.0 / s as f32;
+        let profiled = graphop_tensor::profile::is_active();
         let results = self
             .shards
             .par_iter_mut()
             .enumerate()
-            .map(|(k, shard)| -> Result<(LossTerms, Vec<f32>, FlopCount)> {
-                // One shard is the whole batch: no copy.
-                let (part, part_pairs) = if s == 1 {
-                    (Cow::Borrowed(batch), pairs.map(Cow::Borrowed))
-                } else {
-                    let part_pairs = match (pairs, ps) {
-                        (Some(p), Some(ps)) => Some(Cow::Owned(TrainingPairs {
-                            first: p.first.segment_range(k * ps, ps)?,
-                            second: p.second.segment_range(k * ps, ps)?,
-                        })),
-                        _ => None,
+            .map(
+                |(k, shard)| -> Result<(LossTerms, Vec<f32>, FlopCount, OpProfile)> {
+                    // One shard is the whole batch: no copy.
+                    let (part, part_pairs) = if s == 1 {
+                        (Cow::Borrowed(batch), pairs.map(Cow::Borrowed))
+                    } else {
+                        let part_pairs = match (pairs, ps) {
+                            (Some(p), Some(ps)) => Some(Cow::Owned(TrainingPairs {
+                                first: p.first.segment_range(k * ps, ps)?,
+                                second: p.second.segment_range(k * ps, ps)?,
+                            })),
+                            _ => None,
+                        };
+                        (Cow::Owned(batch.segment_range(k * gs, gs)?), part_pairs)
                     };
-                    (Cow::Owned(batch.segment_range(k * gs, gs)?), part_pairs)
-                };
-                let opts = LossOptions {
-                    first_segment: opts.first_segment + k * gs,
-                    ..*opts
-                };
-                shard.grads.zero();
-                // Counted on the worker's thread, added to the caller's count below.
-                let (out, count) = flops::count(|| -> Result<(LossTerms, Vec<f32>)> {
-                    let mut tape = Tape::new(model.params(), &mut shard.ws);
-                    let out = model.loss(&mut tape, &part, part_pairs.as_deref(), &opts)?;
-                    if out.terms.total.is_finite() {
-                        let scaled = tape.scale(out.total, weight)?;
-                        tape.backward(scaled, &mut shard.grads)?;
-                    }
-                    Ok((out.terms, out.policy_q_t0))
-                });
-                let (terms, q0) = out?;
-                Ok((terms, q0, count))
-            })
+                    let opts = LossOptions {
+                        first_segment: opts.first_segment + k * gs,
+                        ..*opts
+                    };
+                    shard.grads.zero();
+                    // Counted on the worker's thread, added to the caller's count below.
+                    // So is the profile, when the caller's thread runs one.
+                    let ((out, count), prof) = profile::profile_if(profiled, || {
+                        flops::count(|| -> Result<(LossTerms, Vec<f32>)> {
+                            let mut tape = Tape::new(model.params(), &mut shard.ws);
+                            let out = model.loss(&mut tape, &part, part_pairs.as_deref(), &opts)?;
+                            if out.terms.total.is_finite() {
+                                let scaled = tape.scale(out.total, weight)?;
+                                tape.backward(scaled, &mut shard.grads)?;
+                            }
+                            Ok((out.terms, out.policy_q_t0))
+                        })
+                    });
+                    let (terms, q0) = out?;
+                    Ok((terms, q0, count, prof))
+                },
+            )
             .collect::<Vec<_>>();
         let mut parts = Vec::with_capacity(s);
         let mut policy_q_t0 = Vec::with_capacity(batch.graphs());
         for r in results {
-            let (terms, q0, count) = r?;
+            let (terms, q0, count, prof) = r?;
             flops::add(count);
+            profile::add(prof);
             parts.push(terms);
             policy_q_t0.extend(q0);
         }
         let terms = LossTerms::mean(&parts);
         grads.zero();
         if terms.total.is_finite() {
-            for shard in &self.shards {
-                grads.add_assign(&shard.grads)?;
-            }
+            profile::section("shard gradient sum", || -> Result<()> {
+                for shard in &self.shards {
+                    grads.add_assign(&shard.grads)?;
+                }
+                Ok(())
+            })?;
         }
         Ok(ShardedLoss { terms, policy_q_t0 })
     }

@@ -11,6 +11,7 @@ use crate::graph_input::FamilyTopology;
 use crate::loss::{LossOptions, TrainingBatch, TrainingPairs};
 use crate::model::GraphOpWm;
 use crate::world_model::MorphologyBatch;
+use graphop_tensor::profile::{self, OpProfile};
 use graphop_tensor::{Adam, AdamConfig, Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -119,9 +120,15 @@ impl TrainStepWorkload {
             .terms
             .total;
         let ids = self.opt.params().to_vec();
-        self.grads.clip_global_norm(&ids, 20.0);
-        self.opt.step(self.model.params_mut(), &self.grads)?;
-        self.model.update_target(0.01)?;
+        profile::section("gradient clipping", || {
+            self.grads.clip_global_norm(&ids, 20.0)
+        });
+        profile::section("optimizer (Adam)", || {
+            self.opt.step(self.model.params_mut(), &self.grads)
+        })?;
+        profile::section("soft update of the target V", || {
+            self.model.update_target(0.01)
+        })?;
         self.step += 1;
         Ok(total)
     }
@@ -130,6 +137,13 @@ impl TrainStepWorkload {
     pub fn step_counted(&mut self) -> Result<(f32, FlopCount)> {
         let (loss, count) = crate::flops::count(|| self.step());
         Ok((loss?, count))
+    }
+
+    /// One training step under [`graphop_tensor::profile`] (the shards' time summed over
+    /// their threads).
+    pub fn step_profiled(&mut self) -> Result<(f32, OpProfile)> {
+        let (loss, p) = profile::profile(|| self.step());
+        Ok((loss?, p))
     }
 
     /// The model (for parameter counts).

@@ -147,6 +147,36 @@ pub(crate) enum Op {
     },
 }
 
+impl Op {
+    /// The kind of work this op is, as [`crate::profile`] reports it.
+    pub(crate) fn kind(&self) -> &'static str {
+        match self {
+            Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => "inputs",
+            Op::MatMul { .. } => "matmul",
+            Op::BatchedMatMul { .. } => "batched matmul (per graph)",
+            Op::Linear { .. } => "linear",
+            Op::LinearLnMish { .. } => "linear+layernorm+mish",
+            Op::LayerNorm { .. } => "layernorm",
+            Op::Softmax { .. } => "softmax (simnorm, readout)",
+            Op::LogSoftmax { .. } => "log-softmax",
+            Op::Unary { .. } | Op::Binary { .. } | Op::Where { .. } => "elementwise",
+            Op::Sum { .. } | Op::RowSum { .. } | Op::ColSum { .. } => "reductions",
+            Op::ScatterAdd { .. } | Op::Gather { .. } | Op::SegmentSoftmax { .. } => {
+                "graph aggregation (scatter, gather, segment softmax)"
+            }
+            Op::ConcatCols { .. }
+            | Op::ConcatRows { .. }
+            | Op::SliceCols { .. }
+            | Op::SliceRows { .. }
+            | Op::Reshape { .. } => "concat, slice, reshape",
+            Op::BlockDiag { .. } | Op::ThinQr { .. } => "per-graph QR, block-diagonal",
+            Op::Mse { .. } | Op::Huber { .. } | Op::TwoHotCe { .. } | Op::TwoHotDecode { .. } => {
+                "losses, two-hot"
+            }
+        }
+    }
+}
+
 /// Propagates the output gradient `g` of node `i` into the gradients of its inputs.
 pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
     match node.op {
