@@ -85,12 +85,15 @@ pub(crate) fn fmt(v: f64) -> String {
     }
 }
 
-/// Writes `dir/report.md` and `dir/figures/*.svg` from `rows`.
+/// Writes `dir/report.md` and `dir/figures/*.svg` from `rows`, titled by the directory's
+/// name (`results/standard` → `standard`), so that the same rows give the same report
+/// wherever the directory is.
 pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
     let figures_dir = dir.join("figures");
     std::fs::create_dir_all(&figures_dir)?;
     let mut md = String::new();
-    writeln!(md, "# Benchmark report: `{}`\n", dir.display())?;
+    let name = dir.file_name().unwrap_or(dir.as_os_str());
+    writeln!(md, "# Benchmark report: `{}`\n", name.to_string_lossy())?;
     let headlines = super::headline::compute(rows)?;
     super::headline::summary(&mut md, &figures_dir, &headlines)?;
     writeln!(
