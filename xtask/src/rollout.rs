@@ -20,7 +20,7 @@ pub struct RolloutArgs {
     /// MJCF model file (e.g. data/models/hopper.xml, or any morphology variant).
     #[arg(long)]
     model: PathBuf,
-    /// Task whose rules apply: hopper, walker2d or half_cheetah.
+    /// Task whose rules apply: hopper, walker2d, half_cheetah, swimmer or ant.
     #[arg(long)]
     task: Task,
     /// CSV file with one row of actions per environment step.

@@ -123,7 +123,7 @@ mod tests {
 
     #[test]
     fn both_layouts_reproduce_the_simulator_reward_and_termination() {
-        for task in Task::ALL {
+        for task in Task::PLANAR {
             let mut e = env(task);
             e.reset(3);
             let nq = e.model().nq();

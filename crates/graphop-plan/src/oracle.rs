@@ -427,6 +427,8 @@ mod tests {
             Task::Hopper => "hopper.xml",
             Task::Walker2d => "walker2d.xml",
             Task::HalfCheetah => "half_cheetah.xml",
+            Task::Swimmer => "swimmer.xml",
+            Task::Ant => "ant.xml",
         };
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../data/models")

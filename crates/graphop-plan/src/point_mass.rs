@@ -172,9 +172,11 @@ impl Env for PointMassEnv {
             info: StepInfo {
                 x_position: self.p[0],
                 x_velocity: (self.p[0] - x_before) / self.spec.dt,
+                y_velocity: None,
                 z_distance_from_origin: None,
                 reward_forward: reward + self.spec.ctrl_cost * effort,
                 reward_ctrl: -self.spec.ctrl_cost * effort,
+                reward_contact: None,
                 reward_survive: None,
             },
         })

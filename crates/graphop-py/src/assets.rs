@@ -31,6 +31,8 @@ pub fn canonical(task: Task) -> &'static str {
         Task::Hopper => include_str!("../../../data/models/hopper.xml"),
         Task::Walker2d => include_str!("../../../data/models/walker2d.xml"),
         Task::HalfCheetah => include_str!("../../../data/models/half_cheetah.xml"),
+        Task::Swimmer => include_str!("../../../data/models/swimmer.xml"),
+        Task::Ant => include_str!("../../../data/models/ant.xml"),
     }
 }
 

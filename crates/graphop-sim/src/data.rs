@@ -180,6 +180,9 @@ pub struct Data {
     /// `mj_step1` has run on the current state and nothing changed it since, so the next
     /// physics step may start with `mj_step2` (see [`Data::step_refreshed`]).
     step1_done: bool,
+    /// Scratch copy of qpos for [`Data::refresh_kinematics`] on models with quaternion
+    /// coordinates.
+    qpos_keep: Vec<f64>,
 }
 
 // SAFETY: an mjData is a heap block owned by this wrapper and only accessed through &self /
@@ -215,6 +218,7 @@ impl Data {
             ptr,
             model,
             step1_done: false,
+            qpos_keep: Vec::new(),
         })
     }
 
@@ -514,8 +518,28 @@ impl Data {
     ///
     /// After `mj_step` MuJoCo's derived arrays (xpos, cvel, contacts) describe the state
     /// *before* the final integration; this brings them up to the current state. It does not
-    /// change the state, the warm start, or any later step.
+    /// change the state, the warm start, or any later step: `mj_kinematics` normalizes the
+    /// quaternions of free and ball joints in `qpos` in place (MuJoCo 2.2.2), which moves
+    /// their last bits and with them the trajectory, so `qpos` is restored afterwards.
     pub fn refresh_kinematics(&mut self) {
+        let quaternions = self.model.nq() != self.model.nv();
+        if quaternions {
+            let mut keep = std::mem::take(&mut self.qpos_keep);
+            keep.clear();
+            keep.extend_from_slice(self.qpos());
+            self.qpos_keep = keep;
+        }
+        self.kinematics_stages();
+        if quaternions {
+            let keep = std::mem::take(&mut self.qpos_keep);
+            self.array_mut(self.d().qpos, self.model.nq())
+                .copy_from_slice(&keep);
+            self.qpos_keep = keep;
+        }
+    }
+
+    /// `mj_kinematics`, `mj_comPos`, `mj_comVel`, `mj_collision` on the current state.
+    fn kinematics_stages(&mut self) {
         let (m, d) = (self.model.raw(), self.ptr.as_ptr());
         // SAFETY: as in `step`; these stages only write derived arrays of d, in MuJoCo's
         // own forward order (kinematics before com quantities before velocities/collision).
@@ -656,6 +680,27 @@ mod tests {
     fn cheetah() -> Data {
         let xml = crate::model::tests::canonical_xml("half_cheetah.xml");
         Data::new(Arc::new(Model::from_xml_str(&xml).unwrap())).unwrap()
+    }
+
+    #[test]
+    fn regression_refresh_keeps_free_joint_quaternion_bits() {
+        // mj_kinematics normalizes a free joint's quaternion in qpos in place; without the
+        // restore the Ant's trajectory with features on left gymnasium's at its 18th step.
+        let xml = crate::model::tests::canonical_xml("ant.xml");
+        let mut a = Data::new(Arc::new(Model::from_xml_str(&xml).unwrap())).unwrap();
+        let mut b = a.try_clone().unwrap();
+        let nu = a.model().nu();
+        for t in 0..200 {
+            let u = controls(t, nu);
+            a.ctrl_mut().copy_from_slice(&u);
+            b.ctrl_mut().copy_from_slice(&u);
+            a.step(5);
+            b.step(5);
+            let before = b.qpos().to_vec();
+            b.refresh_kinematics();
+            assert_eq!(b.qpos(), before.as_slice(), "step {t}");
+            assert_eq!(a.state(), b.state(), "step {t}");
+        }
     }
 
     /// Deterministic pseudo-random controls in [-1, 1].

@@ -1,8 +1,10 @@
 //! The `Env` trait and the locomotion environment with gymnasium v5 semantics.
 //!
 //! [`LocomotionEnv`] runs any MJCF variant of a task family under that task's rules: frame
-//! skip, observation `qpos[1..]` + (clipped) `qvel`, reward terms, strict healthy ranges,
-//! termination, reset noise and the 1000-step time limit (see [`crate::task`]). Actions are
+//! skip, observation (`qpos` without the root's horizontal position, then `qvel`, clipped for
+//! Hopper and Walker2d, then Ant's clipped external forces `cfrc_ext[1..]`), reward terms,
+//! healthy ranges, termination, reset noise and the 1000-step time limit (see
+//! [`crate::task`]). Actions are
 //! normalized to `[-1, 1]` and mapped affinely onto each actuator's ctrlrange
 //! (`ctrl = c + h·a` with centre `c` and half-width `h`, exact for the canonical ±1 ranges).
 //!
@@ -16,7 +18,7 @@ use crate::data::{Data, State, WarningCounts};
 use crate::error::SimError;
 use crate::features::FeatureLayout;
 use crate::model::{JointType, Model, Transmission};
-use crate::task::{Task, TaskSpec, VelocityNoise};
+use crate::task::{Progress, RootKind, Task, TaskSpec, VelocityNoise};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -24,8 +26,10 @@ use std::sync::Arc;
 /// What the agent sees after a reset or a step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Observation {
-    /// The gymnasium observation vector: `qpos[1..]` then `qvel` (clipped for Hopper and
-    /// Walker2d).
+    /// The gymnasium observation vector: `qpos[k..]` (k = 1 for the planar tasks, 2 for
+    /// Swimmer and Ant) then `qvel` (clipped for Hopper and Walker2d), then for Ant the
+    /// external forces `cfrc_ext` of bodies 1.. clipped to the contact force range, row by
+    /// row.
     pub vector: Vec<f64>,
     /// Per-body dynamic features, `n_nodes × NODE_FEATURE_DIM` row-major (empty when the
     /// environment was configured without features).
@@ -38,17 +42,21 @@ pub struct Observation {
 /// gymnasium's `info` terms of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepInfo {
-    /// Root x after the step.
+    /// Root x (`qpos[0]`) after the step.
     pub x_position: f64,
     /// `(x_after - x_before) / dt`.
     pub x_velocity: f64,
-    /// `qpos[1] - qpos0[1]` (Hopper, Walker2d; `None` for HalfCheetah).
+    /// `(y_after - y_before) / dt` (Swimmer, Ant; `None` for the planar xz tasks).
+    pub y_velocity: Option<f64>,
+    /// `qpos[1] - qpos0[1]` (Hopper, Walker2d; `None` for the others).
     pub z_distance_from_origin: Option<f64>,
     /// Forward reward term.
     pub reward_forward: f64,
     /// Negative control cost.
     pub reward_ctrl: f64,
-    /// Healthy reward paid (Hopper, Walker2d; `None` for HalfCheetah).
+    /// Negative contact cost (Ant; `None` for the others).
+    pub reward_contact: Option<f64>,
+    /// Healthy reward paid (Hopper, Walker2d, Ant; `None` for HalfCheetah and Swimmer).
     pub reward_survive: Option<f64>,
 }
 
@@ -158,27 +166,43 @@ impl ResetNoise {
     }
 }
 
+/// What gymnasium reads from MuJoCo's derived arrays right after a step, before anything
+/// recomputes them, and the state does not determine: the progress body's `xpos` (MuJoCo
+/// leaves the kinematics of the last integrator stage there) and `cfrc_ext` from
+/// `mj_rnePostConstraint`. Empty for the tasks that read neither.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepMemory {
+    /// `xpos[body][0..2]` of [`Progress::BodyFrame`]'s body after the last step or reset.
+    pub body_xy: [f64; 2],
+    /// Every body's `cfrc_ext` after the last step (zeros after a reset), for a task with a
+    /// contact cost.
+    pub cfrc_ext: Vec<[f64; 6]>,
+}
+
 /// An exact copy of an environment's state in mid-episode ([`LocomotionEnv::snapshot`]):
-/// MuJoCo's full [`State`] (including the solver warm start) and the episode's step count
-/// and end flag. Restoring it ([`LocomotionEnv::restore`]) into an environment of the same
+/// MuJoCo's full [`State`] (including the solver warm start), the [`StepMemory`] and the
+/// episode's step count and end flag. Restoring it ([`LocomotionEnv::restore`]) into an environment of the same
 /// compiled model and configuration continues the episode bit for bit.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Snapshot {
     /// MuJoCo's state.
     pub state: State,
+    /// The derived quantities of the last step that the next step and observation read.
+    pub memory: StepMemory,
     /// Steps taken in the episode (for the time limit).
     pub elapsed: usize,
     /// Whether the episode had ended.
     pub done: bool,
 }
 
-/// Hopper, Walker2d or HalfCheetah on any MJCF variant of the family, with gymnasium v5
-/// semantics.
+/// Hopper, Walker2d, HalfCheetah, Swimmer or Ant on any MJCF variant of the family, with
+/// gymnasium v5 semantics.
 pub struct LocomotionEnv {
     task: Task,
     spec: TaskSpec,
     config: EnvConfig,
     data: Data,
+    memory: StepMemory,
     layout: FeatureLayout,
     ctrl_centre: Vec<f64>,
     ctrl_half: Vec<f64>,
@@ -206,9 +230,10 @@ impl LocomotionEnv {
     /// Wraps a compiled model as `task`, in its reset state (call [`Env::reset`] before
     /// stepping to apply the configured reset).
     ///
-    /// The model must be planar like the task's canonical model: hinge/slide joints only,
-    /// the root body's first three joints rootx (slide), rootz (slide), rooty (hinge) at
-    /// qpos 0, 1, 2, and control-limited actuators on the non-root joints.
+    /// The model must have the task's root joints ([`RootKind`]): for the planar tasks the
+    /// root body's first three joints rootx (slide), rootz (slide), rooty (hinge) at qpos 0,
+    /// 1, 2 (Swimmer: slide x, slide y, hinge z), for Ant one free joint at qpos 0; all other
+    /// joints hinge or slide, and control-limited actuators on joints.
     pub fn new(
         task: Task,
         model: Arc<Model>,
@@ -230,6 +255,7 @@ impl LocomotionEnv {
             spec,
             config,
             data,
+            memory: StepMemory::default(),
             layout,
             ctrl_centre,
             ctrl_half,
@@ -295,9 +321,62 @@ impl LocomotionEnv {
         self.data.qpos_mut().copy_from_slice(qpos);
         self.data.qvel_mut().copy_from_slice(qvel);
         self.data.forward();
+        self.remember(false);
         self.elapsed = 0;
         self.done = false;
         Ok(self.observation())
+    }
+
+    /// Records the [`StepMemory`] of the current data: the progress body's `xpos` and, after
+    /// a step (`after_step`), `mj_rnePostConstraint`'s `cfrc_ext` (after a reset MuJoCo's
+    /// zeros, as gymnasium's reset observation reads them).
+    fn remember(&mut self, after_step: bool) {
+        if let Progress::BodyFrame(body) = self.spec.progress {
+            let p = self.data.xpos()[body];
+            self.memory.body_xy = [p[0], p[1]];
+        }
+        if self.spec.contact_cost.is_some() {
+            if after_step {
+                self.data.rne_post_constraint();
+            }
+            self.memory.cfrc_ext.clear();
+            self.memory.cfrc_ext.extend_from_slice(self.data.cfrc_ext());
+        }
+    }
+
+    /// The horizontal position the reward's progress is measured on: `qpos[0..2]` (the
+    /// second entry only for the horizontal-plane roots) or the progress body's remembered
+    /// `xpos`.
+    fn progress_xy(&self) -> [f64; 2] {
+        match self.spec.progress {
+            Progress::RootCoordinate => {
+                let q = self.data.qpos();
+                [q[0], q[1]]
+            }
+            Progress::BodyFrame(_) => self.memory.body_xy,
+        }
+    }
+
+    /// Runs the frame-skip substeps and records what gymnasium reads after them; with
+    /// features on, the derived arrays then describe the new state.
+    fn advance(&mut self) -> WarningCounts {
+        let substeps = self.spec.frame_skip;
+        let reads_after_step = self.spec.contact_cost.is_some()
+            || matches!(self.spec.progress, Progress::BodyFrame(_));
+        if !reads_after_step {
+            return if self.config.features {
+                // The features read poses, velocities and contacts of the new state.
+                self.data.step_refreshed(substeps)
+            } else {
+                self.data.step(substeps)
+            };
+        }
+        self.data.step(substeps);
+        self.remember(true);
+        if self.config.features {
+            self.data.refresh_kinematics();
+        }
+        self.data.warnings()
     }
 
     /// An exact copy of the current state and episode progress.
@@ -310,6 +389,7 @@ impl LocomotionEnv {
     /// [`LocomotionEnv::snapshot`] into an existing snapshot, reusing its allocations.
     pub fn snapshot_into(&self, snapshot: &mut Snapshot) {
         self.data.state_into(&mut snapshot.state);
+        snapshot.memory.clone_from(&self.memory);
         snapshot.elapsed = self.elapsed;
         snapshot.done = self.done;
     }
@@ -322,6 +402,7 @@ impl LocomotionEnv {
     /// Errors: [`SimError::StateDim`] when the snapshot's arrays do not fit this model.
     pub fn restore(&mut self, snapshot: &Snapshot) -> Result<Observation, SimError> {
         self.data.restore(&snapshot.state)?;
+        self.memory.clone_from(&snapshot.memory);
         self.elapsed = snapshot.elapsed;
         self.done = snapshot.done;
         Ok(self.observation())
@@ -335,6 +416,7 @@ impl LocomotionEnv {
     /// step it and snapshot it again.
     pub fn restore_for_step(&mut self, snapshot: &Snapshot) -> Result<(), SimError> {
         self.data.set_state(&snapshot.state)?;
+        self.memory.clone_from(&snapshot.memory);
         self.elapsed = snapshot.elapsed;
         self.done = snapshot.done;
         Ok(())
@@ -348,11 +430,16 @@ impl LocomotionEnv {
     /// The observation of the current state.
     pub fn observation(&self) -> Observation {
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
-        let mut vector = Vec::with_capacity(qpos.len() - 1 + qvel.len());
-        vector.extend_from_slice(&qpos[1..]);
+        let mut vector = Vec::with_capacity(self.observation_dim());
+        vector.extend_from_slice(&qpos[self.spec.root.excluded_qpos()..]);
         match self.spec.obs_qvel_clip {
             Some(c) => vector.extend(qvel.iter().map(|v| v.clamp(-c, c))),
             None => vector.extend_from_slice(qvel),
+        }
+        if let Some(cost) = self.spec.contact_cost.filter(|c| c.in_observation) {
+            let (lo, hi) = cost.force_range;
+            let rows = self.memory.cfrc_ext.iter().skip(1);
+            vector.extend(rows.flatten().map(|f| f.clamp(lo, hi)));
         }
         let (mut nodes, mut edges) = (Vec::new(), Vec::new());
         if self.config.features {
@@ -403,13 +490,9 @@ impl Env for LocomotionEnv {
             return Err(SimError::EpisodeOver);
         }
         self.apply_action(action)?;
-        let x_before = self.data.qpos()[0];
-        let warnings = if self.config.features {
-            // The features read poses, velocities and contacts of the new state.
-            self.data.step_refreshed(self.spec.frame_skip)
-        } else {
-            self.data.step(self.spec.frame_skip)
-        };
+        let xy_before = self.progress_xy();
+        let warnings = self.advance();
+        let xy_after = self.progress_xy();
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
         // MuJoCo's own test of a bad state (`mj_checkPos`/`mj_checkVel`: NaN, infinite or
         // beyond mjMAXVAL), applied right away rather than at the next physics step.
@@ -418,11 +501,16 @@ impl Env for LocomotionEnv {
                 .iter()
                 .chain(qvel)
                 .all(|v| v.abs() <= mujoco_sys::mjMAXVAL);
-        let x_after = qpos[0];
         let healthy = self.spec.is_healthy(qpos, qvel);
-        let terms = self
-            .spec
-            .reward(x_before, x_after, self.dt, action, healthy);
+        let contact_cost = self.spec.contact_cost(&self.memory.cfrc_ext);
+        let terms = self.spec.reward_terms(
+            xy_before[0],
+            xy_after[0],
+            self.dt,
+            action,
+            healthy,
+            contact_cost,
+        );
         // A finite action can still overflow a reward term (the control cost of 1e300 is
         // inf): that ends the episode as a divergence too, never a silent inf or NaN.
         let diverged = state_bad
@@ -431,18 +519,20 @@ impl Env for LocomotionEnv {
                 terms.x_velocity,
                 terms.forward,
                 terms.ctrl_cost,
+                terms.contact_cost.unwrap_or(0.0),
             ]
             .iter()
             .all(|v| v.is_finite());
+        let planar_xz = self.spec.root == RootKind::PlanarXz;
         let info = StepInfo {
-            x_position: x_after,
+            x_position: qpos[0],
             x_velocity: terms.x_velocity,
-            z_distance_from_origin: self
-                .spec
-                .health
-                .map(|_| qpos[1] - self.data.model().qpos0()[1]),
+            y_velocity: (!planar_xz).then(|| (xy_after[1] - xy_before[1]) / self.dt),
+            z_distance_from_origin: (planar_xz && self.spec.health.is_some())
+                .then(|| qpos[1] - self.data.model().qpos0()[1]),
             reward_forward: terms.forward,
             reward_ctrl: -terms.ctrl_cost,
+            reward_contact: terms.contact_cost.map(|c| -c),
             reward_survive: terms.survive,
         };
         let terminated = self
@@ -472,7 +562,11 @@ impl Env for LocomotionEnv {
 
     fn observation_dim(&self) -> usize {
         let m = self.data.model();
-        m.nq() - 1 + m.nv()
+        let forces = match self.spec.contact_cost {
+            Some(c) if c.in_observation => 6 * (m.nbody() - 1),
+            _ => 0,
+        };
+        m.nq() - self.spec.root.excluded_qpos() + m.nv() + forces
     }
 
     fn dt(&self) -> f64 {
@@ -492,64 +586,100 @@ fn check_len(field: &'static str, expected: usize, got: usize) -> Result<(), Sim
     }
 }
 
-/// Checks that `model` is a planar robot the task's rules can be applied to.
+/// Checks that `model` has the task's root joints and actuators the task's rules can be
+/// applied to.
 fn check_structure(task: Task, model: &Model) -> Result<(), SimError> {
     let fail = |reason: String| SimError::IncompatibleModel {
         task: task.name(),
         reason,
     };
-    if model.njnt() < 3 || model.nq() < 3 {
+    let spec = task.spec();
+    let root_joints: &[JointType] = match spec.root {
+        RootKind::PlanarXz | RootKind::PlanarXy => {
+            &[JointType::Slide, JointType::Slide, JointType::Hinge]
+        }
+        RootKind::Free => &[JointType::Free],
+    };
+    let names = match spec.root {
+        RootKind::PlanarXz => "rootx, rootz, rooty",
+        RootKind::PlanarXy => "slide x, slide y, hinge z",
+        RootKind::Free => "one free joint",
+    };
+    if model.njnt() < root_joints.len() || model.nq() < 3 {
         return Err(fail(format!(
-            "needs the root joints rootx, rootz, rooty; the model has {} joints",
+            "needs the root joints {names}; the model has {} joints",
             model.njnt()
         )));
     }
-    if model.nq() != model.nv() {
+    let free_coordinates = if spec.root == RootKind::Free { 1 } else { 0 };
+    if model.nq() != model.nv() + free_coordinates {
         return Err(fail(format!(
-            "nq = {} differs from nv = {}: only hinge and slide joints are supported",
+            "nq = {} and nv = {}: besides the root only hinge and slide joints are supported",
             model.nq(),
             model.nv()
         )));
     }
     let root_body = model.jnt_bodyid()[0];
-    let expected = [JointType::Slide, JointType::Slide, JointType::Hinge];
-    for (j, kind) in expected.into_iter().enumerate() {
+    let mut qpos = 0;
+    for (j, &kind) in root_joints.iter().enumerate() {
         if model.jnt_type(j) != kind
-            || model.jnt_qposadr()[j] as usize != j
+            || model.jnt_qposadr()[j] as usize != qpos
             || model.jnt_bodyid()[j] != root_body
         {
             return Err(fail(format!(
-                "joint {j} ({}) must be a {kind:?} joint of the root body at qpos {j}",
+                "joint {j} ({}) must be a {kind:?} joint of the root body at qpos {qpos}",
                 model.joint_name(j).unwrap_or("unnamed")
             )));
         }
+        qpos += if kind == JointType::Free { 7 } else { 1 };
+    }
+    if let Some(j) = (root_joints.len()..model.njnt())
+        .find(|&j| !matches!(model.jnt_type(j), JointType::Hinge | JointType::Slide))
+    {
+        return Err(fail(format!(
+            "joint {j} ({}) is a {:?} joint; only the root may be free",
+            model.joint_name(j).unwrap_or("unnamed"),
+            model.jnt_type(j)
+        )));
     }
     if model.body_parentid()[root_body as usize] != 0 {
         return Err(fail(
             "the root joints are not on a child of the world".to_owned(),
         ));
     }
-    if model.nu() == 0 {
-        return Err(fail("the model has no actuators".to_owned()));
+    if let Progress::BodyFrame(body) = spec.progress
+        && body >= model.nbody()
+    {
+        return Err(fail(format!(
+            "the progress body {body} does not exist ({} bodies)",
+            model.nbody()
+        )));
     }
-    check_dof_physics(model)?;
+    check_actuators(model).map_err(fail)?;
+    check_dof_physics(model)
+}
+
+/// Every actuator drives a joint within a finite, enforced control range; at least one.
+fn check_actuators(model: &Model) -> Result<(), String> {
+    if model.nu() == 0 {
+        return Err("the model has no actuators".to_owned());
+    }
     for a in 0..model.nu() {
         let [lo, hi] = model.actuator_ctrlrange()[a];
         if model.actuator_ctrllimited()[a] == 0 || lo >= hi || !lo.is_finite() || !hi.is_finite() {
-            return Err(fail(format!(
+            return Err(format!(
                 "actuator {a} needs a finite ctrlrange with ctrllimited (has {lo}..{hi})"
-            )));
+            ));
         }
         if !matches!(model.actuator_transmission(a), Transmission::Joint(_)) {
-            return Err(fail(format!("actuator {a} does not drive a joint")));
+            return Err(format!("actuator {a} does not drive a joint"));
         }
     }
     Ok(())
 }
 
 /// Refuses negative damping or armature of any degree of freedom (see
-/// [`SimError::Unphysical`]). The task models have hinge and slide joints only (checked
-/// before), so DOF `i` belongs to joint `i`.
+/// [`SimError::Unphysical`]), naming the joint the degree of freedom belongs to.
 fn check_dof_physics(model: &Model) -> Result<(), SimError> {
     let fields = [
         ("dof_damping", model.dof_damping()),
@@ -561,10 +691,15 @@ fn check_dof_physics(model: &Model) -> Result<(), SimError> {
             .enumerate()
             .find(|(_, v)| v.is_nan() || **v < 0.0)
         {
+            // The joint whose first DOF is the last one at or before `index`.
+            let joint = (0..model.njnt())
+                .rev()
+                .find(|&j| model.jnt_dofadr()[j] as usize <= index)
+                .unwrap_or(0);
             return Err(SimError::Unphysical {
                 field,
                 index,
-                joint: model.joint_name(index).unwrap_or("unnamed").to_string(),
+                joint: model.joint_name(joint).unwrap_or("unnamed").to_string(),
                 value,
             });
         }
@@ -679,6 +814,198 @@ mod tests {
         assert!((sequential_sum(&r) - -1.3443113884436106).abs() < 1e-12);
         for k in 0..3 {
             assert!((q[k] - want[k]).abs() < 1e-12);
+        }
+    }
+
+    /// A 1000-step rollout of gymnasium's known values (tools/gym_reference/record.py).
+    struct Rollout {
+        reward0: f64,
+        reward_last: f64,
+        sum: f64,
+        healthy: usize,
+        truncated: bool,
+        qpos: Vec<f64>,
+        qvel: Vec<f64>,
+        observation: Vec<f64>,
+    }
+
+    /// 1000 steps of the splitmix64 actions from `(qpos, qvel)` (`None`: qpos0, at rest),
+    /// health termination off.
+    fn rollout_1000(task: Task, xml: &str, start: Option<(&[f64], &[f64])>) -> Rollout {
+        let cfg = EnvConfig {
+            terminate_when_unhealthy: false,
+            ..no_noise(task)
+        };
+        let mut env = LocomotionEnv::from_mjcf(task, xml, cfg).unwrap();
+        match start {
+            Some((q, v)) => env.reset_to_state(q, v).unwrap(),
+            None => env.reset(0),
+        };
+        let mut actions = SplitMix64(0);
+        let (mut rewards, mut healthy, mut last) = (Vec::new(), 0, None);
+        for _ in 0..1000 {
+            let a: Vec<f64> = (0..env.action_dim())
+                .map(|_| actions.next_action())
+                .collect();
+            let step = env.step(&a).unwrap();
+            assert!(!step.diverged && !step.terminated);
+            rewards.push(step.reward);
+            healthy += usize::from(step.healthy);
+            last = Some(step);
+        }
+        let last = last.unwrap();
+        Rollout {
+            reward0: rewards[0],
+            reward_last: rewards[999],
+            sum: sequential_sum(&rewards),
+            healthy,
+            truncated: last.truncated,
+            qpos: env.data().qpos().to_vec(),
+            qvel: env.data().qvel().to_vec(),
+            observation: last.observation.vector,
+        }
+    }
+
+    /// The canonical file, and gymnasium's own asset too when `GRAPHOP_GYMNASIUM_ASSETS`
+    /// names its folder (as in tests/gymnasium_assets.rs).
+    fn canonical_and_gymnasium(file: &str) -> Vec<String> {
+        let mut files = vec![canonical_xml(file)];
+        if let Some(dir) = std::env::var_os("GRAPHOP_GYMNASIUM_ASSETS") {
+            let path = std::path::Path::new(&dir).join(file);
+            files.push(std::fs::read_to_string(path).unwrap());
+        }
+        files
+    }
+
+    #[test]
+    fn swimmer_reproduces_gymnasium_over_1000_steps() {
+        // gymnasium 1.4.0's Swimmer-v5 on MuJoCo 2.2.2 (tools/gym_reference), at qpos0.
+        for xml in canonical_and_gymnasium("swimmer.xml") {
+            let r = rollout_1000(Task::Swimmer, &xml, None);
+            assert_eq!(r.reward0, 0.0014013524514366908);
+            assert_eq!(r.reward_last, 0.18267822597423541);
+            assert_eq!(r.sum, -7.158774247336349);
+            assert!(r.truncated && r.healthy == 1000);
+            let qpos = [
+                -0.2837471262925703,
+                0.4714486402372981,
+                -0.8069599151255613,
+                0.7133551299926985,
+                -0.1818090614967319,
+            ];
+            let qvel = [
+                0.1426631591423369,
+                0.17234405815142015,
+                -0.27935451987184345,
+                0.30471813789687235,
+                0.1958787323500421,
+            ];
+            assert_eq!(
+                (r.qpos.as_slice(), r.qvel.as_slice()),
+                (&qpos[..], &qvel[..])
+            );
+            assert_eq!(r.observation.len(), 8);
+            assert_eq!(sequential_sum(&r.observation), 0.26083572103923325);
+            // From gymnasium's own noisy reset (seed 0).
+            let q = [
+                0.027392337464290872,
+                -0.04604265724722594,
+                -0.09180529521276107,
+                -0.09669447289429418,
+                0.06265404784005449,
+            ];
+            let v = [
+                0.08255111545554436,
+                0.021327155153435973,
+                0.045899312196799685,
+                0.008724998293084568,
+                0.08701448475755366,
+            ];
+            let r = rollout_1000(Task::Swimmer, &xml, Some((&q, &v)));
+            assert_eq!(r.reward0, 0.14973499881077398);
+            assert_eq!(r.reward_last, 0.2078609536736181);
+            assert_eq!(r.sum, -2.8054375457123966);
+            assert_eq!(sequential_sum(&r.observation), 0.11690721734935039);
+            assert_eq!(r.qpos[0], -0.08222132076331981);
+            assert_eq!(r.qvel[4], 0.19801651060778735);
+        }
+    }
+
+    #[test]
+    fn ant_reproduces_gymnasium_over_1000_steps() {
+        // gymnasium 1.4.0's Ant-v5 (terminate_when_unhealthy=False) on MuJoCo 2.2.2, at
+        // qpos0: the contact cost and the 78 clipped cfrc_ext entries of the observation
+        // are read after mj_rnePostConstraint, the progress from the torso's xpos.
+        for xml in canonical_and_gymnasium("ant.xml") {
+            let r = rollout_1000(Task::Ant, &xml, None);
+            assert_eq!(r.reward0, -1.1239550927841517);
+            assert_eq!(r.reward_last, 0.45029354528494503);
+            assert_eq!(r.sum, -332.53713284920394);
+            assert_eq!((r.healthy, r.truncated), (993, true));
+            let qpos = [
+                0.6342879220700084,
+                1.6717676399809316,
+                0.28912186820508945,
+                0.17775226189739768,
+                0.0789285127692994,
+                0.9806607594704797,
+                0.0218837404747849,
+                -0.5147035259511414,
+                0.5144806187444222,
+                0.00744157709149109,
+                -1.2057749122135868,
+                -0.22587345025871178,
+                -0.5495904500617967,
+                -0.24841796430034407,
+                1.2223970356238858,
+            ];
+            assert_eq!(r.qpos, qpos);
+            assert_eq!(r.qvel[0], 0.1774547106764245);
+            assert_eq!(r.qvel[13], -0.017976455717010797);
+            assert_eq!(r.observation.len(), 105);
+            assert_eq!(sequential_sum(&r.observation), -11.73088347340973);
+            // From gymnasium's own noisy reset (seed 0): an unnormalized quaternion.
+            let q = [
+                0.027392337464290872,
+                -0.04604265724722594,
+                0.658194704787239,
+                0.9932097434413132,
+                0.06888988156661442,
+                0.09076726505272541,
+                0.023449804814266836,
+                0.045899312196799685,
+                0.008724998293084568,
+                0.08701448475755366,
+                0.06317071082430645,
+                -0.09945229996597038,
+                0.07148085531751389,
+                -0.09328288493890713,
+                0.045931089285988824,
+            ];
+            let v = [
+                -0.07322673547034517,
+                -0.054425898285730995,
+                -0.031630015636915455,
+                0.04116305363741329,
+                0.10425133694426776,
+                -0.012853466294403426,
+                0.1366463470549686,
+                -0.06651946734866136,
+                0.035151007009301974,
+                0.09034701816518087,
+                0.009401229776087457,
+                -0.07434992493538084,
+                -0.09217253762584195,
+                -0.045772582566733916,
+            ];
+            let r = rollout_1000(Task::Ant, &xml, Some((&q, &v)));
+            assert_eq!(r.reward0, -1.0529518970434641);
+            assert_eq!(r.reward_last, 0.41414711010140526);
+            assert_eq!(r.sum, -399.74747437602224);
+            assert_eq!(r.healthy, 981);
+            assert_eq!(sequential_sum(&r.observation), -11.571393153889952);
+            assert_eq!(r.qpos[0], -2.104909335087294);
+            assert_eq!(r.qvel[13], -0.017820798394430924);
         }
     }
 

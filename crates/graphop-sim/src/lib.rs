@@ -5,7 +5,7 @@
 //! - [`Model`] (shared, read-only, `Send + Sync`) and [`Data`] (per thread, `Send`): the only
 //!   place where `unsafe` meets MuJoCo;
 //! - [`task`]: the gymnasium v5 constants and the pure reward/health rules of Hopper,
-//!   Walker2d and HalfCheetah;
+//!   Walker2d, HalfCheetah, Swimmer and Ant;
 //! - [`features`]: per-body and per-joint-edge dynamic features;
 //! - [`env`]: the [`Env`] trait and [`LocomotionEnv`];
 //! - [`policy`]: exploration policies (uniform, Ornstein–Uhlenbeck, closures);
@@ -30,7 +30,9 @@ pub mod task;
 pub mod transfer;
 
 pub use data::{Contact, Data, SimWarning, State, WarningCounts};
-pub use env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Snapshot, Step, StepInfo};
+pub use env::{
+    Env, EnvConfig, LocomotionEnv, Observation, ResetNoise, Snapshot, Step, StepInfo, StepMemory,
+};
 pub use error::SimError;
 pub use features::{
     EDGE_FEATURE_DIM, EDGE_FEATURE_NAMES, FeatureLayout, JointEdge, NODE_FEATURE_DIM,
@@ -43,5 +45,8 @@ pub use rollout::{
     PairedJob, RolloutJob, Trajectory, collect, collect_paired, noise_rollout, paired_rollout,
     rollout, rollout_from, rollout_from_state, rollout_with_planner,
 };
-pub use task::{HealthRule, RewardTerms, Task, TaskSpec, UnknownTask, VelocityNoise};
+pub use task::{
+    ContactCost, HealthRule, Progress, RewardTerms, RootKind, Task, TaskSpec, UnknownTask,
+    VelocityNoise, numpy_sum,
+};
 pub use transfer::{AlignedState, Aligner};

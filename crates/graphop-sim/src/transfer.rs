@@ -168,11 +168,7 @@ mod tests {
     use crate::task::Task;
 
     fn canonical(task: Task) -> String {
-        let name = match task {
-            Task::Hopper => "hopper",
-            Task::Walker2d => "walker2d",
-            Task::HalfCheetah => "half_cheetah",
-        };
+        let name = task.name();
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join(format!("../../data/models/{name}.xml"));
         std::fs::read_to_string(path).unwrap()
@@ -184,7 +180,7 @@ mod tests {
 
     #[test]
     fn a_model_onto_itself_is_the_identity() {
-        for task in Task::ALL {
+        for task in Task::PLANAR {
             let m = model(&canonical(task));
             let mut a = Aligner::new(m.clone(), m.clone()).unwrap();
             let qpos: Vec<f64> = m
@@ -203,7 +199,7 @@ mod tests {
 
     #[test]
     fn the_vertical_root_coordinate_is_found() {
-        for task in Task::ALL {
+        for task in Task::PLANAR {
             let mut d = Data::new(model(&canonical(task))).unwrap();
             assert_eq!(
                 vertical_root_coordinate(&mut d).unwrap(),
