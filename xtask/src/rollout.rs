@@ -9,7 +9,7 @@
 //! (true when the new state is unhealthy), and there is no time limit.
 
 use anyhow::{Context, Result, bail};
-use graphop_sim::{Env, EnvConfig, LocomotionEnv, Task};
+use graphop_sim::{Env, EnvConfig, LocomotionEnv, RootKind, Task};
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
@@ -101,6 +101,16 @@ fn read_regular(path: &std::path::Path) -> Result<String> {
     Ok(std::fs::read_to_string(path)?)
 }
 
+/// The coordinate printed beside x: the height `qpos[1]` of the planar xz robots, `y =
+/// qpos[1]` of the Swimmer, the height `qpos[2]` of a free root.
+fn second_coordinate(root: RootKind) -> (&'static str, usize) {
+    match root {
+        RootKind::PlanarXz => ("z", 1),
+        RootKind::PlanarXy => ("y", 1),
+        RootKind::Free => ("z", 2),
+    }
+}
+
 /// Runs the command.
 pub fn run(args: RolloutArgs) -> Result<()> {
     let mjcf = read_regular(&args.model)
@@ -144,10 +154,11 @@ pub fn run(args: RolloutArgs) -> Result<()> {
             serde_json::to_writer(&mut out, &line)?;
             writeln!(out)?;
         } else {
+            let (label, index) = second_coordinate(env.spec().root);
             writeln!(
                 out,
-                "t={t} x={:.6} z={:.6} reward={:.9} terminated={terminated}",
-                qpos[0], qpos[1], step.reward
+                "t={t} x={:.6} {label}={:.6} reward={:.9} terminated={terminated}",
+                qpos[0], qpos[index], step.reward
             )?;
         }
         if step.diverged {
@@ -166,6 +177,14 @@ pub fn run(args: RolloutArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_printed_height_is_the_roots_own() {
+        // Ant's height is qpos[2] (qpos[1] is its y); Swimmer has none, so y is printed.
+        assert_eq!(second_coordinate(Task::Ant.spec().root), ("z", 2));
+        assert_eq!(second_coordinate(Task::Swimmer.spec().root), ("y", 1));
+        assert_eq!(second_coordinate(Task::Hopper.spec().root), ("z", 1));
+    }
 
     #[test]
     fn parses_rows_skipping_blank_and_comment_lines() {

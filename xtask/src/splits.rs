@@ -21,7 +21,7 @@ use graphop_splits::{
 /// Which split set to build: table, models, family, sizes and seed.
 #[derive(clap::Args, Clone, Debug)]
 pub struct SplitSetArgs {
-    /// Family: hopper, walker2d or half_cheetah.
+    /// Family: hopper, walker2d, half_cheetah, swimmer or ant (or one of the table's).
     #[arg(long, default_value = "hopper")]
     pub family: String,
     /// Seed of the split generation.

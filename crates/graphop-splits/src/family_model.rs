@@ -23,6 +23,10 @@ pub struct FamilyModel {
     origin: String,
     groups: FamilyGroups,
     canonical: Mjcf,
+    /// Limb bodies with a hinge or slide joint (what `joint_damping` scales).
+    jointed: Vec<String>,
+    /// Limb bodies with an actuated joint (what `actuator_gear` scales).
+    actuated: Vec<String>,
 }
 
 fn mjcf_quantity(q: Quantity) -> graphop_mjcf::Quantity {
@@ -42,6 +46,39 @@ pub fn to_mjcf_edit(edit: &PlannedEdit) -> Edit {
         bodies: edit.bodies.clone(),
         factor: edit.factor,
     }
+}
+
+/// The limb bodies that have a hinge or slide joint, and those with an actuated joint. A
+/// link welded to its parent (the Ant's hip links) has neither, so the damping and gear
+/// edits of a group pass over it; in the planar families every limb has both.
+fn limbs_with_joints(
+    groups: &FamilyGroups,
+    resolved: &graphop_mjcf::ResolvedModel,
+) -> (Vec<String>, Vec<String>) {
+    let (mut jointed, mut actuated) = (Vec::new(), Vec::new());
+    for (b, body) in resolved.bodies.iter().enumerate() {
+        let name = body.name.clone().unwrap_or_else(|| body.path.clone());
+        if !groups.limbs.contains(&name) {
+            continue;
+        }
+        let hinge_or_slide = body.joints.iter().any(|&j| {
+            matches!(
+                resolved.joints[j].kind,
+                graphop_mjcf::JointType::Hinge | graphop_mjcf::JointType::Slide
+            )
+        });
+        let driven = resolved
+            .actuators
+            .iter()
+            .any(|a| a.joint.is_some_and(|j| resolved.joints[j].body == b));
+        if hinge_or_slide {
+            jointed.push(name.clone());
+        }
+        if driven {
+            actuated.push(name);
+        }
+    }
+    (jointed, actuated)
 }
 
 /// The canonical model file of a family: `<models_dir>/<family>.xml`.
@@ -95,12 +132,15 @@ impl FamilyModel {
                 family: family.to_string(),
                 message,
             })?;
+        let (jointed, actuated) = limbs_with_joints(&groups, &resolved);
         Ok(FamilyModel {
             family: family.to_string(),
             task,
             origin,
             groups,
             canonical,
+            jointed,
+            actuated,
         })
     }
 
@@ -135,6 +175,15 @@ impl FamilyModel {
             .edits(&self.groups)
             .iter()
             .map(to_mjcf_edit)
+            .filter_map(|mut edit| {
+                let keep = match edit.quantity {
+                    graphop_mjcf::Quantity::JointDamping => &self.jointed,
+                    graphop_mjcf::Quantity::ActuatorGear => &self.actuated,
+                    _ => return Some(edit),
+                };
+                edit.bodies.retain(|b| keep.contains(b));
+                (!edit.bodies.is_empty()).then_some(edit)
+            })
             .collect()
     }
 
@@ -206,7 +255,7 @@ pub(crate) mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/models")
     }
 
-    pub(crate) const FAMILIES: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
+    pub(crate) const FAMILIES: [&str; 5] = ["hopper", "walker2d", "half_cheetah", "swimmer", "ant"];
 
     fn small_spec() -> SplitSpec {
         SplitSpec {

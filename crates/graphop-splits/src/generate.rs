@@ -605,7 +605,7 @@ mod tests {
             "corner_test",
         );
         assert!(matches!(
-            generate(&table, "ant", &small_spec(), 0),
+            generate(&table, "humanoid", &small_spec(), 0),
             Err(SplitsError::UnknownFamily { .. })
         ));
         // 4*4*3*4*4 = 768 combinations of listed values exist: 800 cannot be drawn.

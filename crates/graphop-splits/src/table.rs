@@ -603,10 +603,13 @@ pub(crate) mod tests {
         );
         assert_eq!(
             t.family_names().collect::<Vec<_>>(),
-            ["half_cheetah", "hopper", "walker2d"]
+            ["ant", "half_cheetah", "hopper", "swimmer", "walker2d"]
         );
+        assert_eq!(t.family("swimmer").unwrap().distal, ["back"]);
+        assert_eq!(t.family("ant").unwrap().limbs.len(), 12);
+        assert_eq!(t.task("ant").unwrap(), graphop_sim::Task::Ant);
         assert!(matches!(
-            t.family("ant"),
+            t.family("humanoid"),
             Err(SplitsError::UnknownFamily { .. })
         ));
     }
