@@ -154,10 +154,34 @@ fn save(path: &Path, size: (u32, u32), draw: impl FnOnce(Area<'_>) -> Result<()>
         draw(root.clone()).with_context(|| format!("drawing {}", path.display()))?;
         root.present().plot()?;
     }
+    let svg = without_zero_length_lines(&svg);
     write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
     let png_path = path.with_extension("png");
     let png = png::render(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
     write_atomic(&png_path, &png).with_context(|| format!("writing {}", png_path.display()))
+}
+
+/// `svg` without its `<polyline>` elements whose points all coincide: plotters' dashed lines
+/// leave such a dash where a dash rounds to zero pixels; it draws nothing, and the PNG
+/// renderer warns that it cannot stroke it.
+fn without_zero_length_lines(svg: &str) -> String {
+    let degenerate = |line: &str| {
+        let Some(start) = line.find("points=\"") else {
+            return false;
+        };
+        let rest = &line[start + 8..];
+        let points = rest.split('"').next().unwrap_or("");
+        let mut it = points.split_whitespace();
+        let first = it.next();
+        first.is_some() && it.all(|p| Some(p) == first)
+    };
+    let mut out = String::with_capacity(svg.len());
+    for line in svg.split_inclusive('\n') {
+        if !(line.trim_start().starts_with("<polyline") && degenerate(line)) {
+            out.push_str(line);
+        }
+    }
+    out
 }
 
 /// Splits `root` into the title band, the plot area and the legend column (drawn), and
@@ -291,6 +315,16 @@ fn tick(v: &f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zero_length_dashes_are_dropped_and_nothing_else() {
+        let svg = "<svg>\n<polyline stroke=\"#000000\" points=\"884,251 884,251 \"/>\n\
+                   <polyline stroke=\"#000000\" points=\"1,2 3,4 \"/>\n<text>884,251</text>\n</svg>\n";
+        let kept = without_zero_length_lines(svg);
+        assert!(!kept.contains("884,251 884,251"), "{kept}");
+        assert!(kept.contains("1,2 3,4") && kept.contains("<text>884,251</text>"));
+        assert_eq!(kept.lines().count(), 4);
+    }
 
     /// A panel as `error_vs_multiplier` drew it before this style (the H = 1 panel of the
     /// `quick` figure `error_vs_multiplier_hopper_actuator_gear.svg`, whose errors spanned
