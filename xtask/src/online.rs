@@ -185,8 +185,21 @@ fn model(profile: &Profile, body_types: usize, seed: u64) -> Result<GraphOpWm> {
     Ok(GraphOpWm::new(spec.wm_config(body_types)?, seed)?)
 }
 
-/// Runs `cargo xtask online`.
-pub fn run(args: OnlineArgs) -> Result<()> {
+/// What a run trains on and where it writes: the profile, the family's split set and
+/// model, the training morphologies and the output directory.
+struct Setup {
+    profile: Profile,
+    task: Task,
+    out: PathBuf,
+    set: SplitSet,
+    fm: FamilyModel,
+    train_ids: Vec<String>,
+    train_envs: Vec<MorphologyEnv>,
+}
+
+/// Loads the profile and the family's splits, checks the arguments and builds the training
+/// environments.
+fn setup(args: &OnlineArgs) -> Result<Setup> {
     let profile = Profile::load(&crate::paths::profile(&args.profile))?;
     if !profile.families.contains(&args.family) {
         bail!(
@@ -214,13 +227,26 @@ pub fn run(args: OnlineArgs) -> Result<()> {
     let set = generate(&table, &args.family, &profile.splits, profile.split_seed)
         .with_context(|| format!("generating the splits of {}", args.family))?;
     let fm = FamilyModel::load(&table, &args.family, "data/models")?;
-    let (train_ids, mut train_envs): (Vec<String>, Vec<MorphologyEnv>) =
-        environments(&fm, &set, Split::Train, task, 0)?
-            .into_iter()
-            .unzip();
-    let statics: Vec<_> = train_envs.iter().map(|e| e.statics().clone()).collect();
+    let (train_ids, train_envs) = environments(&fm, &set, Split::Train, task, 0)?
+        .into_iter()
+        .unzip();
+    Ok(Setup {
+        profile,
+        task,
+        out,
+        set,
+        fm,
+        train_ids,
+        train_envs,
+    })
+}
+
+/// The online agent over GraphOp-WM with the profile's sizes, checkpointing under `out`,
+/// and the model's parameter count.
+fn agent(args: &OnlineArgs, s: &Setup) -> Result<(OnlineAgent, usize)> {
+    let statics: Vec<_> = s.train_envs.iter().map(|e| e.statics().clone()).collect();
     let body_types = statics[0].topology().num_types();
-    let wm = model(&profile, body_types, args.seed)?;
+    let wm = model(&s.profile, body_types, args.seed)?;
     let parameters = graphop_wm::WorldModel::num_parameters(&wm);
     let config = AgentConfig {
         mppi: planner(),
@@ -228,13 +254,18 @@ pub fn run(args: OnlineArgs) -> Result<()> {
             batch_size: args.batch_size,
             paired_batch_size: 0,
             horizon: 3,
-            lr: profile.train.lr,
+            lr: s.profile.train.lr,
             seed: args.seed,
             ..TrainConfig::default()
         },
     };
-    let obs_dim = graphop_sim::Env::observation_dim(&train_envs[0]);
-    let mut agent = OnlineAgent::new(wm, statics, obs_dim, config, &out.join("model"))?;
+    let obs_dim = graphop_sim::Env::observation_dim(&s.train_envs[0]);
+    let agent = OnlineAgent::new(wm, statics, obs_dim, config, &s.out.join("model"))?;
+    Ok((agent, parameters))
+}
+
+/// The training loop with progress lines (resumes from the last checkpoint).
+fn train(args: &OnlineArgs, s: &mut Setup, agent: &mut OnlineAgent) -> Result<Training> {
     let online = OnlineConfig {
         total_steps: args.steps,
         seed_steps: args.seed_steps,
@@ -242,88 +273,72 @@ pub fn run(args: OnlineArgs) -> Result<()> {
         buffer_capacity: args.steps.min(1_000_000),
         seed: args.seed,
         checkpoint: Some(Checkpointing {
-            dir: out.join("loop"),
+            dir: s.out.join("loop"),
             every: args.checkpoint_every,
         }),
     };
-    println!(
-        "online {}: {} training morphologies, GraphOp-WM of {parameters} parameters, {} steps \
-         ({} seed steps), checkpoints under {}",
-        args.family,
-        train_envs.len(),
-        args.steps,
-        args.seed_steps,
-        out.display()
-    );
     let label = format!("{}/seed-{}", args.family, args.seed);
-    let run = progress::begin_run(args.steps as u64);
+    let total = args.steps as u64;
     let mut work: Option<Work> = None;
     let t0 = Instant::now();
-    let (report, _buffer) = run_online_with(&mut train_envs, &mut agent, &online, |done, _| {
+    let (report, _buffer) = run_online_with(&mut s.train_envs, agent, &online, |done, _| {
         let done = done as u64;
         match &work {
             Some(w) => w.set(done),
             None => {
-                let total = args.steps as u64;
                 if done >= total {
                     tracing::info!(label, steps = done, "online training reused (finished run)");
                 } else if done > 0 {
                     tracing::info!(label, "online training resumed from step {done}");
                 }
-                work = Some(Work::start(
-                    "online",
-                    &label,
-                    "steps",
-                    Counts::RunSteps,
-                    total,
-                    done,
-                ));
+                let w = Work::start("online", &label, "steps", Counts::RunSteps, total, done);
+                work = Some(w);
             }
         }
     })?;
     if let Some(w) = work {
         w.finish();
     }
-    let train_seconds = t0.elapsed().as_secs_f64();
     let recent: Vec<f64> = report.episodes.iter().rev().take(20).map(|e| e.1).collect();
     #[allow(clippy::cast_precision_loss)]
     let recent_mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
-    let what = if report.resumed_at >= args.steps {
-        "reused (a finished run)"
-    } else {
-        "trained"
-    };
-    println!(
-        "{what}: {} episodes, {} updates in {train_seconds:.0} s (resumed at step {}), \
-         last-20 training return {recent_mean:.1}",
-        report.episodes.len(),
-        report.updates,
-        report.resumed_at
-    );
+    Ok(Training {
+        steps: args.steps,
+        seed_steps: args.seed_steps,
+        updates: report.updates,
+        episodes: report.episodes.len(),
+        resumed_at: report.resumed_at,
+        last_episodes_mean_return: recent_mean,
+        wall_seconds: t0.elapsed().as_secs_f64(),
+    })
+}
 
-    let t1 = Instant::now();
+/// Zero-shot episodes on the interpolation split: the agent, the random policy on the same
+/// resets, and the agent with the known reward when asked.
+fn evaluate(args: &OnlineArgs, s: &Setup, agent: &mut OnlineAgent) -> Result<Vec<VariantResult>> {
     agent.set_mode(ActMode::Eval);
-    let eval_envs = environments(&fm, &set, Split::Interpolation, task, args.eval_variants)?;
-    let eval_work = Work::start(
-        "eval",
-        &label,
-        "variants",
-        Counts::Own,
-        eval_envs.len() as u64,
-        0,
-    );
+    let eval_envs = environments(
+        &s.fm,
+        &s.set,
+        Split::Interpolation,
+        s.task,
+        args.eval_variants,
+    )?;
+    let label = format!("{}/seed-{}", args.family, args.seed);
+    let n = eval_envs.len() as u64;
+    let eval_work = Work::start("eval", &label, "variants", Counts::Own, n, 0);
     let mut variants = Vec::new();
     for (i, (id, mut env)) in eval_envs.into_iter().enumerate() {
         let seeds: Vec<u64> = (0..args.episodes as u64)
             .map(|e| graphop_wm::trainer::step_seed(args.seed, (i as u64) << 32 | e, 31))
             .collect();
         agent.set_known_reward(false);
-        let planned = run_episodes(&mut env, &mut agent, &seeds, args.max_steps)?;
+        let planned = run_episodes(&mut env, agent, &seeds, args.max_steps)?;
         let mut random_policy = UniformRandom::new(args.seed ^ 0x5eed);
         let random = run_episodes(&mut env, &mut random_policy, &seeds, args.max_steps)?;
         let known_reward = if args.known_reward {
             agent.set_known_reward(true);
-            let k = run_episodes(&mut env, &mut agent, &seeds, args.max_steps)?;
+            let k = run_episodes(&mut env, agent, &seeds, args.max_steps)?;
             agent.set_known_reward(false);
             Some(k)
         } else {
@@ -338,47 +353,14 @@ pub fn run(args: OnlineArgs) -> Result<()> {
         });
     }
     eval_work.finish();
-    drop(run);
-    let all = |f: fn(&VariantResult) -> Option<&Vec<Episode>>| -> Vec<&Episode> {
-        variants.iter().filter_map(f).flatten().collect()
-    };
-    let agent_eps = all(|v| Some(&v.agent));
-    let random_eps = all(|v| Some(&v.random));
-    let known_eps = all(|v| v.known_reward.as_ref());
-    let result = Report {
-        family: args.family.clone(),
-        profile: profile.name.clone(),
-        seed: args.seed,
-        train_morphologies: train_ids,
-        mppi: planner(),
-        model_parameters: parameters,
-        training: Training {
-            steps: args.steps,
-            seed_steps: args.seed_steps,
-            updates: report.updates,
-            episodes: report.episodes.len(),
-            resumed_at: report.resumed_at,
-            last_episodes_mean_return: recent_mean,
-            wall_seconds: train_seconds,
-        },
-        eval_split: Split::Interpolation.to_string(),
-        agent: aggregate(&agent_eps)?,
-        random: aggregate(&random_eps)?,
-        known_reward: if known_eps.is_empty() {
-            None
-        } else {
-            Some(aggregate(&known_eps)?)
-        },
-        eval_wall_seconds: t1.elapsed().as_secs_f64(),
-        variants,
-    };
-    let path = out.join("eval.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&result)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(variants)
+}
+
+/// Prints the evaluation's aggregates.
+fn print_result(result: &Report, episodes: usize, path: &Path) {
     println!(
-        "interpolation ({} morphologies x {} episodes, health termination on):",
-        result.variants.len(),
-        args.episodes
+        "interpolation ({} morphologies x {episodes} episodes, health termination on):",
+        result.variants.len()
     );
     let line = |name: &str, a: &Aggregate| {
         println!(
@@ -396,5 +378,67 @@ pub fn run(args: OnlineArgs) -> Result<()> {
         result.agent.mean_return / result.random.mean_return,
         path.display()
     );
+}
+
+/// Runs `cargo xtask online`: setup, training (resumable), evaluation, `eval.json`.
+pub fn run(args: OnlineArgs) -> Result<()> {
+    let mut s = setup(&args)?;
+    let (mut agent, parameters) = agent(&args, &s)?;
+    println!(
+        "online {}: {} training morphologies, GraphOp-WM of {parameters} parameters, {} steps \
+         ({} seed steps), checkpoints under {}",
+        args.family,
+        s.train_envs.len(),
+        args.steps,
+        args.seed_steps,
+        s.out.display()
+    );
+    let run = progress::begin_run(args.steps as u64);
+    let training = train(&args, &mut s, &mut agent)?;
+    let what = if training.resumed_at >= args.steps {
+        "reused (a finished run)"
+    } else {
+        "trained"
+    };
+    println!(
+        "{what}: {} episodes, {} updates in {:.0} s (resumed at step {}), last-20 training \
+         return {:.1}",
+        training.episodes,
+        training.updates,
+        training.wall_seconds,
+        training.resumed_at,
+        training.last_episodes_mean_return
+    );
+    let t1 = Instant::now();
+    let variants = evaluate(&args, &s, &mut agent)?;
+    drop(run);
+    let all = |f: fn(&VariantResult) -> Option<&Vec<Episode>>| -> Vec<&Episode> {
+        variants.iter().filter_map(f).flatten().collect()
+    };
+    let known_eps = all(|v| v.known_reward.as_ref());
+    let result = Report {
+        family: args.family.clone(),
+        profile: s.profile.name.clone(),
+        seed: args.seed,
+        train_morphologies: s.train_ids.clone(),
+        mppi: planner(),
+        model_parameters: parameters,
+        training,
+        eval_split: Split::Interpolation.to_string(),
+        agent: aggregate(&all(|v| Some(&v.agent)))?,
+        random: aggregate(&all(|v| Some(&v.random)))?,
+        known_reward: if known_eps.is_empty() {
+            None
+        } else {
+            Some(aggregate(&known_eps)?)
+        },
+        eval_wall_seconds: t1.elapsed().as_secs_f64(),
+        variants,
+    };
+    let path = s.out.join("eval.json");
+    let text = serde_json::to_string_pretty(&result)? + "\n";
+    graphop_splits::write_atomic(&path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    print_result(&result, args.episodes, &path);
     Ok(())
 }
