@@ -59,7 +59,7 @@ fn a_user_family_runs_through_the_smoke_pipeline() {
 
     // A family the table does not define, and an entry whose task is unknown, are refused
     // naming the field.
-    profile.families = vec!["ant".into()];
+    profile.families = vec!["octopus".into()];
     let err = bench::run_profile(&profile, &dir.join("unknown")).unwrap_err();
     assert!(format!("{err:#}").contains("families[0]"), "{err:#}");
     std::fs::write(&table, base + &CRAWLER.replace("half_cheetah", "swim")).unwrap();
