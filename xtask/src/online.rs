@@ -332,12 +332,15 @@ fn evaluate(args: &OnlineArgs, s: &Setup, agent: &mut OnlineAgent) -> Result<Vec
         let seeds: Vec<u64> = (0..args.episodes as u64)
             .map(|e| graphop_wm::trainer::step_seed(args.seed, (i as u64) << 32 | e, 31))
             .collect();
+        let plan_seed = graphop_wm::trainer::step_seed(args.seed, i as u64, 37);
         agent.set_known_reward(false);
+        agent.reseed_planner(plan_seed);
         let planned = run_episodes(&mut env, agent, &seeds, args.max_steps)?;
         let mut random_policy = UniformRandom::new(args.seed ^ 0x5eed);
         let random = run_episodes(&mut env, &mut random_policy, &seeds, args.max_steps)?;
         let known_reward = if args.known_reward {
             agent.set_known_reward(true);
+            agent.reseed_planner(plan_seed);
             let k = run_episodes(&mut env, agent, &seeds, args.max_steps)?;
             agent.set_known_reward(false);
             Some(k)

@@ -380,6 +380,14 @@ impl<M: WorldModel + Trainable + Clone> OnlineAgent<M> {
         self.known_reward = on;
     }
 
+    /// Restarts the planner's random stream at `seed`. Evaluation calls it before its
+    /// episodes, so that they act the same whether the agent was just trained (its stream
+    /// where training left it) or restored from a checkpoint.
+    pub fn reseed_planner(&mut self, seed: u64) {
+        self.step = None;
+        self.mppi.reseed(seed);
+    }
+
     /// The trained model.
     pub fn model(&self) -> &M {
         self.trainer.model()
@@ -755,6 +763,16 @@ mod tests {
             report
         );
         assert_eq!(again_buffer, buffer);
+        // Evaluation acts the same from the agent that just trained (its planner stream where
+        // training left it) and from one restored from the finished run's checkpoint.
+        let mut restored = agent(&mixture(), &b.join("model"));
+        let mut env = mixture().remove(0);
+        let mut evaluate = |a: &mut OnlineAgent| {
+            a.set_mode(ActMode::Eval);
+            a.reseed_planner(7);
+            crate::eval::run_episodes(&mut env, a, &[3, 4], 15).unwrap()
+        };
+        assert_eq!(evaluate(&mut straight), evaluate(&mut restored));
         // A changed configuration does not silently resume.
         let other = OnlineConfig {
             seed: 10,
