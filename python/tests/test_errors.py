@@ -53,7 +53,7 @@ def test_bad_models_raise_the_mujoco_message(tmp_path):
 
 def test_argument_errors():
     with pytest.raises(ValueError, match="unknown family"):
-        graphop.make("ant")
+        graphop.make("octopus")
     with pytest.raises(ValueError, match="is not supported"):
         graphop.make("hopper", ctrl_cost_weight=0.5)
     graphop.make("hopper", ctrl_cost_weight=1e-3, healthy_z_range=(0.7, float("inf")))

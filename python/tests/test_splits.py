@@ -44,7 +44,7 @@ def test_lookup_errors_name_the_problem():
     with pytest.raises(ValueError, match="no variant 'nope'"):
         m.variant("train", "nope")
     with pytest.raises(ValueError, match="unknown family"):
-        graphop.splits("ant")
+        graphop.splits("octopus")
 
 
 def test_profile_files_and_errors(root, tmp_path):

@@ -677,10 +677,10 @@ mod tests {
                 .contains("eval.horizons[1]")
         );
         let mut p = base.clone();
-        p.families.push("../ant".into());
+        p.families.push("../octopus".into());
         assert!(p.validate().unwrap_err().chain().contains("families[1]"));
         let mut p = base.clone();
-        p.families.push("ant".into());
+        p.families.push("octopus".into());
         p.table = Some(crate::test_root().join(DEFAULT_TABLE));
         assert!(
             p.validate().is_ok(),
@@ -688,7 +688,7 @@ mod tests {
         );
         let err = p.split_table().unwrap_err().chain();
         assert!(
-            err.contains("families[1]") && err.contains("\"ant\""),
+            err.contains("families[1]") && err.contains("\"octopus\""),
             "{err}"
         );
         let mut p = base.clone();
