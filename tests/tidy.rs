@@ -333,3 +333,46 @@ fn every_library_crate_documents_its_public_items_and_forbids_unsafe() {
         );
     }
 }
+
+/// The `thiserror` enums a source file derives, outside its `#[cfg(test)]` module.
+fn error_enums(text: &str) -> Vec<String> {
+    let code = text.split("#[cfg(test)]").next().unwrap_or(text);
+    let lines: Vec<&str> = code.lines().collect();
+    lines
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with("#[derive(") && l.contains("thiserror::Error"))
+        .filter_map(|(i, _)| {
+            lines[i + 1..]
+                .iter()
+                .find(|l| !l.trim_start().starts_with("#["))
+                .map(|l| l.trim().to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn every_library_crate_has_one_error_enum() {
+    let (edges, _) = workspace_edges();
+    for krate in edges.keys().filter(|k| k.starts_with("graphop-")) {
+        let mut files = Vec::new();
+        rust_files(&root().join("crates").join(krate).join("src"), &mut files);
+        let enums: Vec<String> = files
+            .iter()
+            .flat_map(|f| error_enums(&std::fs::read_to_string(f).unwrap()))
+            .collect();
+        assert_eq!(enums.len(), 1, "{krate}: error types {enums:?}");
+        assert!(enums[0].starts_with("pub enum "), "{krate}: {}", enums[0]);
+    }
+}
+
+#[test]
+fn a_second_error_enum_is_caught() {
+    let text = "#[derive(Debug, thiserror::Error)]\npub enum AError {}\n\
+                #[derive(Debug, Clone, thiserror::Error)]\n#[error(\"b\")]\npub struct BError;\n\
+                #[cfg(test)]\nmod tests {\n#[derive(Debug, thiserror::Error)]\nenum T {}\n}";
+    assert_eq!(
+        error_enums(text),
+        ["pub enum AError {}", "pub struct BError;"]
+    );
+}

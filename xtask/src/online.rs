@@ -212,10 +212,7 @@ fn setup(args: &OnlineArgs) -> Result<Setup> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let task: Task = args
-        .family
-        .parse()
-        .map_err(|e: graphop_sim::UnknownTask| anyhow::anyhow!("{e}"))?;
+    let task: Task = args.family.parse()?;
     let out = args.out.clone().unwrap_or_else(|| {
         Path::new("results")
             .join(&profile.name)

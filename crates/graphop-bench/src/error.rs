@@ -44,12 +44,6 @@ pub enum BenchError {
     /// The splits, datasets or metrics failed.
     #[error(transparent)]
     Splits(#[from] graphop_splits::SplitsError),
-    /// A dataset failed.
-    #[error(transparent)]
-    Dataset(#[from] graphop_splits::DatasetError),
-    /// A metric could not be computed.
-    #[error(transparent)]
-    Metrics(#[from] graphop_splits::MetricsError),
     /// The simulator failed.
     #[error(transparent)]
     Sim(#[from] graphop_sim::SimError),
@@ -62,15 +56,9 @@ pub enum BenchError {
     /// Planning failed.
     #[error(transparent)]
     Plan(#[from] graphop_plan::PlanError),
-    /// A planner configuration is invalid.
+    /// A morphology graph could not be built, or a batch could not be packed.
     #[error(transparent)]
-    PlanConfig(#[from] graphop_plan::ConfigError),
-    /// A morphology graph could not be built.
-    #[error(transparent)]
-    Graph(#[from] graphop_morph::GraphError),
-    /// A batch could not be packed.
-    #[error(transparent)]
-    Batch(#[from] graphop_morph::BatchError),
+    Morph(#[from] graphop_morph::MorphError),
     /// A figure's SVG could not be parsed for rendering.
     #[error(transparent)]
     Svg(#[from] resvg::usvg::Error),

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Result, ResultExt as _, bail, ensure, invalid};
-use graphop_plan::{ConfigError, MppiConfig};
+use graphop_plan::{MppiConfig, PlanError};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
 use graphop_wm::{Ablation, FeatureDims, RolloutEdgeFeatures, WmConfig};
 use serde::{Deserialize, Serialize};
@@ -589,7 +589,7 @@ impl Profile {
     fn validate_planning(&self) -> Result<()> {
         let p = &self.planning;
         p.mppi.validate().map_err(|e| match e {
-            ConfigError::Invalid { field, reason } => {
+            PlanError::InvalidConfig { field, reason } => {
                 invalid!("field `planning.mppi.{field}`: {reason}")
             }
             other => invalid!("field `planning.mppi`: {other}"),

@@ -97,94 +97,15 @@ impl Edit {
     }
 }
 
-/// Why an edit cannot be applied.
-#[derive(Debug, thiserror::Error)]
-pub enum EditError {
-    /// The model does not resolve (or a geom has no computable mass).
-    #[error(transparent)]
-    Model(#[from] MjcfError),
-    /// The factor is not finite or not positive.
-    #[error("{quantity}: factor {factor} must be finite and > 0")]
-    InvalidFactor {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// The offending factor.
-        factor: f64,
-    },
-    /// No body with that name.
-    #[error("{quantity}: unknown body `{name}`")]
-    UnknownBody {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// The missing name.
-        name: String,
-    },
-    /// A body named twice in one edit.
-    #[error("{quantity}: body `{name}` named twice")]
-    DuplicateBody {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// The repeated name.
-        name: String,
-    },
-    /// The edit names no body.
-    #[error("{quantity}: no bodies given")]
-    NoBodies {
-        /// The edit's quantity.
-        quantity: &'static str,
-    },
-    /// The body's role does not fit the quantity (root joints are never edited; torso
-    /// mass applies to root bodies only).
-    #[error("{quantity}: body `{body}` {reason}")]
-    WrongBody {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// The body.
-        body: String,
-        /// Why it does not fit.
-        reason: &'static str,
-    },
-    /// The body has nothing this quantity scales (no geom, no limb joint, no actuator).
-    #[error("{quantity}: body `{body}` has no {what}")]
-    NothingToEdit {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// The body.
-        body: String,
-        /// What is missing.
-        what: &'static str,
-    },
-    /// An edit gave a value that is not finite (a factor too large for the quantity).
-    #[error("{quantity}: {path}: edited `{field}` is not finite")]
-    NonFinite {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// Element path of the joint, actuator or body.
-        path: String,
-        /// The edited attribute.
-        field: &'static str,
-    },
-    /// A geom whose length this crate cannot scale.
-    #[error("{quantity}: {path}: cannot scale the length of a {kind} geom")]
-    UnsupportedGeom {
-        /// The edit's quantity.
-        quantity: &'static str,
-        /// Element path of the geom.
-        path: String,
-        /// Geom type keyword.
-        kind: &'static str,
-    },
-}
-
 /// Applies `edits` in order and returns the edited model (the input is untouched).
-pub fn apply(model: &Mjcf, edits: &[Edit]) -> Result<Mjcf, EditError> {
+pub fn apply(model: &Mjcf, edits: &[Edit]) -> Result<Mjcf, MjcfError> {
     let canonical = model.resolve()?;
     let mut out = model.clone();
     let mut lengths_changed = false;
     for edit in edits {
         let q = edit.quantity.name();
         if !edit.factor.is_finite() || edit.factor <= 0.0 {
-            return Err(EditError::InvalidFactor {
+            return Err(MjcfError::InvalidFactor {
                 quantity: q,
                 factor: edit.factor,
             });
@@ -224,10 +145,10 @@ pub fn apply(model: &Mjcf, edits: &[Edit]) -> Result<Mjcf, EditError> {
 /// The edited model must still resolve with finite, non-negative physics: a factor that
 /// overflows a length, mass, damping or gear is an error naming the quantity and element,
 /// never an `inf` written into the model.
-fn check_edited(model: &Mjcf, quantity: &'static str) -> Result<(), EditError> {
+fn check_edited(model: &Mjcf, quantity: &'static str) -> Result<(), MjcfError> {
     let resolved = model.resolve()?;
     inertia::body_mass_properties(&resolved)?;
-    let non_finite = |path: &str, field| EditError::NonFinite {
+    let non_finite = |path: &str, field| MjcfError::EditedNonFinite {
         quantity,
         path: path.to_string(),
         field,
@@ -253,18 +174,18 @@ fn check_edited(model: &Mjcf, quantity: &'static str) -> Result<(), EditError> {
     Ok(())
 }
 
-fn target_bodies(resolved: &ResolvedModel, edit: &Edit) -> Result<Vec<usize>, EditError> {
+fn target_bodies(resolved: &ResolvedModel, edit: &Edit) -> Result<Vec<usize>, MjcfError> {
     let q = edit.quantity.name();
     let mut out = Vec::with_capacity(edit.bodies.len());
     for name in &edit.bodies {
         let index = resolved
             .body_index(name)
-            .ok_or_else(|| EditError::UnknownBody {
+            .ok_or_else(|| MjcfError::UnknownBody {
                 quantity: q,
                 name: name.clone(),
             })?;
         if out.contains(&index) {
-            return Err(EditError::DuplicateBody {
+            return Err(MjcfError::DuplicateBody {
                 quantity: q,
                 name: name.clone(),
             });
@@ -272,14 +193,14 @@ fn target_bodies(resolved: &ResolvedModel, edit: &Edit) -> Result<Vec<usize>, Ed
         let is_root = resolved.bodies[index].parent.is_none();
         match edit.quantity {
             Quantity::TorsoMass if !is_root => {
-                return Err(EditError::WrongBody {
+                return Err(MjcfError::WrongBody {
                     quantity: q,
                     body: name.clone(),
                     reason: "is not a root body",
                 });
             }
             Quantity::JointDamping if is_root => {
-                return Err(EditError::WrongBody {
+                return Err(MjcfError::WrongBody {
                     quantity: q,
                     body: name.clone(),
                     reason: "is a root body (root joints are never edited)",
@@ -296,7 +217,7 @@ fn target_bodies(resolved: &ResolvedModel, edit: &Edit) -> Result<Vec<usize>, Ed
                 .collect();
         }
         if out.is_empty() {
-            return Err(EditError::NoBodies { quantity: q });
+            return Err(MjcfError::NoBodies { quantity: q });
         }
     }
     Ok(out)
@@ -340,7 +261,7 @@ fn scale_length(
     resolved: &ResolvedModel,
     b: usize,
     k: f64,
-) -> Result<(), EditError> {
+) -> Result<(), MjcfError> {
     let q = Quantity::LinkLength.name();
     let rb = &resolved.bodies[b];
     for g in &rb.geoms {
@@ -348,7 +269,7 @@ fn scale_length(
             g.kind,
             GeomType::Sphere | GeomType::Capsule | GeomType::Cylinder
         ) {
-            return Err(EditError::UnsupportedGeom {
+            return Err(MjcfError::UnsupportedGeom {
                 quantity: q,
                 path: g.path.clone(),
                 kind: g.kind.keyword(),
@@ -466,10 +387,10 @@ fn scale_mass(
     b: usize,
     k: f64,
     q: &'static str,
-) -> Result<(), EditError> {
+) -> Result<(), MjcfError> {
     let rb = &resolved.bodies[b];
     if rb.geoms.is_empty() {
-        return Err(EditError::NothingToEdit {
+        return Err(MjcfError::NothingToEdit {
             quantity: q,
             body: rb.name.clone().unwrap_or_default(),
             what: "geom",
@@ -498,7 +419,7 @@ fn scale_damping(
     b: usize,
     k: f64,
     q: &'static str,
-) -> Result<(), EditError> {
+) -> Result<(), MjcfError> {
     let rb = &resolved.bodies[b];
     let joints: Vec<(bool, f64)> = rb
         .joints
@@ -512,7 +433,7 @@ fn scale_damping(
         })
         .collect();
     if !joints.iter().any(|(limb, _)| *limb) {
-        return Err(EditError::NothingToEdit {
+        return Err(MjcfError::NothingToEdit {
             quantity: q,
             body: rb.name.clone().unwrap_or_default(),
             what: "hinge or slide joint",
@@ -538,7 +459,7 @@ fn scale_gear(
     bodies: &[usize],
     k: f64,
     q: &'static str,
-) -> Result<(), EditError> {
+) -> Result<(), MjcfError> {
     let targets: Vec<bool> = resolved
         .actuators
         .iter()
@@ -553,7 +474,7 @@ fn scale_gear(
             .iter()
             .any(|a| a.joint.is_some_and(|j| resolved.joints[j].body == b));
         if !drives {
-            return Err(EditError::NothingToEdit {
+            return Err(MjcfError::NothingToEdit {
                 quantity: q,
                 body: resolved.bodies[b].name.clone().unwrap_or_default(),
                 what: "actuated joint",
@@ -654,7 +575,7 @@ pub fn lowest_points(resolved: &ResolvedModel) -> Vec<(usize, Option<f64>)> {
     out
 }
 
-fn keep_floor_clearance(model: &mut Mjcf, canonical: &ResolvedModel) -> Result<(), EditError> {
+fn keep_floor_clearance(model: &mut Mjcf, canonical: &ResolvedModel) -> Result<(), MjcfError> {
     let before = lowest_points(canonical);
     let resolved = model.resolve()?;
     let after = lowest_points(&resolved);
@@ -769,36 +690,36 @@ mod tests {
         for f in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 apply(&m, &[Edit::new(Quantity::LinkMass, &["foot"], f)]),
-                Err(EditError::InvalidFactor { .. })
+                Err(MjcfError::InvalidFactor { .. })
             ));
         }
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::LinkMass, &["hand"], 1.1)]),
-            Err(EditError::UnknownBody { .. })
+            Err(MjcfError::UnknownBody { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::LinkMass, &["hand"], 1.0)]),
-            Err(EditError::UnknownBody { .. })
+            Err(MjcfError::UnknownBody { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::LinkMass, &["foot", "foot"], 1.1)]),
-            Err(EditError::DuplicateBody { .. })
+            Err(MjcfError::DuplicateBody { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::LinkMass, &[], 1.1)]),
-            Err(EditError::NoBodies { .. })
+            Err(MjcfError::NoBodies { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::TorsoMass, &["foot"], 1.1)]),
-            Err(EditError::WrongBody { .. })
+            Err(MjcfError::WrongBody { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::JointDamping, &["torso"], 1.1)]),
-            Err(EditError::WrongBody { .. })
+            Err(MjcfError::WrongBody { .. })
         ));
         assert!(matches!(
             apply(&m, &[Edit::new(Quantity::ActuatorGear, &["torso"], 1.1)]),
-            Err(EditError::NothingToEdit { .. })
+            Err(MjcfError::NothingToEdit { .. })
         ));
     }
 
@@ -808,12 +729,12 @@ mod tests {
         let m = model("hopper");
         let length = apply(&m, &[edit_all("hopper", Quantity::LinkLength, 1e308)]);
         assert!(
-            matches!(length, Err(EditError::Model(MjcfError::Unphysical { .. }))),
+            matches!(length, Err(MjcfError::Unphysical { .. })),
             "{length:?}"
         );
         let gear = apply(&m, &[edit_all("hopper", Quantity::ActuatorGear, 1e308)]);
         assert!(
-            matches!(gear, Err(EditError::NonFinite { field: "gear", .. })),
+            matches!(gear, Err(MjcfError::EditedNonFinite { field: "gear", .. })),
             "{gear:?}"
         );
     }

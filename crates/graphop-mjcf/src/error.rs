@@ -172,4 +172,76 @@ pub enum MjcfError {
         /// What is not supported.
         message: String,
     },
+    // Edits (`edit::apply`): each names the quantity being edited.
+    /// The factor is not finite or not positive.
+    #[error("{quantity}: factor {factor} must be finite and > 0")]
+    InvalidFactor {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// The offending factor.
+        factor: f64,
+    },
+    /// No body with that name.
+    #[error("{quantity}: unknown body `{name}`")]
+    UnknownBody {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// The missing name.
+        name: String,
+    },
+    /// A body named twice in one edit.
+    #[error("{quantity}: body `{name}` named twice")]
+    DuplicateBody {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// The repeated name.
+        name: String,
+    },
+    /// The edit names no body.
+    #[error("{quantity}: no bodies given")]
+    NoBodies {
+        /// The edit's quantity.
+        quantity: &'static str,
+    },
+    /// The body's role does not fit the quantity (root joints are never edited; torso
+    /// mass applies to root bodies only).
+    #[error("{quantity}: body `{body}` {reason}")]
+    WrongBody {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// The body.
+        body: String,
+        /// Why it does not fit.
+        reason: &'static str,
+    },
+    /// The body has nothing this quantity scales (no geom, no limb joint, no actuator).
+    #[error("{quantity}: body `{body}` has no {what}")]
+    NothingToEdit {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// The body.
+        body: String,
+        /// What is missing.
+        what: &'static str,
+    },
+    /// An edit gave a value that is not finite (a factor too large for the quantity).
+    #[error("{quantity}: {path}: edited `{field}` is not finite")]
+    EditedNonFinite {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// Element path of the joint, actuator or body.
+        path: String,
+        /// The edited attribute.
+        field: &'static str,
+    },
+    /// A geom whose length this crate cannot scale.
+    #[error("{quantity}: {path}: cannot scale the length of a {kind} geom")]
+    UnsupportedGeom {
+        /// The edit's quantity.
+        quantity: &'static str,
+        /// Element path of the geom.
+        path: String,
+        /// Geom type keyword.
+        kind: &'static str,
+    },
 }

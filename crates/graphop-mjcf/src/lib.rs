@@ -24,7 +24,7 @@ pub mod resolve;
 pub mod tree;
 pub mod value;
 
-pub use edit::{Edit, EditError, Quantity, apply};
+pub use edit::{Edit, Quantity, apply};
 pub mod xml;
 
 pub use error::{Location, MjcfError, Span};

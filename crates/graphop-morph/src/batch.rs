@@ -7,46 +7,15 @@
 //! All arrays are row-major `f32` (what the model computes in); shapes are checked by the
 //! constructors, so a value of these types is always consistent.
 
+use crate::error::MorphError;
 use crate::graph::MorphologyGraph;
 use crate::schema::{EDGE_DYNAMIC_DIM, EDGE_STATIC_DIM, NODE_DYNAMIC_DIM, NODE_STATIC_DIM};
 
-/// A shape or index inconsistency in packed data.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum BatchError {
-    /// An array has the wrong length.
-    #[error("{what}: expected {expected} values, got {got}")]
-    Shape {
-        /// Which array.
-        what: String,
-        /// Required length.
-        expected: usize,
-        /// Actual length.
-        got: usize,
-    },
-    /// An index points outside its range.
-    #[error("{what}: index {index} out of range 0..{bound}")]
-    Index {
-        /// Which index.
-        what: String,
-        /// The index.
-        index: usize,
-        /// Its exclusive bound.
-        bound: usize,
-    },
-    /// Parts that must agree do not.
-    #[error("{0}")]
-    Mismatch(String),
-    /// A morphology graph that packed batches cannot carry: they hold one tree per graph,
-    /// rooted at a body on the world, with every joint edge between two bodies.
-    #[error("the world models take one tree of bodies per morphology: {0}")]
-    NotATree(String),
-}
-
-fn check_len(what: &str, got: usize, expected: usize) -> Result<(), BatchError> {
+fn check_len(what: &str, got: usize, expected: usize) -> Result<(), MorphError> {
     if got == expected {
         Ok(())
     } else {
-        Err(BatchError::Shape {
+        Err(MorphError::Shape {
             what: what.to_string(),
             expected,
             got,
@@ -54,11 +23,11 @@ fn check_len(what: &str, got: usize, expected: usize) -> Result<(), BatchError> 
     }
 }
 
-fn check_index(what: &str, index: usize, bound: usize) -> Result<(), BatchError> {
+fn check_index(what: &str, index: usize, bound: usize) -> Result<(), MorphError> {
     if index < bound {
         Ok(())
     } else {
-        Err(BatchError::Index {
+        Err(MorphError::Index {
             what: what.to_string(),
             index,
             bound,
@@ -87,7 +56,7 @@ impl Topology {
         root: usize,
         node_type: Vec<usize>,
         num_types: usize,
-    ) -> Result<Self, BatchError> {
+    ) -> Result<Self, MorphError> {
         check_index("root", root, num_nodes)?;
         for &(p, c) in &edges {
             check_index("edge parent", p, num_nodes)?;
@@ -112,14 +81,14 @@ impl Topology {
 
     /// The topology of a morphology graph; refused when the graph is a forest (several
     /// bodies on the world) or has a joint edge from the world.
-    pub fn of(graph: &MorphologyGraph) -> Result<Self, BatchError> {
+    pub fn of(graph: &MorphologyGraph) -> Result<Self, MorphError> {
         if graph.roots.len() != 1 {
             let names: Vec<&str> = graph
                 .roots
                 .iter()
                 .map(|&r| graph.nodes[r].name.as_str())
                 .collect();
-            return Err(BatchError::NotATree(format!(
+            return Err(MorphError::NotATree(format!(
                 "{} bodies are attached to the world ({})",
                 names.len(),
                 names.join(", ")
@@ -128,7 +97,7 @@ impl Topology {
         let mut edges = Vec::with_capacity(graph.joint_edges.len());
         for e in &graph.joint_edges {
             let Some(parent) = e.parent else {
-                return Err(BatchError::NotATree(format!(
+                return Err(MorphError::NotATree(format!(
                     "joint `{}` is an actuated joint of the root body, an edge from the world",
                     e.name
                 )));
@@ -194,7 +163,7 @@ pub struct GraphBatch {
 
 impl GraphBatch {
     /// Packs the given topologies in order. All must share the number of body types.
-    pub fn pack<'a>(graphs: impl IntoIterator<Item = &'a Topology>) -> Result<Self, BatchError> {
+    pub fn pack<'a>(graphs: impl IntoIterator<Item = &'a Topology>) -> Result<Self, MorphError> {
         let mut b = Self {
             node_offsets: vec![0],
             edge_offsets: vec![0],
@@ -213,7 +182,7 @@ impl GraphBatch {
             if g == 0 {
                 b.num_types = t.num_types;
             } else if t.num_types != b.num_types {
-                return Err(BatchError::Mismatch(format!(
+                return Err(MorphError::Mismatch(format!(
                     "graph {g} has {} body types, graph 0 has {}",
                     t.num_types, b.num_types
                 )));
@@ -330,7 +299,7 @@ impl StaticGraph {
         topology: Topology,
         node_attrs: Vec<f32>,
         edge_attrs: Vec<f32>,
-    ) -> Result<Self, BatchError> {
+    ) -> Result<Self, MorphError> {
         check_len(
             "static node attributes",
             node_attrs.len(),
@@ -350,7 +319,7 @@ impl StaticGraph {
 
     /// The static graph of a morphology graph (attributes rounded to `f32`); refused as
     /// [`Topology::of`] refuses.
-    pub fn of(graph: &MorphologyGraph) -> Result<Self, BatchError> {
+    pub fn of(graph: &MorphologyGraph) -> Result<Self, MorphError> {
         // Rounding to f32 is intended: the model computes in single precision.
         #[allow(clippy::cast_possible_truncation)]
         let to_f32 = |rows: &[f64]| rows.iter().map(|&v| v as f32).collect::<Vec<f32>>();
@@ -389,7 +358,7 @@ impl StaticBatch {
     /// Packs static graphs in order.
     pub fn pack<'a>(
         graphs: impl IntoIterator<Item = &'a StaticGraph> + Clone,
-    ) -> Result<Self, BatchError> {
+    ) -> Result<Self, MorphError> {
         let batch = GraphBatch::pack(graphs.clone().into_iter().map(|g| &g.topology))?;
         let mut node_attrs = Vec::with_capacity(batch.num_nodes() * NODE_STATIC_DIM);
         let mut edge_attrs = Vec::with_capacity(batch.num_edges() * EDGE_STATIC_DIM);
@@ -435,7 +404,7 @@ impl DynamicBatch {
         batch: GraphBatch,
         node_features: Vec<f32>,
         edge_features: Vec<f32>,
-    ) -> Result<Self, BatchError> {
+    ) -> Result<Self, MorphError> {
         check_len(
             "dynamic node features",
             node_features.len(),
@@ -516,7 +485,7 @@ impl SegmentBatch {
         segments: &[Segment],
         horizon: usize,
         obs_dim: usize,
-    ) -> Result<Self, BatchError> {
+    ) -> Result<Self, MorphError> {
         for (b, s) in segments.iter().enumerate() {
             check_index(&format!("segment {b} graph"), s.graph, statics.len())?;
         }
@@ -651,7 +620,7 @@ impl SegmentBatch {
         &self,
         step: usize,
         actions: Option<&[f32]>,
-    ) -> Result<DynamicBatch, BatchError> {
+    ) -> Result<DynamicBatch, MorphError> {
         check_index("step", step, self.horizon + 1)?;
         let (nn, ne, na) = (
             self.topology.num_nodes(),
@@ -771,15 +740,15 @@ mod tests {
         );
         assert!(matches!(
             StaticGraph::new(t.clone(), vec![0.0; 5], vec![]),
-            Err(BatchError::Shape { .. })
+            Err(MorphError::Shape { .. })
         ));
         assert!(matches!(
             Topology::new(2, vec![(0, 2)], vec![], 0, vec![0, 1], 2),
-            Err(BatchError::Index { .. })
+            Err(MorphError::Index { .. })
         ));
         assert!(matches!(
             Topology::new(2, vec![(0, 1)], vec![1], 0, vec![0, 1], 2),
-            Err(BatchError::Index { .. })
+            Err(MorphError::Index { .. })
         ));
         let b = GraphBatch::pack([&t]).unwrap();
         assert!(
@@ -792,7 +761,7 @@ mod tests {
         );
         assert!(matches!(
             DynamicBatch::new(b, vec![0.0; 4], vec![]),
-            Err(BatchError::Shape { .. })
+            Err(MorphError::Shape { .. })
         ));
     }
 
@@ -849,13 +818,13 @@ mod tests {
         bad[1].rewards.pop();
         assert!(matches!(
             SegmentBatch::from_segments(statics.clone(), &bad, h, 11),
-            Err(BatchError::Shape { .. })
+            Err(MorphError::Shape { .. })
         ));
         let mut bad = segs;
         bad[0].graph = 5;
         assert!(matches!(
             SegmentBatch::from_segments(statics, &bad, h, 11),
-            Err(BatchError::Index { .. })
+            Err(MorphError::Index { .. })
         ));
     }
 

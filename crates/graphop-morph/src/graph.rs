@@ -18,48 +18,8 @@ use graphop_mjcf::{
 };
 use serde::Serialize;
 
+use crate::error::MorphError;
 use crate::schema::{EDGE_STATIC_DIM, NODE_STATIC_DIM};
-
-/// Why a model cannot be turned into a morphology graph.
-#[derive(Debug, thiserror::Error)]
-pub enum GraphError {
-    /// The model itself is invalid or unsupported.
-    #[error(transparent)]
-    Mjcf(#[from] MjcfError),
-    /// The graph needs at least one body attached to the world.
-    #[error("{at}: expected at least one body attached to the world, found {found}")]
-    RootCount {
-        /// How many bodies hang from the world (0).
-        found: usize,
-        /// The `<mujoco>` root element.
-        at: Location,
-    },
-    /// A static attribute that is not finite (a catch-all behind graphop-mjcf's own
-    /// physical checks: the graph never carries inf or NaN, which JSON prints as `null`).
-    #[error("{at}: `{field}` is not finite")]
-    NonFinite {
-        /// Where the body or joint is (file:line:column and element path).
-        at: Location,
-        /// The attribute.
-        field: &'static str,
-    },
-    /// A non-root body has a free joint (MuJoCo allows free joints on root bodies only).
-    #[error("{at}: {kind} joint on a non-root body (free joints belong to bodies on the world)")]
-    UnsupportedJoint {
-        /// Where the joint is (file:line:column and element path).
-        at: Location,
-        /// Joint kind.
-        kind: &'static str,
-    },
-    /// An actuator the graph cannot place on a joint edge.
-    #[error("{at}: {reason}")]
-    UnsupportedActuator {
-        /// Where the actuator is (file:line:column and element path).
-        at: Location,
-        /// Why it has no joint edge.
-        reason: String,
-    },
-}
 
 /// Summary of a body's primary geom (the geom with the largest mass, first on ties).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -216,7 +176,7 @@ fn label(name: Option<&String>, path: &str) -> String {
 fn body_nodes(
     resolved: &ResolvedModel,
     props: &[MassProperties],
-) -> Result<Vec<BodyNode>, GraphError> {
+) -> Result<Vec<BodyNode>, MorphError> {
     let mut nodes = Vec::with_capacity(resolved.bodies.len());
     for (body, p) in resolved.bodies.iter().zip(props) {
         let geom = primary_geom(&body.geoms)?.map(|g| GeomSummary {
@@ -245,7 +205,7 @@ fn body_nodes(
 /// joint (`None` for a root joint that stays root state).
 type JointSplit = (Vec<JointEdge>, Vec<RootJoint>, Vec<Option<usize>>);
 
-fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, GraphError> {
+fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, MorphError> {
     let mut actuated = vec![false; resolved.joints.len()];
     for a in &resolved.actuators {
         if let Some(j) = a.joint {
@@ -269,7 +229,7 @@ fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, GraphError> {
             continue;
         }
         if parent.is_some() && j.kind == JointType::Free {
-            return Err(GraphError::UnsupportedJoint {
+            return Err(MorphError::UnsupportedJoint {
                 at: Location::new(&j.span, &j.path),
                 kind: j.kind.keyword(),
             });
@@ -299,10 +259,10 @@ fn actuator_edges(
     resolved: &ResolvedModel,
     edge_of_joint: &[Option<usize>],
     joint_edges: &mut [JointEdge],
-) -> Result<Vec<ActuatorEdge>, GraphError> {
+) -> Result<Vec<ActuatorEdge>, MorphError> {
     let mut actuator_edges = Vec::with_capacity(resolved.actuators.len());
     for (id, a) in resolved.actuators.iter().enumerate() {
-        let refuse = |reason: String| GraphError::UnsupportedActuator {
+        let refuse = |reason: String| MorphError::UnsupportedActuator {
             at: Location::new(&a.span, &a.path),
             reason,
         };
@@ -346,7 +306,7 @@ fn actuator_edges(
 
 impl MorphologyGraph {
     /// Builds the graph of a parsed model.
-    pub fn from_mjcf(model: &Mjcf) -> Result<Self, GraphError> {
+    pub fn from_mjcf(model: &Mjcf) -> Result<Self, MorphError> {
         for section in &model.sections {
             if let Section::Actuator(a) = section
                 && let Some(ActuatorChild::Raw(r)) = a
@@ -354,7 +314,7 @@ impl MorphologyGraph {
                     .iter()
                     .find(|c| matches!(c, ActuatorChild::Raw(_)))
             {
-                return Err(GraphError::UnsupportedActuator {
+                return Err(MorphError::UnsupportedActuator {
                     at: Location::new(&r.span, &format!("actuator/{}", r.name)),
                     reason: format!("actuator kind <{}> is not supported", r.name),
                 });
@@ -368,7 +328,7 @@ impl MorphologyGraph {
             &props,
         )
         .map_err(|e| match e {
-            GraphError::RootCount { found: 0, .. } => GraphError::RootCount {
+            MorphError::RootCount { found: 0, .. } => MorphError::RootCount {
                 found: 0,
                 at: Location::new(&model.span, ""),
             },
@@ -377,7 +337,7 @@ impl MorphologyGraph {
     }
 
     /// Parses MJCF text and builds its graph.
-    pub fn from_mjcf_str(text: &str) -> Result<Self, GraphError> {
+    pub fn from_mjcf_str(text: &str) -> Result<Self, MorphError> {
         Self::from_mjcf(&Mjcf::parse_str(text)?)
     }
 
@@ -386,14 +346,14 @@ impl MorphologyGraph {
         model: Option<String>,
         resolved: &ResolvedModel,
         props: &[MassProperties],
-    ) -> Result<Self, GraphError> {
+    ) -> Result<Self, MorphError> {
         let roots: Vec<usize> = (0..resolved.bodies.len())
             .filter(|&i| resolved.bodies[i].parent.is_none())
             .collect();
         let Some(&root) = roots.first() else {
             // Without a body there is no element to point at here: `from_mjcf` puts the
             // model's root element in.
-            return Err(GraphError::RootCount {
+            return Err(MorphError::RootCount {
                 found: 0,
                 at: Location::new(&Default::default(), "worldbody"),
             });
@@ -416,8 +376,8 @@ impl MorphologyGraph {
         Ok(graph)
     }
 
-    /// Every number of the graph is finite (see [`GraphError::NonFinite`]).
-    fn check_finite(&self, resolved: &ResolvedModel) -> Result<(), GraphError> {
+    /// Every number of the graph is finite (see [`MorphError::NonFinite`]).
+    fn check_finite(&self, resolved: &ResolvedModel) -> Result<(), MorphError> {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         for (i, (n, row)) in self.nodes.iter().zip(self.node_static()).enumerate() {
             let bad = if !finite(&row) {
@@ -429,7 +389,7 @@ impl MorphologyGraph {
             };
             if let Some(field) = bad {
                 let body = &resolved.bodies[i];
-                return Err(GraphError::NonFinite {
+                return Err(MorphError::NonFinite {
                     at: Location::new(&body.span, &body.path),
                     field,
                 });
@@ -438,7 +398,7 @@ impl MorphologyGraph {
         for (e, row) in self.joint_edges.iter().zip(self.edge_static()) {
             if !finite(&row) {
                 let joint = &resolved.joints[e.joint_id];
-                return Err(GraphError::NonFinite {
+                return Err(MorphError::NonFinite {
                     at: Location::new(&joint.span, &joint.path),
                     field: "static attributes",
                 });
@@ -872,12 +832,12 @@ pub(crate) mod tests {
     #[test]
     fn unsupported_structures_are_typed_errors() {
         match MorphologyGraph::from_mjcf_str("<mujoco>\n<worldbody/></mujoco>") {
-            Err(GraphError::RootCount { found: 0, at }) => assert_eq!(at.line, 1),
+            Err(MorphError::RootCount { found: 0, at }) => assert_eq!(at.line, 1),
             other => panic!("unexpected {other:?}"),
         }
         let free = "<mujoco><worldbody><body><geom size=\"1\"/><body><freejoint/><geom size=\"1\"/></body></body></worldbody></mujoco>";
         match MorphologyGraph::from_mjcf_str(free) {
-            Err(GraphError::UnsupportedJoint { at, kind: "free" }) => {
+            Err(MorphError::UnsupportedJoint { at, kind: "free" }) => {
                 assert_eq!(at.path, "worldbody/body/body/freejoint");
             }
             other => panic!("unexpected {other:?}"),
@@ -885,7 +845,7 @@ pub(crate) mod tests {
         let raw = "<mujoco><worldbody><body><geom size=\"1\"/></body></worldbody><actuator><muscle/></actuator></mujoco>";
         assert!(matches!(
             MorphologyGraph::from_mjcf_str(raw),
-            Err(GraphError::UnsupportedActuator { .. })
+            Err(MorphError::UnsupportedActuator { .. })
         ));
         for (target, actuated) in [
             ("tendon=\"t\"", "tendon transmission (tendon=\"t\")"),
@@ -897,7 +857,7 @@ pub(crate) mod tests {
                  <actuator><motor name=\"m\" {target}/></actuator></mujoco>"
             );
             match MorphologyGraph::from_mjcf_str(&text) {
-                Err(e @ GraphError::UnsupportedActuator { .. }) => {
+                Err(e @ MorphError::UnsupportedActuator { .. }) => {
                     let message = e.to_string();
                     assert!(message.contains("actuator/motor[m]"), "{message}");
                     assert!(message.contains(actuated), "{message}");
@@ -907,7 +867,7 @@ pub(crate) mod tests {
         }
         let ball = "<mujoco><worldbody><body><geom size=\"1\"/><body><joint name=\"b\" type=\"ball\"/><geom size=\"1\"/></body></body></worldbody><actuator><motor joint=\"b\"/></actuator></mujoco>";
         match MorphologyGraph::from_mjcf_str(ball) {
-            Err(e @ GraphError::UnsupportedActuator { .. }) => {
+            Err(e @ MorphError::UnsupportedActuator { .. }) => {
                 assert!(e.to_string().contains("ball joint"), "{e}");
             }
             other => panic!("unexpected {other:?}"),
@@ -961,7 +921,7 @@ pub(crate) mod tests {
         assert_eq!(g.num_body_types, 2);
         assert!(matches!(
             crate::Topology::of(&g),
-            Err(crate::BatchError::NotATree(_))
+            Err(crate::MorphError::NotATree(_))
         ));
     }
 }

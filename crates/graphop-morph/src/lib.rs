@@ -18,17 +18,17 @@
 #![forbid(unsafe_code)]
 
 pub mod batch;
+mod error;
 pub mod graph;
 pub mod mask;
 pub mod schema;
 
 pub use batch::{
-    BatchError, DynamicBatch, GraphBatch, PairedSegmentBatch, Segment, SegmentBatch, SegmentSource,
+    DynamicBatch, GraphBatch, PairedSegmentBatch, Segment, SegmentBatch, SegmentSource,
     StaticBatch, StaticGraph, Topology,
 };
-pub use graph::{
-    ActuatorEdge, BodyNode, GeomSummary, GraphError, JointEdge, MorphologyGraph, RootJoint,
-};
+pub use error::MorphError;
+pub use graph::{ActuatorEdge, BodyNode, GeomSummary, JointEdge, MorphologyGraph, RootJoint};
 pub use schema::{
     Column, EDGE_ACTION_COLUMN, EDGE_DYNAMIC, EDGE_DYNAMIC_DIM, EDGE_DYNAMIC_NAMES, EDGE_STATIC,
     EDGE_STATIC_DIM, EDGE_STATIC_NAMES, FeatureKind, FeatureSchema, NODE_DYNAMIC, NODE_DYNAMIC_DIM,

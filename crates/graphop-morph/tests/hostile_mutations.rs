@@ -11,7 +11,7 @@
 //! (default 3,000, about 2 s in a debug build); set it higher for a longer campaign.
 
 use graphop_mjcf::{Edit, Mjcf, MjcfError, Quantity, apply};
-use graphop_morph::{GraphError, MorphologyGraph};
+use graphop_morph::{MorphError, MorphologyGraph};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use serde_json::Value;
@@ -158,17 +158,31 @@ fn mjcf_located(e: &MjcfError) -> bool {
         | MjcfError::Limit { at, .. }
         | MjcfError::Unphysical { at, .. }
         | MjcfError::Unsupported { at, .. } => at,
+        // Edit errors (`edit::apply`) name the quantity and body; parsing never raises them.
+        MjcfError::InvalidFactor { .. }
+        | MjcfError::UnknownBody { .. }
+        | MjcfError::DuplicateBody { .. }
+        | MjcfError::NoBodies { .. }
+        | MjcfError::WrongBody { .. }
+        | MjcfError::NothingToEdit { .. }
+        | MjcfError::EditedNonFinite { .. }
+        | MjcfError::UnsupportedGeom { .. } => return false,
     };
     at.line >= 1
 }
 
-fn graph_located(e: &GraphError) -> bool {
+fn graph_located(e: &MorphError) -> bool {
     match e {
-        GraphError::Mjcf(inner) => mjcf_located(inner),
-        GraphError::RootCount { at, .. }
-        | GraphError::UnsupportedJoint { at, .. }
-        | GraphError::UnsupportedActuator { at, .. }
-        | GraphError::NonFinite { at, .. } => at.line >= 1,
+        MorphError::Mjcf(inner) => mjcf_located(inner),
+        MorphError::RootCount { at, .. }
+        | MorphError::UnsupportedJoint { at, .. }
+        | MorphError::UnsupportedActuator { at, .. }
+        | MorphError::NonFinite { at, .. } => at.line >= 1,
+        // Packing errors concern batches, which graph building never raises.
+        MorphError::Shape { .. }
+        | MorphError::Index { .. }
+        | MorphError::Mismatch(_)
+        | MorphError::NotATree(_) => false,
     }
 }
 
@@ -212,7 +226,7 @@ enum Outcome {
     /// Refused by the reader, with a location.
     ParseError,
     /// Read, refused by the graph builder, with a location.
-    GraphError,
+    MorphError,
     /// A graph, checked finite, with its edits.
     Graph,
 }
@@ -226,7 +240,7 @@ fn run_case(text: &str) -> Result<Outcome, String> {
     };
     let graph = match MorphologyGraph::from_mjcf(&model) {
         Ok(g) => g,
-        Err(e) if graph_located(&e) => return Ok(Outcome::GraphError),
+        Err(e) if graph_located(&e) => return Ok(Outcome::MorphError),
         Err(e) => return Err(format!("graph error without a location: {e}")),
     };
     check_graph(&graph)?;

@@ -1,6 +1,6 @@
 //! The MPPI configuration, its reference preset and its validation.
 
-use crate::error::ConfigError;
+use crate::error::PlanError;
 use serde::{Deserialize, Serialize};
 
 /// Settings of TD-MPC2's MPPI planner (paper Sec. "Model-Based Control with Variable Graphs").
@@ -52,8 +52,8 @@ impl MppiConfig {
 
     /// Parses a TOML table (every field required, unknown fields rejected) and validates
     /// it; `origin` names the source in error messages.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<MppiConfig, ConfigError> {
-        let config: MppiConfig = toml::from_str(text).map_err(|e| ConfigError::Toml {
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<MppiConfig, PlanError> {
+        let config: MppiConfig = toml::from_str(text).map_err(|e| PlanError::ConfigToml {
             origin: origin.to_owned(),
             source: Box::new(e),
         })?;
@@ -67,9 +67,9 @@ impl MppiConfig {
     }
 
     /// Checks every range; the planner refuses a configuration that fails.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), PlanError> {
         let invalid =
-            |field: &'static str, reason: String| Err(ConfigError::Invalid { field, reason });
+            |field: &'static str, reason: String| Err(PlanError::InvalidConfig { field, reason });
         if self.horizon == 0 {
             return invalid("horizon", "must be at least 1".into());
         }
@@ -193,7 +193,7 @@ mod tests {
             let mut c = MppiConfig::reference();
             edit(&mut c);
             match c.validate() {
-                Err(ConfigError::Invalid { field: f, .. }) => assert_eq!(f, field),
+                Err(PlanError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
                 other => panic!("{field}: {other:?}"),
             }
         }
@@ -201,7 +201,7 @@ mod tests {
         let bad = REFERENCE_TOML.replace("discount = 0.99", "discount = 0.0");
         assert!(matches!(
             MppiConfig::from_toml_str(&bad, "x"),
-            Err(ConfigError::Invalid {
+            Err(PlanError::InvalidConfig {
                 field: "discount",
                 ..
             })

@@ -1,16 +1,16 @@
-//! The error types of the planning layer.
+//! The planning layer's one error type.
 
 use graphop_sim::SimError;
 
 /// A boxed error raised by a [`crate::PlanningModel`] implementation.
 pub type ModelError = Box<dyn std::error::Error + Send + Sync + 'static>;
 
-/// A planner configuration that cannot be used.
+/// Everything that can go wrong while planning or evaluating.
 #[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// A field out of its valid range.
+pub enum PlanError {
+    /// A planner configuration field out of its valid range.
     #[error("invalid planner configuration: {field} {reason}")]
-    Invalid {
+    InvalidConfig {
         /// The offending field, as named in the TOML file.
         field: &'static str,
         /// Why it is rejected.
@@ -18,20 +18,12 @@ pub enum ConfigError {
     },
     /// The TOML text does not parse into an `MppiConfig` (the message names line and column).
     #[error("{origin}: {source}")]
-    Toml {
+    ConfigToml {
         /// Where the text came from (a file path or a description).
         origin: String,
         /// The parser's error, with the position of the problem.
         source: Box<toml::de::Error>,
     },
-}
-
-/// Everything that can go wrong while planning or evaluating.
-#[derive(Debug, thiserror::Error)]
-pub enum PlanError {
-    /// The planner configuration is invalid.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
     /// The model raised an error.
     #[error("world model failed during {during}: {source}")]
     Model {
@@ -40,10 +32,10 @@ pub enum PlanError {
         /// The model's error.
         source: ModelError,
     },
-    /// The model returned a buffer of the wrong length.
-    #[error("model output {what} has {got} entries, expected {expected}")]
+    /// A model input or output buffer of the wrong length.
+    #[error("model buffer {what} has {got} entries, expected {expected}")]
     ModelOutput {
-        /// Which output.
+        /// Which input or output.
         what: &'static str,
         /// Expected length.
         expected: usize,

@@ -47,7 +47,7 @@ pub use agent::{
     run_online, run_online_with,
 };
 pub use config::MppiConfig;
-pub use error::{ConfigError, ModelError, PlanError};
+pub use error::{ModelError, PlanError};
 pub use eval::{
     Controller, Episode, EvaluationEnv, PlannerController, UniformRandom, mean_return,
     normalized_return, run_episode, run_episodes,

@@ -17,7 +17,7 @@
 //!    as the next warm start.
 
 use crate::config::MppiConfig;
-use crate::error::{ConfigError, PlanError};
+use crate::error::PlanError;
 use crate::model::{KnownReward, PlanningModel, Rollout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -343,7 +343,7 @@ pub struct Mppi {
 impl Mppi {
     /// A planner with `config`, drawing every random number from
     /// `ChaCha8Rng::seed_from_u64(seed)`.
-    pub fn new(config: MppiConfig, seed: u64) -> Result<Mppi, ConfigError> {
+    pub fn new(config: MppiConfig, seed: u64) -> Result<Mppi, PlanError> {
         config.validate()?;
         Ok(Mppi {
             config,
@@ -588,7 +588,7 @@ mod tests {
     impl PlanningModel for Recording {
         type Observation = graphop_sim::Observation;
         type Latent = crate::point_mass::PointMassStates;
-        type Error = crate::point_mass::PointMassShapeError;
+        type Error = crate::error::PlanError;
         fn action_dim(&self) -> usize {
             self.inner.action_dim()
         }
@@ -644,7 +644,7 @@ mod tests {
             impl PlanningModel for Plain<'_> {
                 type Observation = graphop_sim::Observation;
                 type Latent = crate::point_mass::PointMassStates;
-                type Error = crate::point_mass::PointMassShapeError;
+                type Error = crate::error::PlanError;
                 fn action_dim(&self) -> usize {
                     self.0.action_dim()
                 }

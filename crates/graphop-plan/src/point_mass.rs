@@ -6,6 +6,7 @@
 //! ctrl_cost·‖a‖²`. No terminal states; episodes are truncated after `max_steps`.
 //! The observation vector is `p ++ v`; it is the full state, so the model is exact.
 
+use crate::error::PlanError;
 use crate::eval::EvaluationEnv;
 use crate::model::{Decoded, PlanningModel, Transition};
 use graphop_sim::{Env, Observation, SimError, Step, StepInfo, WarningCounts};
@@ -207,18 +208,6 @@ impl EvaluationEnv for PointMassEnv {
 #[derive(Clone, Debug, PartialEq)]
 pub struct PointMassStates(pub Vec<f64>);
 
-/// The error of the point-mass model: an input of the wrong shape.
-#[derive(Debug, thiserror::Error)]
-#[error("point-mass model: {what} has {got} entries, expected {expected}")]
-pub struct PointMassShapeError {
-    /// Which input.
-    pub what: &'static str,
-    /// Expected length.
-    pub expected: usize,
-    /// Actual length.
-    pub got: usize,
-}
-
 /// The exact model of a [`PointMassEnv`]: true dynamics and reward, terminal value 0, and
 /// optionally a noisy proportional-derivative controller as a policy prior.
 #[derive(Clone, Debug)]
@@ -255,7 +244,8 @@ impl PointMassModel {
 impl PlanningModel for PointMassModel {
     type Observation = Observation;
     type Latent = PointMassStates;
-    type Error = PointMassShapeError;
+    /// An input of the wrong shape is a [`PlanError::ModelOutput`] naming the input.
+    type Error = PlanError;
 
     fn action_dim(&self) -> usize {
         self.spec.dim()
@@ -264,7 +254,7 @@ impl PlanningModel for PointMassModel {
     fn encode(&mut self, observation: &Observation) -> Result<PointMassStates, Self::Error> {
         let expected = 2 * self.spec.dim();
         if observation.vector.len() != expected {
-            return Err(PointMassShapeError {
+            return Err(PlanError::ModelOutput {
                 what: "observation",
                 expected,
                 got: observation.vector.len(),
@@ -289,7 +279,7 @@ impl PlanningModel for PointMassModel {
         let d = self.spec.dim();
         let n = self.rows(states);
         if actions.len() != n * d {
-            return Err(PointMassShapeError {
+            return Err(PlanError::ModelOutput {
                 what: "actions",
                 expected: n * d,
                 got: actions.len(),
@@ -392,7 +382,14 @@ mod tests {
         let mut model = PointMassModel::new(spec);
         let z = model.encode(&env.reset(0)).unwrap();
         let err = model.step(&z, &[0.0; 3]).unwrap_err();
-        assert_eq!((err.what, err.expected, err.got), ("actions", 2, 3));
+        assert!(matches!(
+            err,
+            PlanError::ModelOutput {
+                what: "actions",
+                expected: 2,
+                got: 3
+            }
+        ));
     }
 
     #[test]

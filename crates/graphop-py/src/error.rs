@@ -13,18 +13,12 @@ pub enum BindingError {
     /// The simulator refused a model, an action or a state.
     #[error(transparent)]
     Sim(#[from] graphop_sim::SimError),
-    /// A task family name that is not hopper, walker2d or half_cheetah.
-    #[error(transparent)]
-    Task(#[from] graphop_sim::UnknownTask),
-    /// The split table, the split generation or a variant's MJCF edit failed.
+    /// The split table, the split generation, a variant's MJCF edit, or a dataset failed.
     #[error(transparent)]
     Splits(#[from] graphop_splits::SplitsError),
-    /// Collecting, storing or loading a dataset failed.
-    #[error(transparent)]
-    Dataset(#[from] graphop_splits::DatasetError),
     /// The morphology graph of a model could not be built.
     #[error(transparent)]
-    Graph(#[from] graphop_morph::GraphError),
+    Graph(#[from] graphop_morph::MorphError),
     /// An MJCF text could not be parsed.
     #[error(transparent)]
     Mjcf(#[from] graphop_mjcf::MjcfError),

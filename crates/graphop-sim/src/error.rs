@@ -9,6 +9,9 @@ use std::path::PathBuf;
 /// [`crate::runtime`]).
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A task name that is not one of `hopper`, `walker2d`, `half_cheetah`, `swimmer`, `ant`.
+    #[error("unknown task {0:?}: expected hopper, walker2d, half_cheetah, swimmer or ant")]
+    UnknownTask(String),
     /// The linked `libmujoco` is not the version the bindings were generated from.
     #[error(
         "libmujoco reports version {library}, the bindings were generated for {bindings}: \

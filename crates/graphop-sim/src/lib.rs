@@ -46,7 +46,7 @@ pub use rollout::{
     rollout, rollout_from, rollout_from_state, rollout_with_planner,
 };
 pub use task::{
-    ContactCost, HealthRule, Progress, RewardTerms, RootKind, Task, TaskSpec, UnknownTask,
-    VelocityNoise, numpy_sum,
+    ContactCost, HealthRule, Progress, RewardTerms, RootKind, Task, TaskSpec, VelocityNoise,
+    numpy_sum,
 };
 pub use transfer::{AlignedState, Aligner};

@@ -8,6 +8,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use crate::error::SimError;
+
 /// A locomotion task family (the paper's Hopper, Walker2d and HalfCheetah benchmarks, and
 /// gymnasium's Swimmer and Ant).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -284,21 +286,18 @@ impl fmt::Display for Task {
     }
 }
 
-/// A task name that is not one of `hopper`, `walker2d`, `half_cheetah`, `swimmer`, `ant`.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown task {0:?}: expected hopper, walker2d, half_cheetah, swimmer or ant")]
-pub struct UnknownTask(pub String);
-
 impl FromStr for Task {
-    type Err = UnknownTask;
-    fn from_str(s: &str) -> Result<Task, UnknownTask> {
+    type Err = SimError;
+    /// The task of a name (`half_cheetah` also as `halfcheetah` or `cheetah`);
+    /// [`SimError::UnknownTask`] for any other name.
+    fn from_str(s: &str) -> Result<Task, SimError> {
         match s {
             "hopper" => Ok(Task::Hopper),
             "walker2d" => Ok(Task::Walker2d),
             "half_cheetah" | "halfcheetah" | "cheetah" => Ok(Task::HalfCheetah),
             "swimmer" => Ok(Task::Swimmer),
             "ant" => Ok(Task::Ant),
-            other => Err(UnknownTask(other.to_owned())),
+            other => Err(SimError::UnknownTask(other.to_owned())),
         }
     }
 }
@@ -606,7 +605,7 @@ mod tests {
     #[test]
     fn task_names_round_trip() {
         for t in Task::ALL {
-            assert_eq!(t.name().parse::<Task>(), Ok(t));
+            assert_eq!(t.name().parse::<Task>().ok(), Some(t));
         }
         assert!("humanoid".parse::<Task>().is_err());
     }

@@ -29,7 +29,7 @@ use graphop_morph::{
 };
 use graphop_sim::{
     EDGE_FEATURE_DIM, EDGE_FEATURE_NAMES, EnvConfig, Model, NODE_FEATURE_DIM, NODE_FEATURE_NAMES,
-    NoiseSpec, PairedJob, RolloutJob, SimError, Task, Trajectory,
+    NoiseSpec, PairedJob, RolloutJob, Task, Trajectory,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -52,68 +52,6 @@ pub const FORMAT: &str = "graphop-dataset-v2";
 /// Segment collections stop retrying a segment whose simulation diverged after this many
 /// seeds.
 pub const MAX_ATTEMPTS: u64 = 16;
-
-/// Everything that can go wrong collecting, storing or loading datasets.
-#[derive(Debug, thiserror::Error)]
-pub enum DatasetError {
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
-    /// A dataset file is truncated, corrupted or not a dataset of this format.
-    #[error("{path}: corrupt dataset: {reason}")]
-    Corrupt {
-        /// The file.
-        path: PathBuf,
-        /// What failed (parse, checksum, array shape).
-        reason: String,
-    },
-    /// A collection config field is out of range.
-    #[error("collection config field `{field}`: {message}")]
-    Config {
-        /// The field.
-        field: &'static str,
-        /// What is wrong with it.
-        message: String,
-    },
-    /// The split definition or the variant MJCF failed.
-    #[error(transparent)]
-    Splits(#[from] SplitsError),
-    /// The simulator refused a variant or a rollout.
-    #[error("variant {id}: {source}")]
-    Sim {
-        /// The variant id.
-        id: String,
-        /// The simulator's error.
-        source: SimError,
-    },
-    /// The morphology graph of a variant could not be built or does not match the simulator's
-    /// feature layout.
-    #[error("variant {id}: graph: {message}")]
-    Graph {
-        /// The variant id.
-        id: String,
-        /// What failed.
-        message: String,
-    },
-    /// Every seed tried for a segment diverged.
-    #[error("variant {id}: segment {segment} diverged with {attempts} seeds")]
-    Diverged {
-        /// The variant (or pair) id.
-        id: String,
-        /// The segment index.
-        segment: usize,
-        /// Seeds tried.
-        attempts: u64,
-    },
-    /// A request the loaded data cannot serve (empty source, horizon too long, wrong split).
-    #[error("{0}")]
-    Request(String),
-}
 
 /// One exploration policy of the collection mix.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -221,19 +159,20 @@ impl CollectionConfig {
     }
 
     /// Parses a TOML config and validates it.
-    pub fn from_toml(text: &str, origin: &str) -> Result<CollectionConfig, DatasetError> {
-        let config: CollectionConfig = toml::from_str(text).map_err(|e| DatasetError::Config {
-            field: "(file)",
-            message: format!("{origin}: {e}"),
-        })?;
+    pub fn from_toml(text: &str, origin: &str) -> Result<CollectionConfig, SplitsError> {
+        let config: CollectionConfig =
+            toml::from_str(text).map_err(|e| SplitsError::CollectionConfig {
+                field: "(file)",
+                message: format!("{origin}: {e}"),
+            })?;
         config.validate()?;
         Ok(config)
     }
 
     /// Checks the ranges.
-    pub fn validate(&self) -> Result<(), DatasetError> {
+    pub fn validate(&self) -> Result<(), SplitsError> {
         let fail = |field, message: &str| {
-            Err(DatasetError::Config {
+            Err(SplitsError::CollectionConfig {
                 field,
                 message: message.to_string(),
             })
@@ -442,26 +381,26 @@ pub struct PreparedVariant {
 impl PreparedVariant {
     /// Writes the variant's MJCF, compiles it and builds its graph, checking that the graph's
     /// nodes and edges are the simulator's feature rows in the same order.
-    pub fn new(fm: &FamilyModel, variant: &Variant) -> Result<PreparedVariant, DatasetError> {
+    pub fn new(fm: &FamilyModel, variant: &Variant) -> Result<PreparedVariant, SplitsError> {
         let edited = fm.variant(&variant.morphology)?;
         let mjcf = edited.to_mjcf_string();
         let id = variant.id.clone();
         let model = Arc::new(
-            Model::from_xml_str(&mjcf).map_err(|source| DatasetError::Sim {
+            Model::from_xml_str(&mjcf).map_err(|source| SplitsError::Sim {
                 id: id.clone(),
                 source,
             })?,
         );
-        let graph = MorphologyGraph::from_mjcf(&edited).map_err(|e| DatasetError::Graph {
+        let graph = MorphologyGraph::from_mjcf(&edited).map_err(|e| SplitsError::VariantGraph {
             id: id.clone(),
             message: e.to_string(),
         })?;
         let layout =
-            graphop_sim::FeatureLayout::new(&model).map_err(|source| DatasetError::Sim {
+            graphop_sim::FeatureLayout::new(&model).map_err(|source| SplitsError::Sim {
                 id: id.clone(),
                 source,
             })?;
-        let mismatch = |message: String| DatasetError::Graph {
+        let mismatch = |message: String| SplitsError::VariantGraph {
             id: id.clone(),
             message,
         };
@@ -593,10 +532,10 @@ pub fn collect_variant(
     family: &str,
     variant: &PreparedVariant,
     config: &CollectionConfig,
-) -> Result<VariantDataset, DatasetError> {
+) -> Result<VariantDataset, SplitsError> {
     config.validate()?;
     let sha = variant.info.mjcf_sha256.as_str();
-    let results: Vec<Result<(u64, Trajectory), DatasetError>> = (0..config.segments_per_variant)
+    let results: Vec<Result<(u64, Trajectory), SplitsError>> = (0..config.segments_per_variant)
         .into_par_iter()
         .map(|i| {
             let policy = config.policies[i % config.policies.len()];
@@ -609,7 +548,7 @@ pub fn collect_variant(
                     noise: policy.noise(),
                     steps: config.segment_length,
                 };
-                let t = job.run().map_err(|source| DatasetError::Sim {
+                let t = job.run().map_err(|source| SplitsError::Sim {
                     id: variant.info.id.clone(),
                     source,
                 })?;
@@ -617,7 +556,7 @@ pub fn collect_variant(
                     return Ok((job.seed, t));
                 }
             }
-            Err(DatasetError::Diverged {
+            Err(SplitsError::Diverged {
                 id: variant.info.id.clone(),
                 segment: i,
                 attempts: MAX_ATTEMPTS,
@@ -650,18 +589,18 @@ pub fn collect_pair(
     (a, a_data): (&PreparedVariant, &VariantDataset),
     b: &PreparedVariant,
     config: &CollectionConfig,
-) -> Result<PairDataset, DatasetError> {
+) -> Result<PairDataset, SplitsError> {
     config.validate()?;
     let shas = [a.info.mjcf_sha256.as_str(), b.info.mjcf_sha256.as_str()];
     let pair_id = format!("{}_{}", a.info.id, b.info.id);
-    let results: Vec<Result<(PairOrigin, Trajectory, Trajectory), DatasetError>> =
+    let results: Vec<Result<(PairOrigin, Trajectory, Trajectory), SplitsError>> =
         (0..config.paired_segments_per_pair)
             .into_par_iter()
             .map(|i| {
                 for attempt in 0..MAX_ATTEMPTS {
                     let origin = PairOrigin::draw(segment_seed(config, &shas, i, attempt), a_data);
                     let (ta, tb) = origin.job(task, a, b, a_data).run().map_err(|source| {
-                        DatasetError::Sim {
+                        SplitsError::Sim {
                             id: pair_id.clone(),
                             source,
                         }
@@ -672,7 +611,7 @@ pub fn collect_pair(
                         return Ok((origin, ta, tb));
                     }
                 }
-                Err(DatasetError::Diverged {
+                Err(SplitsError::Diverged {
                     id: pair_id.clone(),
                     segment: i,
                     attempts: MAX_ATTEMPTS,
@@ -994,8 +933,8 @@ struct Decoded<'a> {
     tensors: SafeTensors<'a>,
 }
 
-fn decode<'a>(path: &Path, bytes: &'a [u8]) -> Result<Decoded<'a>, DatasetError> {
-    let corrupt = |reason: String| DatasetError::Corrupt {
+fn decode<'a>(path: &Path, bytes: &'a [u8]) -> Result<Decoded<'a>, SplitsError> {
+    let corrupt = |reason: String| SplitsError::CorruptDataset {
         path: path.to_path_buf(),
         reason,
     };
@@ -1039,14 +978,14 @@ fn decode<'a>(path: &Path, bytes: &'a [u8]) -> Result<Decoded<'a>, DatasetError>
 }
 
 impl Decoded<'_> {
-    fn corrupt(&self, reason: String) -> DatasetError {
-        DatasetError::Corrupt {
+    fn corrupt(&self, reason: String) -> SplitsError {
+        SplitsError::CorruptDataset {
             path: self.path.clone(),
             reason,
         }
     }
 
-    fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], DatasetError> {
+    fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], SplitsError> {
         let t = self
             .tensors
             .tensor(name)
@@ -1061,7 +1000,7 @@ impl Decoded<'_> {
         Ok(t.data())
     }
 
-    fn shape(&self, name: &str) -> Result<Vec<usize>, DatasetError> {
+    fn shape(&self, name: &str) -> Result<Vec<usize>, SplitsError> {
         Ok(self
             .tensors
             .tensor(name)
@@ -1070,28 +1009,28 @@ impl Decoded<'_> {
             .to_vec())
     }
 
-    fn f32s(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, DatasetError> {
+    fn f32s(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, SplitsError> {
         Ok(self
             .raw(name, Dtype::F32, shape)?
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
             .collect())
     }
-    fn f64s(&self, name: &str, shape: &[usize]) -> Result<Vec<f64>, DatasetError> {
+    fn f64s(&self, name: &str, shape: &[usize]) -> Result<Vec<f64>, SplitsError> {
         Ok(self
             .raw(name, Dtype::F64, shape)?
             .chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
             .collect())
     }
-    fn u64s(&self, name: &str, shape: &[usize]) -> Result<Vec<u64>, DatasetError> {
+    fn u64s(&self, name: &str, shape: &[usize]) -> Result<Vec<u64>, SplitsError> {
         Ok(self
             .raw(name, Dtype::U64, shape)?
             .chunks_exact(8)
             .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
             .collect())
     }
-    fn indices(&self, name: &str, shape: &[usize]) -> Result<Vec<usize>, DatasetError> {
+    fn indices(&self, name: &str, shape: &[usize]) -> Result<Vec<usize>, SplitsError> {
         self.raw(name, Dtype::I64, shape)?
             .chunks_exact(8)
             .map(|c| {
@@ -1101,7 +1040,7 @@ impl Decoded<'_> {
             .collect()
     }
 
-    fn segments(&self, prefix: &str) -> Result<SegmentArrays, DatasetError> {
+    fn segments(&self, prefix: &str) -> Result<SegmentArrays, SplitsError> {
         let p = |n: &str| format!("{prefix}{n}");
         let nf = self.shape(&p("node_features"))?;
         let ef = self.shape(&p("edge_features"))?;
@@ -1164,17 +1103,17 @@ impl Decoded<'_> {
     }
 }
 
-fn read(path: &Path) -> Result<Vec<u8>, DatasetError> {
-    std::fs::read(path).map_err(|source| DatasetError::Io {
+fn read(path: &Path) -> Result<Vec<u8>, SplitsError> {
+    std::fs::read(path).map_err(|source| SplitsError::DatasetIo {
         path: path.to_path_buf(),
         source,
     })
 }
 
-fn write(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+fn write(path: &Path, bytes: &[u8]) -> Result<(), SplitsError> {
     // Not flushed to disk: a file torn by a system crash fails its checksum and is collected
     // again, and skipping the flush keeps the pipeline at the simulator's rate.
-    write_atomic_with(path, bytes, false).map_err(|source| DatasetError::Io {
+    write_atomic_with(path, bytes, false).map_err(|source| SplitsError::DatasetIo {
         path: path.to_path_buf(),
         source,
     })
@@ -1208,7 +1147,7 @@ impl VariantDataset {
     }
 
     /// Parses and verifies file bytes (`path` names the file in errors).
-    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<VariantDataset, DatasetError> {
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<VariantDataset, SplitsError> {
         let d = decode(path, bytes)?;
         if d.meta.variants.len() != 1 {
             return Err(d.corrupt("a variant file must name one variant".into()));
@@ -1223,12 +1162,12 @@ impl VariantDataset {
     }
 
     /// Writes the file atomically.
-    pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
+    pub fn save(&self, path: &Path) -> Result<(), SplitsError> {
         write(path, &self.to_bytes())
     }
 
     /// Reads and verifies a file.
-    pub fn load(path: &Path) -> Result<VariantDataset, DatasetError> {
+    pub fn load(path: &Path) -> Result<VariantDataset, SplitsError> {
         VariantDataset::from_bytes(path, &read(path)?)
     }
 
@@ -1262,7 +1201,7 @@ impl PairDataset {
     }
 
     /// Parses and verifies file bytes.
-    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<PairDataset, DatasetError> {
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<PairDataset, SplitsError> {
         let d = decode(path, bytes)?;
         if d.meta.variants.len() != 2 {
             return Err(d.corrupt("a pair file must name two variants".into()));
@@ -1286,12 +1225,12 @@ impl PairDataset {
     }
 
     /// Writes the file atomically.
-    pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
+    pub fn save(&self, path: &Path) -> Result<(), SplitsError> {
         write(path, &self.to_bytes())
     }
 
     /// Reads and verifies a file.
-    pub fn load(path: &Path) -> Result<PairDataset, DatasetError> {
+    pub fn load(path: &Path) -> Result<PairDataset, SplitsError> {
         PairDataset::from_bytes(path, &read(path)?)
     }
 }
@@ -1311,7 +1250,7 @@ pub fn pair_path(dir: &Path, a: &str, b: &str) -> PathBuf {
 
 /// Why a cached file cannot be used, or `None` when it can.
 fn unusable<T>(
-    loaded: &Result<T, DatasetError>,
+    loaded: &Result<T, SplitsError>,
     meta_of: impl Fn(&T) -> &DatasetMeta,
     expected: &DatasetMeta,
 ) -> Option<String> {
@@ -1335,7 +1274,7 @@ pub fn ensure_variant(
     family: &str,
     variant: &PreparedVariant,
     config: &CollectionConfig,
-) -> Result<(VariantDataset, CacheStatus), DatasetError> {
+) -> Result<(VariantDataset, CacheStatus), SplitsError> {
     let path = variant_path(dir, &variant.info.id);
     let expected = meta(family, &[variant], config);
     let status = if path.exists() {
@@ -1361,7 +1300,7 @@ pub fn ensure_pair(
     (a, a_data): (&PreparedVariant, &VariantDataset),
     b: &PreparedVariant,
     config: &CollectionConfig,
-) -> Result<(PairDataset, CacheStatus), DatasetError> {
+) -> Result<(PairDataset, CacheStatus), SplitsError> {
     let path = pair_path(dir, &a.info.id, &b.info.id);
     let expected = meta(family, &[a, b], config);
     let status = if path.exists() {
@@ -1432,7 +1371,7 @@ impl Datasets {
         set: &crate::generate::SplitSet,
         splits: &[Split],
         config: &CollectionConfig,
-    ) -> Result<Datasets, DatasetError> {
+    ) -> Result<Datasets, SplitsError> {
         Self::ensure_reporting(dir, fm, set, splits, config, |_, _| {})
     }
 
@@ -1446,7 +1385,7 @@ impl Datasets {
         splits: &[Split],
         config: &CollectionConfig,
         on_file: impl Fn(usize, usize) + Sync,
-    ) -> Result<Datasets, DatasetError> {
+    ) -> Result<Datasets, SplitsError> {
         config.validate()?;
         let task = fm.task();
         let chosen: Vec<&Variant> = set
@@ -1710,7 +1649,7 @@ pub(crate) mod tests {
         for cut in [0, 7, 8, 100, bytes.len() / 2, bytes.len() - 1] {
             assert!(matches!(
                 VariantDataset::from_bytes(path, &bytes[..cut]),
-                Err(DatasetError::Corrupt { .. })
+                Err(SplitsError::CorruptDataset { .. })
             ));
         }
     }
@@ -1774,7 +1713,7 @@ pub(crate) mod tests {
         };
         assert!(matches!(
             bad.validate(),
-            Err(DatasetError::Config {
+            Err(SplitsError::CollectionConfig {
                 field: "policies",
                 ..
             })
@@ -1793,6 +1732,6 @@ pub(crate) mod tests {
             tiny_config()
         );
         let err = CollectionConfig::from_toml("segments_per_variant = 1\nbogus = 2", "c.toml");
-        assert!(matches!(err, Err(DatasetError::Config { .. })));
+        assert!(matches!(err, Err(SplitsError::CollectionConfig { .. })));
     }
 }

@@ -1,10 +1,14 @@
-//! The error type of the split definition and generation.
+//! The crate's one error type: the split table and generation, datasets, metrics.
 
 use std::path::PathBuf;
 
-use crate::quantity::Quantity;
+use graphop_sim::SimError;
 
-/// Everything that can go wrong reading the split table or generating a split set.
+use crate::quantity::Quantity;
+use crate::variant::Split;
+
+/// Everything that can go wrong reading the split table, generating a split set,
+/// collecting, storing or loading datasets, or computing metrics and normalizers.
 #[derive(Debug, thiserror::Error)]
 pub enum SplitsError {
     /// The split table file could not be read.
@@ -144,7 +148,7 @@ pub enum SplitsError {
         /// The variant id.
         id: String,
         /// The edit error.
-        source: Box<graphop_mjcf::EditError>,
+        source: Box<graphop_mjcf::MjcfError>,
     },
     /// Writing a file failed.
     #[error("cannot write {path}: {source}")]
@@ -153,5 +157,86 @@ pub enum SplitsError {
         path: PathBuf,
         /// The underlying error.
         source: std::io::Error,
+    },
+
+    // Datasets: collection, storage, loading.
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    DatasetIo {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A dataset file is truncated, corrupted or not a dataset of this format.
+    #[error("{path}: corrupt dataset: {reason}")]
+    CorruptDataset {
+        /// The file.
+        path: PathBuf,
+        /// What failed (parse, checksum, array shape).
+        reason: String,
+    },
+    /// A collection config field is out of range.
+    #[error("collection config field `{field}`: {message}")]
+    CollectionConfig {
+        /// The field.
+        field: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The simulator refused a variant or a rollout.
+    #[error("variant {id}: {source}")]
+    Sim {
+        /// The variant id.
+        id: String,
+        /// The simulator's error.
+        source: SimError,
+    },
+    /// The morphology graph of a variant could not be built or does not match the simulator's
+    /// feature layout.
+    #[error("variant {id}: graph: {message}")]
+    VariantGraph {
+        /// The variant id.
+        id: String,
+        /// What failed.
+        message: String,
+    },
+    /// Every seed tried for a segment diverged.
+    #[error("variant {id}: segment {segment} diverged with {attempts} seeds")]
+    Diverged {
+        /// The variant (or pair) id.
+        id: String,
+        /// The segment index.
+        segment: usize,
+        /// Seeds tried.
+        attempts: u64,
+    },
+    /// A request the loaded data cannot serve (empty source, horizon too long, wrong split).
+    #[error("{0}")]
+    Request(String),
+
+    // Metrics and normalizers.
+    /// Array lengths do not match the stated shape.
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+    /// An input that must not be empty is.
+    #[error("empty {0}")]
+    Empty(&'static str),
+    /// A NaN or infinity where finite values are needed.
+    #[error("non-finite value: {0}")]
+    NonFinite(String),
+    /// A normalizer was offered data of a split that is not a training split.
+    #[error("split `{0}` is not a training split")]
+    NotTraining(Split),
+    /// A normalizer was offered blocks of two different training splits.
+    #[error("normalizer input mixes training splits `{0}` and `{1}`")]
+    MixedTraining(Split, Split),
+    /// An argument is out of its range.
+    #[error("argument `{name}`: {message}")]
+    Argument {
+        /// The argument.
+        name: &'static str,
+        /// What is wrong with it.
+        message: String,
     },
 }

@@ -61,9 +61,8 @@ pub mod variant;
 
 pub use audit::audit;
 pub use dataset::{
-    CacheStatus, CollectionConfig, DatasetError, DatasetMeta, Datasets, ExplorationPolicy,
-    PairDataset, PreparedVariant, SegmentArrays, VariantDataset, VariantInfo, paired_jobs,
-    rollout_jobs,
+    CacheStatus, CollectionConfig, DatasetMeta, Datasets, ExplorationPolicy, PairDataset,
+    PreparedVariant, SegmentArrays, VariantDataset, VariantInfo, paired_jobs, rollout_jobs,
 };
 pub use error::SplitsError;
 pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
@@ -72,8 +71,8 @@ pub use generate::{SplitSet, SplitSpec, generate};
 pub use groups::{BodyGroup, FamilyGroups};
 pub use manifest::{Manifest, ManifestVariant, sha256_hex};
 pub use metrics::{
-    ConfidenceInterval, HORIZONS, HorizonError, MetricsError, Rollouts, gym_observation,
-    h_step_errors, iqm, iqm_with_ci, stratified_bootstrap,
+    ConfidenceInterval, HORIZONS, HorizonError, Rollouts, gym_observation, h_step_errors, iqm,
+    iqm_with_ci, stratified_bootstrap,
 };
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
 pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};

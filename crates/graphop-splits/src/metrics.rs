@@ -5,38 +5,10 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::variant::Split;
+use crate::error::SplitsError;
 
 /// The prediction horizons the benchmark reports.
 pub const HORIZONS: [usize; 4] = [1, 5, 10, 25];
-
-/// Errors of the metric and normalizer functions.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum MetricsError {
-    /// Array lengths do not match the stated shape.
-    #[error("shape mismatch: {0}")]
-    Shape(String),
-    /// An input that must not be empty is.
-    #[error("empty {0}")]
-    Empty(&'static str),
-    /// A NaN or infinity where finite values are needed.
-    #[error("non-finite value: {0}")]
-    NonFinite(String),
-    /// A normalizer was offered data of a split that is not a training split.
-    #[error("split `{0}` is not a training split")]
-    NotTraining(Split),
-    /// A normalizer was offered blocks of two different training splits.
-    #[error("normalizer input mixes training splits `{0}` and `{1}`")]
-    MixedTraining(Split, Split),
-    /// An argument is out of its range.
-    #[error("argument `{name}`: {message}")]
-    Argument {
-        /// The argument.
-        name: &'static str,
-        /// What is wrong with it.
-        message: String,
-    },
-}
 
 /// The gymnasium v5 observation of Hopper, Walker2d and HalfCheetah (default settings): `qpos`
 /// without its first entry (the root x position), then `qvel`.
@@ -61,13 +33,13 @@ impl<'a> Rollouts<'a> {
         rollouts: usize,
         steps: usize,
         dims: usize,
-    ) -> Result<Rollouts<'a>, MetricsError> {
+    ) -> Result<Rollouts<'a>, SplitsError> {
         if rollouts
             .checked_mul(steps)
             .and_then(|v| v.checked_mul(dims))
             != Some(data.len())
         {
-            return Err(MetricsError::Shape(format!(
+            return Err(SplitsError::Shape(format!(
                 "{} values for {rollouts} rollouts × {steps} steps × {dims} dims",
                 data.len()
             )));
@@ -105,11 +77,11 @@ pub fn h_step_errors(
     truth: &Rollouts<'_>,
     std: &[f64],
     horizons: &[usize],
-) -> Result<Vec<HorizonError>, MetricsError> {
+) -> Result<Vec<HorizonError>, SplitsError> {
     if (predicted.rollouts, predicted.steps, predicted.dims)
         != (truth.rollouts, truth.steps, truth.dims)
     {
-        return Err(MetricsError::Shape(format!(
+        return Err(SplitsError::Shape(format!(
             "predicted {}×{}×{} vs true {}×{}×{}",
             predicted.rollouts,
             predicted.steps,
@@ -120,26 +92,26 @@ pub fn h_step_errors(
         )));
     }
     if std.len() != truth.dims {
-        return Err(MetricsError::Shape(format!(
+        return Err(SplitsError::Shape(format!(
             "{} stds for {} dims",
             std.len(),
             truth.dims
         )));
     }
     if let Some(s) = std.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
-        return Err(MetricsError::Argument {
+        return Err(SplitsError::Argument {
             name: "std",
             message: format!("every std must be finite and positive, got {s}"),
         });
     }
     if truth.rollouts == 0 || truth.dims == 0 {
-        return Err(MetricsError::Empty("rollouts"));
+        return Err(SplitsError::Empty("rollouts"));
     }
     horizons
         .iter()
         .map(|&h| {
             if h == 0 || h > truth.steps {
-                return Err(MetricsError::Argument {
+                return Err(SplitsError::Argument {
                     name: "horizons",
                     message: format!("horizon {h} outside 1..={}", truth.steps),
                 });
@@ -158,7 +130,7 @@ pub fn h_step_errors(
             }
             let nmse = sum / (truth.rollouts * truth.dims) as f64;
             if !nmse.is_finite() {
-                return Err(MetricsError::NonFinite(format!(
+                return Err(SplitsError::NonFinite(format!(
                     "H={h} error is {nmse} (a prediction diverged)"
                 )));
             }
@@ -168,12 +140,12 @@ pub fn h_step_errors(
 }
 
 /// Sorted copy of finite values, or an error naming `what`.
-fn sorted_finite(values: &[f64], what: &'static str) -> Result<Vec<f64>, MetricsError> {
+fn sorted_finite(values: &[f64], what: &'static str) -> Result<Vec<f64>, SplitsError> {
     if values.is_empty() {
-        return Err(MetricsError::Empty(what));
+        return Err(SplitsError::Empty(what));
     }
     if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-        return Err(MetricsError::NonFinite(format!("{v} in the {what}")));
+        return Err(SplitsError::NonFinite(format!("{v} in the {what}")));
     }
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
@@ -189,7 +161,7 @@ fn iqm_of_sorted(sorted: &[f64]) -> f64 {
 /// The interquartile mean: the mean of the values left after removing `floor(n / 4)` of the
 /// smallest and as many of the largest (`scipy.stats.trim_mean(x, 0.25)`, as rliable computes
 /// it).
-pub fn iqm(values: &[f64]) -> Result<f64, MetricsError> {
+pub fn iqm(values: &[f64]) -> Result<f64, SplitsError> {
     Ok(iqm_of_sorted(&sorted_finite(values, "IQM input")?))
 }
 
@@ -227,21 +199,21 @@ pub fn stratified_bootstrap(
     replicates: usize,
     level: f64,
     seed: u64,
-) -> Result<ConfidenceInterval, MetricsError> {
+) -> Result<ConfidenceInterval, SplitsError> {
     if strata.is_empty() {
-        return Err(MetricsError::Empty("strata"));
+        return Err(SplitsError::Empty("strata"));
     }
     for stratum in strata {
         sorted_finite(stratum, "stratum")?;
     }
     if replicates < 2 {
-        return Err(MetricsError::Argument {
+        return Err(SplitsError::Argument {
             name: "replicates",
             message: format!("needs at least 2, got {replicates}"),
         });
     }
     if !(level > 0.0 && level < 1.0) {
-        return Err(MetricsError::Argument {
+        return Err(SplitsError::Argument {
             name: "level",
             message: format!("must lie in (0, 1), got {level}"),
         });
@@ -261,7 +233,7 @@ pub fn stratified_bootstrap(
         stats.push(statistic(&sample));
     }
     if let Some(bad) = stats.iter().find(|v| !v.is_finite()) {
-        return Err(MetricsError::NonFinite(format!(
+        return Err(SplitsError::NonFinite(format!(
             "bootstrap replicate statistic {bad}"
         )));
     }
@@ -281,7 +253,7 @@ pub fn iqm_with_ci(
     replicates: usize,
     level: f64,
     seed: u64,
-) -> Result<ConfidenceInterval, MetricsError> {
+) -> Result<ConfidenceInterval, SplitsError> {
     stratified_bootstrap(
         strata,
         |values| {
@@ -345,26 +317,26 @@ mod tests {
         assert!(Rollouts::new(&a, 2, 3, 3).is_err());
         assert!(matches!(
             h_step_errors(&r, &other, &[1.0; 2], &[1]),
-            Err(MetricsError::Shape(_))
+            Err(SplitsError::Shape(_))
         ));
         assert!(matches!(
             h_step_errors(&r, &r, &[1.0], &[1]),
-            Err(MetricsError::Shape(_))
+            Err(SplitsError::Shape(_))
         ));
         assert!(matches!(
             h_step_errors(&r, &r, &[1.0, 0.0], &[1]),
-            Err(MetricsError::Argument { name: "std", .. })
+            Err(SplitsError::Argument { name: "std", .. })
         ));
         assert!(matches!(
             h_step_errors(&r, &r, &[1.0; 2], &[4]),
-            Err(MetricsError::Argument {
+            Err(SplitsError::Argument {
                 name: "horizons",
                 ..
             })
         ));
         assert!(matches!(
             h_step_errors(&r, &r, &[1.0; 2], &[0]),
-            Err(MetricsError::Argument {
+            Err(SplitsError::Argument {
                 name: "horizons",
                 ..
             })
@@ -374,7 +346,7 @@ mod tests {
         let p = Rollouts::new(&inf, 2, 3, 2).unwrap();
         assert!(matches!(
             h_step_errors(&p, &r, &[1.0; 2], &[1]),
-            Err(MetricsError::NonFinite(_))
+            Err(SplitsError::NonFinite(_))
         ));
     }
 
@@ -387,10 +359,10 @@ mod tests {
         assert_eq!(iqm(&[100.0, 1.0, 2.0, 3.0, -100.0]).unwrap(), 2.0);
         // n < 4: nothing is cut.
         assert_eq!(iqm(&[1.0, 2.0, 6.0]).unwrap(), 3.0);
-        assert!(matches!(iqm(&[]), Err(MetricsError::Empty(_))));
+        assert!(matches!(iqm(&[]), Err(SplitsError::Empty(_))));
         assert!(matches!(
             iqm(&[1.0, f64::NAN]),
-            Err(MetricsError::NonFinite(_))
+            Err(SplitsError::NonFinite(_))
         ));
     }
 

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::MetricsError;
+use crate::error::SplitsError;
 use crate::variant::Split;
 
 /// Standard deviations below this count as zero: such a feature is only centred (scale 1).
@@ -23,9 +23,9 @@ pub struct Tagged<'a> {
 
 impl<'a> Tagged<'a> {
     /// Tags `data` (rows of `features` values, row-major) with its split.
-    pub fn new(split: Split, features: usize, data: &'a [f64]) -> Result<Tagged<'a>, MetricsError> {
+    pub fn new(split: Split, features: usize, data: &'a [f64]) -> Result<Tagged<'a>, SplitsError> {
         if features == 0 || !data.len().is_multiple_of(features) {
-            return Err(MetricsError::Shape(format!(
+            return Err(SplitsError::Shape(format!(
                 "a block of {} values is not a whole number of rows of {features} features",
                 data.len()
             )));
@@ -48,13 +48,13 @@ impl<'a> Tagged<'a> {
 pub struct TrainingBlock<'a>(Tagged<'a>);
 
 impl<'a> TryFrom<Tagged<'a>> for TrainingBlock<'a> {
-    type Error = MetricsError;
+    type Error = SplitsError;
 
-    fn try_from(block: Tagged<'a>) -> Result<TrainingBlock<'a>, MetricsError> {
+    fn try_from(block: Tagged<'a>) -> Result<TrainingBlock<'a>, SplitsError> {
         if block.split.is_training() {
             Ok(TrainingBlock(block))
         } else {
-            Err(MetricsError::NotTraining(block.split))
+            Err(SplitsError::NotTraining(block.split))
         }
     }
 }
@@ -64,12 +64,12 @@ impl<'a> TryFrom<Tagged<'a>> for TrainingBlock<'a> {
 pub fn training_blocks<'a, I>(
     blocks: I,
     training: Split,
-) -> Result<impl Iterator<Item = TrainingBlock<'a>>, MetricsError>
+) -> Result<impl Iterator<Item = TrainingBlock<'a>>, SplitsError>
 where
     I: IntoIterator<Item = Tagged<'a>>,
 {
     if !training.is_training() {
-        return Err(MetricsError::NotTraining(training));
+        return Err(SplitsError::NotTraining(training));
     }
     Ok(blocks
         .into_iter()
@@ -97,7 +97,7 @@ impl Normalizer {
     /// passes), so the result does not depend on how rows are cut into blocks beyond rounding.
     pub fn fit<'a>(
         blocks: impl IntoIterator<Item = TrainingBlock<'a>>,
-    ) -> Result<Normalizer, MetricsError> {
+    ) -> Result<Normalizer, SplitsError> {
         let mut split: Option<Split> = None;
         let mut features = 0;
         let mut rows = 0u64;
@@ -112,10 +112,10 @@ impl Normalizer {
                     m2 = vec![0.0; features];
                 }
                 Some(s) if s != block.split => {
-                    return Err(MetricsError::MixedTraining(s, block.split));
+                    return Err(SplitsError::MixedTraining(s, block.split));
                 }
                 Some(_) if block.features != features => {
-                    return Err(MetricsError::Shape(format!(
+                    return Err(SplitsError::Shape(format!(
                         "a block has {} features, the first had {features}",
                         block.features
                     )));
@@ -123,7 +123,7 @@ impl Normalizer {
                 Some(_) => {}
             }
             if let Some(bad) = block.data.iter().find(|v| !v.is_finite()) {
-                return Err(MetricsError::NonFinite(format!(
+                return Err(SplitsError::NonFinite(format!(
                     "training value {bad} in the normalizer input"
                 )));
             }
@@ -142,9 +142,9 @@ impl Normalizer {
             }
             rows += n;
         }
-        let split = split.ok_or(MetricsError::Empty("normalizer input"))?;
+        let split = split.ok_or(SplitsError::Empty("normalizer input"))?;
         if rows == 0 {
-            return Err(MetricsError::Empty("normalizer input"));
+            return Err(SplitsError::Empty("normalizer input"));
         }
         let std = m2.iter().map(|v| (v / rows as f64).sqrt()).collect();
         Ok(Normalizer {
@@ -176,7 +176,7 @@ impl Normalizer {
     }
 
     /// Normalizes rows in place: `(x - mean) / scale`.
-    pub fn normalize(&self, rows: &mut [f64]) -> Result<(), MetricsError> {
+    pub fn normalize(&self, rows: &mut [f64]) -> Result<(), SplitsError> {
         self.check(rows)?;
         let scales = self.scales();
         for row in rows.chunks_exact_mut(self.features()) {
@@ -188,7 +188,7 @@ impl Normalizer {
     }
 
     /// Inverts [`Normalizer::normalize`] in place.
-    pub fn denormalize(&self, rows: &mut [f64]) -> Result<(), MetricsError> {
+    pub fn denormalize(&self, rows: &mut [f64]) -> Result<(), SplitsError> {
         self.check(rows)?;
         let scales = self.scales();
         for row in rows.chunks_exact_mut(self.features()) {
@@ -199,9 +199,9 @@ impl Normalizer {
         Ok(())
     }
 
-    fn check(&self, rows: &[f64]) -> Result<(), MetricsError> {
+    fn check(&self, rows: &[f64]) -> Result<(), SplitsError> {
         if self.features() == 0 || !rows.len().is_multiple_of(self.features()) {
-            return Err(MetricsError::Shape(format!(
+            return Err(SplitsError::Shape(format!(
                 "{} values are not whole rows of {} features",
                 rows.len(),
                 self.features()
@@ -255,10 +255,10 @@ mod tests {
             Split::CornerTest,
         ] {
             let tagged = Tagged::new(split, 1, &data).unwrap();
-            assert_eq!(
+            assert!(matches!(
                 TrainingBlock::try_from(tagged),
-                Err(MetricsError::NotTraining(split))
-            );
+                Err(SplitsError::NotTraining(s)) if s == split
+            ));
             assert!(training_blocks([tagged], split).is_err());
         }
         let mixed = [train(&data, 1), {
@@ -267,20 +267,17 @@ mod tests {
         }];
         assert!(matches!(
             Normalizer::fit(mixed),
-            Err(MetricsError::MixedTraining(
-                Split::Train,
-                Split::CornerTrain
-            ))
+            Err(SplitsError::MixedTraining(Split::Train, Split::CornerTrain))
         ));
         assert!(matches!(
             Normalizer::fit(Vec::new()),
-            Err(MetricsError::Empty(_))
+            Err(SplitsError::Empty(_))
         ));
         assert!(Tagged::new(Split::Train, 2, &[1.0, 2.0, 3.0]).is_err());
         let nan = [f64::NAN];
         assert!(matches!(
             Normalizer::fit([train(&nan, 1)]),
-            Err(MetricsError::NonFinite(_))
+            Err(SplitsError::NonFinite(_))
         ));
     }
 

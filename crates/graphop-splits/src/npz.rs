@@ -11,7 +11,8 @@
 
 use graphop_sim::TaskSpec;
 
-use crate::dataset::{DatasetError, VariantDataset};
+use crate::dataset::VariantDataset;
+use crate::error::SplitsError;
 
 /// The element type of an `.npy` array.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -181,9 +182,8 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 
 /// A store-only zip archive of the arrays as `<name>.npy` (what `numpy.savez` writes).
 /// Errors when the archive would need zip64 (an entry or the archive beyond 4 GiB).
-pub fn to_npz(arrays: &[NpyArray]) -> Result<Vec<u8>, DatasetError> {
-    let too_big =
-        || DatasetError::Request("npz archive beyond 4 GiB (zip64 is not written)".into());
+pub fn to_npz(arrays: &[NpyArray]) -> Result<Vec<u8>, SplitsError> {
+    let too_big = || SplitsError::Request("npz archive beyond 4 GiB (zip64 is not written)".into());
     let u32_of = |n: usize| u32::try_from(n).map_err(|_| too_big());
     let mut out = Vec::new();
     let mut central = Vec::new();
@@ -243,13 +243,13 @@ pub fn to_npz(arrays: &[NpyArray]) -> Result<Vec<u8>, DatasetError> {
 pub fn d4rl_arrays(
     spec: &TaskSpec,
     datasets: &[&VariantDataset],
-) -> Result<Vec<NpyArray>, DatasetError> {
+) -> Result<Vec<NpyArray>, SplitsError> {
     let Some(first) = datasets.first() else {
-        return Err(DatasetError::Request("no datasets to export".into()));
+        return Err(SplitsError::Request("no datasets to export".into()));
     };
     let dims = |d: &VariantDataset| (d.data.obs_dim, d.data.action_dim, d.data.nq, d.data.nv);
     if let Some(other) = datasets.iter().find(|d| dims(d) != dims(first)) {
-        return Err(DatasetError::Request(format!(
+        return Err(SplitsError::Request(format!(
             "variant {} has dimensions {:?}, variant {} {:?}",
             other.info().id,
             dims(other),

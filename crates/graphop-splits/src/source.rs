@@ -16,9 +16,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{DatasetError, Datasets, PairDataset, SegmentArrays, VariantDataset};
+use crate::dataset::{Datasets, PairDataset, SegmentArrays, VariantDataset};
+use crate::error::SplitsError;
 use crate::fsio::write_atomic;
-use crate::metrics::MetricsError;
 use crate::normalizer::{Normalizer, Tagged, training_blocks};
 use crate::variant::Split;
 
@@ -127,15 +127,15 @@ impl DatasetSource {
         datasets: &Datasets,
         split: Split,
         task: Task,
-    ) -> Result<DatasetSource, DatasetError> {
+    ) -> Result<DatasetSource, SplitsError> {
         if !split.is_training() {
-            return Err(DatasetError::Request(format!(
+            return Err(SplitsError::Request(format!(
                 "a segment source serves a training split, not `{split}`"
             )));
         }
         let variants: Vec<VariantDataset> = datasets.split(split).cloned().collect();
         if variants.is_empty() {
-            return Err(DatasetError::Request(format!(
+            return Err(SplitsError::Request(format!(
                 "no `{split}` datasets loaded"
             )));
         }
@@ -168,14 +168,14 @@ impl DatasetSource {
         self.pairs.len()
     }
 
-    fn check(&self, batch_size: usize, horizon: usize, steps: usize) -> Result<(), DatasetError> {
+    fn check(&self, batch_size: usize, horizon: usize, steps: usize) -> Result<(), SplitsError> {
         if batch_size == 0 || horizon == 0 {
-            return Err(DatasetError::Request(
+            return Err(SplitsError::Request(
                 "batch size and horizon must be at least 1".into(),
             ));
         }
         if horizon > steps {
-            return Err(DatasetError::Request(format!(
+            return Err(SplitsError::Request(format!(
                 "horizon {horizon} exceeds the segment length {steps} of the datasets"
             )));
         }
@@ -184,14 +184,14 @@ impl DatasetSource {
 }
 
 impl SegmentSource for DatasetSource {
-    type Error = DatasetError;
+    type Error = SplitsError;
 
     fn next_batch(
         &mut self,
         seed: u64,
         batch_size: usize,
         horizon: usize,
-    ) -> Result<SegmentBatch, DatasetError> {
+    ) -> Result<SegmentBatch, SplitsError> {
         let steps = self
             .variants
             .iter()
@@ -212,20 +212,20 @@ impl SegmentSource for DatasetSource {
         }
         let obs_dim = self.variants[0].data.obs_dim;
         SegmentBatch::from_segments(statics.graphs, &segments, horizon, obs_dim)
-            .map_err(|e| DatasetError::Request(format!("packing a batch: {e}")))
+            .map_err(|e| SplitsError::Request(format!("packing a batch: {e}")))
     }
 
     fn next_paired_batch(
         &mut self,
         seed: u64,
         batch_size: usize,
-    ) -> Result<Option<PairedSegmentBatch>, DatasetError> {
+    ) -> Result<Option<PairedSegmentBatch>, SplitsError> {
         if self.pairs.is_empty() {
             return Ok(None);
         }
         let horizon = self.pairs[0].first.steps;
         if self.pairs.iter().any(|p| p.first.steps != horizon) {
-            return Err(DatasetError::Request(
+            return Err(SplitsError::Request(
                 "paired segments of different lengths in one source".into(),
             ));
         }
@@ -245,7 +245,7 @@ impl SegmentSource for DatasetSource {
         let obs_dim = self.pairs[0].first.obs_dim;
         let pack = |statics: Statics, segs: &[Segment]| {
             SegmentBatch::from_segments(statics.graphs, segs, horizon, obs_dim)
-                .map_err(|e| DatasetError::Request(format!("packing a paired batch: {e}")))
+                .map_err(|e| SplitsError::Request(format!("packing a paired batch: {e}")))
         };
         Ok(Some(PairedSegmentBatch {
             first: pack(sa, &first)?,
@@ -278,7 +278,7 @@ impl DatasetNormalizers {
     pub fn fit<'a>(
         datasets: impl IntoIterator<Item = &'a VariantDataset>,
         training: Split,
-    ) -> Result<DatasetNormalizers, MetricsError> {
+    ) -> Result<DatasetNormalizers, SplitsError> {
         let owned: Vec<Widened<'_>> = datasets
             .into_iter()
             .map(|d| {
@@ -313,21 +313,22 @@ impl DatasetNormalizers {
     }
 
     /// Writes `dir/normalizers_<split>.json` atomically.
-    pub fn save(&self, dir: &Path) -> Result<(), DatasetError> {
+    pub fn save(&self, dir: &Path) -> Result<(), SplitsError> {
         let path = dir.join(DatasetNormalizers::file_name(self.split));
         let mut text = serde_json::to_string_pretty(self).expect("normalizers serialize");
         text.push('\n');
-        write_atomic(&path, text.as_bytes()).map_err(|source| DatasetError::Io { path, source })
+        write_atomic(&path, text.as_bytes())
+            .map_err(|source| SplitsError::DatasetIo { path, source })
     }
 
     /// Reads `dir/normalizers_<split>.json`.
-    pub fn load(dir: &Path, split: Split) -> Result<DatasetNormalizers, DatasetError> {
+    pub fn load(dir: &Path, split: Split) -> Result<DatasetNormalizers, SplitsError> {
         let path = dir.join(DatasetNormalizers::file_name(split));
-        let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
+        let text = std::fs::read_to_string(&path).map_err(|source| SplitsError::DatasetIo {
             path: path.clone(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt {
+        serde_json::from_str(&text).map_err(|e| SplitsError::CorruptDataset {
             path,
             reason: e.to_string(),
         })

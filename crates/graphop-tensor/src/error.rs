@@ -87,6 +87,26 @@ pub enum TensorError {
         /// What is wrong, naming the tensor, its shape and dtype where relevant.
         reason: String,
     },
+    /// A checkpoint file that cannot be read or written.
+    #[error("checkpoint {path}: cannot {action}: {source}")]
+    CheckpointIo {
+        /// The file.
+        path: PathBuf,
+        /// `read` or `write`.
+        action: &'static str,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A checkpoint file that is not valid safetensors (or cannot be serialized as such).
+    #[error("checkpoint {path}: {what}: {source}")]
+    CheckpointFormat {
+        /// The file.
+        path: PathBuf,
+        /// The step that failed: `serialize`, `header`, or the tensor being read.
+        what: String,
+        /// The safetensors error.
+        source: safetensors::SafeTensorError,
+    },
     /// The thread-count knob `GRAPHOP_THREADS` or the rayon pool.
     #[error("threads: {0}")]
     Threads(String),

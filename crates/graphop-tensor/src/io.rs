@@ -7,7 +7,7 @@
 use crate::error::{Result, TensorError};
 use crate::param::ParamStore;
 use crate::tensor::Tensor;
-use safetensors::{Dtype, SafeTensors, View};
+use safetensors::{Dtype, SafeTensorError, SafeTensors, View};
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
@@ -67,6 +67,22 @@ impl View for F32View<'_> {
     }
 }
 
+fn format_err(path: &Path, what: impl Into<String>, source: SafeTensorError) -> TensorError {
+    TensorError::CheckpointFormat {
+        path: path.to_path_buf(),
+        what: what.into(),
+        source,
+    }
+}
+
+fn io_err(path: &Path, action: &'static str, source: std::io::Error) -> TensorError {
+    TensorError::CheckpointIo {
+        path: path.to_path_buf(),
+        action,
+        source,
+    }
+}
+
 fn ck(path: &Path, reason: impl Into<String>) -> TensorError {
     TensorError::Checkpoint {
         path: path.to_path_buf(),
@@ -98,8 +114,8 @@ pub fn save_tensors(
         CHECKSUM_KEY.into(),
         checksum(metadata, tensors.iter().map(|(n, t)| (*n, *t))),
     );
-    let mut bytes = safetensors::serialize(views, Some(meta))
-        .map_err(|e| ck(path, format!("cannot serialize: {e}")))?;
+    let mut bytes =
+        safetensors::serialize(views, Some(meta)).map_err(|e| format_err(path, "serialize", e))?;
     canonical_header(&mut bytes).map_err(|e| ck(path, format!("cannot canonicalize: {e}")))?;
     let dir = path
         .parent()
@@ -121,7 +137,7 @@ pub fn save_tensors(
     };
     write().map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        ck(path, format!("cannot write: {e}"))
+        io_err(path, "write", e)
     })
 }
 
@@ -161,11 +177,11 @@ pub type Loaded = (Vec<(String, Tensor)>, BTreeMap<String, String>);
 
 /// Reads every tensor of a safetensors file (all must be 2-D F32) and its metadata.
 pub fn load_tensors(path: &Path) -> Result<Loaded> {
-    let bytes = std::fs::read(path).map_err(|e| ck(path, format!("cannot read: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, "read", e))?;
     let st = SafeTensors::deserialize(&bytes)
-        .map_err(|e| ck(path, format!("not a safetensors file: {e}")))?;
+        .map_err(|e| format_err(path, "not a safetensors file", e))?;
     let (_, header) =
-        SafeTensors::read_metadata(&bytes).map_err(|e| ck(path, format!("bad header: {e}")))?;
+        SafeTensors::read_metadata(&bytes).map_err(|e| format_err(path, "header", e))?;
     let metadata: BTreeMap<String, String> = header
         .metadata()
         .clone()
@@ -176,7 +192,7 @@ pub fn load_tensors(path: &Path) -> Result<Loaded> {
     for name in header.offset_keys() {
         let view = st
             .tensor(&name)
-            .map_err(|e| ck(path, format!("tensor `{name}`: {e}")))?;
+            .map_err(|e| format_err(path, format!("tensor `{name}`"), e))?;
         if view.dtype() != Dtype::F32 {
             return Err(ck(
                 path,

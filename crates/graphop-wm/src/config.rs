@@ -253,7 +253,7 @@ impl WmConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
         let cfg: Self = toml::from_str(text).map_err(|e| WmError::ConfigParse {
             origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            source: Box::new(e),
         })?;
         cfg.validate()?;
         Ok(cfg)

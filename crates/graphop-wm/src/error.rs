@@ -17,23 +17,31 @@ pub enum WmError {
         reason: String,
     },
     /// A configuration file that does not parse (the message carries line and column).
-    #[error("config {origin}: {message}")]
+    #[error("config {origin}: {source}")]
     ConfigParse {
         /// The file or string the config came from.
         origin: String,
-        /// The parser's message.
-        message: String,
+        /// The parser's error, with line and column.
+        source: Box<toml::de::Error>,
     },
     /// The training-data source failed.
     #[error("segment source: {0}")]
     Source(#[source] Box<dyn std::error::Error + Send + Sync>),
     /// A file of a training run that cannot be read or written.
-    #[error("{path}: {message}")]
+    #[error("{path}: {source}")]
     Io {
         /// The file.
         path: std::path::PathBuf,
-        /// What failed.
-        message: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A checkpoint whose metadata lacks an entry the trainer needs, or holds a non-integer.
+    #[error("{path}: metadata `{key}` is missing or not an integer")]
+    CheckpointMetadata {
+        /// The parameter file.
+        path: std::path::PathBuf,
+        /// The metadata key.
+        key: String,
     },
     /// Training aborted after too many non-finite losses in a row.
     #[error("training diverged: {in_row} non-finite losses in a row at step {step}")]

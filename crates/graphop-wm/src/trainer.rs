@@ -248,7 +248,7 @@ pub fn step_seed(seed: u64, step: u64, stream: u64) -> u64 {
 fn io_err(path: &Path, e: std::io::Error) -> WmError {
     WmError::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: e,
     }
 }
 
@@ -569,9 +569,9 @@ impl<M: Trainable> Trainer<M> {
         let field = |k: &str| -> Result<u64> {
             meta.get(k)
                 .and_then(|v| v.parse().ok())
-                .ok_or_else(|| WmError::Io {
+                .ok_or_else(|| WmError::CheckpointMetadata {
                     path: params.clone(),
-                    message: format!("metadata `{k}` is missing or not an integer"),
+                    key: k.to_string(),
                 })
         };
         self.state = RunState {
