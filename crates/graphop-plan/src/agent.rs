@@ -479,151 +479,250 @@ pub fn run_online_with<E: Env, L: Learner<E>>(
         });
     }
     let fingerprint = config.fingerprint();
+    let mut lp = start_or_resume(envs, learner, config, &fingerprint)?;
+    let mut action = Vec::new();
+    on_step(lp.step, &lp.report);
+    while lp.step < config.total_steps {
+        let step = lp.step;
+        let current = match lp.current.take() {
+            Some(c) => c,
+            None => begin_episode(envs, learner, config, &mut lp.episodes_started)?,
+        };
+        let env = &mut envs[current.env];
+        action.resize(env.action_dim(), 0.0);
+        learner.begin_step(step);
+        choose_action(env, learner, config, step, &current.obs, &mut action)?;
+        let result = env.step(&action)?;
+        let stored = learner.store(env, &result.observation);
+        lp.record(current, &action, stored, result)?;
+        update(learner, config, step, &lp.buffer, &mut lp.report)?;
+        lp.step += 1;
+        on_step(lp.step, &lp.report);
+        if let Some(c) = &config.checkpoint
+            && (lp.step.is_multiple_of(c.every) || lp.step == config.total_steps)
+        {
+            lp.checkpoint(&c.dir, &fingerprint, learner)?;
+        }
+    }
+    Ok((lp.report, lp.buffer))
+}
+
+/// The episode in progress: its environment, last observation, what is stored of it so
+/// far, its return and its reset seed.
+struct Current<S> {
+    env: usize,
+    obs: Observation,
+    episode: StoredEpisode<S>,
+    ret: f64,
+    reset_seed: u64,
+}
+
+/// The loop's state between two environment steps.
+struct Loop<S> {
+    step: usize,
+    episodes_started: u64,
+    report: OnlineReport,
+    buffer: ReplayBuffer<S>,
+    current: Option<Current<S>>,
+}
+
+/// A fresh loop, or the newest matching checkpoint's with its running episode replayed.
+fn start_or_resume<E: Env, L: Learner<E>>(
+    envs: &mut [E],
+    learner: &mut L,
+    config: &OnlineConfig,
+    fingerprint: &str,
+) -> Result<Loop<L::Stored>, PlanError> {
     let resumed = match &config.checkpoint {
-        Some(c) => find_loop_state::<L::Stored>(&c.dir, learner.updates(), &fingerprint)?,
+        Some(c) => find_loop_state::<L::Stored>(&c.dir, learner.updates(), fingerprint)?,
         None => None,
     };
-    let (mut step0, mut episodes_started, mut report, mut buffer, mut current) = match resumed {
-        None => (
-            0,
-            0u64,
-            OnlineReport {
+    let Some(state) = resumed else {
+        return Ok(Loop {
+            step: 0,
+            episodes_started: 0,
+            report: OnlineReport {
                 episodes: Vec::new(),
                 updates: 0,
                 resumed_at: 0,
             },
-            ReplayBuffer::new(config.buffer_capacity),
-            None,
-        ),
-        Some(state) => {
-            let current = match state.running {
-                None => None,
-                Some(r) => {
-                    let k = r.episode.env_index;
-                    if k >= envs.len() {
-                        return Err(PlanError::InvalidArgument {
-                            name: "checkpoint",
-                            reason: format!("environment {k} of a mixture of {}", envs.len()),
-                        });
-                    }
-                    let obs = replay(&mut envs[k], learner, &r)?;
-                    learner.restore_episode_state(&state.learner)?;
-                    Some((k, obs, r.episode, r.ret, r.reset_seed))
-                }
-            };
-            let mut report = state.report;
-            report.resumed_at = state.step;
-            (
-                state.step,
-                state.episodes_started,
-                report,
-                state.buffer,
-                current,
-            )
+            buffer: ReplayBuffer::new(config.buffer_capacity),
+            current: None,
+        });
+    };
+    let current = match state.running {
+        None => None,
+        Some(r) => {
+            let k = r.episode.env_index;
+            if k >= envs.len() {
+                return Err(PlanError::InvalidArgument {
+                    name: "checkpoint",
+                    reason: format!("environment {k} of a mixture of {}", envs.len()),
+                });
+            }
+            let obs = replay(&mut envs[k], learner, &r)?;
+            learner.restore_episode_state(&state.learner)?;
+            Some(Current {
+                env: k,
+                obs,
+                episode: r.episode,
+                ret: r.ret,
+                reset_seed: r.reset_seed,
+            })
         }
     };
-    let mut action = Vec::new();
-    on_step(step0, &report);
-    while step0 < config.total_steps {
-        let step = step0;
-        let (k, obs, mut episode, ret, reset_seed) = match current.take() {
-            Some(c) => c,
-            None => {
-                let mut rng = ChaCha8Rng::seed_from_u64(step_seed(
-                    config.seed,
-                    episodes_started,
-                    STREAM_EPISODE,
-                ));
-                episodes_started += 1;
-                let k = rng.random_range(0..envs.len());
-                let reset_seed: u64 = rng.random();
-                let obs = envs[k].reset(reset_seed);
-                learner.begin_episode(&envs[k], &obs)?;
-                let episode = StoredEpisode {
-                    env_index: k,
-                    action_dim: envs[k].action_dim(),
-                    observations: vec![learner.store(&envs[k], &obs)],
-                    actions: Vec::new(),
-                    rewards: Vec::new(),
-                    terminated: false,
-                };
-                (k, obs, episode, 0.0, reset_seed)
-            }
-        };
-        let env = &mut envs[k];
-        action.resize(env.action_dim(), 0.0);
-        learner.begin_step(step);
-        if step < config.seed_steps {
-            // Drawn in f32, the precision actions are stored in, so a replay is exact.
-            let mut rng =
-                ChaCha8Rng::seed_from_u64(step_seed(config.seed, step as u64, STREAM_SEED_ACTION));
-            for a in action.iter_mut() {
-                *a = f64::from(rng.random_range(-1.0f32..1.0));
-            }
-        } else {
-            learner.act(env, &obs, &mut action)?;
-            // Planned actions are f32; keep the executed action exactly representable.
-            for a in action.iter_mut() {
-                *a = f64::from(*a as f32);
-            }
+    let mut report = state.report;
+    report.resumed_at = state.step;
+    Ok(Loop {
+        step: state.step,
+        episodes_started: state.episodes_started,
+        report,
+        buffer: state.buffer,
+        current,
+    })
+}
+
+/// Starts episode number `episodes_started` (then counts it): its environment and reset
+/// seed are drawn from the loop's seed and that number.
+fn begin_episode<E: Env, L: Learner<E>>(
+    envs: &mut [E],
+    learner: &mut L,
+    config: &OnlineConfig,
+    episodes_started: &mut u64,
+) -> Result<Current<L::Stored>, PlanError> {
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(step_seed(config.seed, *episodes_started, STREAM_EPISODE));
+    *episodes_started += 1;
+    let k = rng.random_range(0..envs.len());
+    let reset_seed: u64 = rng.random();
+    let obs = envs[k].reset(reset_seed);
+    learner.begin_episode(&envs[k], &obs)?;
+    let episode = StoredEpisode {
+        env_index: k,
+        action_dim: envs[k].action_dim(),
+        observations: vec![learner.store(&envs[k], &obs)],
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminated: false,
+    };
+    Ok(Current {
+        env: k,
+        obs,
+        episode,
+        ret: 0.0,
+        reset_seed,
+    })
+}
+
+/// The action of environment step `step`: uniform in `[-1, 1)` during the seed steps, the
+/// learner's afterwards, rounded to the f32 the buffer stores so that a replay is exact.
+fn choose_action<E: Env, L: Learner<E>>(
+    env: &mut E,
+    learner: &mut L,
+    config: &OnlineConfig,
+    step: usize,
+    obs: &Observation,
+    action: &mut [f64],
+) -> Result<(), PlanError> {
+    if step < config.seed_steps {
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(step_seed(config.seed, step as u64, STREAM_SEED_ACTION));
+        for a in action.iter_mut() {
+            *a = f64::from(rng.random_range(-1.0f32..1.0));
         }
-        let result = env.step(&action)?;
-        episode.actions.extend(action.iter().map(|&a| a as f32));
-        episode.rewards.push(result.reward as f32);
-        episode
-            .observations
-            .push(learner.store(env, &result.observation));
-        let ret = ret + result.reward;
-        if result.done() {
-            episode.terminated = result.terminated || result.diverged;
-            report.episodes.push((k, ret, episode.len()));
-            buffer.push(episode)?;
-        } else {
-            current = Some((k, result.observation, episode, ret, reset_seed));
-        }
-        if step >= config.seed_steps {
-            let n = if step == config.seed_steps {
-                config.seed_steps
-            } else {
-                config.updates_per_step
-            };
-            for _ in 0..n {
-                learner.update(&buffer)?;
-                report.updates += 1;
-            }
-        }
-        step0 += 1;
-        on_step(step0, &report);
-        if let Some(c) = &config.checkpoint
-            && (step0.is_multiple_of(c.every) || step0 == config.total_steps)
-        {
-            let state = LoopStateRef {
-                config: &fingerprint,
-                step: step0,
-                episodes_started,
-                learner_updates: learner.updates(),
-                report: &report,
-                buffer: &buffer,
-                running: current.as_ref().map(|(_, _, e, r, s)| Running {
-                    reset_seed: *s,
-                    episode: StoredEpisode {
-                        env_index: e.env_index,
-                        action_dim: e.action_dim,
-                        observations: e.observations.iter().collect(),
-                        actions: e.actions.clone(),
-                        rewards: e.rewards.clone(),
-                        terminated: e.terminated,
-                    },
-                    ret: *r,
-                }),
-                learner: learner.episode_state(),
-            };
-            write_loop_state(&c.dir, &state)?;
-            learner.save_checkpoint()?;
-            prune_loop_files(&c.dir)?;
+    } else {
+        learner.act(env, obs, action)?;
+        for a in action.iter_mut() {
+            *a = f64::from(*a as f32);
         }
     }
-    Ok((report, buffer))
+    Ok(())
+}
+
+/// The learner's updates after environment step `step`: none during the seed steps,
+/// `seed_steps` at once when they end, `updates_per_step` after every later step.
+fn update<E: Env, L: Learner<E>>(
+    learner: &mut L,
+    config: &OnlineConfig,
+    step: usize,
+    buffer: &ReplayBuffer<L::Stored>,
+    report: &mut OnlineReport,
+) -> Result<(), PlanError> {
+    if step < config.seed_steps {
+        return Ok(());
+    }
+    let n = if step == config.seed_steps {
+        config.seed_steps
+    } else {
+        config.updates_per_step
+    };
+    for _ in 0..n {
+        learner.update(buffer)?;
+        report.updates += 1;
+    }
+    Ok(())
+}
+
+impl<S: Clone + Serialize> Loop<S> {
+    /// Appends one step to the running episode; a finished episode enters the buffer and
+    /// the report.
+    fn record(
+        &mut self,
+        mut current: Current<S>,
+        action: &[f64],
+        stored: S,
+        result: graphop_sim::Step,
+    ) -> Result<(), PlanError> {
+        let episode = &mut current.episode;
+        episode.actions.extend(action.iter().map(|&a| a as f32));
+        episode.rewards.push(result.reward as f32);
+        episode.observations.push(stored);
+        current.ret += result.reward;
+        if result.done() {
+            current.episode.terminated = result.terminated || result.diverged;
+            let len = current.episode.len();
+            self.report.episodes.push((current.env, current.ret, len));
+            self.buffer.push(current.episode)?;
+        } else {
+            current.obs = result.observation;
+            self.current = Some(current);
+        }
+        Ok(())
+    }
+
+    /// Writes the loop's state, then the learner's checkpoint, then prunes old loop files
+    /// (see the module's "Checkpoints").
+    fn checkpoint<E: Env, L: Learner<E, Stored = S>>(
+        &self,
+        dir: &Path,
+        fingerprint: &str,
+        learner: &mut L,
+    ) -> Result<(), PlanError> {
+        let state = LoopStateRef {
+            config: fingerprint,
+            step: self.step,
+            episodes_started: self.episodes_started,
+            learner_updates: learner.updates(),
+            report: &self.report,
+            buffer: &self.buffer,
+            running: self.current.as_ref().map(|c| Running {
+                reset_seed: c.reset_seed,
+                episode: StoredEpisode {
+                    env_index: c.episode.env_index,
+                    action_dim: c.episode.action_dim,
+                    observations: c.episode.observations.iter().collect(),
+                    actions: c.episode.actions.clone(),
+                    rewards: c.episode.rewards.clone(),
+                    terminated: c.episode.terminated,
+                },
+                ret: c.ret,
+            }),
+            learner: learner.episode_state(),
+        };
+        write_loop_state(dir, &state)?;
+        learner.save_checkpoint()?;
+        prune_loop_files(dir)
+    }
 }
 
 #[cfg(test)]
