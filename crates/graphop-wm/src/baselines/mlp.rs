@@ -261,14 +261,43 @@ impl MlpWm {
         Ok(Tensor::from_slice(b.graphs(), a, b.actions[k].data())?)
     }
 
-    /// The objective on a gradient tape (see the module doc).
+    /// The objective on a gradient tape (see the module doc): the TD-MPC2 terms along the
+    /// latent rollout, the decoder loss, and the policy loss on every latent.
     pub fn total_loss(
         &self,
         tape: &mut Tape<'_>,
         batch: &TrainingBatch,
         opts: &LossOptions,
     ) -> Result<LossOutput> {
-        let normalized = TrainingBatch {
+        let batch = &self.normalized(batch)?;
+        let inc_scale = self
+            .normalization
+            .increment_scale(&self.params, self.cfg.obs_dim)?;
+        let ctx = self
+            .context_tensor(&batch.morphology)?
+            .map(|t| tape.constant(&t));
+        let mut objective = Objective::default();
+        let latents = self.rollout_losses(tape, batch, ctx, &mut objective)?;
+        let decoded = latents
+            .iter()
+            .map(|&zk| self.decoder.forward(tape, zk))
+            .collect::<Result<Vec<_>>>()?;
+        let w = &self.cfg.loss;
+        let lo = decoder_loss(tape, &decoded, batch, &inc_scale, w.decode_absolute)?;
+        objective.terms.decode = tape.value(lo)[0];
+        objective.add(tape, lo, w.decode)?;
+        let policy_q_t0 = self.policy_losses(tape, batch, opts, ctx, &latents, &mut objective)?;
+        let (total, terms) = objective.finish(tape)?;
+        Ok(LossOutput {
+            total,
+            terms,
+            policy_q_t0,
+        })
+    }
+
+    /// The batch with its observations and static side standardized.
+    fn normalized(&self, batch: &TrainingBatch) -> Result<TrainingBatch> {
+        Ok(TrainingBatch {
             morphology: self.standardized_morphology(&batch.morphology)?,
             observations: batch
                 .observations
@@ -276,17 +305,23 @@ impl MlpWm {
                 .map(|o| self.normalization.observations(&self.params, o))
                 .collect::<Result<_>>()?,
             ..batch.clone()
-        };
-        let batch = &normalized;
-        let inc_scale = self
-            .normalization
-            .increment_scale(&self.params, self.cfg.obs_dim)?;
+        })
+    }
+
+    /// The latent rollout `z_{k+1} = f(z_k, a_k)` from the encoded `o_0`, adding for each step
+    /// `k` (weighted by `ρ^k`) the reward, value and Q losses against the TD target
+    /// `r_k + γ (1 − d_k) V̄(z̄_{k+1})` and the latent consistency `‖z_{k+1} − z̄_{k+1}‖²` to the
+    /// detached target encoding. Returns `z_0 … z_H`.
+    fn rollout_losses(
+        &self,
+        tape: &mut Tape<'_>,
+        batch: &TrainingBatch,
+        ctx: Option<Var>,
+        objective: &mut Objective,
+    ) -> Result<Vec<Var>> {
         let w = &self.cfg.loss;
         let (h, g, na) = (batch.horizon(), batch.graphs(), self.cfg.action_dim);
         let nodes = batch.morphology.family().n_nodes() as f32;
-        let ctx = self
-            .context_tensor(&batch.morphology)?
-            .map(|t| tape.constant(&t));
         let mut z_tar = Vec::with_capacity(h);
         for k in 1..=h {
             let o = tape.constant(Self::flat_obs(batch, k));
@@ -295,68 +330,88 @@ impl MlpWm {
         let o0 = tape.constant(Self::flat_obs(batch, 0));
         let mut z = self.encode_var(tape, o0, ctx, ParamMode::Train)?;
         let mut latents = vec![z];
-        let mut sums = [0.0f32; 9];
-        let mut total: Option<Var> = None;
-        let add = |tape: &mut Tape<'_>, total: &mut Option<Var>, x: Var, wgt: f32| -> Result<()> {
-            let wx = tape.scale(x, wgt)?;
-            *total = Some(match *total {
-                Some(t) => tape.add(t, wx)?,
-                None => wx,
-            });
-            Ok(())
-        };
         let mut rho = 1.0f32;
         for (k, &zt) in z_tar.iter().enumerate() {
             let a = tape.constant(&Self::actions_rows(batch, k, na)?);
-            let rew = tape.constant(&batch.rewards[k]);
-            let done = tape.constant(&batch.terminated[k]);
-            // TD target with V̄ on the target encoding.
-            let xv = self.with_ctx(tape, zt, ctx)?;
-            let vbar = self
-                .value_target
-                .forward_mode(tape, xv, ParamMode::Detached)?;
-            let live = tape.scale(done, -w.gamma)?;
-            let live = tape.add_scalar(live, w.gamma)?;
-            let boot = tape.mul(live, vbar)?;
-            let y = tape.add(rew, boot)?;
-            let xza = self.za(tape, z, a, ctx)?;
-            let r_hat = self.reward.forward(tape, xza)?;
-            let lr = tape.mse(r_hat, rew)?;
-            sums[3] += rho * tape.value(lr)[0] / h as f32;
-            add(tape, &mut total, lr, w.reward * rho / h as f32)?;
-            let xz = self.with_ctx(tape, z, ctx)?;
-            let v = self.value.forward(tape, xz)?;
-            let lv = tape.mse(v, y)?;
-            sums[4] += rho * tape.value(lv)[0] / h as f32;
-            add(tape, &mut total, lv, w.value * rho / h as f32)?;
-            for qm in &self.q {
-                let qv = qm.forward(tape, xza)?;
-                let lq = tape.mse(qv, y)?;
-                let f = rho / (h * self.q.len()) as f32;
-                sums[5] += f * tape.value(lq)[0];
-                add(tape, &mut total, lq, w.q * f)?;
-            }
+            let step = TdStep {
+                rew: tape.constant(&batch.rewards[k]),
+                done: tape.constant(&batch.terminated[k]),
+                target: zt,
+                rho,
+                horizon: h,
+            };
+            self.td_losses(tape, z, a, ctx, &step, objective)?;
             z = self.next_var(tape, z, a, ctx)?;
             let d = tape.sub(z, zt)?;
             let sq = tape.square(d)?;
             let s = tape.sum(sq)?;
             let ld = tape.scale(s, 1.0 / (g as f32 * nodes))?;
-            sums[0] += rho * tape.value(ld)[0];
-            add(tape, &mut total, ld, w.dynamics * rho)?;
+            objective.terms.dynamics += rho * tape.value(ld)[0];
+            objective.add(tape, ld, w.dynamics * rho)?;
             latents.push(z);
             rho *= w.rho;
         }
-        let decoded = latents
-            .iter()
-            .map(|&zk| self.decoder.forward(tape, zk))
-            .collect::<Result<Vec<_>>>()?;
-        let lo = decoder_loss(tape, &decoded, batch, &inc_scale, w.decode_absolute)?;
-        sums[1] = tape.value(lo)[0];
-        add(tape, &mut total, lo, w.decode)?;
+        Ok(latents)
+    }
+
+    /// The reward, value and Q losses of one rollout step from latent `z` and action `a`.
+    fn td_losses(
+        &self,
+        tape: &mut Tape<'_>,
+        z: Var,
+        a: Var,
+        ctx: Option<Var>,
+        step: &TdStep,
+        objective: &mut Objective,
+    ) -> Result<()> {
+        let w = &self.cfg.loss;
+        // TD target with V̄ on the target encoding.
+        let xv = self.with_ctx(tape, step.target, ctx)?;
+        let vbar = self
+            .value_target
+            .forward_mode(tape, xv, ParamMode::Detached)?;
+        let live = tape.scale(step.done, -w.gamma)?;
+        let live = tape.add_scalar(live, w.gamma)?;
+        let boot = tape.mul(live, vbar)?;
+        let y = tape.add(step.rew, boot)?;
+        let xza = self.za(tape, z, a, ctx)?;
+        let r_hat = self.reward.forward(tape, xza)?;
+        let lr = tape.mse(r_hat, step.rew)?;
+        let (rho, h) = (step.rho, step.horizon);
+        objective.terms.reward += rho * tape.value(lr)[0] / h as f32;
+        objective.add(tape, lr, w.reward * rho / h as f32)?;
+        let xz = self.with_ctx(tape, z, ctx)?;
+        let v = self.value.forward(tape, xz)?;
+        let lv = tape.mse(v, y)?;
+        objective.terms.value += rho * tape.value(lv)[0] / h as f32;
+        objective.add(tape, lv, w.value * rho / h as f32)?;
+        for qm in &self.q {
+            let qv = qm.forward(tape, xza)?;
+            let lq = tape.mse(qv, y)?;
+            let f = rho / (h * self.q.len()) as f32;
+            objective.terms.q += f * tape.value(lq)[0];
+            objective.add(tape, lq, w.q * f)?;
+        }
+        Ok(())
+    }
+
+    /// The policy loss on every (detached) latent, weighted by `ρ^k / (H + 1)`: entropy
+    /// `α · |A| · log π(a|z)` minus `Q̄(z, a) / S` through detached Q parameters, with
+    /// `a = tanh(μ + σ ε)`. Returns the mean Q at `k = 0` (for the running Q scale `S`).
+    fn policy_losses(
+        &self,
+        tape: &mut Tape<'_>,
+        batch: &TrainingBatch,
+        opts: &LossOptions,
+        ctx: Option<Var>,
+        latents: &[Var],
+        objective: &mut Objective,
+    ) -> Result<Vec<f32>> {
+        let w = &self.cfg.loss;
+        let (h, g, na) = (batch.horizon(), batch.graphs(), self.cfg.action_dim);
         let mut rho = 1.0f32;
         let mut policy_q_t0 = Vec::new();
         for (k, &zk) in latents.iter().enumerate() {
-            // Policy loss on the detached latent, Q read through detached parameters.
             let zs = tape.stop_gradient(zk)?;
             let (mean, log_std) = self.policy_var(tape, zs, ctx)?;
             let eps = tape.constant(&policy_noise(opts, k, g, na));
@@ -384,26 +439,11 @@ impl MlpWm {
             let per = tape.sub(ent, qsc)?;
             let lpi = tape.mean(per)?;
             let f = rho / (h + 1) as f32;
-            sums[8] += f * tape.value(lpi)[0];
-            add(tape, &mut total, lpi, w.policy * f)?;
+            objective.terms.policy += f * tape.value(lpi)[0];
+            objective.add(tape, lpi, w.policy * f)?;
             rho *= w.rho;
         }
-        let total = total.expect("horizon ≥ 1");
-        let terms = LossTerms {
-            total: tape.value(total)[0],
-            dynamics: sums[0],
-            decode: sums[1],
-            reward: sums[3],
-            value: sums[4],
-            q: sums[5],
-            policy: sums[8],
-            ..LossTerms::default()
-        };
-        Ok(LossOutput {
-            total,
-            terms,
-            policy_q_t0,
-        })
+        Ok(policy_q_t0)
     }
 
     /// The static side standardized (only `mlp-context` reads it; `mlp` keeps it as is).
@@ -633,6 +673,47 @@ impl WorldModel for MlpWm {
         })?;
         self.normalization
             .denormalize_observations(&self.params, &o)
+    }
+}
+
+/// The tape inputs of one TD step: reward, termination, the detached target latent
+/// `z̄_{k+1}`; its terms are weighted by `ρ^k / H`.
+struct TdStep {
+    rew: Var,
+    done: Var,
+    target: Var,
+    rho: f32,
+    horizon: usize,
+}
+
+/// The weighted sum of the loss terms on the tape, and each term's value for the log.
+#[derive(Default)]
+struct Objective {
+    total: Option<Var>,
+    terms: LossTerms,
+}
+
+impl Objective {
+    /// Adds `weight · x` to the total.
+    fn add(&mut self, tape: &mut Tape<'_>, x: Var, weight: f32) -> Result<()> {
+        let wx = tape.scale(x, weight)?;
+        self.total = Some(match self.total {
+            Some(t) => tape.add(t, wx)?,
+            None => wx,
+        });
+        Ok(())
+    }
+
+    /// The total and the logged terms; an error if no term was added.
+    fn finish(self, tape: &Tape<'_>) -> Result<(Var, LossTerms)> {
+        let total = self
+            .total
+            .ok_or_else(|| input_err("batch", "the objective has no term (horizon 0)"))?;
+        let terms = LossTerms {
+            total: tape.value(total)[0],
+            ..self.terms
+        };
+        Ok((total, terms))
     }
 }
 
