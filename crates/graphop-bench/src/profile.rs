@@ -454,79 +454,16 @@ impl Profile {
             bail!("field `models`: must list at least one model");
         }
         for (i, m) in self.models.iter().enumerate() {
-            let field = |f: &str| format!("models[{i}].{f}");
-            if m.name.is_empty()
-                || !m
-                    .name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-            {
-                bail!(
-                    "field `{}`: must be non-empty ASCII letters, digits, `-` or `_`",
-                    field("name")
-                );
-            }
             if self.models[..i].iter().any(|o| o.name == m.name) {
-                bail!("field `{}`: model {:?} listed twice", field("name"), m.name);
+                bail!("field `models[{i}].name`: model {:?} listed twice", m.name);
             }
-            for (f, v) in [
-                ("latent_dim", m.latent_dim),
-                ("hidden_dim", m.hidden_dim),
-                ("simnorm_group", m.simnorm_group),
-            ] {
-                if v == 0 {
-                    bail!("field `{}`: must be at least 1", field(f));
-                }
-            }
-            if !m.latent_dim.is_multiple_of(m.simnorm_group) {
-                bail!(
-                    "field `{}`: {} does not divide latent_dim {}",
-                    field("simnorm_group"),
-                    m.simnorm_group,
-                    m.latent_dim
-                );
-            }
-            if !(m.init_std > 0.0 && m.init_std.is_finite()) {
-                bail!(
-                    "field `{}`: must be positive, got {}",
-                    field("init_std"),
-                    m.init_std
-                );
-            }
-            let graph_only =
-                m.morph_dim.is_some() || m.rank.is_some() || m.ablation != Ablation::default();
-            match m.kind {
-                ModelKind::Gnn if m.ablation != Ablation::default() => {
-                    bail!(
-                        "field `{}`: ablation applies to kind `graphop` only",
-                        field("ablation")
-                    );
-                }
-                ModelKind::Gnn | ModelKind::Mlp | ModelKind::MlpContext
-                    if m.rollout_edge_features.is_some() =>
-                {
-                    bail!(
-                        "field `{}`: applies to kind `graphop` only",
-                        field("rollout_edge_features")
-                    );
-                }
-                ModelKind::Graphop | ModelKind::Gnn => {
-                    if m.morph_dim == Some(0) {
-                        bail!("field `{}`: must be at least 1", field("morph_dim"));
-                    }
-                    if m.rank == Some(0) {
-                        bail!("field `{}`: must be at least 1", field("rank"));
-                    }
-                }
-                ModelKind::Mlp | ModelKind::MlpContext if graph_only => {
-                    bail!(
-                        "field `{}`: morph_dim, rank and ablation apply to the graph kinds only",
-                        field("kind")
-                    );
-                }
-                ModelKind::Mlp | ModelKind::MlpContext => {}
-            }
+            validate_model(i, m)?;
         }
+        self.validate_eval()?;
+        self.validate_planning()
+    }
+
+    fn validate_eval(&self) -> Result<()> {
         let e = &self.eval;
         if e.horizons.is_empty() {
             bail!("field `eval.horizons`: must list at least one horizon");
@@ -569,7 +506,7 @@ impl Profile {
                 e.starts_per_segment
             );
         }
-        self.validate_planning()
+        Ok(())
     }
 
     /// The open-loop rollout starts of a variant's dataset under this profile.
@@ -628,6 +565,80 @@ impl Profile {
             .last()
             .expect("validated: at least one horizon")
     }
+}
+
+/// The checks of one `[[models]]` entry (`models[i]`): name, sizes, and the fields that
+/// apply to its kind only.
+fn validate_model(i: usize, m: &ModelSpec) -> Result<()> {
+    let field = |f: &str| format!("models[{i}].{f}");
+    if m.name.is_empty()
+        || !m
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        bail!(
+            "field `{}`: must be non-empty ASCII letters, digits, `-` or `_`",
+            field("name")
+        );
+    }
+    for (f, v) in [
+        ("latent_dim", m.latent_dim),
+        ("hidden_dim", m.hidden_dim),
+        ("simnorm_group", m.simnorm_group),
+    ] {
+        if v == 0 {
+            bail!("field `{}`: must be at least 1", field(f));
+        }
+    }
+    if !m.latent_dim.is_multiple_of(m.simnorm_group) {
+        bail!(
+            "field `{}`: {} does not divide latent_dim {}",
+            field("simnorm_group"),
+            m.simnorm_group,
+            m.latent_dim
+        );
+    }
+    if !(m.init_std > 0.0 && m.init_std.is_finite()) {
+        bail!(
+            "field `{}`: must be positive, got {}",
+            field("init_std"),
+            m.init_std
+        );
+    }
+    let graph_only = m.morph_dim.is_some() || m.rank.is_some() || m.ablation != Ablation::default();
+    match m.kind {
+        ModelKind::Gnn if m.ablation != Ablation::default() => {
+            bail!(
+                "field `{}`: ablation applies to kind `graphop` only",
+                field("ablation")
+            );
+        }
+        ModelKind::Gnn | ModelKind::Mlp | ModelKind::MlpContext
+            if m.rollout_edge_features.is_some() =>
+        {
+            bail!(
+                "field `{}`: applies to kind `graphop` only",
+                field("rollout_edge_features")
+            );
+        }
+        ModelKind::Graphop | ModelKind::Gnn => {
+            if m.morph_dim == Some(0) {
+                bail!("field `{}`: must be at least 1", field("morph_dim"));
+            }
+            if m.rank == Some(0) {
+                bail!("field `{}`: must be at least 1", field("rank"));
+            }
+        }
+        ModelKind::Mlp | ModelKind::MlpContext if graph_only => {
+            bail!(
+                "field `{}`: morph_dim, rank and ablation apply to the graph kinds only",
+                field("kind")
+            );
+        }
+        ModelKind::Mlp | ModelKind::MlpContext => {}
+    }
+    Ok(())
 }
 
 #[cfg(test)]

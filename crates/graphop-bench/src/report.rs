@@ -114,101 +114,144 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
     super::headline::write(&mut md, &figures_dir, rows, &headlines)?;
     writeln!(md, "{}", RULES)?;
     for family in distinct(rows.iter().map(|r| r.family.as_str())) {
-        writeln!(md, "## {family}\n")?;
-        let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
-        let with_errors = distinct(
-            fam.iter()
-                .filter(|r| r.metric == "nmse")
-                .map(|r| r.split.as_str()),
-        );
-        for split in split_order(with_errors) {
-            let cell: Vec<&Row> = fam
-                .iter()
-                .copied()
-                .filter(|r| r.split == split && r.metric == "nmse")
-                .collect();
-            let models = distinct(cell.iter().map(|r| r.model.as_str()));
-            let mut horizons: Vec<usize> = cell.iter().map(|r| r.horizon).collect();
-            horizons.sort_unstable();
-            horizons.dedup();
-            let variants = distinct(cell.iter().map(|r| r.variant.as_str())).len();
-            writeln!(md, "### {family} / {split} ({variants} variants)\n")?;
-            let mut header = String::from("| model | seeds |");
-            let mut rule = String::from("|---|---|");
-            for h in &horizons {
-                write!(header, " H={h} IQM [95 % CI] | ratio |")?;
-                rule.push_str("---|---|");
-            }
-            writeln!(md, "{header}\n{rule}")?;
-            let mut table: Vec<(String, usize, Vec<ConfidenceInterval>)> = Vec::new();
-            for m in &models {
-                let mr: Vec<&Row> = cell.iter().copied().filter(|r| &r.model == m).collect();
-                let seeds = distinct(
-                    mr.iter()
-                        .map(|r| r.seed.to_string())
-                        .collect::<Vec<_>>()
-                        .iter()
-                        .map(String::as_str),
-                )
-                .len();
-                let cis = horizons
-                    .iter()
-                    .map(|h| {
-                        let hr: Vec<&Row> =
-                            mr.iter().copied().filter(|r| r.horizon == *h).collect();
-                        error_interval(&hr, &family, &split, m, *h)
-                    })
-                    .collect::<Result<Vec<_>>>()?;
-                table.push((m.clone(), seeds, cis));
-            }
-            let reference = table
-                .iter()
-                .find(|(m, _, _)| m == REFERENCE_MODEL)
-                .map(|(_, _, c)| c.clone());
-            for (m, seeds, cis) in &table {
-                let mut line = format!("| {m} | {seeds} |");
-                for (i, ci) in cis.iter().enumerate() {
-                    let ratio = reference.as_ref().map_or("–".to_string(), |r| {
-                        if r[i].point > 0.0 {
-                            format!("{:.3}", ci.point / r[i].point)
-                        } else {
-                            "–".into()
-                        }
-                    });
-                    write!(
-                        line,
-                        " {} [{}, {}] | {ratio} |",
-                        fmt(ci.point),
-                        fmt(ci.lo),
-                        fmt(ci.hi)
-                    )?;
-                }
-                writeln!(md, "{line}")?;
-            }
-            let curves: Vec<Curve> = table
-                .iter()
-                .map(|(m, _, cis)| Curve {
-                    model: m.clone(),
-                    points: horizons.iter().copied().zip(cis.iter().copied()).collect(),
-                })
-                .collect();
-            let name = format!("error_vs_horizon_{family}_{split}.svg");
-            figures::error_vs_horizon(
-                &figures_dir.join(&name),
-                &format!("{family} / {split}"),
-                &curves,
-            )?;
-            writeln!(md, "\n![{family} {split}](figures/{name})\n")?;
-        }
-        multiplier_figures(&mut md, &figures_dir, &family, &fam)?;
-        planning(&mut md, &family, &fam)?;
-        operator_swap(&mut md, &figures_dir, &family, &fam)?;
-        spectrum(&mut md, &figures_dir, &family, &fam)?;
-        crate::training_log::section(&mut md, &family, &fam)?;
+        family_section(&mut md, &figures_dir, &family, rows)?;
     }
     write_atomic(&dir.join("report.md"), md.as_bytes())
         .with_context(|| format!("writing {}", dir.join("report.md").display()))?;
     Ok(())
+}
+
+/// One family's section: an error table and figure per split, then the multiplier figures,
+/// planning, operator swap, spectrum and training log.
+fn family_section(md: &mut String, figures_dir: &Path, family: &str, rows: &[Row]) -> Result<()> {
+    writeln!(md, "## {family}\n")?;
+    let fam: Vec<&Row> = rows.iter().filter(|r| r.family == family).collect();
+    let with_errors = distinct(
+        fam.iter()
+            .filter(|r| r.metric == "nmse")
+            .map(|r| r.split.as_str()),
+    );
+    for split in split_order(with_errors) {
+        let cell: Vec<&Row> = fam
+            .iter()
+            .copied()
+            .filter(|r| r.split == split && r.metric == "nmse")
+            .collect();
+        split_section(md, figures_dir, family, &split, &cell)?;
+    }
+    multiplier_figures(md, figures_dir, family, &fam)?;
+    planning(md, family, &fam)?;
+    operator_swap(md, figures_dir, family, &fam)?;
+    spectrum(md, figures_dir, family, &fam)?;
+    crate::training_log::section(md, family, &fam)
+}
+
+/// A model's row of a split's error table: its name, seed count and one interval per
+/// horizon.
+type ModelIntervals = (String, usize, Vec<ConfidenceInterval>);
+
+/// One split's error table (IQM, 95 % interval and ratio to the reference model per
+/// horizon) and its error-versus-horizon figure; `cell` holds the split's `nmse` rows.
+fn split_section(
+    md: &mut String,
+    figures_dir: &Path,
+    family: &str,
+    split: &str,
+    cell: &[&Row],
+) -> Result<()> {
+    let mut horizons: Vec<usize> = cell.iter().map(|r| r.horizon).collect();
+    horizons.sort_unstable();
+    horizons.dedup();
+    let variants = distinct(cell.iter().map(|r| r.variant.as_str())).len();
+    writeln!(md, "### {family} / {split} ({variants} variants)\n")?;
+    let mut header = String::from("| model | seeds |");
+    let mut rule = String::from("|---|---|");
+    for h in &horizons {
+        write!(header, " H={h} IQM [95 % CI] | ratio |")?;
+        rule.push_str("---|---|");
+    }
+    writeln!(md, "{header}\n{rule}")?;
+    let table = distinct(cell.iter().map(|r| r.model.as_str()))
+        .iter()
+        .map(|m| model_intervals(cell, family, split, m, &horizons))
+        .collect::<Result<Vec<_>>>()?;
+    let reference = table
+        .iter()
+        .find(|(m, _, _)| m == REFERENCE_MODEL)
+        .map(|(_, _, c)| c.clone());
+    for (m, seeds, cis) in &table {
+        writeln!(md, "{}", table_line(m, *seeds, cis, reference.as_deref())?)?;
+    }
+    let curves: Vec<Curve> = table
+        .iter()
+        .map(|(m, _, cis)| Curve {
+            model: m.clone(),
+            points: horizons.iter().copied().zip(cis.iter().copied()).collect(),
+        })
+        .collect();
+    let name = format!("error_vs_horizon_{family}_{split}.svg");
+    figures::error_vs_horizon(
+        &figures_dir.join(&name),
+        &format!("{family} / {split}"),
+        &curves,
+    )?;
+    writeln!(md, "\n![{family} {split}](figures/{name})\n")?;
+    Ok(())
+}
+
+/// Model `m`'s seed count and interval per horizon over the rows of one split.
+fn model_intervals(
+    cell: &[&Row],
+    family: &str,
+    split: &str,
+    m: &str,
+    horizons: &[usize],
+) -> Result<ModelIntervals> {
+    let mr: Vec<&Row> = cell.iter().copied().filter(|r| r.model == m).collect();
+    let seeds = distinct(
+        mr.iter()
+            .map(|r| r.seed.to_string())
+            .collect::<Vec<_>>()
+            .iter()
+            .map(String::as_str),
+    )
+    .len();
+    let cis = horizons
+        .iter()
+        .map(|h| {
+            let hr: Vec<&Row> = mr.iter().copied().filter(|r| r.horizon == *h).collect();
+            error_interval(&hr, family, split, m, *h)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((m.to_string(), seeds, cis))
+}
+
+/// One line of a split's error table; the ratio is to the reference model's IQM (`–`
+/// without a reference or when its IQM is not positive).
+fn table_line(
+    m: &str,
+    seeds: usize,
+    cis: &[ConfidenceInterval],
+    reference: Option<&[ConfidenceInterval]>,
+) -> Result<String> {
+    let mut line = format!("| {m} | {seeds} |");
+    for (i, ci) in cis.iter().enumerate() {
+        let ratio = reference.map_or("–".to_string(), |r| {
+            if r[i].point > 0.0 {
+                format!("{:.3}", ci.point / r[i].point)
+            } else {
+                "–".into()
+            }
+        });
+        write!(
+            line,
+            " {} [{}, {}] | {ratio} |",
+            fmt(ci.point),
+            fmt(ci.lo),
+            fmt(ci.hi)
+        )?;
+    }
+    Ok(line)
 }
 
 /// The rules of the sections below, stated once at the top of the report.
@@ -290,67 +333,116 @@ fn mean(v: &[f64]) -> Option<f64> {
 
 /// Error-vs-multiplier figures (one per quantity) and the heatmap of one family.
 fn multiplier_figures(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -> Result<()> {
-    let morph = morphologies(fam, false);
-    if morph.is_empty() {
+    let Some(data) = MultiplierData::of(fam) else {
         return Ok(());
-    }
-    let errors: Vec<&Row> = fam
-        .iter()
-        .copied()
-        .filter(|r| r.metric == "nmse" && ON_TRAIN.contains(&r.split.as_str()))
-        .collect();
-    let mut horizons: Vec<usize> = errors.iter().map(|r| r.horizon).collect();
-    horizons.sort_unstable();
-    horizons.dedup();
-    let shown: Vec<usize> = match (horizons.first(), horizons.last()) {
-        (Some(&a), Some(&b)) if a != b => vec![a, b],
-        (Some(&a), _) => vec![a],
-        _ => return Ok(()),
     };
-    let models = distinct(errors.iter().map(|r| r.model.as_str()));
-    let split_of = |v: &str| {
-        errors
+    writeln!(md, "### {family}: error vs multiplier\n")?;
+    for q in Quantity::ALL {
+        let Some(envelope) = data.train_range(q) else {
+            continue;
+        };
+        let name = format!("error_vs_multiplier_{family}_{q}.svg");
+        figures::error_vs_multiplier(
+            &dir.join(&name),
+            &format!("{family}: error vs {q}"),
+            q.name(),
+            envelope,
+            &data.panels(q),
+        )?;
+        writeln!(md, "![{family} error vs {q}](figures/{name})\n")?;
+    }
+    data.heatmap(md, dir, family)
+}
+
+/// What the multiplier figures of one family read: the morphologies with their multiplier
+/// rows, the `nmse` rows of the splits the figures show, the horizons shown (the shortest
+/// and the longest) and the models.
+struct MultiplierData<'a> {
+    morph: Vec<(String, Vec<&'a Row>)>,
+    errors: Vec<&'a Row>,
+    shown: Vec<usize>,
+    models: Vec<String>,
+}
+
+impl<'a> MultiplierData<'a> {
+    /// `None` when the family has no morphology rows or no error rows.
+    fn of(fam: &[&'a Row]) -> Option<MultiplierData<'a>> {
+        let morph = morphologies(fam, false);
+        if morph.is_empty() {
+            return None;
+        }
+        let errors: Vec<&Row> = fam
+            .iter()
+            .copied()
+            .filter(|r| r.metric == "nmse" && ON_TRAIN.contains(&r.split.as_str()))
+            .collect();
+        let mut horizons: Vec<usize> = errors.iter().map(|r| r.horizon).collect();
+        horizons.sort_unstable();
+        horizons.dedup();
+        let shown: Vec<usize> = match (horizons.first(), horizons.last()) {
+            (Some(&a), Some(&b)) if a != b => vec![a, b],
+            (Some(&a), _) => vec![a],
+            _ => return None,
+        };
+        let models = distinct(errors.iter().map(|r| r.model.as_str()));
+        Some(MultiplierData {
+            morph,
+            errors,
+            shown,
+            models,
+        })
+    }
+
+    /// The split of variant `v`.
+    fn split_of(&self, v: &str) -> Option<String> {
+        self.errors
             .iter()
             .find(|r| r.variant == v)
             .map(|r| r.split.clone())
-    };
-    let error = |v: &str, m: &str, h: usize| {
-        let vals: Vec<f64> = errors
+    }
+
+    /// Model `m`'s mean error on variant `v` at horizon `h`.
+    fn error(&self, v: &str, m: &str, h: usize) -> Option<f64> {
+        let vals: Vec<f64> = self
+            .errors
             .iter()
             .filter(|r| r.variant == v && r.model == m && r.horizon == h)
             .map(|r| r.value)
             .collect();
         mean(&vals)
-    };
-    let train_range = |q: Quantity| {
-        let vals: Vec<f64> = morph
+    }
+
+    /// The training variants' range of quantity `q`'s multiplier.
+    fn train_range(&self, q: Quantity) -> Option<(f64, f64)> {
+        let vals: Vec<f64> = self
+            .morph
             .iter()
-            .filter(|(v, _)| split_of(v).as_deref() == Some("train"))
+            .filter(|(v, _)| self.split_of(v).as_deref() == Some("train"))
             .filter_map(|(_, rows)| factor_of(rows, q))
             .collect();
         let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         (lo.is_finite()).then_some((lo, hi))
-    };
-    writeln!(md, "### {family}: error vs multiplier\n")?;
-    for q in Quantity::ALL {
-        let Some(envelope) = train_range(q) else {
-            continue;
-        };
-        let panels: Vec<MultiplierPanel> = shown
+    }
+
+    /// One panel per shown horizon: every model's error against quantity `q`'s multiplier.
+    fn panels(&self, q: Quantity) -> Vec<MultiplierPanel> {
+        self.shown
             .iter()
             .map(|&h| MultiplierPanel {
                 horizon: h,
-                models: models
+                models: self
+                    .models
                     .iter()
                     .map(|m| ModelPoints {
                         model: m.clone(),
-                        points: morph
+                        points: self
+                            .morph
                             .iter()
                             .filter_map(|(v, rows)| {
                                 Some(VariantPoint {
                                     x: factor_of(rows, q)?,
-                                    y: error(v, m, h)?,
+                                    y: self.error(v, m, h)?,
                                     one_factor: one_factor(rows, q),
                                 })
                             })
@@ -358,46 +450,55 @@ fn multiplier_figures(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -
                     })
                     .collect(),
             })
-            .collect();
-        let name = format!("error_vs_multiplier_{family}_{q}.svg");
-        figures::error_vs_multiplier(
-            &dir.join(&name),
-            &format!("{family}: error vs {q}"),
-            q.name(),
-            envelope,
-            &panels,
-        )?;
-        writeln!(md, "![{family} error vs {q}](figures/{name})\n")?;
+            .collect()
     }
-    // Heatmap over the two quantities with the widest range among the test variants.
-    let tests: Vec<&(String, Vec<&Row>)> = morph
-        .iter()
-        .filter(|(v, _)| split_of(v).is_some_and(|s| s != "train"))
-        .collect();
-    let range = |q: Quantity| {
-        let vals: Vec<f64> = tests.iter().filter_map(|(_, r)| factor_of(r, q)).collect();
-        vals.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-            - vals.iter().copied().fold(f64::INFINITY, f64::min)
-    };
-    let mut by_range: Vec<Quantity> = Quantity::ALL.to_vec();
-    by_range.sort_by(|a, b| range(*b).total_cmp(&range(*a)));
-    let (qx, qy) = (by_range[0], by_range[1]);
-    let model = if models.iter().any(|m| m == HEATMAP_MODEL) {
-        HEATMAP_MODEL.to_string()
-    } else {
-        models[0].clone()
-    };
-    let h = *shown.last().expect("one horizon at least");
-    let points: Vec<(f64, f64, f64)> = tests
-        .iter()
-        .filter_map(|(v, r)| Some((factor_of(r, qx)?, factor_of(r, qy)?, error(v, &model, h)?)))
-        .collect();
-    let train: Vec<(f64, f64)> = morph
-        .iter()
-        .filter(|(v, _)| split_of(v).as_deref() == Some("train"))
-        .filter_map(|(_, r)| Some((factor_of(r, qx)?, factor_of(r, qy)?)))
-        .collect();
-    if let (Some(ex), Some(ey), false) = (train_range(qx), train_range(qy), points.is_empty()) {
+
+    /// The heatmap of the reference model's error at the longest shown horizon over the two
+    /// quantities with the widest range among the test variants.
+    fn heatmap(&self, md: &mut String, dir: &Path, family: &str) -> Result<()> {
+        let tests: Vec<&(String, Vec<&Row>)> = self
+            .morph
+            .iter()
+            .filter(|(v, _)| self.split_of(v).is_some_and(|s| s != "train"))
+            .collect();
+        let range = |q: Quantity| {
+            let vals: Vec<f64> = tests.iter().filter_map(|(_, r)| factor_of(r, q)).collect();
+            vals.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - vals.iter().copied().fold(f64::INFINITY, f64::min)
+        };
+        let mut by_range: Vec<Quantity> = Quantity::ALL.to_vec();
+        by_range.sort_by(|a, b| range(*b).total_cmp(&range(*a)));
+        let (qx, qy) = (by_range[0], by_range[1]);
+        let model = if self.models.iter().any(|m| m == HEATMAP_MODEL) {
+            HEATMAP_MODEL.to_string()
+        } else {
+            self.models[0].clone()
+        };
+        let Some(&h) = self.shown.last() else {
+            return Ok(());
+        };
+        let points: Vec<(f64, f64, f64)> = tests
+            .iter()
+            .filter_map(|(v, r)| {
+                Some((
+                    factor_of(r, qx)?,
+                    factor_of(r, qy)?,
+                    self.error(v, &model, h)?,
+                ))
+            })
+            .collect();
+        let train: Vec<(f64, f64)> = self
+            .morph
+            .iter()
+            .filter(|(v, _)| self.split_of(v).as_deref() == Some("train"))
+            .filter_map(|(_, r)| Some((factor_of(r, qx)?, factor_of(r, qy)?)))
+            .collect();
+        let (Some(ex), Some(ey)) = (self.train_range(qx), self.train_range(qy)) else {
+            return Ok(());
+        };
+        if points.is_empty() {
+            return Ok(());
+        }
         let name = format!("error_heatmap_{family}.svg");
         figures::error_heatmap(
             &dir.join(&name),
@@ -408,8 +509,8 @@ fn multiplier_figures(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -
             (ex, ey),
         )?;
         writeln!(md, "![{family} error heatmap](figures/{name})\n")?;
+        Ok(())
     }
-    Ok(())
 }
 
 /// The planning table of one family, when it has `return` rows.

@@ -482,97 +482,21 @@ pub fn emit(
     opts.validate()?;
     // Slurm resolves relative paths against the submission directory: write absolute ones.
     let dir = &std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
-    let mut cells = String::new();
-    for family in &profile.families {
-        for spec in &profile.models {
-            for seed in &profile.seeds {
-                let _ = writeln!(
-                    cells,
-                    "--family {family} --model {} --seed {seed}",
-                    spec.name
-                );
-            }
-        }
-        let _ = writeln!(cells, "--family {family} --reference");
-    }
+    let cells = cell_list(profile);
     let n_cells = cells.lines().count();
-    let families = profile.families.join(" ");
-    // Array tasks log to `<job name>-<array job id>_<task>.out`, the report to
-    // `<job name>-<job id>.out`.
-    let common = |log: &str| {
-        format!(
-            "#SBATCH --output={dir}/logs/%x-{log}.out\n\
-             set -euo pipefail\n\
-             cd \"${{GRAPHOP_ROOT:-{root}}}\"\n",
-            dir = dir.display(),
-            root = opts.root.display(),
-        )
+    let scripts = Scripts {
+        profile,
+        profile_arg,
+        out,
+        dir,
+        opts,
     };
-    let bench = |extra: &str| {
-        format!(
-            "cargo xtask bench-cell --profile {profile_arg} --out {} {extra}",
-            out.display()
-        )
-    };
-    let prepare = format!(
-        "#!/bin/bash\n\
-         #SBATCH --job-name=graphop-{name}-prepare\n\
-         #SBATCH --array=0-{last_family}\n\
-         {header}\
-         {common}\
-         families=({families})\n\
-         cargo build --release -p xtask\n\
-         {cmd}\n",
-        name = profile.name,
-        last_family = profile.families.len() - 1,
-        header = opts.header(opts.cpus_per_task, "12:00:00"),
-        common = common("%A_%a"),
-        cmd = bench("--family \"${families[$SLURM_ARRAY_TASK_ID]}\" --prepare"),
-    );
-    let cells_script = format!(
-        "#!/bin/bash\n\
-         #SBATCH --job-name=graphop-{name}-cells\n\
-         #SBATCH --array=0-{last}\n\
-         {header}\
-         {common}\
-         line=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {list})\n\
-         {cmd}\n",
-        name = profile.name,
-        last = n_cells - 1,
-        header = opts.header(opts.cpus_per_task, "48:00:00"),
-        common = common("%A_%a"),
-        list = dir.join("cells.txt").display(),
-        cmd = bench("$line"),
-    );
-    let report_script = format!(
-        "#!/bin/bash\n\
-         #SBATCH --job-name=graphop-{name}-report\n\
-         {header}\
-         {common}\
-         cargo xtask report {out}\n",
-        name = profile.name,
-        header = opts.header(1, "01:00:00"),
-        common = common("%j"),
-        out = out.display(),
-    );
-    let submit = format!(
-        "#!/bin/bash\n\
-         # Submits the {name} benchmark: data preparation per family, then every cell\n\
-         # ({n_cells} array tasks), then the merge into metrics.csv and the report.\n\
-         set -euo pipefail\n\
-         here=\"$(cd \"$(dirname \"$0\")\" && pwd)\"\n\
-         mkdir -p \"$here/logs\"\n\
-         prepare=$(sbatch --parsable \"$here/prepare.sbatch\")\n\
-         cells=$(sbatch --parsable --dependency=afterok:$prepare \"$here/cells.sbatch\")\n\
-         sbatch --dependency=afterok:$cells \"$here/report.sbatch\"\n",
-        name = profile.name,
-    );
     let files = [
         ("cells.txt", cells),
-        ("prepare.sbatch", prepare),
-        ("cells.sbatch", cells_script),
-        ("report.sbatch", report_script),
-        ("submit.sh", submit),
+        ("prepare.sbatch", scripts.prepare()),
+        ("cells.sbatch", scripts.cells(n_cells)),
+        ("report.sbatch", scripts.report()),
+        ("submit.sh", scripts.submit(n_cells)),
     ];
     let mut written = Vec::new();
     for (name, text) in files {
@@ -588,6 +512,128 @@ pub fn emit(
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755))?;
     }
     Ok(written)
+}
+
+/// `cells.txt`: one `bench-cell` argument line per family × model × seed, and one
+/// reference unit per family.
+fn cell_list(profile: &Profile) -> String {
+    let mut cells = String::new();
+    for family in &profile.families {
+        for spec in &profile.models {
+            for seed in &profile.seeds {
+                let _ = writeln!(
+                    cells,
+                    "--family {family} --model {} --seed {seed}",
+                    spec.name
+                );
+            }
+        }
+        let _ = writeln!(cells, "--family {family} --reference");
+    }
+    cells
+}
+
+/// What every script of one emission shares.
+struct Scripts<'a> {
+    profile: &'a Profile,
+    profile_arg: &'a str,
+    out: &'a Path,
+    dir: &'a Path,
+    opts: &'a SlurmOptions,
+}
+
+impl Scripts<'_> {
+    /// The lines after the `#SBATCH` header: the log file (array tasks log to
+    /// `<job name>-<array job id>_<task>.out`, the report to `<job name>-<job id>.out`),
+    /// strict bash, and the checkout to run in.
+    fn common(&self, log: &str) -> String {
+        format!(
+            "#SBATCH --output={dir}/logs/%x-{log}.out\n\
+             set -euo pipefail\n\
+             cd \"${{GRAPHOP_ROOT:-{root}}}\"\n",
+            dir = self.dir.display(),
+            root = self.opts.root.display(),
+        )
+    }
+
+    /// The `bench-cell` command line with `extra` arguments.
+    fn bench(&self, extra: &str) -> String {
+        format!(
+            "cargo xtask bench-cell --profile {} --out {} {extra}",
+            self.profile_arg,
+            self.out.display()
+        )
+    }
+
+    /// `prepare.sbatch`: the build, then each family's splits and datasets (array task).
+    fn prepare(&self) -> String {
+        format!(
+            "#!/bin/bash\n\
+             #SBATCH --job-name=graphop-{name}-prepare\n\
+             #SBATCH --array=0-{last_family}\n\
+             {header}\
+             {common}\
+             families=({families})\n\
+             cargo build --release -p xtask\n\
+             {cmd}\n",
+            name = self.profile.name,
+            last_family = self.profile.families.len() - 1,
+            header = self.opts.header(self.opts.cpus_per_task, "12:00:00"),
+            common = self.common("%A_%a"),
+            families = self.profile.families.join(" "),
+            cmd = self.bench("--family \"${families[$SLURM_ARRAY_TASK_ID]}\" --prepare"),
+        )
+    }
+
+    /// `cells.sbatch`: line `SLURM_ARRAY_TASK_ID + 1` of `cells.txt` (array of `n_cells`).
+    fn cells(&self, n_cells: usize) -> String {
+        format!(
+            "#!/bin/bash\n\
+             #SBATCH --job-name=graphop-{name}-cells\n\
+             #SBATCH --array=0-{last}\n\
+             {header}\
+             {common}\
+             line=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {list})\n\
+             {cmd}\n",
+            name = self.profile.name,
+            last = n_cells - 1,
+            header = self.opts.header(self.opts.cpus_per_task, "48:00:00"),
+            common = self.common("%A_%a"),
+            list = self.dir.join("cells.txt").display(),
+            cmd = self.bench("$line"),
+        )
+    }
+
+    /// `report.sbatch`: the merge into `metrics.csv` and the report.
+    fn report(&self) -> String {
+        format!(
+            "#!/bin/bash\n\
+             #SBATCH --job-name=graphop-{name}-report\n\
+             {header}\
+             {common}\
+             cargo xtask report {out}\n",
+            name = self.profile.name,
+            header = self.opts.header(1, "01:00:00"),
+            common = self.common("%j"),
+            out = self.out.display(),
+        )
+    }
+
+    /// `submit.sh`: the three jobs chained by `afterok` dependencies.
+    fn submit(&self, n_cells: usize) -> String {
+        format!(
+            "#!/bin/bash\n\
+             # Submits the {name} benchmark: data preparation per family, then every cell\n\
+             # ({n_cells} array tasks), then the merge into metrics.csv and the report.\n\
+             set -euo pipefail\n\
+             here=\"$(cd \"$(dirname \"$0\")\" && pwd)\"\n\
+             mkdir -p \"$here/logs\"\n\
+             prepare=$(sbatch --parsable \"$here/prepare.sbatch\")\n\
+             cells=$(sbatch --parsable --dependency=afterok:$prepare \"$here/cells.sbatch\")\n\
+             sbatch --dependency=afterok:$cells \"$here/report.sbatch\"\n",
+            name = self.profile.name,
+        )
+    }
 }
 
 #[cfg(test)]
