@@ -136,10 +136,24 @@ fn fmt3(v: &[f64]) -> String {
         .join(" ")
 }
 
+/// The graph as text tables: a summary, the root joints, then nodes, joint edges and
+/// actuator edges.
 fn tables(g: &MorphologyGraph) -> String {
     let mut out = String::new();
-    let name =
-        |i: Option<usize>| i.map_or_else(|| "world".to_string(), |i| g.nodes[i].name.clone());
+    summary_lines(&mut out, g);
+    node_table(&mut out, g);
+    joint_table(&mut out, g);
+    actuator_table(&mut out, g);
+    out
+}
+
+/// The name of a node, `world` for none.
+fn node_name(g: &MorphologyGraph, i: Option<usize>) -> String {
+    i.map_or_else(|| "world".to_string(), |i| g.nodes[i].name.clone())
+}
+
+/// The counts and each root's joints.
+fn summary_lines(out: &mut String, g: &MorphologyGraph) {
     let _ = writeln!(
         out,
         "model {}: {} nodes, {} joint edges, {} actuator edges, {} body types",
@@ -162,6 +176,10 @@ fn tables(g: &MorphologyGraph) -> String {
                 .unwrap_or_else(|| "none".to_string())
         );
     }
+}
+
+/// One row per body node: parent, type, mass, principal inertia, primary geom, pose.
+fn node_table(out: &mut String, g: &MorphologyGraph) {
     let _ = writeln!(out, "\nnodes");
     let _ = writeln!(
         out,
@@ -191,7 +209,7 @@ fn tables(g: &MorphologyGraph) -> String {
             out,
             "{i:>3} {:<12} {:<12} {:>4} {:>12.9} {:<38} {:<9} {:<26} {:>3}/{:<3} {:<26} {}",
             n.name,
-            name(n.parent),
+            node_name(g, n.parent),
             n.body_type,
             n.mass,
             fmt3(&n.inertia),
@@ -203,6 +221,11 @@ fn tables(g: &MorphologyGraph) -> String {
             fmt3(&n.quat)
         );
     }
+}
+
+/// One row per joint edge: parent and child, type, axis, origin, range, damping,
+/// armature, stiffness and actuator.
+fn joint_table(out: &mut String, g: &MorphologyGraph) {
     let _ = writeln!(out, "\njoint edges (parent -> child)");
     let _ = writeln!(
         out,
@@ -227,7 +250,7 @@ fn tables(g: &MorphologyGraph) -> String {
             out,
             "{i:>3} {:<18} {:<26} {:<6} {:<26} {:<26} {:<22} {:>8} {:>8} {:>9} {:>8}",
             e.name,
-            format!("{} -> {}", name(e.parent), g.nodes[e.child].name),
+            format!("{} -> {}", node_name(g, e.parent), g.nodes[e.child].name),
             e.kind.keyword(),
             fmt3(&e.axis),
             fmt3(&e.origin),
@@ -238,6 +261,10 @@ fn tables(g: &MorphologyGraph) -> String {
             act
         );
     }
+}
+
+/// One row per actuator edge: name, joint edge, gear and control range.
+fn actuator_table(out: &mut String, g: &MorphologyGraph) {
     let _ = writeln!(out, "\nactuator edges");
     let _ = writeln!(
         out,
@@ -254,7 +281,6 @@ fn tables(g: &MorphologyGraph) -> String {
             fmt3(&a.ctrlrange)
         );
     }
-    out
 }
 
 #[cfg(test)]

@@ -256,26 +256,17 @@ fn with_body<R>(model: &mut Mjcf, index: usize, f: impl FnOnce(&mut Body) -> R) 
 /// A geom's resolved values with its effective `fromto` and `size` entries.
 type GeomShape = (ResolvedGeom, Option<[f64; 6]>, Option<Vec<f64>>);
 
+/// Link length × `k` on body `b`: geom `fromto` or length (`size[1]`) and position, joint,
+/// child-body, site and inertial positions; geom masses are pinned (written out) so that
+/// the length does not change the mass.
 fn scale_length(
     model: &mut Mjcf,
     resolved: &ResolvedModel,
     b: usize,
     k: f64,
 ) -> Result<(), MjcfError> {
-    let q = Quantity::LinkLength.name();
     let rb = &resolved.bodies[b];
-    for g in &rb.geoms {
-        if !matches!(
-            g.kind,
-            GeomType::Sphere | GeomType::Capsule | GeomType::Cylinder
-        ) {
-            return Err(MjcfError::UnsupportedGeom {
-                quantity: q,
-                path: g.path.clone(),
-                kind: g.kind.keyword(),
-            });
-        }
-    }
+    check_length_scalable(rb)?;
     let masses: Vec<Option<f64>> = rb
         .geoms
         .iter()
@@ -287,11 +278,65 @@ fn scale_length(
     let defaults = Defaults::of(model);
     let site_class = rb.childclass.clone();
     let joints: Vec<Vec3> = rb.joints.iter().map(|&j| resolved.joints[j].pos).collect();
-    let geoms: Vec<GeomShape> = {
-        // Effective fromto and size of each geom (from its class when not its own).
-        let mut list = Vec::new();
-        let body = model.bodies()[b];
-        for (g, rg) in body.geoms().zip(&rb.geoms) {
+    let geoms = geom_shapes(model, &defaults, rb, b);
+    with_body(model, b, |body| {
+        let mut gi = 0;
+        let mut ji = 0;
+        for child in &mut body.children {
+            match child {
+                BodyChild::Geom(g) => {
+                    scale_geom_length(g, &geoms[gi], masses[gi], k);
+                    gi += 1;
+                }
+                BodyChild::Joint(j) => {
+                    put(&mut j.attrs.pos, &joints[ji], scaled(joints[ji], k));
+                    ji += 1;
+                }
+                BodyChild::Body(child) => {
+                    let pos = child.attrs.pos.as_ref().map_or([0.0; 3], |p| *p.value());
+                    put(&mut child.attrs.pos, &pos, scaled(pos, k));
+                }
+                BodyChild::Site(s) => scale_site_length(s, &defaults, site_class.as_deref(), k),
+                BodyChild::Inertial(i) => {
+                    let pos = i.attrs.pos.as_ref().map_or([0.0; 3], |p| *p.value());
+                    put(&mut i.attrs.pos, &pos, scaled(pos, k));
+                }
+                BodyChild::Camera(_) | BodyChild::Light(_) | BodyChild::Raw(_) => {}
+            }
+        }
+    });
+    Ok(())
+}
+
+/// Link length scales spheres, capsules and cylinders only.
+fn check_length_scalable(rb: &crate::resolve::ResolvedBody) -> Result<(), MjcfError> {
+    for g in &rb.geoms {
+        if !matches!(
+            g.kind,
+            GeomType::Sphere | GeomType::Capsule | GeomType::Cylinder
+        ) {
+            return Err(MjcfError::UnsupportedGeom {
+                quantity: Quantity::LinkLength.name(),
+                path: g.path.clone(),
+                kind: g.kind.keyword(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The effective `fromto` and `size` of each geom of body `b` (from its class when not its
+/// own), beside its resolved values.
+fn geom_shapes(
+    model: &Mjcf,
+    defaults: &Defaults,
+    rb: &crate::resolve::ResolvedBody,
+    b: usize,
+) -> Vec<GeomShape> {
+    let body = model.bodies()[b];
+    body.geoms()
+        .zip(&rb.geoms)
+        .map(|(g, rg)| {
             let class = g
                 .attrs
                 .class
@@ -305,80 +350,66 @@ fn scale_length(
                     .map(|c| c.geom.clone())
                     .unwrap_or_default(),
             );
-            list.push((
+            (
                 rg.clone(),
                 eff.fromto.map(|f| *f.value()),
                 eff.size.map(|s| s.value().as_slice().to_vec()),
-            ));
-        }
-        list
-    };
-    with_body(model, b, |body| {
-        let mut gi = 0;
-        let mut ji = 0;
-        for child in &mut body.children {
-            match child {
-                BodyChild::Geom(g) => {
-                    let (rg, fromto, size) = &geoms[gi];
-                    if let Some(ft) = fromto {
-                        put(&mut g.attrs.fromto, ft, scaled(*ft, k));
-                    } else {
-                        if rg.kind != GeomType::Sphere {
-                            let mut s = size.clone().unwrap_or_default();
-                            if s.len() < 2 {
-                                s.resize(2, 0.0);
-                            }
-                            let old = Reals::<3>::new(s.clone());
-                            s[1] *= k;
-                            if let (Some(old), Some(new)) = (old, Reals::<3>::new(s)) {
-                                put(&mut g.attrs.size, &old, new);
-                            }
-                        }
-                        put(&mut g.attrs.pos, &rg.pos, scaled(rg.pos, k));
-                    }
-                    if let Some(m) = masses[gi] {
-                        set_attr(&mut g.attrs.mass, m);
-                    }
-                    gi += 1;
-                }
-                BodyChild::Joint(j) => {
-                    put(&mut j.attrs.pos, &joints[ji], scaled(joints[ji], k));
-                    ji += 1;
-                }
-                BodyChild::Body(child) => {
-                    let pos = child.attrs.pos.as_ref().map_or([0.0; 3], |p| *p.value());
-                    put(&mut child.attrs.pos, &pos, scaled(pos, k));
-                }
-                BodyChild::Site(s) => {
-                    let class = s
-                        .attrs
-                        .class
-                        .as_ref()
-                        .map(|c| c.value().clone())
-                        .or_else(|| site_class.clone())
-                        .unwrap_or_else(|| "main".to_string());
-                    let eff = s.attrs.inherit(
-                        &defaults
-                            .class(&class)
-                            .map(|c| c.site.clone())
-                            .unwrap_or_default(),
-                    );
-                    if let Some(ft) = eff.fromto.map(|f| *f.value()) {
-                        put(&mut s.attrs.fromto, &ft, scaled(ft, k));
-                    } else {
-                        let pos = eff.pos.map_or([0.0; 3], |p| *p.value());
-                        put(&mut s.attrs.pos, &pos, scaled(pos, k));
-                    }
-                }
-                BodyChild::Inertial(i) => {
-                    let pos = i.attrs.pos.as_ref().map_or([0.0; 3], |p| *p.value());
-                    put(&mut i.attrs.pos, &pos, scaled(pos, k));
-                }
-                BodyChild::Camera(_) | BodyChild::Light(_) | BodyChild::Raw(_) => {}
+            )
+        })
+        .collect()
+}
+
+/// One geom's length × `k`: its `fromto`, or its length (`size[1]`, not for a sphere) and
+/// position; a pinned mass is written out.
+fn scale_geom_length(g: &mut crate::tree::Geom, shape: &GeomShape, mass: Option<f64>, k: f64) {
+    let (rg, fromto, size) = shape;
+    if let Some(ft) = fromto {
+        put(&mut g.attrs.fromto, ft, scaled(*ft, k));
+    } else {
+        if rg.kind != GeomType::Sphere {
+            let mut s = size.clone().unwrap_or_default();
+            if s.len() < 2 {
+                s.resize(2, 0.0);
+            }
+            let old = Reals::<3>::new(s.clone());
+            s[1] *= k;
+            if let (Some(old), Some(new)) = (old, Reals::<3>::new(s)) {
+                put(&mut g.attrs.size, &old, new);
             }
         }
-    });
-    Ok(())
+        put(&mut g.attrs.pos, &rg.pos, scaled(rg.pos, k));
+    }
+    if let Some(m) = mass {
+        set_attr(&mut g.attrs.mass, m);
+    }
+}
+
+/// One site's `fromto` or position × `k` (its class's when not its own).
+fn scale_site_length(
+    s: &mut crate::tree::Site,
+    defaults: &Defaults,
+    site_class: Option<&str>,
+    k: f64,
+) {
+    let class = s
+        .attrs
+        .class
+        .as_ref()
+        .map(|c| c.value().clone())
+        .or_else(|| site_class.map(str::to_string))
+        .unwrap_or_else(|| "main".to_string());
+    let eff = s.attrs.inherit(
+        &defaults
+            .class(&class)
+            .map(|c| c.site.clone())
+            .unwrap_or_default(),
+    );
+    if let Some(ft) = eff.fromto.map(|f| *f.value()) {
+        put(&mut s.attrs.fromto, &ft, scaled(ft, k));
+    } else {
+        let pos = eff.pos.map_or([0.0; 3], |p| *p.value());
+        put(&mut s.attrs.pos, &pos, scaled(pos, k));
+    }
 }
 
 fn scale_mass(
