@@ -813,6 +813,99 @@ impl Walk<'_> {
     }
 }
 
+/// Every actuator with its class defaults applied, its joint resolved to an index (by
+/// `joint` or `jointinparent`), and any other transmission (tendon, site, crank, body)
+/// named.
+fn resolve_actuators(
+    model: &Mjcf,
+    paths: &[String],
+    walk: &Walk<'_>,
+) -> Result<Vec<ResolvedActuator>, MjcfError> {
+    // Joint names to their first index: one lookup per actuator, not a scan.
+    let mut joint_ids: HashMap<&str, usize> = HashMap::with_capacity(walk.joints.len());
+    for (i, j) in walk.joints.iter().enumerate() {
+        if let Some(name) = j.name.as_deref() {
+            joint_ids.entry(name).or_insert(i);
+        }
+    }
+    let mut actuators = Vec::new();
+    for (section, path) in model.sections.iter().zip(paths) {
+        let Section::Actuator(a) = section else {
+            continue;
+        };
+        let labels: Vec<(String, Option<String>)> = a
+            .children
+            .iter()
+            .map(|c| match c {
+                ActuatorChild::Actuator(a) => (a.kind.keyword().to_string(), val(&a.attrs.name)),
+                ActuatorChild::Raw(r) => (r.name.clone(), None),
+            })
+            .collect();
+        for (child, p) in a.children.iter().zip(label_paths(path, &labels)) {
+            if let ActuatorChild::Actuator(act) = child {
+                actuators.push(resolve_actuator(act, p, &walk.ctx, &joint_ids)?);
+            }
+        }
+    }
+    Ok(actuators)
+}
+
+/// One actuator at element path `p`.
+fn resolve_actuator(
+    act: &crate::tree::Actuator,
+    p: String,
+    ctx: &Ctx<'_>,
+    joint_ids: &HashMap<&str, usize>,
+) -> Result<ResolvedActuator, MjcfError> {
+    let at = || Location::new(&act.span, &p);
+    let class = ctx.class(act.attrs.class.as_ref(), None, at)?;
+    let eff = act.attrs.inherit(&class.actuator);
+    let extra = |key: &str| {
+        eff.extra
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+    };
+    let joint_name = eff
+        .joint
+        .as_ref()
+        .map(|j| j.value().clone())
+        .or_else(|| extra("jointinparent"));
+    let joint =
+        match joint_name {
+            Some(j) => Some(joint_ids.get(j.as_str()).copied().ok_or_else(|| {
+                MjcfError::MissingReference {
+                    at: at(),
+                    kind: "joint",
+                    name: j,
+                }
+            })?),
+            None => None,
+        };
+    let other_transmission = ["tendon", "site", "cranksite", "body"]
+        .into_iter()
+        .find_map(|key| extra(key).map(|v| (key.to_string(), v)));
+    let ctrllimited = match val(&eff.ctrllimited) {
+        Some(TriBool::True) => true,
+        Some(TriBool::False) => false,
+        Some(TriBool::Auto) | None => eff.ctrlrange.is_some(),
+    };
+    Ok(ResolvedActuator {
+        name: val(&act.attrs.name),
+        kind: act.kind,
+        joint,
+        other_transmission,
+        gear: eff
+            .gear
+            .as_ref()
+            .map_or(DEFAULT_GEAR, |g| g.value().overlay(DEFAULT_GEAR)),
+        ctrlrange: val(&eff.ctrlrange).unwrap_or([0.0, 0.0]),
+        ctrllimited,
+        span: act.span.clone(),
+        path: p,
+    })
+}
+
 impl Mjcf {
     /// Applies MuJoCo's default classes and built-in defaults to every body, geom, joint and
     /// actuator. Bodies come in MuJoCo's order (depth-first, parents first), joints by body.
@@ -852,80 +945,7 @@ impl Mjcf {
                 walk.children(w, path, None, 0, None)?;
             }
         }
-        let mut actuators = Vec::new();
-        // Joint names to their first index: one lookup per actuator, not a scan.
-        let mut joint_ids: HashMap<&str, usize> = HashMap::with_capacity(walk.joints.len());
-        for (i, j) in walk.joints.iter().enumerate() {
-            if let Some(name) = j.name.as_deref() {
-                joint_ids.entry(name).or_insert(i);
-            }
-        }
-        for (section, path) in self.sections.iter().zip(&paths) {
-            let Section::Actuator(a) = section else {
-                continue;
-            };
-            let labels: Vec<(String, Option<String>)> = a
-                .children
-                .iter()
-                .map(|c| match c {
-                    ActuatorChild::Actuator(a) => {
-                        (a.kind.keyword().to_string(), val(&a.attrs.name))
-                    }
-                    ActuatorChild::Raw(r) => (r.name.clone(), None),
-                })
-                .collect();
-            for (child, p) in a.children.iter().zip(label_paths(path, &labels)) {
-                let ActuatorChild::Actuator(act) = child else {
-                    continue;
-                };
-                let at = || Location::new(&act.span, &p);
-                let class = walk.ctx.class(act.attrs.class.as_ref(), None, at)?;
-                let eff = act.attrs.inherit(&class.actuator);
-                let extra = |key: &str| {
-                    eff.extra
-                        .iter()
-                        .find(|(k, _)| k == key)
-                        .map(|(_, v)| v.clone())
-                };
-                let joint_name = eff
-                    .joint
-                    .as_ref()
-                    .map(|j| j.value().clone())
-                    .or_else(|| extra("jointinparent"));
-                let joint = match joint_name {
-                    Some(j) => Some(joint_ids.get(j.as_str()).copied().ok_or_else(|| {
-                        MjcfError::MissingReference {
-                            at: at(),
-                            kind: "joint",
-                            name: j,
-                        }
-                    })?),
-                    None => None,
-                };
-                let other_transmission = ["tendon", "site", "cranksite", "body"]
-                    .into_iter()
-                    .find_map(|key| extra(key).map(|v| (key.to_string(), v)));
-                let ctrllimited = match val(&eff.ctrllimited) {
-                    Some(TriBool::True) => true,
-                    Some(TriBool::False) => false,
-                    Some(TriBool::Auto) | None => eff.ctrlrange.is_some(),
-                };
-                actuators.push(ResolvedActuator {
-                    name: val(&act.attrs.name),
-                    path: p.clone(),
-                    kind: act.kind,
-                    joint,
-                    other_transmission,
-                    gear: eff
-                        .gear
-                        .as_ref()
-                        .map_or(DEFAULT_GEAR, |g| g.value().overlay(DEFAULT_GEAR)),
-                    ctrlrange: val(&eff.ctrlrange).unwrap_or([0.0, 0.0]),
-                    ctrllimited,
-                    span: act.span.clone(),
-                });
-            }
-        }
+        let actuators = resolve_actuators(self, &paths, &walk)?;
         // Truncation is intended: MuJoCo reads the group range as integers.
         #[allow(clippy::cast_possible_truncation)]
         let inertia_group_range = [group_range[0] as i32, group_range[1] as i32];
