@@ -313,8 +313,38 @@ impl Profile {
     /// typo such as `batch_size = 1e12` is a clear error instead of an abort or a run without
     /// end. The bounds are far above any profile that fits a cluster node.
     fn validate_sizes(&self) -> Result<()> {
-        let (s, c, t, p) = (&self.splits, &self.collection, &self.train, &self.planning);
-        let mut checks: Vec<(String, u64, u64)> = vec![
+        let t = &self.train;
+        let checks = [
+            self.split_limits(),
+            self.collection_limits(),
+            self.run_limits(),
+            self.model_limits(),
+        ]
+        .concat();
+        for (field, value, max) in checks {
+            ensure!(
+                value <= max,
+                "field `{field}`: {value} exceeds the limit {max}"
+            );
+        }
+        // The trainer splits every batch into equal data-parallel shards.
+        let shards = graphop_wm::trainer::DEFAULT_SHARDS;
+        for (field, n) in [
+            ("train.batch_size", t.batch_size),
+            ("train.paired_batch_size", t.paired_batch_size),
+        ] {
+            ensure!(
+                n.is_multiple_of(shards),
+                "field `{field}`: {n} is not a multiple of {shards} (the trainer's data-parallel shards)"
+            );
+        }
+        Ok(())
+    }
+
+    /// `(field, value, limit)` of the split sizes.
+    fn split_limits(&self) -> Vec<(String, u64, u64)> {
+        let s = &self.splits;
+        vec![
             ("splits.train".into(), s.train as u64, 4096),
             (
                 "splits.interpolation_combinations".into(),
@@ -339,6 +369,13 @@ impl Profile {
                 s.lhs_iterations_per_point as u64,
                 100_000,
             ),
+        ]
+    }
+
+    /// `(field, value, limit)` of the collection sizes, and of the states per variant.
+    fn collection_limits(&self) -> Vec<(String, u64, u64)> {
+        let c = &self.collection;
+        vec![
             (
                 "collection.segments_per_variant".into(),
                 c.segments_per_variant as u64,
@@ -370,6 +407,13 @@ impl Profile {
                     .saturating_mul(c.segment_length.saturating_add(1)) as u64,
                 4_000_000,
             ),
+        ]
+    }
+
+    /// `(field, value, limit)` of the training and planning sizes.
+    fn run_limits(&self) -> Vec<(String, u64, u64)> {
+        let (t, p) = (&self.train, &self.planning);
+        vec![
             ("train.steps".into(), t.steps, 100_000_000),
             ("train.batch_size".into(), t.batch_size as u64, 65_536),
             (
@@ -394,7 +438,12 @@ impl Profile {
                 1000,
             ),
             ("planning.mppi.horizon".into(), p.mppi.horizon as u64, 1000),
-        ];
+        ]
+    }
+
+    /// `(field, value, limit)` of every model's sizes.
+    fn model_limits(&self) -> Vec<(String, u64, u64)> {
+        let mut checks = Vec::new();
         for (i, m) in self.models.iter().enumerate() {
             checks.push((format!("models[{i}].latent_dim"), m.latent_dim as u64, 4096));
             checks.push((
@@ -409,24 +458,7 @@ impl Profile {
             ));
             checks.push((format!("models[{i}].rank"), m.rank.unwrap_or(1) as u64, 64));
         }
-        for (field, value, max) in checks {
-            ensure!(
-                value <= max,
-                "field `{field}`: {value} exceeds the limit {max}"
-            );
-        }
-        // The trainer splits every batch into equal data-parallel shards.
-        let shards = graphop_wm::trainer::DEFAULT_SHARDS;
-        for (field, n) in [
-            ("train.batch_size", t.batch_size),
-            ("train.paired_batch_size", t.paired_batch_size),
-        ] {
-            ensure!(
-                n.is_multiple_of(shards),
-                "field `{field}`: {n} is not a multiple of {shards} (the trainer's data-parallel shards)"
-            );
-        }
-        Ok(())
+        checks
     }
 
     fn validate_training(&self) -> Result<()> {

@@ -125,6 +125,47 @@ pub struct LossWeights {
     pub entropy: f32,
 }
 
+impl LossWeights {
+    /// `ρ` and `γ` in `[0, 1]`; every weight non-negative and finite.
+    fn validate(&self) -> Result<()> {
+        let l = self;
+        let unit = [("loss.rho", l.rho), ("loss.gamma", l.gamma)];
+        for (f, v) in unit {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(WmError::Config {
+                    field: f.into(),
+                    reason: format!("must lie in [0, 1], got {v}"),
+                });
+            }
+        }
+        let weights = [
+            ("loss.dynamics", l.dynamics),
+            ("loss.observation", l.observation),
+            ("loss.decode", l.decode),
+            ("loss.decode_absolute", l.decode_absolute),
+            ("loss.reward", l.reward),
+            ("loss.value", l.value),
+            ("loss.q", l.q),
+            ("loss.pair", l.pair),
+            ("loss.op", l.op),
+            ("loss.op_d", l.op_d),
+            ("loss.op_w", l.op_w),
+            ("loss.op_s", l.op_s),
+            ("loss.policy", l.policy),
+            ("loss.entropy", l.entropy),
+        ];
+        for (f, v) in weights {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(WmError::Config {
+                    field: f.into(),
+                    reason: format!("must be non-negative and finite, got {v}"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 fn default_decode_absolute() -> f32 {
     0.1
 }
@@ -266,6 +307,36 @@ impl WmConfig {
 
     /// Range checks of every field.
     pub fn validate(&self) -> Result<()> {
+        self.validate_sizes()?;
+        if !(self.basis_eps > 0.0 && self.basis_eps.is_finite()) {
+            return Err(WmError::Config {
+                field: "basis_eps".into(),
+                reason: format!("must be positive and finite, got {}", self.basis_eps),
+            });
+        }
+        if self.log_std_min.is_nan()
+            || self.log_std_max.is_nan()
+            || self.log_std_min >= self.log_std_max
+        {
+            return Err(WmError::Config {
+                field: "log_std_min".into(),
+                reason: format!(
+                    "must be below log_std_max, got [{}, {}]",
+                    self.log_std_min, self.log_std_max
+                ),
+            });
+        }
+        if !(self.init_std > 0.0 && self.init_std.is_finite()) {
+            return Err(WmError::Config {
+                field: "init_std".into(),
+                reason: format!("must be positive and finite, got {}", self.init_std),
+            });
+        }
+        self.loss.validate()
+    }
+
+    /// Every size at least 1, the SimNorm group dividing the latent, edge features `[q, q̇, a]`.
+    fn validate_sizes(&self) -> Result<()> {
         fn positive(field: &str, v: usize) -> Result<()> {
             if v == 0 {
                 return Err(WmError::Config {
@@ -307,64 +378,6 @@ impl WmConfig {
                     self.dims.edge_dynamic
                 ),
             });
-        }
-        if !(self.basis_eps > 0.0 && self.basis_eps.is_finite()) {
-            return Err(WmError::Config {
-                field: "basis_eps".into(),
-                reason: format!("must be positive and finite, got {}", self.basis_eps),
-            });
-        }
-        if self.log_std_min.is_nan()
-            || self.log_std_max.is_nan()
-            || self.log_std_min >= self.log_std_max
-        {
-            return Err(WmError::Config {
-                field: "log_std_min".into(),
-                reason: format!(
-                    "must be below log_std_max, got [{}, {}]",
-                    self.log_std_min, self.log_std_max
-                ),
-            });
-        }
-        if !(self.init_std > 0.0 && self.init_std.is_finite()) {
-            return Err(WmError::Config {
-                field: "init_std".into(),
-                reason: format!("must be positive and finite, got {}", self.init_std),
-            });
-        }
-        let l = &self.loss;
-        let unit = [("loss.rho", l.rho), ("loss.gamma", l.gamma)];
-        for (f, v) in unit {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(WmError::Config {
-                    field: f.into(),
-                    reason: format!("must lie in [0, 1], got {v}"),
-                });
-            }
-        }
-        let weights = [
-            ("loss.dynamics", l.dynamics),
-            ("loss.observation", l.observation),
-            ("loss.decode", l.decode),
-            ("loss.decode_absolute", l.decode_absolute),
-            ("loss.reward", l.reward),
-            ("loss.value", l.value),
-            ("loss.q", l.q),
-            ("loss.pair", l.pair),
-            ("loss.op", l.op),
-            ("loss.op_d", l.op_d),
-            ("loss.op_w", l.op_w),
-            ("loss.op_s", l.op_s),
-            ("loss.policy", l.policy),
-            ("loss.entropy", l.entropy),
-        ];
-        for (f, v) in weights {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(WmError::Config {
-                    field: f.into(),
-                    reason: format!("must be non-negative and finite, got {v}"),
-                });
-            }
         }
         Ok(())
     }
