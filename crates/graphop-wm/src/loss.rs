@@ -639,102 +639,185 @@ pub(crate) fn head_losses(
     opts: &LossOptions,
     inc_scale: &[f32],
 ) -> Result<HeadLosses> {
-    let h = batch.horizon();
-    let (mut l_r, mut l_v, mut l_q) = (None, None, None);
-    let mut rho = 1.0f32;
-    let mut edge_embeddings = Vec::with_capacity(h);
-    for (k, &yk) in y.iter().enumerate().take(h) {
-        let (z, g) = (roll.latents[k], roll.readouts[k]);
-        let a = tape.constant(&batch.actions[k]);
-        let ze = heads
-            .edge_embedding
-            .forward(tape, topo, z, p_act, ParamMode::Train)?;
-        edge_embeddings.push(ze);
-        let r_hat = heads.reward.forward(tape, topo, g, z, ze, a)?;
-        let rew = tape.constant(&batch.rewards[k]);
-        let lr = tape.mse(r_hat, rew)?;
-        l_r = acc(tape, l_r, lr, rho / h as f32)?;
-        let v = heads.value.forward(tape, g, ParamMode::Train)?;
-        let lv = tape.mse(v, yk)?;
-        l_v = acc(tape, l_v, lv, rho / h as f32)?;
-        for qh in &heads.q {
-            let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Train)?;
-            let lq = tape.mse(qv, yk)?;
-            l_q = acc(tape, l_q, lq, rho / (h * heads.q.len()) as f32)?;
-        }
-        rho *= w.rho;
-    }
-    let mut l_obs = None;
-    let mut decoded = Vec::with_capacity(h + 1);
-    for (k, &zk) in roll.latents.iter().enumerate() {
-        let xo = heads.observation.forward(tape, zk)?;
-        let xt = tape.constant(&batch.node_features[k]);
-        let lo = tape.mse(xo, xt)?;
-        l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
-        decoded.push(heads.decoder.forward(tape, topo, zk)?);
-    }
-    let l_dec = Some(decoder_loss(
-        tape,
-        &decoded,
+    let ctx = HeadContext {
+        heads,
+        w,
+        topo,
         batch,
-        inc_scale,
-        w.decode_absolute,
-    )?);
-    let mut l_pi = None;
-    let mut policy_q_t0 = Vec::new();
-    let mut rho = 1.0f32;
-    let n_act = topo.actuators as f32;
-    for (k, &zk) in roll.latents.iter().enumerate() {
-        let zs = tape.stop_gradient(zk)?;
-        // The readout and z_e of the detached latent through detached parameters have the
-        // values of the rollout's own (computed above for k < H): reuse them without their
-        // gradient path instead of recomputing them.
-        let g = match roll.readouts.get(k) {
-            Some(&g) => tape.stop_gradient(g)?,
-            None => {
-                heads
-                    .readout
-                    .forward_mode(tape, topo, zs, ParamMode::Detached)?
-                    .g
-            }
-        };
-        let p = heads.policy.forward(tape, topo, zs, p_act, g)?;
-        let noise = policy_noise(opts, k, topo.graphs, topo.actuators);
-        let eps = tape.constant_from(topo.actuator_rows(), 1, noise.data())?;
-        let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
-        let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
-        let logp = tape.segment_sum(logp, topo.actuator_graph)?;
-        let ze = match edge_embeddings.get(k) {
-            Some(&ze) => tape.stop_gradient(ze)?,
-            None => heads
-                .edge_embedding
-                .forward(tape, topo, zs, p_act, ParamMode::Detached)?,
-        };
-        let mut q_sum = None;
-        for qh in &heads.q {
-            let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Detached)?;
-            q_sum = acc(tape, q_sum, qv, 1.0 / heads.q.len() as f32)?;
-        }
-        let q_avg = q_sum.expect("an ensemble has members");
-        if k == 0 {
-            policy_q_t0 = tape.value(q_avg).to_vec();
-        }
-        let ent = tape.scale(logp, w.entropy * n_act)?;
-        let q_scaled = tape.scale(q_avg, 1.0 / opts.q_scale.max(1e-6))?;
-        let per = tape.sub(ent, q_scaled)?;
-        let lp = tape.mean(per)?;
-        l_pi = acc(tape, l_pi, lp, rho / (h + 1) as f32)?;
-        rho *= w.rho;
-    }
+        p_act,
+        roll,
+    };
+    let td = ctx.td_losses(tape, y)?;
+    let (observation, decode) = ctx.observation_losses(tape, inc_scale)?;
+    let (policy, policy_q_t0) = ctx.policy_loss(tape, opts, &td.edge_embeddings)?;
     Ok(HeadLosses {
-        reward: l_r,
-        value: l_v,
-        q: l_q,
-        observation: l_obs,
-        decode: l_dec,
-        policy: l_pi,
+        reward: td.reward,
+        value: td.value,
+        q: td.q,
+        observation,
+        decode,
+        policy,
         policy_q_t0,
     })
+}
+
+/// What every head loss reads: the heads, the weights, the batch and its topology, the
+/// actuator embeddings `p_act` and the latent rollout.
+struct HeadContext<'a> {
+    heads: &'a Heads,
+    w: &'a crate::config::LossWeights,
+    topo: &'a PackedTopology,
+    batch: &'a TrainingBatch,
+    p_act: Var,
+    roll: &'a GraphRollout,
+}
+
+/// The TD terms of the rollout and the edge embeddings `z_e` they computed.
+struct TdLosses {
+    reward: Option<Var>,
+    value: Option<Var>,
+    q: Option<Var>,
+    edge_embeddings: Vec<Var>,
+}
+
+impl HeadContext<'_> {
+    /// `L_r`, `L_V` and `L_Q` on `Ẑ_0..H−1` against the TD targets `y`, step `k` weighted by
+    /// `ρ^k / H` (Q also by `1 / |ensemble|`).
+    fn td_losses(&self, tape: &mut Tape<'_>, y: &[Var]) -> Result<TdLosses> {
+        let (heads, topo, batch) = (self.heads, self.topo, self.batch);
+        let h = batch.horizon();
+        let (mut l_r, mut l_v, mut l_q) = (None, None, None);
+        let mut rho = 1.0f32;
+        let mut edge_embeddings = Vec::with_capacity(h);
+        for (k, &yk) in y.iter().enumerate().take(h) {
+            let (z, g) = (self.roll.latents[k], self.roll.readouts[k]);
+            let a = tape.constant(&batch.actions[k]);
+            let ze = heads
+                .edge_embedding
+                .forward(tape, topo, z, self.p_act, ParamMode::Train)?;
+            edge_embeddings.push(ze);
+            let r_hat = heads.reward.forward(tape, topo, g, z, ze, a)?;
+            let rew = tape.constant(&batch.rewards[k]);
+            let lr = tape.mse(r_hat, rew)?;
+            l_r = acc(tape, l_r, lr, rho / h as f32)?;
+            let v = heads.value.forward(tape, g, ParamMode::Train)?;
+            let lv = tape.mse(v, yk)?;
+            l_v = acc(tape, l_v, lv, rho / h as f32)?;
+            for qh in &heads.q {
+                let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Train)?;
+                let lq = tape.mse(qv, yk)?;
+                l_q = acc(tape, l_q, lq, rho / (h * heads.q.len()) as f32)?;
+            }
+            rho *= self.w.rho;
+        }
+        Ok(TdLosses {
+            reward: l_r,
+            value: l_v,
+            q: l_q,
+            edge_embeddings,
+        })
+    }
+
+    /// The observation anchor on `Ẑ_0..H` (weight `1 / (H + 1)` each) and the decoder loss.
+    fn observation_losses(
+        &self,
+        tape: &mut Tape<'_>,
+        inc_scale: &[f32],
+    ) -> Result<(Option<Var>, Option<Var>)> {
+        let (heads, batch) = (self.heads, self.batch);
+        let h = batch.horizon();
+        let mut l_obs = None;
+        let mut decoded = Vec::with_capacity(h + 1);
+        for (k, &zk) in self.roll.latents.iter().enumerate() {
+            let xo = heads.observation.forward(tape, zk)?;
+            let xt = tape.constant(&batch.node_features[k]);
+            let lo = tape.mse(xo, xt)?;
+            l_obs = acc(tape, l_obs, lo, 1.0 / (h + 1) as f32)?;
+            decoded.push(heads.decoder.forward(tape, self.topo, zk)?);
+        }
+        let l_dec = decoder_loss(tape, &decoded, batch, inc_scale, self.w.decode_absolute)?;
+        Ok((l_obs, Some(l_dec)))
+    }
+
+    /// The TD-MPC2 policy loss on the detached `Ẑ_0..H`, step `k` weighted by
+    /// `ρ^k / (H + 1)`: `α · |A| · log π(a | z) − Q̄(z, a) / S` with Q through detached
+    /// parameters. Returns it and the mean Q at `k = 0` (for the running scale `S`).
+    fn policy_loss(
+        &self,
+        tape: &mut Tape<'_>,
+        opts: &LossOptions,
+        edge_embeddings: &[Var],
+    ) -> Result<(Option<Var>, Vec<f32>)> {
+        let (heads, topo, w) = (self.heads, self.topo, self.w);
+        let h = self.batch.horizon();
+        let mut l_pi = None;
+        let mut policy_q_t0 = Vec::new();
+        let mut rho = 1.0f32;
+        let n_act = topo.actuators as f32;
+        for (k, &zk) in self.roll.latents.iter().enumerate() {
+            let zs = tape.stop_gradient(zk)?;
+            let g = self.detached_readout(tape, k, zs)?;
+            let p = heads.policy.forward(tape, topo, zs, self.p_act, g)?;
+            let noise = policy_noise(opts, k, topo.graphs, topo.actuators);
+            let eps = tape.constant_from(topo.actuator_rows(), 1, noise.data())?;
+            let (a, _) = EdgePolicy::sample(tape, &p, eps)?;
+            let logp = EdgePolicy::gaussian_log_density(tape, &p, eps)?;
+            let logp = tape.segment_sum(logp, topo.actuator_graph)?;
+            let ze = self.detached_edges(tape, k, zs, edge_embeddings)?;
+            let mut q_sum = None;
+            for qh in &heads.q {
+                let qv = qh.forward(tape, topo, g, ze, a, ParamMode::Detached)?;
+                q_sum = acc(tape, q_sum, qv, 1.0 / heads.q.len() as f32)?;
+            }
+            let q_avg = q_sum.ok_or_else(|| input_err("q_ensemble", "the ensemble is empty"))?;
+            if k == 0 {
+                policy_q_t0 = tape.value(q_avg).to_vec();
+            }
+            let ent = tape.scale(logp, w.entropy * n_act)?;
+            let q_scaled = tape.scale(q_avg, 1.0 / opts.q_scale.max(1e-6))?;
+            let per = tape.sub(ent, q_scaled)?;
+            let lp = tape.mean(per)?;
+            l_pi = acc(tape, l_pi, lp, rho / (h + 1) as f32)?;
+            rho *= w.rho;
+        }
+        Ok((l_pi, policy_q_t0))
+    }
+
+    /// The readout `g` of the detached latent `zs` at step `k` through detached parameters.
+    /// For `k < H` it has the value of the rollout's own readout: that is reused without its
+    /// gradient path instead of being recomputed.
+    fn detached_readout(&self, tape: &mut Tape<'_>, k: usize, zs: Var) -> Result<Var> {
+        Ok(match self.roll.readouts.get(k) {
+            Some(&g) => tape.stop_gradient(g)?,
+            None => {
+                self.heads
+                    .readout
+                    .forward_mode(tape, self.topo, zs, ParamMode::Detached)?
+                    .g
+            }
+        })
+    }
+
+    /// The edge embeddings `z_e` of the detached latent `zs` at step `k` through detached
+    /// parameters (for `k < H` the TD terms' own, without their gradient path).
+    fn detached_edges(
+        &self,
+        tape: &mut Tape<'_>,
+        k: usize,
+        zs: Var,
+        edge_embeddings: &[Var],
+    ) -> Result<Var> {
+        Ok(match edge_embeddings.get(k) {
+            Some(&ze) => tape.stop_gradient(ze)?,
+            None => self.heads.edge_embedding.forward(
+                tape,
+                self.topo,
+                zs,
+                self.p_act,
+                ParamMode::Detached,
+            )?,
+        })
+    }
 }
 
 /// Weighted sum of every present term and their values.
@@ -781,6 +864,27 @@ pub(crate) fn combine(
         terms,
         policy_q_t0: heads.policy_q_t0,
     })
+}
+
+/// One step's `L_op` (Eq. operator_regularizer) before the `1 / H` weight:
+/// `(λ_d ‖d‖² + λ_w ‖w‖² + λ_s ‖s‖₁) / G` over the batch's `G` graphs.
+fn operator_penalty(
+    tape: &mut Tape<'_>,
+    op: &StructuredOperator,
+    w: &crate::config::LossWeights,
+    g: usize,
+) -> Result<Var> {
+    let d2 = tape.square(op.d)?;
+    let d2 = tape.sum(d2)?;
+    let w2 = tape.square(op.w)?;
+    let w2 = tape.sum(w2)?;
+    let s1 = tape.abs(op.s)?;
+    let s1 = tape.sum(s1)?;
+    let lo = tape.scale(d2, w.op_d / g as f32)?;
+    let w2 = tape.scale(w2, w.op_w / g as f32)?;
+    let lo = tape.add(lo, w2)?;
+    let s1 = tape.scale(s1, w.op_s / g as f32)?;
+    Ok(tape.add(lo, s1)?)
 }
 
 /// Records Eq. (total_loss) for `batch` (and `pairs` if given) on a gradient tape.
@@ -833,15 +937,7 @@ pub fn total_loss(
         js = model.rollout_joint_state(tape, &topo, t.z_next, js0)?;
         roll.readouts.push(t.readout.g);
         let op = &t.operator;
-        let d2 = tape.square(op.d)?;
-        let d2 = tape.sum(d2)?;
-        let w2 = tape.square(op.w)?;
-        let w2 = tape.sum(w2)?;
-        let s1 = tape.abs(op.s)?;
-        let s1 = tape.sum(s1)?;
-        let mut lo = tape.scale(d2, w.op_d / g as f32)?;
-        lo = acc(tape, Some(lo), w2, w.op_w / g as f32)?.expect("set");
-        lo = acc(tape, Some(lo), s1, w.op_s / g as f32)?.expect("set");
+        let lo = operator_penalty(tape, op, w, g)?;
         l_op = acc(tape, l_op, lo, 1.0 / h as f32)?;
         if k == 0 {
             let vars = (z, t.z_next, zt, t.b_bar);
