@@ -762,7 +762,14 @@ fn push(out: &mut Vec<Array>, name: String, dtype: Dtype, shape: Vec<usize>, byt
 }
 
 impl SegmentArrays {
+    /// Every array of the segments under `prefix`: the trajectories, then the static graph.
     fn arrays(&self, prefix: &str, out: &mut Vec<Array>) {
+        self.trajectory_arrays(prefix, out);
+        self.static_arrays(prefix, out);
+    }
+
+    /// Features, actions, rewards, health, `qpos`, `qvel` and observations per step.
+    fn trajectory_arrays(&self, prefix: &str, out: &mut Vec<Array>) {
         let (s, l, k) = (self.segments, self.steps, self.steps + 1);
         let p = |n: &str| format!("{prefix}{n}");
         push(
@@ -821,6 +828,11 @@ impl SegmentArrays {
             vec![s, k, self.obs_dim],
             f64_bytes(&self.observations),
         );
+    }
+
+    /// The static graph: node and edge attributes, edges, actuator edges, node types, root.
+    fn static_arrays(&self, prefix: &str, out: &mut Vec<Array>) {
+        let p = |n: &str| format!("{prefix}{n}");
         let t = self.statics.topology();
         push(
             out,
@@ -1412,22 +1424,22 @@ impl Datasets {
             .par_iter()
             .map(|p| ensure_variant(dir, task, fm.family(), p, config).inspect(|_| ready()))
             .collect::<Result<_, _>>()?;
-        let mut jobs = Vec::new();
-        for split in splits.iter().filter(|s| s.is_training()) {
-            let members: Vec<(&PreparedVariant, &VariantDataset)> = prepared
-                .iter()
-                .zip(&results)
-                .filter(|(p, _)| p.info.split == *split)
-                .map(|(p, (d, _))| (p, d))
-                .collect();
-            for (a, b) in plan_pairs(members.len(), config) {
-                jobs.push((members[a], members[b].0));
-            }
-        }
+        let jobs = pair_jobs(splits, &prepared, &results, config);
         let pair_results: Vec<(PairDataset, CacheStatus)> = jobs
             .par_iter()
             .map(|&(a, b)| ensure_pair(dir, task, fm.family(), a, b, config).inspect(|_| ready()))
             .collect::<Result<_, _>>()?;
+        Ok(Datasets::tallied(dir, config, results, pair_results))
+    }
+
+    /// The datasets with the count of reused, collected and regenerated files and the
+    /// steps simulated.
+    fn tallied(
+        dir: &Path,
+        config: &CollectionConfig,
+        results: Vec<(VariantDataset, CacheStatus)>,
+        pair_results: Vec<(PairDataset, CacheStatus)>,
+    ) -> Datasets {
         let mut out = Datasets::default();
         let mut tally = |status: CacheStatus, path: PathBuf, steps: usize| match status {
             CacheStatus::Reused => out.reused += 1,
@@ -1461,7 +1473,7 @@ impl Datasets {
         }
         out.variants = variants;
         out.pairs = pairs;
-        Ok(out)
+        out
     }
 
     /// The datasets of one split.
@@ -1470,6 +1482,32 @@ impl Datasets {
             .iter()
             .filter(move |d| d.info().split == split)
     }
+}
+
+/// The paired jobs of the training splits: each planned pair of a split's members, as the
+/// first member (prepared, with its dataset) and the second's prepared variant.
+fn pair_jobs<'a>(
+    splits: &[Split],
+    prepared: &'a [PreparedVariant],
+    results: &'a [(VariantDataset, CacheStatus)],
+    config: &CollectionConfig,
+) -> Vec<(
+    (&'a PreparedVariant, &'a VariantDataset),
+    &'a PreparedVariant,
+)> {
+    let mut jobs = Vec::new();
+    for split in splits.iter().filter(|s| s.is_training()) {
+        let members: Vec<(&PreparedVariant, &VariantDataset)> = prepared
+            .iter()
+            .zip(results)
+            .filter(|(p, _)| p.info.split == *split)
+            .map(|(p, (d, _))| (p, d))
+            .collect();
+        for (a, b) in plan_pairs(members.len(), config) {
+            jobs.push((members[a], members[b].0));
+        }
+    }
+    jobs
 }
 
 #[cfg(test)]
