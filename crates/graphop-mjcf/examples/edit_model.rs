@@ -6,7 +6,7 @@
 //! `link_mass`, `torso_mass`, `joint_damping`, `actuator_gear`. The compiled masses and
 //! principal inertias this crate computes for the edited model go to stderr.
 
-use graphop_mjcf::inertia::body_mass_properties;
+use graphop_mjcf::body_mass_properties;
 use graphop_mjcf::{Edit, Mjcf, Quantity, apply};
 
 fn parse_edit(arg: &str) -> Result<Edit, String> {

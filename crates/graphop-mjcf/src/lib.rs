@@ -9,33 +9,41 @@
 //! * [`Mjcf::resolve`] applies MuJoCo's default classes (inheritance, `childclass`,
 //!   element-local overrides) and gives the effective values of every body, geom, joint and
 //!   actuator, in MuJoCo's order.
-//! * [`inertia`] computes geom and body masses and inertias exactly as MuJoCo compiles them.
-//! * [`edit`] holds the deterministic morphology edits of the benchmark (paper Section 6).
+//! * [`body_mass_properties`] and [`geom_mass`] compute body and geom masses and inertias
+//!   exactly as MuJoCo compiles them.
+//! * [`apply`] performs the deterministic morphology [`Edit`]s of the benchmark (paper
+//!   Section 6): link length, link and torso mass, joint damping, actuator gear.
 
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod edit;
-pub mod error;
-pub mod frame;
-pub mod inertia;
+mod edit;
+mod error;
+mod frame;
+mod inertia;
 mod parse;
-pub mod resolve;
-pub mod tree;
-pub mod value;
+mod resolve;
+mod tree;
+mod value;
+mod xml;
 
 pub use edit::{Edit, Quantity, apply};
-pub mod xml;
-
 pub use error::{Location, MjcfError, Span};
-pub use resolve::{ResolvedActuator, ResolvedBody, ResolvedGeom, ResolvedJoint, ResolvedModel};
+pub use inertia::{MassProperties, body_mass_properties, geom_mass};
+pub use resolve::{
+    InertiaSpec, ResolvedActuator, ResolvedBody, ResolvedGeom, ResolvedInertial, ResolvedJoint,
+    ResolvedModel,
+};
 pub use tree::{
-    Actuator, ActuatorChild, ActuatorSection, Body, BodyChild, DefaultChild, DefaultClass, Geom,
-    Joint, Mjcf, RawElement, Section,
+    Actuator, ActuatorAttrs, ActuatorChild, ActuatorSection, Body, BodyAttrs, BodyChild, Camera,
+    CameraAttrs, Compiler, CompilerAttrs, DefaultAttrs, DefaultChild, DefaultClass, Element, Geom,
+    GeomAttrs, Inertial, InertialAttrs, Joint, JointAttrs, Mjcf, MujocoAttrs, RawElement, Section,
+    SimOption, SimOptionAttrs, Site, SiteAttrs,
 };
 pub use value::{
     ActuatorKind, Angle, Attr, AttrValue, Coordinate, GeomType, JointType, Reals, TriBool,
 };
+pub use xml::XmlElement;
 
 #[cfg(test)]
 mod tests {

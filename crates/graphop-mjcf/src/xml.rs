@@ -145,13 +145,19 @@ impl Budget {
 ///
 /// `file` only labels positions in errors and spans. Nesting deeper than
 /// [`MAX_ELEMENT_DEPTH`] or more than [`MAX_ELEMENTS`] elements are errors naming the
-/// element and its line, found before any recursion.
+/// element and its line, found before any recursion. (The crate parses through
+/// [`parse_xml_within`]; this is its tests' entry.)
+#[cfg(test)]
 pub fn parse_xml(text: &str, file: Option<PathBuf>) -> Result<XmlElement, MjcfError> {
     parse_xml_within(text, file, &mut Budget::default())
 }
 
-/// [`parse_xml`] for a document placed at `budget.base_depth` inside another, sharing its
-/// element budget (which it decrements).
+/// Parses `text` into its single root element, for a document placed at
+/// `budget.base_depth` inside another, sharing its element budget (which it decrements).
+///
+/// `file` only labels positions in errors and spans. Nesting deeper than
+/// [`MAX_ELEMENT_DEPTH`] or more than [`MAX_ELEMENTS`] elements are errors naming the
+/// element and its line, found before any recursion.
 pub fn parse_xml_within(
     text: &str,
     file: Option<PathBuf>,

@@ -7,7 +7,7 @@ use std::hint::black_box;
 use std::path::Path;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use graphop_mjcf::{Edit, Mjcf, Quantity, apply, inertia};
+use graphop_mjcf::{Edit, Mjcf, Quantity, apply, body_mass_properties};
 use graphop_morph::{MorphologyGraph, StaticGraph};
 
 const MODELS: [&str; 3] = ["hopper", "walker2d", "half_cheetah"];
@@ -76,7 +76,7 @@ fn bench(c: &mut Criterion) {
             b.iter(|| Mjcf::parse_str(black_box(t)).unwrap())
         });
         group.bench_with_input(BenchmarkId::new("resolve_mass", name), &model, |b, m| {
-            b.iter(|| inertia::body_mass_properties(&black_box(m).resolve().unwrap()).unwrap())
+            b.iter(|| body_mass_properties(&black_box(m).resolve().unwrap()).unwrap())
         });
         group.bench_with_input(BenchmarkId::new("graph", name), &model, |b, m| {
             b.iter(|| MorphologyGraph::from_mjcf(black_box(m)).unwrap())

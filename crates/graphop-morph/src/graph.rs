@@ -11,11 +11,11 @@
 //! only its child's −1 — the grounded incidence of a graph whose world row is dropped).
 //! Several joints between one body pair are parallel edges.
 
-use graphop_mjcf::inertia::{self, MassProperties};
 use graphop_mjcf::{
     ActuatorChild, GeomType, JointType, Location, Mjcf, MjcfError, ResolvedGeom, ResolvedModel,
     Section,
 };
+use graphop_mjcf::{MassProperties, body_mass_properties, geom_mass};
 use serde::Serialize;
 
 use crate::error::MorphError;
@@ -160,7 +160,7 @@ pub struct MorphologyGraph {
 fn primary_geom(geoms: &[ResolvedGeom]) -> Result<Option<&ResolvedGeom>, MjcfError> {
     let mut best: Option<(&ResolvedGeom, f64)> = None;
     for g in geoms {
-        let m = inertia::geom_mass(g)?;
+        let m = geom_mass(g)?;
         if best.is_none_or(|(_, bm)| m > bm) {
             best = Some((g, m));
         }
@@ -321,7 +321,7 @@ impl MorphologyGraph {
             }
         }
         let resolved = model.resolve()?;
-        let props = inertia::body_mass_properties(&resolved)?;
+        let props = body_mass_properties(&resolved)?;
         Self::from_resolved(
             model.attrs.model.as_ref().map(|m| m.value().clone()),
             &resolved,
