@@ -6,12 +6,13 @@ use crate::generate::SplitSet;
 use crate::morphology::Morphology;
 use crate::quantity::{Multipliers, Quantity};
 use crate::space::Point;
-use crate::table::{Side, SplitTable};
+use crate::table::{Corner, Side, SplitTable};
 use crate::variant::Split;
 
-fn is_latin(points: &[Point]) -> bool {
+/// Whether the points are one per stratum per dimension of the given quantities.
+fn is_latin(points: &[Point], quantities: &[Quantity]) -> bool {
     let n = points.len();
-    (0..Quantity::COUNT).all(|k| {
+    quantities.iter().map(|q| q.index()).all(|k| {
         let mut strata: Vec<usize> = points
             .iter()
             .map(|u| (u[k] * n as f64).floor() as usize)
@@ -28,16 +29,18 @@ fn changed(m: &Multipliers) -> Vec<Quantity> {
         .collect()
 }
 
-/// Checks a split set; returns every violated property, one message each.
+/// Checks a split set; returns every violated property, one message each. "Quantities" are
+/// the family's (`families.<name>.quantities`, all five by default):
 ///
+/// - no variant changes another quantity;
 /// - ids unique and equal to each morphology's id; recorded nearest distances exact;
 /// - `train`: inside the envelope, one point per stratum per dimension, no overrides;
 /// - `interpolation`: every factor from the listed sets (or canonical), every listed value as a
 ///   one-factor variant, all at least the exclusion radius from `train`;
 /// - `extrapolation`: every changed factor inside an extrapolation range (hence outside the
 ///   envelope), one-factor variants on both sides of every quantity, the requested counts;
-/// - `composition`: exactly the table's compositions;
-/// - `corner_train`: avoids every corner, one point per stratum per dimension;
+/// - `composition`: exactly the table's compositions that change only the family's quantities;
+/// - `corner_train`: avoids every corner that applies, one point per stratum per dimension;
 /// - `corner_test`: inside a corner, at least the radius from `corner_train`, each corner
 ///   factor value seen in `corner_train` (a point within one stratum width), every corner used.
 pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
@@ -47,6 +50,20 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
     if r != table.exclusion_radius() {
         bad.push(format!("exclusion radius {r} differs from the table's"));
     }
+    let quantities = match set.groups.quantities() {
+        Ok(q) => q,
+        Err(message) => {
+            return Err(vec![format!(
+                "families.{}.quantities: {message}",
+                set.family
+            )]);
+        }
+    };
+    let corners: Vec<&Corner> = table
+        .corners()
+        .iter()
+        .filter(|c| c.applies_to(&quantities))
+        .collect();
     let normalized = |split: Split| -> Vec<Point> {
         set.split(split)
             .map(|v| table.normalized(v.morphology.multipliers()))
@@ -60,6 +77,12 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
         bad.push("variant ids are not unique".into());
     }
     for v in &set.variants {
+        if !v.morphology.changes_only(&quantities) {
+            bad.push(format!(
+                "{} {}: changes a quantity that does not apply to the family",
+                v.split, v.id
+            ));
+        }
         if v.id != v.morphology.id(&set.family) {
             bad.push(format!("{}: id does not match its morphology", v.id));
         }
@@ -99,12 +122,12 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
             bad.push(format!("train {}: has overrides", v.id));
         }
     }
-    if !is_latin(&normalized(Split::Train)) {
+    if !is_latin(&normalized(Split::Train), &quantities) {
         bad.push("train is not one point per stratum per dimension".into());
     }
 
     // Interpolation.
-    let listed: usize = Quantity::ALL
+    let listed: usize = quantities
         .iter()
         .map(|&q| table.quantity(q).interpolation.len())
         .sum();
@@ -115,7 +138,7 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
             spec.interpolation_combinations
         ));
     }
-    for q in Quantity::ALL {
+    for &q in &quantities {
         for &value in &table.quantity(q).interpolation {
             let one = Multipliers::one_factor(q, value);
             if !set
@@ -148,7 +171,7 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
     }
 
     // Extrapolation.
-    let one_factor = Quantity::COUNT * 2 * spec.extrapolation_per_side;
+    let one_factor = quantities.len() * 2 * spec.extrapolation_per_side;
     let singles = set
         .split(Split::Extrapolation)
         .filter(|v| changed(v.morphology.multipliers()).len() == 1)
@@ -177,7 +200,7 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
             }
         }
     }
-    for q in Quantity::ALL {
+    for &q in &quantities {
         for side in [Side::Low, Side::High] {
             let range = table.quantity(q).extrapolation(side);
             if !set.split(Split::Extrapolation).any(|v| {
@@ -196,7 +219,12 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
         .split(Split::Composition)
         .map(|v| &v.morphology)
         .collect();
-    let rows: Vec<&Morphology> = table.compositions().iter().map(|c| &c.morphology).collect();
+    let rows: Vec<&Morphology> = table
+        .compositions()
+        .iter()
+        .filter(|c| c.applies_to(&quantities))
+        .map(|c| &c.morphology)
+        .collect();
     if got != rows {
         bad.push("compositions differ from the table's rows".into());
     }
@@ -212,19 +240,19 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
             spec.corner_test
         ));
     }
-    if !corner_train.is_empty() && !is_latin(&corner_train) {
+    if !corner_train.is_empty() && !is_latin(&corner_train, &quantities) {
         bad.push("corner_train is not one point per stratum per dimension".into());
     }
     if corner_train
         .iter()
-        .any(|u| table.corners().iter().any(|c| c.contains(u)))
+        .any(|u| corners.iter().any(|c| c.contains(u)))
     {
         bad.push("a corner_train point lies in a left-out corner".into());
     }
     let width = 1.0 / corner_train.len().max(1) as f64;
     for v in set.split(Split::CornerTest) {
         let u = table.normalized(v.morphology.multipliers());
-        let Some(corner) = table.corners().iter().find(|c| c.contains(&u)) else {
+        let Some(corner) = corners.iter().find(|c| c.contains(&u)) else {
             bad.push(format!("corner_test {}: not inside a corner", v.id));
             continue;
         };
@@ -244,8 +272,8 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
             }
         }
     }
-    if spec.corner_test >= table.corners().len() {
-        for c in table.corners() {
+    if spec.corner_test >= corners.len() {
+        for c in &corners {
             if !set
                 .split(Split::CornerTest)
                 .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
@@ -337,6 +365,14 @@ mod tests {
         let i = find(&s, Split::CornerTest);
         replace(&mut s, i, Multipliers::CANONICAL);
         expect(&s, "not inside a corner");
+
+        let mut s = set.clone();
+        s.groups.quantities = Some(
+            ["link_length", "link_mass", "torso_mass", "actuator_gear"]
+                .map(String::from)
+                .to_vec(),
+        );
+        expect(&s, "does not apply to the family");
 
         let mut s = set;
         let i = find(&s, Split::CornerTrain);

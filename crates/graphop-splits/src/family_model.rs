@@ -357,6 +357,27 @@ pub(crate) mod tests {
         }
     }
 
+    /// Every variant of every family writes a different MJCF: no variant changes a quantity
+    /// the family's model does not have (Swimmer's joints have no damping to scale).
+    #[test]
+    fn variants_of_a_family_write_distinct_models() {
+        let table = shipped();
+        for family in FAMILIES {
+            let fm = FamilyModel::load(&table, family, models_dir()).unwrap();
+            let set = generate(&table, family, &small_spec(), 2).unwrap();
+            let mut seen = std::collections::HashMap::new();
+            for v in &set.variants {
+                let sha = sha256_hex(&fm.variant_mjcf(&v.morphology).unwrap());
+                if let Some(first) = seen.insert(sha, &v.id) {
+                    panic!(
+                        "{family}: variants {first} and {} write the same MJCF",
+                        v.id
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn composition_overrides_reach_only_the_distal_links() {
         let table = shipped();

@@ -2,8 +2,11 @@
 //!
 //! Every stage draws from its own ChaCha8 stream of the seed (train 0, interpolation 1,
 //! extrapolation 2, corner_train 3, corner_test 4), so changing one split's size leaves the
-//! others unchanged. The normalized designs do not depend on the family; only ids, body groups
-//! and distances with overrides do.
+//! others unchanged. The normalized designs depend on the family only through the quantities
+//! that apply to it (`families.<name>.quantities`, all five by default): the Latin hypercubes
+//! span those dimensions, every other quantity stays exactly canonical, and compositions and
+//! corners that change another quantity are dropped. Families with the same quantities share
+//! their designs; ids, body groups and distances with overrides differ.
 
 use std::collections::HashMap;
 
@@ -17,7 +20,7 @@ use crate::lhs::{MaximinConfig, maximin_lhs};
 use crate::morphology::Morphology;
 use crate::quantity::{Multipliers, Quantity};
 use crate::space::{Point, euclidean};
-use crate::table::{Side, SplitTable};
+use crate::table::{Corner, Side, SplitTable};
 use crate::variant::{Split, Variant};
 
 /// How many morphologies of each split to generate (the benchmark profiles set these).
@@ -162,14 +165,60 @@ fn stream(seed: u64, which: Stream) -> ChaCha8Rng {
     rng
 }
 
-/// The normalized one-factor interpolation points (one per listed value, others canonical):
-/// the training design is constrained to keep the exclusion radius from each of them, so every
-/// listed value survives as a one-factor interpolation variant.
-fn one_factor_interpolation(table: &SplitTable) -> Vec<(Quantity, f64)> {
-    Quantity::ALL
+/// The one-factor interpolation points of the family's quantities (one per listed value,
+/// others canonical): the training design is constrained to keep the exclusion radius from
+/// each of them, so every listed value survives as a one-factor interpolation variant.
+fn one_factor_interpolation(table: &SplitTable, quantities: &[Quantity]) -> Vec<(Quantity, f64)> {
+    quantities
         .iter()
         .flat_map(|&q| table.quantity(q).interpolation.iter().map(move |&v| (q, v)))
         .collect()
+}
+
+/// The family's quantities as validated by the table (an entry built in code is checked here).
+fn family_quantities(family: &str, groups: &FamilyGroups) -> Result<Vec<Quantity>, SplitsError> {
+    groups.quantities().map_err(|message| SplitsError::Invalid {
+        origin: "split table".into(),
+        field: format!("families.{family}.quantities"),
+        message,
+    })
+}
+
+/// A design over the family's quantities in the normalized space: the Latin hypercube
+/// coordinates `p[i]` of `quantities[i]`, every other coordinate at the canonical point.
+struct Lift<'a> {
+    table: &'a SplitTable,
+    quantities: &'a [Quantity],
+    canonical: Point,
+}
+
+impl<'a> Lift<'a> {
+    fn new(table: &'a SplitTable, quantities: &'a [Quantity]) -> Lift<'a> {
+        Lift {
+            table,
+            quantities,
+            canonical: table.normalized(&Multipliers::CANONICAL),
+        }
+    }
+
+    /// The normalized point of a design point.
+    fn point(&self, p: &[f64]) -> Point {
+        let mut u = self.canonical;
+        for (&q, &x) in self.quantities.iter().zip(p) {
+            u[q.index()] = x;
+        }
+        u
+    }
+
+    /// The multipliers of a normalized point: the family's quantities denormalized, every
+    /// other quantity exactly 1.
+    fn multipliers(&self, u: &Point) -> Multipliers {
+        let mut m = Multipliers::CANONICAL;
+        for &q in self.quantities {
+            m.set(q, self.table.denormalize(q, u[q.index()]));
+        }
+        m
+    }
 }
 
 struct Builder<'a> {
@@ -218,10 +267,9 @@ impl Builder<'_> {
         Ok(())
     }
 
-    fn push_design(&mut self, split: Split, points: &[Point]) -> Result<(), SplitsError> {
-        for u in points {
-            let m = Morphology::from_multipliers(self.table.denormalized(u))?;
-            self.push(split, m)?;
+    fn push_design(&mut self, split: Split, points: &[Multipliers]) -> Result<(), SplitsError> {
+        for &m in points {
+            self.push(split, Morphology::from_multipliers(m)?)?;
         }
         let distances: Vec<f64> = self
             .variants
@@ -241,20 +289,23 @@ impl Builder<'_> {
     }
 }
 
+/// A maximin Latin hypercube of `points` morphologies over the family's quantities, none of
+/// whose normalized points is `infeasible`.
 fn design(
     spec: &SplitSpec,
+    lift: &Lift,
     points: usize,
     what: &'static str,
-    infeasible: impl Fn(&[f64]) -> bool,
+    infeasible: impl Fn(&Point) -> bool,
     rng: &mut ChaCha8Rng,
-) -> Result<Vec<Point>, SplitsError> {
+) -> Result<Vec<Multipliers>, SplitsError> {
     let config = MaximinConfig {
         points,
-        dims: Quantity::COUNT,
+        dims: lift.quantities.len(),
         restarts: spec.lhs_restarts,
         iterations: spec.lhs_iterations_per_point * points,
     };
-    let found = maximin_lhs(&config, infeasible, rng);
+    let found = maximin_lhs(&config, |p: &[f64]| infeasible(&lift.point(p)), rng);
     if found.violations > 0 {
         return Err(SplitsError::Infeasible {
             what,
@@ -266,11 +317,7 @@ fn design(
     Ok(found
         .design
         .points()
-        .map(|p| {
-            let mut u = [0.0; Quantity::COUNT];
-            u.copy_from_slice(p);
-            u
-        })
+        .map(|p| lift.multipliers(&lift.point(p)))
         .collect())
 }
 
@@ -290,21 +337,24 @@ fn evenly_spaced(lo: f64, hi: f64, count: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Generates the split set of one family.
+/// Generates the split set of one family, over the quantities that apply to it (`q` below;
+/// every other quantity stays canonical in every variant).
 ///
-/// - `train`: a maximin Latin hypercube of `spec.train` points over the envelope, constrained
-///   to keep the exclusion radius from every one-factor interpolation point.
-/// - `interpolation`: the canonical model with one quantity at each listed value, then
-///   `spec.interpolation_combinations` random combinations of listed values (every quantity at
-///   one of its listed values), each redrawn while within the exclusion radius of a training
-///   point or already present.
-/// - `extrapolation`: one quantity at `spec.extrapolation_per_side` evenly spaced values of each
-///   of its two ranges, then `spec.extrapolation_multi_factor` random morphologies with 2 to 5
-///   quantities drawn uniformly from a random side's range (the others canonical).
-/// - `composition`: the table's compositions.
-/// - `corner_train`: a maximin Latin hypercube avoiding every corner of the table.
-/// - `corner_test`: round robin over the corners, the corner's quantities uniform inside it,
-///   the others canonical, redrawn while within the exclusion radius of a corner_train point.
+/// - `train`: a maximin Latin hypercube of `spec.train` points over the envelope of `q`,
+///   constrained to keep the exclusion radius from every one-factor interpolation point.
+/// - `interpolation`: the canonical model with one quantity of `q` at each listed value, then
+///   `spec.interpolation_combinations` random combinations of listed values (every quantity of
+///   `q` at one of its listed values), each redrawn while within the exclusion radius of a
+///   training point or already present.
+/// - `extrapolation`: one quantity of `q` at `spec.extrapolation_per_side` evenly spaced values
+///   of each of its two ranges, then `spec.extrapolation_multi_factor` random morphologies with
+///   2 to `|q|` quantities drawn uniformly from a random side's range (the others canonical).
+/// - `composition`: the table's compositions that change only quantities of `q`.
+/// - `corner_train`: a maximin Latin hypercube over `q` avoiding every corner of the table
+///   spanned by quantities of `q` (the corners that apply).
+/// - `corner_test`: round robin over the corners that apply, the corner's quantities uniform
+///   inside it, the others canonical, redrawn while within the exclusion radius of a
+///   corner_train point.
 pub fn generate(
     table: &SplitTable,
     family: &str,
@@ -313,7 +363,19 @@ pub fn generate(
 ) -> Result<SplitSet, SplitsError> {
     spec.validate(table)?;
     let groups = table.family(family)?;
-    let radius = table.exclusion_radius();
+    let quantities = family_quantities(family, groups)?;
+    let corners: Vec<&Corner> = table
+        .corners()
+        .iter()
+        .filter(|c| c.applies_to(&quantities))
+        .collect();
+    if spec.corner_train > 0 && corners.is_empty() {
+        return Err(SplitsError::Spec {
+            field: "corner_train",
+            message: format!("no corner of the split table applies to family `{family}`"),
+        });
+    }
+    let lift = Lift::new(table, &quantities);
     let mut b = Builder {
         table,
         groups,
@@ -321,19 +383,46 @@ pub fn generate(
         variants: Vec::new(),
         first_split: HashMap::new(),
     };
+    train_and_one_factor_interpolation(&mut b, spec, &lift, seed)?;
+    interpolation_combinations(&mut b, spec, &quantities, seed)?;
+    extrapolation(&mut b, spec, &quantities, seed)?;
+    for c in table
+        .compositions()
+        .iter()
+        .filter(|c| c.applies_to(&quantities))
+    {
+        b.push(Split::Composition, c.morphology.clone())?;
+    }
+    if spec.corner_train > 0 {
+        corner_split(&mut b, spec, &lift, &corners, seed)?;
+    }
+    Ok(SplitSet {
+        family: family.to_string(),
+        exclusion_radius: table.exclusion_radius(),
+        seed,
+        spec: *spec,
+        groups: groups.clone(),
+        variants: b.variants,
+    })
+}
 
-    // Training design.
-    let anchors: Vec<(Quantity, f64, Point)> = one_factor_interpolation(table)
+/// The training design and the one-factor interpolation variants it keeps the radius from.
+fn train_and_one_factor_interpolation(
+    b: &mut Builder,
+    spec: &SplitSpec,
+    lift: &Lift,
+    seed: u64,
+) -> Result<(), SplitsError> {
+    let table = b.table;
+    let radius = table.exclusion_radius();
+    let anchors: Vec<(Quantity, f64, Point)> = one_factor_interpolation(table, lift.quantities)
         .into_iter()
         .map(|(q, v)| (q, v, table.normalized(&Multipliers::one_factor(q, v))))
         .collect();
-    let near_anchor = |p: &[f64]| {
-        let mut u = [0.0; Quantity::COUNT];
-        u.copy_from_slice(p);
-        anchors.iter().any(|(_, _, a)| euclidean(&u, a) < radius)
-    };
+    let near_anchor = |u: &Point| anchors.iter().any(|(_, _, a)| euclidean(u, a) < radius);
     let train = design(
         spec,
+        lift,
         spec.train,
         "train",
         near_anchor,
@@ -341,7 +430,6 @@ pub fn generate(
     )?;
     b.push_design(Split::Train, &train)?;
 
-    // Interpolation: one-factor variants at every listed value.
     for &(q, v, _) in &anchors {
         let m = Morphology::from_multipliers(Multipliers::one_factor(q, v))?;
         let d = b.nearest(&m, Split::Train, None);
@@ -355,35 +443,80 @@ pub fn generate(
         }
         b.push(Split::Interpolation, m)?;
     }
-    // Interpolation: random combinations of listed values.
-    let mut rng = stream(seed, Stream::Interpolation);
-    let wanted = spec.interpolation_combinations;
-    let limit = wanted.saturating_mul(spec.max_draws_per_variant);
+    Ok(())
+}
+
+/// Rejection sampling of `wanted` variants of `split`: `draw(builder, accepted)` proposes one,
+/// or `None` to draw again; each proposal is pushed. Gives up after `max_draws` draws per
+/// wanted variant.
+fn sample(
+    b: &mut Builder,
+    split: Split,
+    wanted: usize,
+    max_draws: usize,
+    mut draw: impl FnMut(&Builder, usize) -> Result<Option<Morphology>, SplitsError>,
+) -> Result<(), SplitsError> {
+    let limit = wanted.saturating_mul(max_draws);
     let (mut accepted, mut attempts) = (0, 0);
     while accepted < wanted {
         if attempts == limit {
             return Err(SplitsError::Exhausted {
-                split: "interpolation",
+                split: split.name(),
                 attempts,
                 accepted,
                 wanted,
             });
         }
         attempts += 1;
-        let values = Quantity::ALL.map(|q| {
-            let listed = &table.quantity(q).interpolation;
-            listed[rng.random_range(0..listed.len())]
-        });
-        let m = Morphology::from_multipliers(Multipliers::from_array(values))?;
-        if b.contains(&m.id(family)) || b.nearest(&m, Split::Train, None) < radius {
-            continue;
+        if let Some(m) = draw(b, accepted)? {
+            b.push(split, m)?;
+            accepted += 1;
         }
-        b.push(Split::Interpolation, m)?;
-        accepted += 1;
     }
+    Ok(())
+}
 
-    // Extrapolation: one-factor variants over both ranges.
-    for q in Quantity::ALL {
+/// Random combinations of listed interpolation values of the family's quantities.
+fn interpolation_combinations(
+    b: &mut Builder,
+    spec: &SplitSpec,
+    quantities: &[Quantity],
+    seed: u64,
+) -> Result<(), SplitsError> {
+    let table = b.table;
+    let mut rng = stream(seed, Stream::Interpolation);
+    let wanted = spec.interpolation_combinations;
+    sample(
+        b,
+        Split::Interpolation,
+        wanted,
+        spec.max_draws_per_variant,
+        |b, _| {
+            let values = Quantity::ALL.map(|q| {
+                if !quantities.contains(&q) {
+                    return 1.0;
+                }
+                let listed = &table.quantity(q).interpolation;
+                listed[rng.random_range(0..listed.len())]
+            });
+            let m = Morphology::from_multipliers(Multipliers::from_array(values))?;
+            let taken = b.contains(&m.id(b.family))
+                || b.nearest(&m, Split::Train, None) < table.exclusion_radius();
+            Ok((!taken).then_some(m))
+        },
+    )
+}
+
+/// The one-factor extrapolations of every quantity of the family over both ranges, then the
+/// random multi-factor ones.
+fn extrapolation(
+    b: &mut Builder,
+    spec: &SplitSpec,
+    quantities: &[Quantity],
+    seed: u64,
+) -> Result<(), SplitsError> {
+    let table = b.table;
+    for &q in quantities {
         for side in [Side::Low, Side::High] {
             let range = table.quantity(q).extrapolation(side);
             for v in evenly_spaced(range.lo, range.hi, spec.extrapolation_per_side) {
@@ -394,82 +527,66 @@ pub fn generate(
             }
         }
     }
-    // Extrapolation: random multi-factor variants.
     let mut rng = stream(seed, Stream::Extrapolation);
     let wanted = spec.extrapolation_multi_factor;
-    let limit = wanted.saturating_mul(spec.max_draws_per_variant);
-    let (mut accepted, mut attempts) = (0, 0);
-    while accepted < wanted {
-        if attempts == limit {
-            return Err(SplitsError::Exhausted {
-                split: "extrapolation",
-                attempts,
-                accepted,
-                wanted,
-            });
-        }
-        attempts += 1;
-        let k = rng.random_range(2..=Quantity::COUNT);
-        let mut order = Quantity::ALL;
-        for i in 0..k {
-            let j = rng.random_range(i..Quantity::COUNT);
-            order.swap(i, j);
-        }
-        let mut multipliers = Multipliers::CANONICAL;
-        for &q in &order[..k] {
-            let side = if rng.random_bool(0.5) {
-                Side::High
-            } else {
-                Side::Low
-            };
-            let range = table.quantity(q).extrapolation(side);
-            multipliers.set(q, rng.random_range(range.lo..=range.hi));
-        }
-        let m = Morphology::from_multipliers(multipliers)?;
-        if b.contains(&m.id(family)) {
-            continue;
-        }
-        b.push(Split::Extrapolation, m)?;
-        accepted += 1;
-    }
-
-    // Compositions: the table's rows.
-    for c in table.compositions() {
-        b.push(Split::Composition, c.morphology.clone())?;
-    }
-
-    // The compositional corner split.
-    if spec.corner_train > 0 {
-        let corners = table.corners();
-        let in_corner = |p: &[f64]| {
-            let mut u = [0.0; Quantity::COUNT];
-            u.copy_from_slice(p);
-            corners.iter().any(|c| c.contains(&u))
-        };
-        let corner_train = design(
-            spec,
-            spec.corner_train,
-            "corner_train",
-            in_corner,
-            &mut stream(seed, Stream::CornerTrain),
-        )?;
-        b.push_design(Split::CornerTrain, &corner_train)?;
-
-        let mut rng = stream(seed, Stream::CornerTest);
-        let wanted = spec.corner_test;
-        let limit = wanted.saturating_mul(spec.max_draws_per_variant);
-        let (mut accepted, mut attempts) = (0, 0);
-        while accepted < wanted {
-            if attempts == limit {
-                return Err(SplitsError::Exhausted {
-                    split: "corner_test",
-                    attempts,
-                    accepted,
-                    wanted,
-                });
+    let n = quantities.len();
+    sample(
+        b,
+        Split::Extrapolation,
+        wanted,
+        spec.max_draws_per_variant,
+        |b, _| {
+            let k = rng.random_range(2..=n);
+            let mut order = quantities.to_vec();
+            for i in 0..k {
+                let j = rng.random_range(i..n);
+                order.swap(i, j);
             }
-            attempts += 1;
-            let corner = &corners[accepted % corners.len()];
+            let mut multipliers = Multipliers::CANONICAL;
+            for &q in &order[..k] {
+                let side = if rng.random_bool(0.5) {
+                    Side::High
+                } else {
+                    Side::Low
+                };
+                let range = table.quantity(q).extrapolation(side);
+                multipliers.set(q, rng.random_range(range.lo..=range.hi));
+            }
+            let m = Morphology::from_multipliers(multipliers)?;
+            Ok((!b.contains(&m.id(b.family))).then_some(m))
+        },
+    )
+}
+
+/// The compositional corner split over the corners that apply to the family.
+fn corner_split(
+    b: &mut Builder,
+    spec: &SplitSpec,
+    lift: &Lift,
+    corners: &[&Corner],
+    seed: u64,
+) -> Result<(), SplitsError> {
+    let table = b.table;
+    let in_corner = |u: &Point| corners.iter().any(|c| c.contains(u));
+    let corner_train = design(
+        spec,
+        lift,
+        spec.corner_train,
+        "corner_train",
+        in_corner,
+        &mut stream(seed, Stream::CornerTrain),
+    )?;
+    b.push_design(Split::CornerTrain, &corner_train)?;
+
+    let mut rng = stream(seed, Stream::CornerTest);
+    let wanted = spec.corner_test;
+    sample(
+        b,
+        Split::CornerTest,
+        wanted,
+        spec.max_draws_per_variant,
+        |b, accepted| {
+            let corner = corners[accepted % corners.len()];
             let mut u = table.normalized(&Multipliers::CANONICAL);
             for &(q, side) in &corner.sides {
                 u[q.index()] = match side {
@@ -478,29 +595,18 @@ pub fn generate(
                 };
             }
             if !corner.contains(&u) {
-                continue; // Drawn exactly on the corner's boundary.
+                return Ok(None); // Drawn exactly on the corner's boundary.
             }
             let mut multipliers = Multipliers::CANONICAL;
             for &(q, _) in &corner.sides {
                 multipliers.set(q, table.denormalize(q, u[q.index()]));
             }
             let m = Morphology::from_multipliers(multipliers)?;
-            if b.contains(&m.id(family)) || b.nearest(&m, Split::CornerTrain, None) < radius {
-                continue;
-            }
-            b.push(Split::CornerTest, m)?;
-            accepted += 1;
-        }
-    }
-
-    Ok(SplitSet {
-        family: family.to_string(),
-        exclusion_radius: radius,
-        seed,
-        spec: *spec,
-        groups: groups.clone(),
-        variants: b.variants,
-    })
+            let taken = b.contains(&m.id(b.family))
+                || b.nearest(&m, Split::CornerTrain, None) < table.exclusion_radius();
+            Ok((!taken).then_some(m))
+        },
+    )
 }
 
 #[cfg(test)]
@@ -521,10 +627,80 @@ mod tests {
     fn every_family_meets_the_acceptance_properties() {
         let table = shipped();
         let spec = small_spec();
-        for family in ["hopper", "walker2d", "half_cheetah"] {
+        for family in ["hopper", "walker2d", "half_cheetah", "swimmer", "ant"] {
             let set = generate(&table, family, &spec, 11).unwrap();
-            assert_eq!(crate::audit::audit(&table, &set), Ok(()));
+            assert_eq!(crate::audit::audit(&table, &set), Ok(()), "{family}");
         }
+    }
+
+    /// A family that lists its quantities varies only those: Swimmer (no joint damping) has
+    /// a 4-D training design, no damping variant and no composition that changes damping.
+    #[test]
+    fn a_family_varies_only_its_quantities() {
+        let table = shipped();
+        let spec = small_spec();
+        let set = generate(&table, "swimmer", &spec, 11).unwrap();
+        assert!(set.variants.iter().all(|v| {
+            v.morphology.multipliers().joint_damping == 1.0
+                && !v
+                    .morphology
+                    .changed_quantities()
+                    .contains(&Quantity::JointDamping)
+        }));
+        let damping = table.quantity(Quantity::JointDamping).interpolation.len();
+        let hopper = generate(&table, "hopper", &spec, 11).unwrap();
+        assert_eq!(
+            set.count(Split::Interpolation),
+            hopper.count(Split::Interpolation) - damping
+        );
+        assert_eq!(
+            set.count(Split::Extrapolation),
+            hopper.count(Split::Extrapolation) - 2 * spec.extrapolation_per_side
+        );
+        assert_eq!(set.count(Split::Composition), 3);
+        assert_eq!(set.count(Split::Train), spec.train);
+        assert_eq!(set.count(Split::CornerTest), spec.corner_test);
+    }
+
+    /// Listing all five quantities is the same as listing none (the three planar families'
+    /// sets are unchanged by the per-family quantities).
+    #[test]
+    fn listing_every_quantity_changes_nothing() {
+        let listed = SHIPPED.replace(
+            "[families.hopper]\n",
+            "[families.hopper]\nquantities = [\"actuator_gear\", \"link_length\", \"link_mass\", \"torso_mass\", \"joint_damping\"]\n",
+        );
+        assert_ne!(listed, SHIPPED);
+        let listed = SplitTable::parse(&listed, "t.toml").unwrap();
+        let a = generate(&shipped(), "hopper", &small_spec(), 4).unwrap();
+        let b = generate(&listed, "hopper", &small_spec(), 4).unwrap();
+        assert_eq!(a.variants, b.variants);
+    }
+
+    #[test]
+    fn corners_must_apply_to_the_family() {
+        let text = SHIPPED.replace(
+            "quantities = [\"link_length\", \"link_mass\", \"torso_mass\", \"actuator_gear\"]",
+            "quantities = [\"link_length\", \"joint_damping\"]",
+        );
+        let table = SplitTable::parse(&text, "t.toml").unwrap();
+        match generate(&table, "swimmer", &small_spec(), 0) {
+            Err(SplitsError::Spec { field, message }) => {
+                assert_eq!(field, "corner_train");
+                assert!(message.contains("swimmer"), "{message}");
+            }
+            other => panic!("expected Spec(corner_train), got {other:?}"),
+        }
+        // 4 x 4 combinations of two listed sets, some inside the radius of training.
+        let no_corners = SplitSpec {
+            corner_train: 0,
+            corner_test: 0,
+            interpolation_combinations: 2,
+            ..small_spec()
+        };
+        let set = generate(&table, "swimmer", &no_corners, 0).unwrap();
+        assert_eq!(crate::audit::audit(&table, &set), Ok(()));
+        assert_eq!(set.count(Split::Composition), 0);
     }
 
     #[test]

@@ -67,6 +67,10 @@ pub struct FamilyGroups {
     pub limbs: Vec<String>,
     /// The distal links, a proper subset of `limbs`.
     pub distal: Vec<String>,
+    /// The quantities that apply to the family, by table row name (at least two, no
+    /// repeats); `None`: all five. Variants change no other quantity (docs/benchmark.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantities: Option<Vec<String>>,
 }
 
 impl FamilyGroups {
@@ -82,6 +86,36 @@ impl FamilyGroups {
     /// Whether a body belongs to a group.
     pub fn contains(&self, group: BodyGroup, body: &str) -> bool {
         self.bodies(group).iter().any(|b| b == body)
+    }
+
+    /// The quantities that apply to the family, in [`Quantity::ALL`] order (all five when the
+    /// entry lists none). An unknown or repeated name, or fewer than two names, is an error
+    /// message.
+    pub fn quantities(&self) -> Result<Vec<Quantity>, String> {
+        let Some(names) = &self.quantities else {
+            return Ok(Quantity::ALL.to_vec());
+        };
+        let mut listed = Vec::with_capacity(names.len());
+        for (i, name) in names.iter().enumerate() {
+            let Some(q) = Quantity::from_name(name) else {
+                let known: Vec<&str> = Quantity::ALL.iter().map(|q| q.name()).collect();
+                return Err(format!(
+                    "entry {i}: unknown quantity `{name}` (one of {known:?})"
+                ));
+            };
+            if listed.contains(&q) {
+                return Err(format!("entry {i}: quantity `{name}` is listed twice"));
+            }
+            listed.push(q);
+        }
+        if listed.len() < 2 {
+            return Err(
+                "must list at least two quantities (a multi-factor extrapolation changes two)"
+                    .into(),
+            );
+        }
+        listed.sort_unstable();
+        Ok(listed)
     }
 
     /// Checks the groups against the bodies of the family's MJCF model (world body excluded):
@@ -122,6 +156,8 @@ impl FamilyGroups {
         if self.model.as_deref() == Some("") {
             return Err(("model", "must not be empty".into()));
         }
+        self.quantities()
+            .map_err(|message| ("quantities", message))?;
         if self.limbs.is_empty() {
             return Err(("limbs", "must list at least one body".into()));
         }
@@ -169,6 +205,7 @@ mod tests {
             torso: "torso".into(),
             limbs: vec!["thigh".into(), "leg".into(), "foot".into()],
             distal: vec!["foot".into()],
+            quantities: None,
         }
     }
 
@@ -209,5 +246,24 @@ mod tests {
         let mut g = hopper();
         g.limbs.push("leg".into());
         assert_eq!(g.validate().unwrap_err().0, "limbs");
+    }
+
+    #[test]
+    fn quantities_default_to_all_and_are_checked() {
+        let mut g = hopper();
+        assert_eq!(g.quantities().unwrap(), Quantity::ALL);
+        g.quantities = Some(vec!["actuator_gear".into(), "link_length".into()]);
+        assert_eq!(
+            g.quantities().unwrap(),
+            [Quantity::LinkLength, Quantity::ActuatorGear]
+        );
+        for bad in [
+            vec!["link_length", "body_inertia"],
+            vec!["link_length", "link_length"],
+            vec!["link_length"],
+        ] {
+            g.quantities = Some(bad.iter().map(|s| s.to_string()).collect());
+            assert_eq!(g.validate().unwrap_err().0, "quantities", "{bad:?}");
+        }
     }
 }

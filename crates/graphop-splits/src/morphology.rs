@@ -134,6 +134,28 @@ impl Morphology {
         &self.overrides
     }
 
+    /// The quantities this morphology changes on some body (a multiplier other than 1 or an
+    /// override), in [`Quantity::ALL`] order.
+    pub fn changed_quantities(&self) -> Vec<Quantity> {
+        Quantity::ALL
+            .into_iter()
+            .filter(|&q| {
+                self.multipliers.get(q) != 1.0
+                    || self
+                        .overrides
+                        .iter()
+                        .any(|o| o.quantity == q && o.value != 1.0)
+            })
+            .collect()
+    }
+
+    /// Whether every quantity this morphology changes is one of `quantities` (a family's).
+    pub fn changes_only(&self, quantities: &[Quantity]) -> bool {
+        self.changed_quantities()
+            .iter()
+            .all(|q| quantities.contains(q))
+    }
+
     /// The factor of `quantity` on `body`: the override if the body is in an overridden group,
     /// else the multiplier if the body is in the quantity's scope, else `None`.
     pub fn factor(&self, groups: &FamilyGroups, quantity: Quantity, body: &str) -> Option<f64> {
@@ -246,6 +268,7 @@ mod tests {
             .map(String::from)
             .to_vec(),
             distal: vec!["foot".into(), "foot_left".into()],
+            quantities: None,
         }
     }
 
@@ -255,6 +278,23 @@ mod tests {
             quantity: Quantity::LinkLength,
             value,
         }
+    }
+
+    #[test]
+    fn changed_quantities_include_overrides() {
+        let m = Morphology::new(
+            Multipliers::one_factor(Quantity::ActuatorGear, 0.7),
+            vec![distal_length(1.25)],
+        )
+        .unwrap();
+        assert_eq!(
+            m.changed_quantities(),
+            [Quantity::LinkLength, Quantity::ActuatorGear]
+        );
+        assert!(m.changes_only(&[Quantity::LinkLength, Quantity::ActuatorGear]));
+        assert!(!m.changes_only(&[Quantity::ActuatorGear, Quantity::LinkMass]));
+        let canonical = Morphology::from_multipliers(Multipliers::CANONICAL).unwrap();
+        assert!(canonical.changed_quantities().is_empty());
     }
 
     #[test]

@@ -57,6 +57,11 @@ impl Quantity {
             Quantity::ActuatorGear => "actuator_gear",
         }
     }
+
+    /// The quantity of a table row name ([`Quantity::name`]), if there is one.
+    pub fn from_name(name: &str) -> Option<Quantity> {
+        Quantity::ALL.into_iter().find(|q| q.name() == name)
+    }
 }
 
 impl fmt::Display for Quantity {
@@ -192,7 +197,9 @@ mod tests {
         for q in Quantity::ALL {
             let json = serde_json::to_string(&q).unwrap();
             assert_eq!(json, format!("\"{}\"", q.name()));
+            assert_eq!(Quantity::from_name(q.name()), Some(q));
         }
+        assert_eq!(Quantity::from_name("body_inertia"), None);
     }
 
     #[test]

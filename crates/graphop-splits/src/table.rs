@@ -108,6 +108,14 @@ pub struct Composition {
     pub morphology: Morphology,
 }
 
+impl Composition {
+    /// Whether the composition applies to a family with these quantities: it changes no
+    /// other quantity (else the family drops it).
+    pub fn applies_to(&self, quantities: &[Quantity]) -> bool {
+        self.morphology.changes_only(quantities)
+    }
+}
+
 /// A corner of the normalized envelope left out of the `corner_train` design (the
 /// compositional split): for each named quantity, the `width` fraction on the named side.
 #[derive(Debug, Clone, PartialEq)]
@@ -121,6 +129,12 @@ pub struct Corner {
 }
 
 impl Corner {
+    /// Whether the corner applies to a family with these quantities: every quantity spanning
+    /// it is one of them (else the family drops it).
+    pub fn applies_to(&self, quantities: &[Quantity]) -> bool {
+        self.sides.iter().all(|(q, _)| quantities.contains(q))
+    }
+
     /// Whether a normalized point lies strictly inside the corner: `u > 1 - width` for every
     /// `high` quantity and `u < width` for every `low` one.
     pub fn contains(&self, u: &[f64; Quantity::COUNT]) -> bool {
@@ -606,6 +620,19 @@ pub(crate) mod tests {
             ["ant", "half_cheetah", "hopper", "swimmer", "walker2d"]
         );
         assert_eq!(t.family("swimmer").unwrap().distal, ["back"]);
+        assert_eq!(
+            t.family("swimmer").unwrap().quantities().unwrap(),
+            [
+                Quantity::LinkLength,
+                Quantity::LinkMass,
+                Quantity::TorsoMass,
+                Quantity::ActuatorGear
+            ]
+        );
+        assert_eq!(
+            t.family("ant").unwrap().quantities().unwrap(),
+            Quantity::ALL
+        );
         assert_eq!(t.family("ant").unwrap().limbs.len(), 12);
         assert_eq!(t.task("ant").unwrap(), graphop_sim::Task::Ant);
         assert!(matches!(
@@ -703,6 +730,29 @@ pub(crate) mod tests {
                 "distal = [\"bfoot\", \"tail\"]",
             ),
             "families.half_cheetah.distal",
+        );
+        let swimmer =
+            "quantities = [\"link_length\", \"link_mass\", \"torso_mass\", \"actuator_gear\"]";
+        assert!(SHIPPED.contains(swimmer));
+        for bad in [
+            "quantities = [\"link_length\", \"link_masses\"]",
+            "quantities = [\"link_length\", \"link_length\"]",
+            "quantities = [\"link_length\"]",
+        ] {
+            expect_invalid(
+                &SHIPPED.replace(swimmer, bad),
+                "families.swimmer.quantities",
+            );
+        }
+        let err = SplitTable::parse(
+            &SHIPPED.replace(swimmer, "quantities = [\"link_length\", \"link_masses\"]"),
+            "t.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("link_masses") && err.contains("t.toml"),
+            "{err}"
         );
     }
 
