@@ -2,7 +2,7 @@
 //! the benchmark's robots), its body groups and a supported task runs through the smoke
 //! pipeline like a built-in family, with a metrics row for every split and model.
 
-use std::collections::BTreeSet;
+mod common;
 
 use graphop::bench;
 
@@ -27,33 +27,9 @@ fn a_user_family_runs_through_the_smoke_pipeline() {
     let base = std::fs::read_to_string("data/splits.toml").unwrap();
     std::fs::write(&table, base.clone() + CRAWLER).unwrap();
 
-    let mut profile =
-        bench::profile::Profile::load(std::path::Path::new("tests/bench_tiny.toml")).unwrap();
-    profile.families = vec!["crawler".into()];
-    profile.table = Some(table.clone());
-    profile
-        .models
-        .retain(|m| m.name == "graphop" || m.name == "mlp");
     let out = dir.join("results");
-    bench::run_profile(&profile, &out).unwrap();
-
-    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let rows = bench::csv::parse(&csv, "metrics.csv").unwrap();
-    let cells: BTreeSet<(String, String)> = rows
-        .iter()
-        .filter(|r| r.family == "crawler" && r.metric == "nmse")
-        .map(|r| (r.split.clone(), r.model.clone()))
-        .collect();
-    for split in graphop_splits::Split::ALL {
-        for model in ["graphop", "mlp", bench::pipeline::NO_CHANGE] {
-            let key = (split.to_string(), model.to_string());
-            assert!(cells.contains(&key), "no crawler nmse row for {key:?}");
-        }
-    }
-    assert!(
-        rows.iter()
-            .all(|r| r.family == "crawler" && r.value.is_finite())
-    );
+    let mut profile = common::run_tiny("crawler", Some(&table), &out);
+    common::rows_of_every_split("crawler", &out);
     let manifest = std::fs::read_to_string(out.join("manifest.json")).unwrap();
     assert!(manifest.contains("\"crawler\""));
 

@@ -175,14 +175,15 @@ fn environments(
         .collect()
 }
 
-/// GraphOp-WM with the profile's `graphop` sizes for graphs with `body_types` body types.
-fn model(profile: &Profile, body_types: usize, seed: u64) -> Result<GraphOpWm> {
+/// GraphOp-WM with the profile's `graphop` sizes for graphs with `body_types` body types of
+/// a family of `task`.
+fn model(profile: &Profile, body_types: usize, task: Task, seed: u64) -> Result<GraphOpWm> {
     let spec = profile
         .models
         .iter()
         .find(|m| m.kind == ModelKind::Graphop && m.ablation == Default::default())
         .with_context(|| format!("the profile `{}` has no graphop model", profile.name))?;
-    Ok(GraphOpWm::new(spec.wm_config(body_types)?, seed)?)
+    Ok(GraphOpWm::new(spec.wm_config(body_types, task)?, seed)?)
 }
 
 /// What a run trains on and where it writes: the profile, the family's split set and
@@ -246,7 +247,7 @@ fn setup(args: &OnlineArgs) -> Result<Setup> {
 fn agent(args: &OnlineArgs, s: &Setup) -> Result<(OnlineAgent, usize)> {
     let statics: Vec<_> = s.train_envs.iter().map(|e| e.statics().clone()).collect();
     let body_types = statics[0].topology().num_types();
-    let wm = model(&s.profile, body_types, args.seed)?;
+    let wm = model(&s.profile, body_types, s.task, args.seed)?;
     let parameters = graphop_wm::WorldModel::num_parameters(&wm);
     let config = AgentConfig {
         mppi: planner(),

@@ -428,10 +428,16 @@ fn base_variant<'a>(table: &SplitTable, data: &'a FamilyData) -> Result<&'a Vari
         .with_context(|| format!("{}: no training variants", data.family))
 }
 
-/// The controlled variants of `base`: one quantity changed to each of its four values.
-fn controlled_variants(table: &SplitTable, family: &str, base: &Variant) -> Result<Vec<Variant>> {
+/// The controlled variants of `base`: one quantity of the family (`quantities`, those that
+/// apply to it) changed to each of its four values.
+fn controlled_variants(
+    table: &SplitTable,
+    family: &str,
+    quantities: &[Quantity],
+    base: &Variant,
+) -> Result<Vec<Variant>> {
     let mut out = Vec::new();
-    for q in Quantity::ALL {
+    for &q in quantities {
         for v in controlled_values(table, q) {
             let mut m = *base.morphology.multipliers();
             m.set(q, v);
@@ -758,7 +764,12 @@ impl<'a> Setup<'a> {
             .iter()
             .find(|d| d.info().id == base.id)
             .with_context(|| format!("{}: no dataset of base variant {}", data.family, base.id))?;
-        let controlled = controlled_variants(table, &data.family, &base)?;
+        let quantities = data
+            .set
+            .groups
+            .quantities()
+            .map_err(|e| invalid!("families.{}.quantities: {e}", data.family))?;
+        let controlled = controlled_variants(table, &data.family, &quantities, &base)?;
         let fm = &data.family_model;
         let prepared: Vec<PreparedVariant> = std::iter::once(&base)
             .chain(&controlled)

@@ -186,6 +186,7 @@ fn collect(
 
 /// Shapes a model needs from the family's graphs.
 pub(crate) struct FamilyShapes {
+    task: Task,
     body_types: usize,
     obs_dim: usize,
     action_dim: usize,
@@ -196,6 +197,7 @@ pub(crate) fn shapes(data: &FamilyData) -> Result<FamilyShapes> {
     let d = data.datasets.variants.first().context("no datasets")?;
     let statics = &d.data.statics;
     Ok(FamilyShapes {
+        task: data.task,
         body_types: statics.topology().num_types(),
         obs_dim: d.data.obs_dim,
         action_dim: d.data.action_dim,
@@ -247,7 +249,7 @@ fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
     };
     Ok(match spec.kind {
         ModelKind::Graphop | ModelKind::Gnn => {
-            let cfg = spec.wm_config(s.body_types)?;
+            let cfg = spec.wm_config(s.body_types, s.task)?;
             if spec.kind == ModelKind::Gnn {
                 Built::Gnn(Box::new(GnnWm::new(cfg, seed).map_err(field)?))
             } else {
@@ -260,13 +262,15 @@ fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
             } else {
                 0
             };
+            let (root_qpos, root_qvel) = s.task.spec().root.observed_root();
             let cfg = MlpWmConfig {
                 latent_dim: spec.latent_dim,
                 hidden_dim: spec.hidden_dim,
                 simnorm_group: spec.simnorm_group,
                 init_std: spec.init_std,
                 ..MlpWmConfig::for_family(s.obs_dim, s.action_dim, context)
-            };
+            }
+            .with_root(root_qpos, root_qvel);
             Built::Mlp(Box::new(MlpWm::new(cfg, seed).map_err(field)?))
         }
     })
@@ -494,7 +498,9 @@ pub fn run_cell(
 fn training_log_rows(cell: &Cell<'_>, out: &Path) -> Result<Vec<Row>> {
     let weights = match cell.spec.kind {
         ModelKind::Graphop | ModelKind::Gnn => {
-            cell.spec.wm_config(shapes(cell.data)?.body_types)?.loss
+            cell.spec
+                .wm_config(shapes(cell.data)?.body_types, cell.data.task)?
+                .loss
         }
         ModelKind::Mlp | ModelKind::MlpContext => graphop_wm::LossWeights::default(),
     };

@@ -191,9 +191,10 @@ impl ModelSpec {
     }
 
     /// The graph world model configuration of this spec (graphop and gnn kinds) for graphs
-    /// with `body_types` body types: the spec's sizes and ablation over `WmConfig::reference`,
-    /// validated.
-    pub fn wm_config(&self, body_types: usize) -> Result<WmConfig> {
+    /// with `body_types` body types of a family of `task` (whose root fixes the observation's
+    /// root columns): the spec's sizes and ablation over `WmConfig::reference`, validated.
+    pub fn wm_config(&self, body_types: usize, task: graphop_sim::Task) -> Result<WmConfig> {
+        let (root_qpos, root_qvel) = task.spec().root.observed_root();
         let small = self.morph_dim.unwrap_or(self.hidden_dim);
         let base = WmConfig::reference();
         let cfg = WmConfig {
@@ -204,7 +205,11 @@ impl ModelSpec {
             rank: self.rank.unwrap_or(base.rank),
             simnorm_group: self.simnorm_group,
             init_std: self.init_std,
-            dims: FeatureDims::morph_schema(body_types),
+            dims: FeatureDims {
+                root_qpos,
+                root_qvel,
+                ..FeatureDims::morph_schema(body_types)
+            },
             ablation: self.ablation.clone(),
             rollout_edge_features: self.rollout_edge_features(),
             ..base
@@ -651,7 +656,12 @@ mod tests {
     fn graphop_rolls_out_with_decoded_edges_unless_the_profile_says_frozen() {
         let p = Profile::parse(&shipped("smoke"), "smoke").unwrap();
         let spec = |name: &str| p.models.iter().find(|m| m.name == name).unwrap();
-        let features = |name: &str| spec(name).wm_config(3).unwrap().rollout_edge_features;
+        let features = |name: &str| {
+            spec(name)
+                .wm_config(3, graphop_sim::Task::Hopper)
+                .unwrap()
+                .rollout_edge_features
+        };
         assert_eq!(spec("graphop").rollout_edge_features, None);
         assert_eq!(features("graphop"), RolloutEdgeFeatures::Decoded);
         assert_eq!(features("graphop-frozen"), RolloutEdgeFeatures::Frozen);

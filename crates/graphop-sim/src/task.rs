@@ -48,6 +48,15 @@ impl RootKind {
             RootKind::PlanarXy | RootKind::Free => 2,
         }
     }
+
+    /// The root's entries of the observation: `(qpos entries after the excluded ones, qvel
+    /// entries)` — planar xz (z, pitch; 3), planar xy (yaw; 3), free (z, quaternion; 6).
+    pub fn observed_root(self) -> (usize, usize) {
+        match self {
+            RootKind::PlanarXz | RootKind::PlanarXy => (3 - self.excluded_qpos(), 3),
+            RootKind::Free => (7 - self.excluded_qpos(), 6),
+        }
+    }
 }
 
 /// Where the forward progress `x` of the reward is read.
@@ -455,6 +464,13 @@ mod tests {
 
     fn hopper_state() -> (Vec<f64>, Vec<f64>) {
         (vec![0.3, 1.25, 0.0, -0.1, -0.2, 0.1], vec![0.5; 6])
+    }
+
+    #[test]
+    fn observed_root_columns_per_root_kind() {
+        assert_eq!(RootKind::PlanarXz.observed_root(), (2, 3));
+        assert_eq!(RootKind::PlanarXy.observed_root(), (1, 3));
+        assert_eq!(RootKind::Free.observed_root(), (5, 6));
     }
 
     #[test]

@@ -52,7 +52,15 @@ pub struct MlpWmConfig {
     /// Loss weights (the graph-only terms are unused).
     #[serde(default)]
     pub loss: LossWeights,
+    /// The root columns of the gymnasium observation, `[qpos without the horizontal
+    /// position, qvel]`; `None`: the planar xz root `[2, 3]` (set with
+    /// [`MlpWmConfig::with_root`], which keeps `None` for it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub root: Option<[usize; 2]>,
 }
+
+/// The planar xz root's observation columns: z and pitch, then ẋ, ż and the pitch rate.
+const PLANAR_ROOT: [usize; 2] = [2, 3];
 
 impl MlpWmConfig {
     /// TD-MPC2-shaped networks (2 hidden layers, 2 Q members) sized to GraphOp-WM's
@@ -72,7 +80,22 @@ impl MlpWmConfig {
             log_std_max: 2.0,
             init_std: 0.02,
             loss: LossWeights::default(),
+            root: None,
         }
+    }
+
+    /// The config for a family whose observation has `root_qpos` + `root_qvel` root columns.
+    pub fn with_root(self, root_qpos: usize, root_qvel: usize) -> Self {
+        let root = [root_qpos, root_qvel];
+        Self {
+            root: (root != PLANAR_ROOT).then_some(root),
+            ..self
+        }
+    }
+
+    /// The root columns of the observation, `[qpos, qvel]`.
+    pub fn root_columns(&self) -> [usize; 2] {
+        self.root.unwrap_or(PLANAR_ROOT)
     }
 
     /// Range checks.
@@ -151,15 +174,15 @@ impl MlpWm {
         let policy = Mlp::new(&mut p, "policy", d + c, &[h, h], 2 * a, s, &mut rng)?;
         let decoder = Mlp::new(&mut p, "decoder", d, &[h], cfg.obs_dim, s, &mut rng)?;
         p.copy_values(&value_target.params(), &value.params())?;
-        // The planar root of the gymnasium layout: z and pitch, then ẋ, ż and the pitch rate.
+        let [root_qpos, root_qvel] = cfg.root_columns();
         let normalization = Normalization::new(
             &mut p,
             "norm",
             graphop_morph::NODE_DYNAMIC_DIM,
             graphop_morph::NODE_STATIC_DIM,
             graphop_morph::EDGE_STATIC_DIM,
-            2,
-            3,
+            root_qpos,
+            root_qvel,
         )?;
         Ok(Self {
             cfg,
