@@ -12,6 +12,16 @@
 //! hundredths for Hopper and Walker2d, but up to about 0.6 for HalfCheetah, whose root
 //! velocity swings within a step), and the health rule is
 //! applied to the decoded state with x = 0 (the rule does not read x).
+//!
+//! The observation leaves out the root's horizontal position: `qpos[0]` for the planar xz
+//! robots, `qpos[0..2]` for Swimmer and Ant (their excluded entries are 0 in the decoded
+//! state; no rule reads them). Ant's contact cost `w·Σ clip(cfrc_ext)²` needs the external
+//! contact forces: from the observation layout it is read from the observation's clipped
+//! `cfrc_ext[1..]` tail (the world's row is zero; the sum is not in numpy's order, so equal
+//! to gymnasium's within rounding); a full state `qpos ++ qvel` does not determine them, so
+//! the known reward from a full state leaves the contact cost out (it is not estimated).
+//! Ant's forward progress is the torso's `xpos`, which for its free root is `qpos[0..3]` at
+//! the step's last integrator stage; the full-state layout reads `qpos[0]` after the step.
 
 use crate::model::KnownReward;
 use graphop_sim::{Task, TaskSpec};
@@ -31,6 +41,7 @@ pub struct TaskReward {
     spec: TaskSpec,
     dt: f64,
     nq: usize,
+    nv: usize,
     layout: DecodedLayout,
     terminate_when_unhealthy: bool,
 }
@@ -46,26 +57,59 @@ impl TaskReward {
         layout: DecodedLayout,
         terminate_when_unhealthy: bool,
     ) -> TaskReward {
+        let spec = task.spec();
+        // A free root has 7 coordinates and 6 velocities; the tasks have no ball joints.
+        let nv = match spec.root {
+            graphop_sim::RootKind::Free => nq.saturating_sub(1),
+            graphop_sim::RootKind::PlanarXz | graphop_sim::RootKind::PlanarXy => nq,
+        };
         TaskReward {
-            spec: task.spec(),
+            spec,
             dt,
             nq,
+            nv,
             layout,
             terminate_when_unhealthy,
         }
     }
 
-    /// `(qpos, qvel)` of a decoded state (x = 0 for the observation layout).
+    /// Where the decoded state's `qpos` entries end: `nq`, or `nq` minus the horizontal
+    /// position the observation leaves out.
+    fn qpos_end(&self) -> usize {
+        match self.layout {
+            DecodedLayout::FullState => self.nq,
+            DecodedLayout::GymObservation => self.nq - self.spec.root.excluded_qpos(),
+        }
+    }
+
+    /// `(qpos, qvel)` of a decoded state (the excluded horizontal position 0 for the
+    /// observation layout).
     fn state(&self, decoded: &[f32]) -> (Vec<f64>, Vec<f64>) {
         let wide = |s: &[f32]| s.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
-        match self.layout {
-            DecodedLayout::FullState => (wide(&decoded[..self.nq]), wide(&decoded[self.nq..])),
-            DecodedLayout::GymObservation => {
-                let mut qpos = vec![0.0];
-                qpos.extend(wide(&decoded[..self.nq - 1]));
-                (qpos, wide(&decoded[self.nq - 1..]))
-            }
+        let end = self.qpos_end();
+        let mut qpos = vec![0.0; self.nq - end];
+        qpos.extend(wide(&decoded[..end]));
+        let qvel = wide(&decoded[end..(end + self.nv).min(decoded.len())]);
+        (qpos, qvel)
+    }
+
+    /// Ant's contact cost from the observation's clipped `cfrc_ext[1..]` tail (module docs);
+    /// `None` for a task without one or a full state, which does not determine it.
+    fn contact_cost(&self, decoded: &[f32]) -> Option<f64> {
+        let cost = self.spec.contact_cost.filter(|c| c.in_observation)?;
+        if self.layout == DecodedLayout::FullState {
+            return None;
         }
+        let (lo, hi) = cost.force_range;
+        let tail = decoded.get(self.qpos_end() + self.nv..)?;
+        let sum: f64 = tail
+            .iter()
+            .map(|&f| {
+                let f = f64::from(f).clamp(lo, hi);
+                f * f
+            })
+            .sum();
+        Some(cost.weight * sum)
     }
 }
 
@@ -77,12 +121,13 @@ impl KnownReward for TaskReward {
         let (x_before, x_after) = match self.layout {
             DecodedLayout::FullState => (f64::from(before[0]), qpos[0]),
             DecodedLayout::GymObservation => {
-                let v_before = f64::from(before[self.nq - 1]);
+                let v_before = f64::from(before[self.qpos_end()]);
                 (0.0, 0.5 * (v_before + qvel[0]) * self.dt)
             }
         };
+        let contact = self.contact_cost(after);
         self.spec
-            .reward(x_before, x_after, self.dt, &action, healthy)
+            .reward_terms(x_before, x_after, self.dt, &action, healthy, contact)
             .total as f32
     }
 
@@ -123,7 +168,7 @@ mod tests {
 
     #[test]
     fn both_layouts_reproduce_the_simulator_reward_and_termination() {
-        for task in Task::PLANAR {
+        for task in Task::ALL {
             let mut e = env(task);
             e.reset(3);
             let nq = e.model().nq();
@@ -132,7 +177,7 @@ mod tests {
             let mut model = SimModel::with_workers(&e, 1).unwrap();
             let mut before_full = full_state(&mut model, &e);
             let mut before_obs = narrow(&e.observation().vector);
-            let mut worst_gym = 0.0f64;
+            let (mut worst_gym, mut worst_full) = (0.0f64, 0.0f64);
             for t in 0..15 {
                 let a: Vec<f32> = (0..e.action_dim())
                     .map(|j| ((t * 7 + j * 3) % 11) as f32 / 5.0 - 1.0)
@@ -141,8 +186,12 @@ mod tests {
                 let after_full = full_state(&mut model, &e);
                 let r = full.reward(&before_full, &after_full, &a);
                 // f32 decoding of x limits the forward term's accuracy to about 1e-4 here.
+                // Ant's full state leaves the contact cost out and reads x after the step
+                // (measured 0.018 here).
+                let full_bound = if task == Task::Ant { 0.05 } else { 1e-3 };
+                worst_full = worst_full.max((f64::from(r) - step.reward).abs());
                 assert!(
-                    (f64::from(r) - step.reward).abs() < 1e-3,
+                    (f64::from(r) - step.reward).abs() < full_bound,
                     "{task} t {t}: {r} vs {}",
                     step.reward
                 );
@@ -158,9 +207,17 @@ mod tests {
                 }
             }
             // The trapezoidal velocity instead of the exact mean over the step: close, not exact.
-            eprintln!("{task}: largest reward gap of the observation layout {worst_gym}");
-            // HalfCheetah's root velocity swings most within a step (measured 0.60 here).
-            let bound = if task == Task::HalfCheetah { 1.0 } else { 0.05 };
+            eprintln!(
+                "{task}: largest reward gap of the observation layout {worst_gym}, of the full \
+                 state {worst_full}"
+            );
+            // HalfCheetah's root velocity swings most within a step (measured 0.60 here), then
+            // Ant's (0.17); Swimmer 0.004.
+            let bound = match task {
+                Task::HalfCheetah => 1.0,
+                Task::Ant => 0.5,
+                _ => 0.05,
+            };
             assert!(worst_gym < bound, "{task}: {worst_gym}");
         }
     }
