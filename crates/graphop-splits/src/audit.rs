@@ -44,246 +44,325 @@ fn changed(m: &Multipliers) -> Vec<Quantity> {
 /// - `corner_test`: inside a corner, at least the radius from `corner_train`, each corner
 ///   factor value seen in `corner_train` (a point within one stratum width), every corner used.
 pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
-    let mut bad: Vec<String> = Vec::new();
-    let spec = &set.spec;
-    let r = set.exclusion_radius;
-    if r != table.exclusion_radius() {
-        bad.push(format!("exclusion radius {r} differs from the table's"));
-    }
-    let quantities = match set.groups.quantities() {
-        Ok(q) => q,
-        Err(message) => {
-            return Err(vec![format!(
-                "families.{}.quantities: {message}",
-                set.family
-            )]);
-        }
-    };
+    let quantities = set
+        .groups
+        .quantities()
+        .map_err(|message| vec![format!("families.{}.quantities: {message}", set.family)])?;
     let corners: Vec<&Corner> = table
         .corners()
         .iter()
         .filter(|c| c.applies_to(&quantities))
         .collect();
-    let normalized = |split: Split| -> Vec<Point> {
-        set.split(split)
-            .map(|v| table.normalized(v.morphology.multipliers()))
-            .collect()
+    let mut audit = Audit {
+        table,
+        set,
+        quantities,
+        corners,
+        bad: Vec::new(),
     };
-
-    let mut ids: Vec<&str> = set.variants.iter().map(|v| v.id.as_str()).collect();
-    ids.sort_unstable();
-    ids.dedup();
-    if ids.len() != set.variants.len() {
-        bad.push("variant ids are not unique".into());
+    let r = set.exclusion_radius;
+    if r != table.exclusion_radius() {
+        audit
+            .bad
+            .push(format!("exclusion radius {r} differs from the table's"));
     }
-    for v in &set.variants {
-        if !v.morphology.changes_only(&quantities) {
-            bad.push(format!(
-                "{} {}: changes a quantity that does not apply to the family",
-                v.split, v.id
+    audit.ids_and_distances();
+    audit.train();
+    audit.interpolation();
+    audit.extrapolation();
+    audit.compositions();
+    audit.corner_split();
+    if audit.bad.is_empty() {
+        Ok(())
+    } else {
+        Err(audit.bad)
+    }
+}
+
+/// One audit in progress: the set, its table, the family's quantities and the corners that
+/// apply to them, and the violations found so far.
+struct Audit<'a> {
+    table: &'a SplitTable,
+    set: &'a SplitSet,
+    quantities: Vec<Quantity>,
+    corners: Vec<&'a Corner>,
+    bad: Vec<String>,
+}
+
+impl Audit<'_> {
+    /// The normalized points of one split.
+    fn normalized(&self, split: Split) -> Vec<Point> {
+        self.set
+            .split(split)
+            .map(|v| self.table.normalized(v.morphology.multipliers()))
+            .collect()
+    }
+
+    /// Unique ids equal to the morphologies' ids, only the family's quantities changed, and exact
+    /// recorded nearest distances.
+    fn ids_and_distances(&mut self) {
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        let mut ids: Vec<&str> = set.variants.iter().map(|v| v.id.as_str()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() != set.variants.len() {
+            self.bad.push("variant ids are not unique".into());
+        }
+        for v in &set.variants {
+            if !v.morphology.changes_only(&quantities) {
+                self.bad.push(format!(
+                    "{} {}: changes a quantity that does not apply to the family",
+                    v.split, v.id
+                ));
+            }
+            if v.id != v.morphology.id(&set.family) {
+                self.bad
+                    .push(format!("{}: id does not match its morphology", v.id));
+            }
+            let d = set
+                .split(v.split.training_split())
+                .filter(|t| t.id != v.id)
+                .map(|t| table.distance(&set.groups, &v.morphology, &t.morphology))
+                .fold(f64::INFINITY, f64::min);
+            if v.nearest_train_distance != d {
+                self.bad.push(format!(
+                    "{}: recorded nearest distance {} but it is {d}",
+                    v.id, v.nearest_train_distance
+                ));
+            }
+        }
+    }
+
+    /// `train`: the requested count, inside the envelope, no overrides, Latin.
+    fn train(&mut self) {
+        let spec = &self.set.spec;
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        if set.count(Split::Train) != spec.train {
+            self.bad.push(format!(
+                "{} train variants, {} asked",
+                set.count(Split::Train),
+                spec.train
             ));
         }
-        if v.id != v.morphology.id(&set.family) {
-            bad.push(format!("{}: id does not match its morphology", v.id));
+        for v in set.split(Split::Train) {
+            let m = v.morphology.multipliers();
+            for q in Quantity::ALL {
+                if !table.quantity(q).envelope.contains(m.get(q)) {
+                    self.bad.push(format!(
+                        "train {}: {q}={} outside the envelope",
+                        v.id,
+                        m.get(q)
+                    ));
+                }
+            }
+            if !v.morphology.overrides().is_empty() {
+                self.bad.push(format!("train {}: has overrides", v.id));
+            }
         }
-        let d = set
-            .split(v.split.training_split())
-            .filter(|t| t.id != v.id)
-            .map(|t| table.distance(&set.groups, &v.morphology, &t.morphology))
-            .fold(f64::INFINITY, f64::min);
-        if v.nearest_train_distance != d {
-            bad.push(format!(
-                "{}: recorded nearest distance {} but it is {d}",
-                v.id, v.nearest_train_distance
+        if !is_latin(&self.normalized(Split::Train), &quantities) {
+            self.bad
+                .push("train is not one point per stratum per dimension".into());
+        }
+    }
+
+    /// `interpolation`: listed factors only, every listed value as a one-factor variant, outside
+    /// the exclusion radius.
+    fn interpolation(&mut self) {
+        let spec = &self.set.spec;
+        let r = self.set.exclusion_radius;
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        let listed: usize = quantities
+            .iter()
+            .map(|&q| table.quantity(q).interpolation.len())
+            .sum();
+        if set.count(Split::Interpolation) != listed + spec.interpolation_combinations {
+            self.bad.push(format!(
+                "{} interpolation variants, expected {listed} one-factor + {} combinations",
+                set.count(Split::Interpolation),
+                spec.interpolation_combinations
             ));
         }
-    }
-
-    // Train.
-    if set.count(Split::Train) != spec.train {
-        bad.push(format!(
-            "{} train variants, {} asked",
-            set.count(Split::Train),
-            spec.train
-        ));
-    }
-    for v in set.split(Split::Train) {
-        let m = v.morphology.multipliers();
-        for q in Quantity::ALL {
-            if !table.quantity(q).envelope.contains(m.get(q)) {
-                bad.push(format!(
-                    "train {}: {q}={} outside the envelope",
-                    v.id,
-                    m.get(q)
-                ));
+        for &q in &quantities {
+            for &value in &table.quantity(q).interpolation {
+                let one = Multipliers::one_factor(q, value);
+                if !set.split(Split::Interpolation).any(|v| {
+                    *v.morphology.multipliers() == one && v.morphology.overrides().is_empty()
+                }) {
+                    self.bad.push(format!(
+                        "interpolation: one-factor variant {q}={value} missing"
+                    ));
+                }
             }
         }
-        if !v.morphology.overrides().is_empty() {
-            bad.push(format!("train {}: has overrides", v.id));
-        }
-    }
-    if !is_latin(&normalized(Split::Train), &quantities) {
-        bad.push("train is not one point per stratum per dimension".into());
-    }
-
-    // Interpolation.
-    let listed: usize = quantities
-        .iter()
-        .map(|&q| table.quantity(q).interpolation.len())
-        .sum();
-    if set.count(Split::Interpolation) != listed + spec.interpolation_combinations {
-        bad.push(format!(
-            "{} interpolation variants, expected {listed} one-factor + {} combinations",
-            set.count(Split::Interpolation),
-            spec.interpolation_combinations
-        ));
-    }
-    for &q in &quantities {
-        for &value in &table.quantity(q).interpolation {
-            let one = Multipliers::one_factor(q, value);
-            if !set
-                .split(Split::Interpolation)
-                .any(|v| *v.morphology.multipliers() == one && v.morphology.overrides().is_empty())
-            {
-                bad.push(format!(
-                    "interpolation: one-factor variant {q}={value} missing"
+        for v in set.split(Split::Interpolation) {
+            let m = v.morphology.multipliers();
+            for q in Quantity::ALL {
+                let value = m.get(q);
+                if !(table.quantity(q).interpolation.contains(&value) || value == 1.0) {
+                    self.bad
+                        .push(format!("interpolation {}: {q}={value} not listed", v.id));
+                }
+            }
+            if !v.morphology.overrides().is_empty() {
+                self.bad
+                    .push(format!("interpolation {}: has overrides", v.id));
+            }
+            if v.nearest_train_distance < r {
+                self.bad.push(format!(
+                    "interpolation {}: {:.4} from train, inside the exclusion radius",
+                    v.id, v.nearest_train_distance
                 ));
             }
         }
     }
-    for v in set.split(Split::Interpolation) {
-        let m = v.morphology.multipliers();
-        for q in Quantity::ALL {
-            let value = m.get(q);
-            if !(table.quantity(q).interpolation.contains(&value) || value == 1.0) {
-                bad.push(format!("interpolation {}: {q}={value} not listed", v.id));
-            }
-        }
-        if !v.morphology.overrides().is_empty() {
-            bad.push(format!("interpolation {}: has overrides", v.id));
-        }
-        if v.nearest_train_distance < r {
-            bad.push(format!(
-                "interpolation {}: {:.4} from train, inside the exclusion radius",
-                v.id, v.nearest_train_distance
+
+    /// `extrapolation`: the requested counts, every changed factor in an extrapolation range, one-
+    /// factor variants on both sides.
+    fn extrapolation(&mut self) {
+        let spec = &self.set.spec;
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        let one_factor = quantities.len() * 2 * spec.extrapolation_per_side;
+        let singles = set
+            .split(Split::Extrapolation)
+            .filter(|v| changed(v.morphology.multipliers()).len() == 1)
+            .count();
+        let multis = set.count(Split::Extrapolation) - singles;
+        if (singles, multis) != (one_factor, spec.extrapolation_multi_factor) {
+            self.bad.push(format!(
+                "extrapolation: {singles} one-factor and {multis} multi-factor variants, expected {one_factor} and {}",
+                spec.extrapolation_multi_factor
             ));
         }
-    }
-
-    // Extrapolation.
-    let one_factor = quantities.len() * 2 * spec.extrapolation_per_side;
-    let singles = set
-        .split(Split::Extrapolation)
-        .filter(|v| changed(v.morphology.multipliers()).len() == 1)
-        .count();
-    let multis = set.count(Split::Extrapolation) - singles;
-    if (singles, multis) != (one_factor, spec.extrapolation_multi_factor) {
-        bad.push(format!(
-            "extrapolation: {singles} one-factor and {multis} multi-factor variants, expected {one_factor} and {}",
-            spec.extrapolation_multi_factor
-        ));
-    }
-    for v in set.split(Split::Extrapolation) {
-        let m = v.morphology.multipliers();
-        let c = changed(m);
-        if c.is_empty() || !v.morphology.overrides().is_empty() {
-            bad.push(format!("extrapolation {}: not a multiplier change", v.id));
-        }
-        for q in c {
-            let s = table.quantity(q);
-            if !s.in_extrapolation(m.get(q)) || s.envelope.contains(m.get(q)) {
-                bad.push(format!(
-                    "extrapolation {}: {q}={} not in an extrapolation range",
-                    v.id,
-                    m.get(q)
-                ));
+        for v in set.split(Split::Extrapolation) {
+            let m = v.morphology.multipliers();
+            let c = changed(m);
+            if c.is_empty() || !v.morphology.overrides().is_empty() {
+                self.bad
+                    .push(format!("extrapolation {}: not a multiplier change", v.id));
+            }
+            for q in c {
+                let s = table.quantity(q);
+                if !s.in_extrapolation(m.get(q)) || s.envelope.contains(m.get(q)) {
+                    self.bad.push(format!(
+                        "extrapolation {}: {q}={} not in an extrapolation range",
+                        v.id,
+                        m.get(q)
+                    ));
+                }
             }
         }
-    }
-    for &q in &quantities {
-        for side in [Side::Low, Side::High] {
-            let range = table.quantity(q).extrapolation(side);
-            if !set.split(Split::Extrapolation).any(|v| {
-                let m = v.morphology.multipliers();
-                changed(m) == [q] && range.contains(m.get(q))
-            }) {
-                bad.push(format!(
-                    "extrapolation: no one-factor {q} variant on the {side:?} side"
-                ));
+        for &q in &quantities {
+            for side in [Side::Low, Side::High] {
+                let range = table.quantity(q).extrapolation(side);
+                if !set.split(Split::Extrapolation).any(|v| {
+                    let m = v.morphology.multipliers();
+                    changed(m) == [q] && range.contains(m.get(q))
+                }) {
+                    self.bad.push(format!(
+                        "extrapolation: no one-factor {q} variant on the {side:?} side"
+                    ));
+                }
             }
         }
     }
 
-    // Compositions.
-    let got: Vec<&Morphology> = set
-        .split(Split::Composition)
-        .map(|v| &v.morphology)
-        .collect();
-    let rows: Vec<&Morphology> = table
-        .compositions()
-        .iter()
-        .filter(|c| c.applies_to(&quantities))
-        .map(|c| &c.morphology)
-        .collect();
-    if got != rows {
-        bad.push("compositions differ from the table's rows".into());
+    /// `composition`: exactly the table's rows that apply to the family.
+    fn compositions(&mut self) {
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        let got: Vec<&Morphology> = set
+            .split(Split::Composition)
+            .map(|v| &v.morphology)
+            .collect();
+        let rows: Vec<&Morphology> = table
+            .compositions()
+            .iter()
+            .filter(|c| c.applies_to(&quantities))
+            .map(|c| &c.morphology)
+            .collect();
+        if got != rows {
+            self.bad
+                .push("compositions differ from the table's rows".into());
+        }
     }
 
-    // Corner split.
-    let corner_train = normalized(Split::CornerTrain);
-    if corner_train.len() != spec.corner_train || set.count(Split::CornerTest) != spec.corner_test {
-        bad.push(format!(
-            "{} corner_train and {} corner_test variants, {} and {} asked",
-            corner_train.len(),
-            set.count(Split::CornerTest),
-            spec.corner_train,
-            spec.corner_test
-        ));
-    }
-    if !corner_train.is_empty() && !is_latin(&corner_train, &quantities) {
-        bad.push("corner_train is not one point per stratum per dimension".into());
-    }
-    if corner_train
-        .iter()
-        .any(|u| corners.iter().any(|c| c.contains(u)))
-    {
-        bad.push("a corner_train point lies in a left-out corner".into());
-    }
-    let width = 1.0 / corner_train.len().max(1) as f64;
-    for v in set.split(Split::CornerTest) {
-        let u = table.normalized(v.morphology.multipliers());
-        let Some(corner) = corners.iter().find(|c| c.contains(&u)) else {
-            bad.push(format!("corner_test {}: not inside a corner", v.id));
-            continue;
-        };
-        if v.nearest_train_distance < r {
-            bad.push(format!(
-                "corner_test {}: {:.4} from corner_train, inside the exclusion radius",
-                v.id, v.nearest_train_distance
+    /// `corner_train` and `corner_test`: counts, Latin, corners avoided or entered, radius, factor
+    /// values seen, every corner used.
+    fn corner_split(&mut self) {
+        let spec = &self.set.spec;
+        let r = self.set.exclusion_radius;
+        let table = self.table;
+        let set = self.set;
+        let quantities = self.quantities.clone();
+        let corners = self.corners.clone();
+        let corner_train = self.normalized(Split::CornerTrain);
+        if corner_train.len() != spec.corner_train
+            || set.count(Split::CornerTest) != spec.corner_test
+        {
+            self.bad.push(format!(
+                "{} corner_train and {} corner_test variants, {} and {} asked",
+                corner_train.len(),
+                set.count(Split::CornerTest),
+                spec.corner_train,
+                spec.corner_test
             ));
         }
-        for &(q, _) in &corner.sides {
-            let k = q.index();
-            if !corner_train.iter().any(|t| (t[k] - u[k]).abs() <= width) {
-                bad.push(format!(
-                    "corner_test {}: its {q} value is not seen in corner_train",
-                    v.id
+        if !corner_train.is_empty() && !is_latin(&corner_train, &quantities) {
+            self.bad
+                .push("corner_train is not one point per stratum per dimension".into());
+        }
+        if corner_train
+            .iter()
+            .any(|u| corners.iter().any(|c| c.contains(u)))
+        {
+            self.bad
+                .push("a corner_train point lies in a left-out corner".into());
+        }
+        let width = 1.0 / corner_train.len().max(1) as f64;
+        for v in set.split(Split::CornerTest) {
+            let u = table.normalized(v.morphology.multipliers());
+            let Some(corner) = corners.iter().find(|c| c.contains(&u)) else {
+                self.bad
+                    .push(format!("corner_test {}: not inside a corner", v.id));
+                continue;
+            };
+            if v.nearest_train_distance < r {
+                self.bad.push(format!(
+                    "corner_test {}: {:.4} from corner_train, inside the exclusion radius",
+                    v.id, v.nearest_train_distance
                 ));
             }
+            for &(q, _) in &corner.sides {
+                let k = q.index();
+                if !corner_train.iter().any(|t| (t[k] - u[k]).abs() <= width) {
+                    self.bad.push(format!(
+                        "corner_test {}: its {q} value is not seen in corner_train",
+                        v.id
+                    ));
+                }
+            }
         }
-    }
-    if spec.corner_test >= corners.len() {
-        for c in &corners {
-            if !set
-                .split(Split::CornerTest)
-                .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
-            {
-                bad.push(format!("corner `{}` has no corner_test variant", c.name));
+        if spec.corner_test >= corners.len() {
+            for c in &corners {
+                if !set
+                    .split(Split::CornerTest)
+                    .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
+                {
+                    self.bad
+                        .push(format!("corner `{}` has no corner_test variant", c.name));
+                }
             }
         }
     }
-
-    if bad.is_empty() { Ok(()) } else { Err(bad) }
 }
 
 #[cfg(test)]

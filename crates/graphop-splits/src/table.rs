@@ -307,6 +307,176 @@ impl Checker<'_> {
         }
         Ok(())
     }
+
+    /// `[[compositions]]`: named, unique, at least two factors changed, every table row
+    /// listed by exactly one composition.
+    fn compositions(&self, raw: Vec<RawComposition>) -> Result<Vec<Composition>, SplitsError> {
+        let mut compositions: Vec<Composition> = Vec::new();
+        let mut row_owner: BTreeMap<Quantity, usize> = BTreeMap::new();
+        for (i, c) in raw.into_iter().enumerate() {
+            let morphology = self.composition(i, &c, &compositions, &mut row_owner)?;
+            compositions.push(Composition {
+                name: c.name,
+                table_rows: c.table_rows,
+                morphology,
+            });
+        }
+        if let Some(missing) = Quantity::ALL.iter().find(|q| !row_owner.contains_key(q)) {
+            return Err(self.fail(
+                "compositions",
+                format!("no composition lists table row `{missing}`"),
+            ));
+        }
+        Ok(compositions)
+    }
+
+    /// The checks of `compositions[i]` against the earlier ones; its morphology.
+    fn composition(
+        &self,
+        i: usize,
+        c: &RawComposition,
+        compositions: &[Composition],
+        row_owner: &mut BTreeMap<Quantity, usize>,
+    ) -> Result<Morphology, SplitsError> {
+        let base = format!("compositions[{i}]");
+        if c.name.is_empty() {
+            return Err(self.fail(format!("{base}.name"), "must not be empty"));
+        }
+        if compositions.iter().any(|o| o.name == c.name) {
+            return Err(self.fail(
+                format!("{base}.name"),
+                format!("`{}` is used twice", c.name),
+            ));
+        }
+        if c.table_rows.is_empty() {
+            return Err(self.fail(
+                format!("{base}.table_rows"),
+                "must name at least one table row",
+            ));
+        }
+        for &row in &c.table_rows {
+            if let Some(other) = row_owner.insert(row, i) {
+                return Err(self.fail(
+                    format!("{base}.table_rows"),
+                    format!("row `{row}` is already listed by compositions[{other}]"),
+                ));
+            }
+        }
+        let morphology = Morphology::new(c.multipliers.complete(), c.overrides.clone())
+            .map_err(|e| self.fail(base.clone(), e.to_string()))?;
+        for q in Quantity::ALL {
+            self.finite(
+                &format!("{base}.multipliers.{q}"),
+                morphology.multipliers().get(q),
+            )?;
+        }
+        for o in morphology.overrides() {
+            self.finite(&format!("{base}.overrides.{}", o.quantity), o.value)?;
+        }
+        let changed = Quantity::ALL
+            .iter()
+            .filter(|&&q| morphology.multipliers().get(q) != 1.0)
+            .count()
+            + morphology.overrides().len();
+        if changed < 2 {
+            return Err(self.fail(base, "a composition must change at least two factors"));
+        }
+        if let Some(dup) = compositions.iter().find(|o| o.morphology == morphology) {
+            return Err(self.fail(
+                base,
+                format!(
+                    "names the same combination as `{}` (list both rows in one composition)",
+                    dup.name
+                ),
+            ));
+        }
+        Ok(morphology)
+    }
+
+    /// `[[corners]]`: named, unique, spanning at least two quantities no other corner spans,
+    /// width in `(0, 0.5]`.
+    fn corners(&self, raw: Vec<RawCorner>) -> Result<Vec<Corner>, SplitsError> {
+        let mut corners: Vec<Corner> = Vec::new();
+        for (i, c) in raw.into_iter().enumerate() {
+            let sides = self.corner_sides(i, &c, &corners)?;
+            corners.push(Corner {
+                name: c.name,
+                sides,
+                width: c.width,
+            });
+        }
+        Ok(corners)
+    }
+
+    /// The checks of `corners[i]` against the earlier ones; its sides.
+    fn corner_sides(
+        &self,
+        i: usize,
+        c: &RawCorner,
+        corners: &[Corner],
+    ) -> Result<Vec<(Quantity, Side)>, SplitsError> {
+        let base = format!("corners[{i}]");
+        if c.name.is_empty() || corners.iter().any(|o| o.name == c.name) {
+            return Err(self.fail(
+                format!("{base}.name"),
+                format!("must be non-empty and unique, got `{}`", c.name),
+            ));
+        }
+        let s = &c.sides;
+        let sides: Vec<(Quantity, Side)> = [
+            (Quantity::LinkLength, s.link_length),
+            (Quantity::LinkMass, s.link_mass),
+            (Quantity::TorsoMass, s.torso_mass),
+            (Quantity::JointDamping, s.joint_damping),
+            (Quantity::ActuatorGear, s.actuator_gear),
+        ]
+        .into_iter()
+        .filter_map(|(q, side)| side.map(|side| (q, side)))
+        .collect();
+        if sides.len() < 2 {
+            return Err(self.fail(
+                format!("{base}.sides"),
+                "a corner must span at least two quantities (else it removes values, not a combination)",
+            ));
+        }
+        if !(c.width > 0.0 && c.width <= 0.5) {
+            return Err(self.fail(
+                format!("{base}.width"),
+                format!(
+                    "must lie in (0, 0.5] so that a Latin hypercube avoiding it exists, got {}",
+                    c.width
+                ),
+            ));
+        }
+        for other in corners {
+            if let Some((q, _)) = sides
+                .iter()
+                .find(|(q, _)| other.sides.iter().any(|(p, _)| p == q))
+            {
+                return Err(self.fail(
+                    format!("{base}.sides"),
+                    format!(
+                        "quantity `{q}` is already spanned by corner `{}`",
+                        other.name
+                    ),
+                ));
+            }
+        }
+        Ok(sides)
+    }
+
+    /// `[families]`: at least one, each valid.
+    fn families(&self, families: &BTreeMap<String, FamilyGroups>) -> Result<(), SplitsError> {
+        if families.is_empty() {
+            return Err(self.fail("families", "must define at least one family"));
+        }
+        for (name, groups) in families {
+            groups.validate().map_err(|(field, message)| {
+                self.fail(format!("families.{name}.{field}"), message)
+            })?;
+        }
+        Ok(())
+    }
 }
 
 impl SplitTable {
@@ -348,138 +518,9 @@ impl SplitTable {
             check.quantity(quantity, &quantities[quantity.index()])?;
         }
 
-        let mut compositions: Vec<Composition> = Vec::new();
-        let mut row_owner: BTreeMap<Quantity, usize> = BTreeMap::new();
-        for (i, c) in raw.compositions.into_iter().enumerate() {
-            let base = format!("compositions[{i}]");
-            if c.name.is_empty() {
-                return Err(check.fail(format!("{base}.name"), "must not be empty"));
-            }
-            if compositions.iter().any(|o| o.name == c.name) {
-                return Err(check.fail(
-                    format!("{base}.name"),
-                    format!("`{}` is used twice", c.name),
-                ));
-            }
-            if c.table_rows.is_empty() {
-                return Err(check.fail(
-                    format!("{base}.table_rows"),
-                    "must name at least one table row",
-                ));
-            }
-            for &row in &c.table_rows {
-                if let Some(other) = row_owner.insert(row, i) {
-                    return Err(check.fail(
-                        format!("{base}.table_rows"),
-                        format!("row `{row}` is already listed by compositions[{other}]"),
-                    ));
-                }
-            }
-            let morphology = Morphology::new(c.multipliers.complete(), c.overrides)
-                .map_err(|e| check.fail(base.clone(), e.to_string()))?;
-            for q in Quantity::ALL {
-                check.finite(
-                    &format!("{base}.multipliers.{q}"),
-                    morphology.multipliers().get(q),
-                )?;
-            }
-            for o in morphology.overrides() {
-                check.finite(&format!("{base}.overrides.{}", o.quantity), o.value)?;
-            }
-            let changed = Quantity::ALL
-                .iter()
-                .filter(|&&q| morphology.multipliers().get(q) != 1.0)
-                .count()
-                + morphology.overrides().len();
-            if changed < 2 {
-                return Err(check.fail(base, "a composition must change at least two factors"));
-            }
-            if let Some(dup) = compositions.iter().find(|o| o.morphology == morphology) {
-                return Err(check.fail(
-                    base,
-                    format!(
-                        "names the same combination as `{}` (list both rows in one composition)",
-                        dup.name
-                    ),
-                ));
-            }
-            compositions.push(Composition {
-                name: c.name,
-                table_rows: c.table_rows,
-                morphology,
-            });
-        }
-        if let Some(missing) = Quantity::ALL.iter().find(|q| !row_owner.contains_key(q)) {
-            return Err(check.fail(
-                "compositions",
-                format!("no composition lists table row `{missing}`"),
-            ));
-        }
-
-        let mut corners: Vec<Corner> = Vec::new();
-        for (i, c) in raw.corners.into_iter().enumerate() {
-            let base = format!("corners[{i}]");
-            if c.name.is_empty() || corners.iter().any(|o| o.name == c.name) {
-                return Err(check.fail(
-                    format!("{base}.name"),
-                    format!("must be non-empty and unique, got `{}`", c.name),
-                ));
-            }
-            let s = &c.sides;
-            let sides: Vec<(Quantity, Side)> = [
-                (Quantity::LinkLength, s.link_length),
-                (Quantity::LinkMass, s.link_mass),
-                (Quantity::TorsoMass, s.torso_mass),
-                (Quantity::JointDamping, s.joint_damping),
-                (Quantity::ActuatorGear, s.actuator_gear),
-            ]
-            .into_iter()
-            .filter_map(|(q, side)| side.map(|side| (q, side)))
-            .collect();
-            if sides.len() < 2 {
-                return Err(check.fail(
-                    format!("{base}.sides"),
-                    "a corner must span at least two quantities (else it removes values, not a combination)",
-                ));
-            }
-            if !(c.width > 0.0 && c.width <= 0.5) {
-                return Err(check.fail(
-                    format!("{base}.width"),
-                    format!(
-                        "must lie in (0, 0.5] so that a Latin hypercube avoiding it exists, got {}",
-                        c.width
-                    ),
-                ));
-            }
-            for other in &corners {
-                if let Some((q, _)) = sides
-                    .iter()
-                    .find(|(q, _)| other.sides.iter().any(|(p, _)| p == q))
-                {
-                    return Err(check.fail(
-                        format!("{base}.sides"),
-                        format!(
-                            "quantity `{q}` is already spanned by corner `{}`",
-                            other.name
-                        ),
-                    ));
-                }
-            }
-            corners.push(Corner {
-                name: c.name,
-                sides,
-                width: c.width,
-            });
-        }
-
-        if raw.families.is_empty() {
-            return Err(check.fail("families", "must define at least one family"));
-        }
-        for (name, groups) in &raw.families {
-            groups.validate().map_err(|(field, message)| {
-                check.fail(format!("families.{name}.{field}"), message)
-            })?;
-        }
+        let compositions = check.compositions(raw.compositions)?;
+        let corners = check.corners(raw.corners)?;
+        check.families(&raw.families)?;
 
         Ok(SplitTable {
             exclusion_radius: r,
