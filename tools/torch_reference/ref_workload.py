@@ -70,6 +70,24 @@ FLOPS = FlopCounter()
 # ----------------------------------------------------------------------------------------
 
 INIT_STD = 0.02
+MISH_GUARD = 20.0  # above this, tanh(softplus(x)) is 1 in float32 and mish(x) = x
+
+
+def mish_one_exp(x):
+    """mish(x) = x tanh(softplus(x)) with one exponential: x n / (n + 2), n = e^x (e^x + 2).
+
+    tanh(log(1 + e)) = ((1 + e)^2 - 1) / ((1 + e)^2 + 1) = n / (n + 2). The exponent is clamped
+    at the guard so that n stays finite (no inf / inf, and no NaN in the unused branch's
+    gradient); above the guard the result is x.
+    """
+    e = torch.exp(torch.clamp(x, max=MISH_GUARD))
+    n = e * (e + 2.0)
+    return torch.where(x > MISH_GUARD, x, x * n / (n + 2.0))
+
+
+MISH = {"native": F.mish, "one-exp": mish_one_exp}
+mish = mish_one_exp  # set by --mish
+MISH_NAME = "one-exp"
 
 
 class Dense(nn.Linear):
@@ -113,7 +131,7 @@ class MLP(nn.Module):
                 x = F.layer_norm(x, ln.normalized_shape, ln.weight.detach(), ln.bias.detach(), ln.eps)
             else:
                 x = ln(x)
-            x = F.mish(x)
+            x = mish(x)
         return self.out(x, detached)
 
 
@@ -449,6 +467,10 @@ class TrainWorkload:
         self.last_terms = {}
         self.target_params = list(self.model.value_target.parameters())
         self.value_params = list(self.model.value.parameters())
+        self.compiled = None  # set by compile()
+
+    def compile(self, mode=None):
+        self.compiled = torch.compile(self._step, dynamic=False, mode=mode)
 
     def _encode_stacked(self, topo_all, b, first, last):
         """Encodings of observations first..last in one call (no gradient), per step."""
@@ -485,7 +507,8 @@ class TrainWorkload:
             total = total + (l1 + l2) / H
         return total
 
-    def loss(self):
+    def loss(self, policy_eps):
+        """Total loss and its terms; policy_eps (H+1, G*A, 1) is the policy's standard noise."""
         m, topo, H, w = self.model, self.topo, self.H, LossWeights
         G, N, A = topo.G, topo.N, topo.A
         b = self.norm.batch(self.batch)
@@ -554,7 +577,7 @@ class TrainWorkload:
                 g, _ = m.readout(topo, zs, detached=True)
                 ze = m.z_e(topo, zs, p_act, detached=True)
             mean, log_std = m.policy_params(topo, zs, p_act, g)
-            eps = torch.randn(G * A, 1, generator=self.noise)
+            eps = policy_eps[k]
             a = torch.tanh(mean + eps * log_std.exp())
             logp = (-0.5 * eps.square() - log_std - half_log_2pi).view(G, A).sum(dim=1, keepdim=True)
             q_avg = sum(m.q(qi, topo, g, ze, a, detached=True) for qi in range(nq)) / nq
@@ -569,16 +592,24 @@ class TrainWorkload:
                  "value": l_v, "q": l_q, "pair": l_pair, "op": l_op, "policy": l_pi}
         return total, terms
 
-    def step(self):
+    def _step(self, policy_eps):
+        """Loss, backward, clipping, Adam and the Polyak update: the region --compile compiles."""
         self.opt.zero_grad(set_to_none=True)
-        total, terms = self.loss()
+        total, terms = self.loss(policy_eps)
         total.backward()
         torch.nn.utils.clip_grad_norm_(self.params, self.clip)
         self.opt.step()
         with torch.no_grad():
             torch._foreach_lerp_(self.target_params, self.value_params, self.tau)
-        self.last_terms = terms
-        return total.detach()
+        return total.detach(), terms
+
+    def step(self, eager=False):
+        """One training step. The noise is drawn outside the compiled region (Dynamo does not
+        trace explicit generators); eager=True bypasses the compiled step (the FLOP count)."""
+        eps = torch.randn(self.H + 1, self.topo.G * self.topo.A, 1, generator=self.noise)
+        fn = self._step if eager or self.compiled is None else self.compiled
+        total, self.last_terms = fn(eps)
+        return total
 
 
 # ----------------------------------------------------------------------------------------
@@ -620,7 +651,12 @@ class PlanWorkload:
             factors = self.model.morphology(one, node_p, edge_p)
             p_act = edge_p.index_select(0, one.actuator_edge)
         self.ctx = {n: Context(fam, n, bt, factors, p_act) for n in (1, policy_samples, samples)}
-        self.warm = None
+        # The warm start; zeros on the first call equal the shifted zeros of "no warm start".
+        self.warm = torch.zeros(horizon, fam.a)
+        self.compiled = None  # set by compile()
+
+    def compile(self, mode=None):
+        self.compiled = torch.compile(self._plan, dynamic=False, mode=mode)
 
     def _step(self, ctx, z, js, a):
         """(r-hat (G,), Z') for actions a (G*A, 1): one readout for transition and reward."""
@@ -631,7 +667,21 @@ class PlanWorkload:
         return m.reward(topo, g, z, ze, a).view(-1), z_next
 
     @torch.no_grad()
-    def plan(self):
+    def plan(self, eager=False):
+        """One MPPI call. The noise and the final draw use the explicit generator outside the
+        compiled region (Dynamo does not trace explicit generators); eager=True bypasses the
+        compiled call (the FLOP count)."""
+        H, S, P, A = self.H, self.S, self.P, self.fam.a
+        pi_eps = torch.randn(H, P * A, 1, generator=self.rng)
+        eps = torch.randn(self.iterations, H, S - P, A, generator=self.rng)
+        fn = self._plan if eager or self.compiled is None else self.compiled
+        w, first, mean = fn(pi_eps, eps, self.warm)
+        chosen = torch.multinomial(w, 1, generator=self.rng)
+        self.warm = mean
+        return first[chosen[0]].clamp(-1.0, 1.0)
+
+    def _plan(self, pi_eps, eps_all, warm):
+        """MPPI from standard noise: (elite weights (K,), first elite actions (K, A), mean (H, A))."""
         m, H, S, P, K = self.model, self.H, self.S, self.P, self.K
         A = self.fam.a
         node_x = self.norm("node_features", self.obs_nodes)
@@ -646,21 +696,18 @@ class PlanWorkload:
         for t in range(H):
             g, _ = m.readout(cp.topo, z)
             mean, log_std = m.policy_params(cp.topo, z, cp.p_act, g)
-            a = torch.tanh(mean + log_std.exp() * torch.randn(mean.shape, generator=self.rng))
+            a = torch.tanh(mean + log_std.exp() * pi_eps[t])
             pi_actions.append(a.clamp(-1.0, 1.0).view(P, A))
             if t + 1 < H:
                 _, z = self._step(cp, z, js_p, a)
         pi_actions = torch.stack(pi_actions)  # (H, P, A)
 
-        if self.warm is None:
-            mean = torch.zeros(H, A)
-        else:
-            mean = torch.cat([self.warm[1:], torch.zeros(1, A)])
+        mean = torch.cat([warm[1:], torch.zeros(1, A)])
         std = torch.full((H, A), self.max_std)
         cs = self.ctx[S]
         z_start, js_s = z0.repeat(S, 1), js.repeat(S, 1)
-        for _ in range(self.iterations):
-            eps = torch.randn(H, S - P, A, generator=self.rng)
+        for it in range(self.iterations):
+            eps = eps_all[it]
             actions = torch.cat([pi_actions, (mean.unsqueeze(1) + std.unsqueeze(1) * eps).clamp(-1.0, 1.0)], dim=1)
             z, value, disc = z_start, torch.zeros(S), 1.0
             for t in range(H):
@@ -679,10 +726,7 @@ class PlanWorkload:
             mean = (wk * elite).sum(dim=1) / denom
             std = ((wk * (elite - mean.unsqueeze(1)).square()).sum(dim=1) / denom).sqrt()
             std = std.clamp(self.min_std, self.max_std)
-        chosen = torch.multinomial(w, 1, generator=self.rng)
-        action = elite[0, chosen[0]].clamp(-1.0, 1.0)
-        self.warm = mean
-        return action
+        return w, elite[0], mean
 
 
 # ----------------------------------------------------------------------------------------
@@ -697,80 +741,155 @@ def make_workload(unit, family, dims, adam="fused"):
     return PlanWorkload(fam, dims)
 
 
-def run_unit(w, unit):
-    return w.step() if unit == "train" else w.plan()
+def run_unit(w, unit, eager=False):
+    return w.step(eager) if unit == "train" else w.plan(eager)
 
 
 def count_flops(w, unit):
+    """FLOPs of one eager call (the counter is Python; the compiled calls never count)."""
     FLOPS.start()
     try:
-        run_unit(w, unit)
+        run_unit(w, unit, eager=True)
     finally:
         total = FLOPS.stop()
     return total
 
 
-def check():
-    """One tiny step of each unit on each family: finite losses, actions of the right shapes."""
+def check_mish():
+    """The one-exponential Mish equals F.mish within 1e-6 relative, with finite gradients."""
+    x = torch.cat([torch.linspace(-100.0, 100.0, 200001), torch.tensor([-1e4, -88.0, 0.0, 19.99, 20.01, 1e4])])
+    want, got = F.mish(x), mish_one_exp(x)
+    rel = ((got - want).abs() / want.abs().clamp(min=1e-30)).max().item()
+    assert rel <= 1e-6, f"one-exp Mish differs from F.mish by {rel:.3g} relative"
+    xg = x.clone().requires_grad_(True)
+    mish_one_exp(xg).sum().backward()
+    assert torch.isfinite(xg.grad).all(), "one-exp Mish: non-finite gradient"
+    print(f"check mish: one-exp vs F.mish max relative difference {rel:.3g} on [-100, 100] and extremes")
+
+
+def jittered_train(fam, dims, adam):
+    """A tiny training workload whose zero-initialized output layers are jittered (seeded), so
+    that every loss and gradient is non-trivial; equal calls give equal workloads."""
+    tw = TrainWorkload(fam, dims, batch=6, paired=4, seed=1, adam=adam)
+    with torch.no_grad():
+        for p in tw.model.parameters():
+            p.add_(0.05 * torch.randn(p.shape))
+        tw.model.value_target.load_state_dict(tw.model.value.state_dict())
+    return tw
+
+
+def check_train(family, fam, dims, compile_mode, adam):
+    """Two steps: finite terms, gradients where they belong, V-bar soft-updated; compiled loss
+    equal to the eager loss of an identical workload."""
+    tw = jittered_train(fam, dims, adam)
+    ref = jittered_train(fam, dims, adam) if compile_mode is not None else None
+    if ref is not None:
+        tw.compile(compile_mode)
+    vt_before = [p.clone() for p in tw.model.value_target.parameters()]
+    worst = 0.0
+    for _ in range(2):
+        loss = tw.step()
+        assert torch.isfinite(loss), f"{family}: non-finite total loss {loss}"
+        if ref is not None:
+            want = ref.step(eager=True)
+            rel = abs(loss.item() - want.item()) / abs(want.item())
+            worst = max(worst, rel)
+            assert rel <= 1e-4, f"{family}: compiled loss {loss.item()} vs eager {want.item()} ({rel:.3g} rel)"
+        for name, v in tw.last_terms.items():
+            v = torch.as_tensor(v)
+            assert v.dim() == 0 and torch.isfinite(v), f"{family}: loss term {name} = {v}"
+        assert tw.last_terms["pair"].item() > 0.0, f"{family}: pair loss is zero"
+        for name, p in tw.model.named_parameters():
+            if not name.startswith("value_target."):
+                assert p.grad is not None and torch.isfinite(p.grad).all(), f"{family}: gradient of {name}"
+    for name, p in tw.model.value_target.named_parameters():
+        assert p.grad is None, f"{family}: V-bar parameter {name} got a gradient"
+    moved = any(not torch.equal(a, b) for a, b in zip(vt_before, tw.model.value_target.parameters()))
+    assert moved, f"{family}: the soft update did not move V-bar"
+    assert tw.opt.defaults.get("fused") == (adam == "fused"), f"{family}: Adam fused flag"
+    return tw, loss, worst
+
+
+def check_operator(family, fam, dims, m):
+    """The packed dense operator equals I + Diag(d) + E Diag(w) E^T + U Diag(s) U^T written out
+    with the family's oriented incidence matrix, and U is orthonormal per graph."""
+    with torch.no_grad():
+        G = 3
+        topo = Packed(fam, G, dims.body_types)
+        u = lambda *s: torch.rand(*s) * 2.0 - 1.0
+        factors = m.morphology(topo, u(G * fam.n, dims.node_static), u(G * fam.e, dims.edge_static))
+        U = factors[2]
+        eye_r = torch.eye(U.shape[2]).expand(G, -1, -1)
+        assert torch.allclose(U.transpose(1, 2) @ U, eye_r, atol=1e-5), f"{family}: U is not orthonormal"
+        z = simnorm(u(G * fam.n, m.d), m.group)
+        ex = u(G * fam.e, dims.edge_dynamic)
+        _, h_g = m.readout(topo, z)
+        a, (d_t, w_t, s_t) = m.gated_operator(topo, z, ex, h_g, factors)
+        inc = torch.zeros(fam.n, fam.e)
+        for k, (p, c) in enumerate(fam.edges):
+            inc[p, k], inc[c, k] = -1.0, 1.0
+        for gi in range(G):
+            want = (torch.eye(fam.n) + torch.diag(d_t.view(G, -1)[gi])
+                    + inc @ torch.diag(w_t.view(G, -1)[gi]) @ inc.T
+                    + U[gi] @ torch.diag(s_t[gi]) @ U[gi].T)
+            assert torch.allclose(a[gi], want, atol=1e-5), f"{family}: operator of graph {gi}"
+
+
+def check_plan(family, fam, dims, adim, compile_mode):
+    """Two calls: actions of the right shape in [-1, 1], warm start H x A; a compiled planner's
+    mean action sequence is compared with the eager one of an identical workload (printed)."""
+    mk = lambda: PlanWorkload(fam, dims, iterations=2, samples=32, elites=8, policy_samples=4, seed=1)
+    pw = mk()
+    ref = mk() if compile_mode is not None else None
+    if ref is not None:
+        pw.compile(compile_mode)
+    diff = 0.0
+    for _ in range(2):
+        action = pw.plan()
+        assert action.shape == (adim,), f"{family}: action shape {tuple(action.shape)}"
+        assert torch.isfinite(action).all() and action.abs().max() <= 1.0, f"{family}: action {action}"
+        assert pw.warm.shape == (pw.H, adim), f"{family}: warm start shape {tuple(pw.warm.shape)}"
+        if ref is not None:
+            ref.plan(eager=True)
+            diff = max(diff, (pw.warm - ref.warm).abs().max().item())
+    return action, diff
+
+
+def check(compile_mode=None, adam="fused"):
+    """One tiny step of each unit on each family: finite losses, actions of the right shapes;
+    with compile_mode, the compiled units against eager copies."""
+    check_mish()
     for family, adim in (("hopper", 3), ("half_cheetah", 6)):
         fam = FAMILIES[family]
         dims = Dims()
-        tw = TrainWorkload(fam, dims, batch=6, paired=4, seed=1)
-        # Jitter the zero-initialized output layers so that every loss and gradient is non-trivial.
-        with torch.no_grad():
-            for p in tw.model.parameters():
-                p.add_(0.05 * torch.randn(p.shape))
-            tw.model.value_target.load_state_dict(tw.model.value.state_dict())
-        vt_before = [p.clone() for p in tw.model.value_target.parameters()]
-        for _ in range(2):
-            loss = tw.step()
-            assert torch.isfinite(loss), f"{family}: non-finite total loss {loss}"
-            for name, v in tw.last_terms.items():
-                v = torch.as_tensor(v)
-                assert v.dim() == 0 and torch.isfinite(v), f"{family}: loss term {name} = {v}"
-            assert tw.last_terms["pair"].item() > 0.0, f"{family}: pair loss is zero"
-            for name, p in tw.model.named_parameters():
-                if not name.startswith("value_target."):
-                    assert p.grad is not None and torch.isfinite(p.grad).all(), f"{family}: gradient of {name}"
-        for name, p in tw.model.value_target.named_parameters():
-            assert p.grad is None, f"{family}: V-bar parameter {name} got a gradient"
-        moved = any(not torch.equal(a, b) for a, b in zip(vt_before, tw.model.value_target.parameters()))
-        assert moved, f"{family}: the soft update did not move V-bar"
+        tw, loss, rel = check_train(family, fam, dims, compile_mode, adam)
+        check_operator(family, fam, dims, tw.model)
+        action, diff = check_plan(family, fam, dims, adim, compile_mode)
+        line = f"check {family}: train loss {loss.item():.5f}, action {[round(x, 4) for x in action.tolist()]}"
+        if compile_mode is not None:
+            line += f"; compiled vs eager: loss {rel:.2e} rel, plan mean {diff:.2e} max abs"
+        print(line)
+    print(f"check OK ({'compiled' if compile_mode is not None else 'eager'}, mish {MISH_NAME})")
 
-        # The packed dense operator equals I + Diag(d) + E Diag(w) E^T + U Diag(s) U^T written out
-        # with the family's oriented incidence matrix, and U is orthonormal per graph.
-        with torch.no_grad():
-            m, G = tw.model, 3
-            topo = Packed(fam, G, dims.body_types)
-            u = lambda *s: torch.rand(*s) * 2.0 - 1.0
-            factors = m.morphology(topo, u(G * fam.n, dims.node_static), u(G * fam.e, dims.edge_static))
-            U = factors[2]
-            eye_r = torch.eye(U.shape[2]).expand(G, -1, -1)
-            assert torch.allclose(U.transpose(1, 2) @ U, eye_r, atol=1e-5), f"{family}: U is not orthonormal"
-            z = simnorm(u(G * fam.n, m.d), m.group)
-            ex = u(G * fam.e, dims.edge_dynamic)
-            _, h_g = m.readout(topo, z)
-            a, (d_t, w_t, s_t) = m.gated_operator(topo, z, ex, h_g, factors)
-            inc = torch.zeros(fam.n, fam.e)
-            for k, (p, c) in enumerate(fam.edges):
-                inc[p, k], inc[c, k] = -1.0, 1.0
-            for gi in range(G):
-                want = (torch.eye(fam.n) + torch.diag(d_t.view(G, -1)[gi])
-                        + inc @ torch.diag(w_t.view(G, -1)[gi]) @ inc.T
-                        + U[gi] @ torch.diag(s_t[gi]) @ U[gi].T)
-                assert torch.allclose(a[gi], want, atol=1e-5), f"{family}: operator of graph {gi}"
 
-        pw = PlanWorkload(fam, dims, iterations=2, samples=32, elites=8, policy_samples=4, seed=1)
-        for _ in range(2):
-            action = pw.plan()
-            assert action.shape == (adim,), f"{family}: action shape {tuple(action.shape)}"
-            assert torch.isfinite(action).all() and action.abs().max() <= 1.0, f"{family}: action {action}"
-            assert pw.warm.shape == (pw.H, adim), f"{family}: warm start shape {tuple(pw.warm.shape)}"
-        print(f"check {family}: train loss {loss.item():.5f}, action {[round(x, 4) for x in action.tolist()]}")
-    print("check OK")
+def dynamo_stats():
+    """(compiled graphs, graph breaks) so far, from Dynamo's counters."""
+    from torch._dynamo.utils import counters
+    return int(counters["stats"]["unique_graphs"]), int(sum(counters["graph_break"].values()))
+
+
+def time_unit(w, unit, warmup, iters):
+    """(warm-up call times, timed call times) in seconds."""
+    def once():
+        t0 = time.perf_counter()
+        run_unit(w, unit)
+        return time.perf_counter() - t0
+    warm = [once() for _ in range(warmup)]
+    return warm, [once() for _ in range(iters)]
 
 
 def main(argv=None):
+    global mish, MISH_NAME
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--family", choices=sorted(FAMILIES), default="hopper")
     ap.add_argument("--unit", choices=["train", "plan"], default="train")
@@ -785,42 +904,57 @@ def main(argv=None):
     ap.add_argument("--adam", choices=["fused", "foreach", "default"], default="fused",
                     help="torch.optim.Adam implementation (train unit): fused=True (default), "
                          "foreach=True, or PyTorch's CPU default (the per-tensor loop)")
+    ap.add_argument("--mish", choices=sorted(MISH), default="one-exp",
+                    help="one-exp: x n / (n + 2) with n = e^x (e^x + 2) (default); native: F.mish")
+    ap.add_argument("--compile", action="store_true",
+                    help="torch.compile (inductor, CPU C++) the whole training step / MPPI call")
+    ap.add_argument("--compile-mode", default=None,
+                    help="torch.compile mode (default, reduce-overhead, max-autotune, ...)")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
     torch.set_default_dtype(torch.float32)
+    mish, MISH_NAME = MISH[args.mish], args.mish
+    mode = (args.compile_mode or "default") if args.compile else None
     if args.check:
-        check()
+        check(mode, args.adam)
         return 0
 
     ns, es = (int(x) for x in args.static_dims.split(","))
     dims = Dims(node_static=ns, edge_static=es)
     w = make_workload(args.unit, args.family, dims, adam=args.adam)
-    flops = count_flops(w, args.unit)  # one counted call (also the first warm-up)
-    for _ in range(args.warmup):
-        run_unit(w, args.unit)
-    times = []
-    for _ in range(args.iters):
-        t0 = time.perf_counter()
-        run_unit(w, args.unit)
-        times.append(time.perf_counter() - t0)
+    flops = count_flops(w, args.unit)  # one eager counted call before the warm-up
+    if mode is not None:
+        w.compile(mode)
+    warmup = max(args.warmup, 2) if mode is not None else args.warmup
+    warm, times = time_unit(w, args.unit, warmup, args.iters)
     median = statistics.median(times)
+    graphs, breaks = dynamo_stats()
     out = {
         "unit": args.unit,
         "family": args.family,
         "threads": args.threads,
         "torch_version": torch.__version__,
+        "compile": mode,
+        "mish": args.mish,
+        "adam": args.adam,
         "median_ms": round(median * 1e3, 3),
         "min_ms": round(min(times) * 1e3, 3),
         "flops": flops,
         "gflops": round(flops / median / 1e9, 3),  # achieved GFLOP/s at the median
+        # What the warm-up took beyond steady-state calls: compilation (0 when eager).
+        "compile_s": round(max(0.0, sum(warm) - len(warm) * median), 3) if mode is not None else 0.0,
+        "graphs": graphs,
+        "graph_breaks": breaks,
     }
     if args.json:
         print(json.dumps(out))
     else:
         print(f"{args.unit} {args.family}: median {out['median_ms']:.3f} ms, min {out['min_ms']:.3f} ms over "
-              f"{args.iters} iterations ({args.warmup} warm-up), {args.threads} thread(s), "
-              f"{flops / 1e9:.3f} GFLOP per call, {out['gflops']:.2f} GFLOP/s, torch {torch.__version__}")
+              f"{args.iters} iterations ({warmup} warm-up), {args.threads} thread(s), "
+              f"{flops / 1e9:.3f} GFLOP per call, {out['gflops']:.2f} GFLOP/s, torch {torch.__version__}, "
+              f"compile {mode}, mish {args.mish}, adam {args.adam}, compile {out['compile_s']} s, "
+              f"{graphs} graph(s), {breaks} graph break(s)")
     return 0
 
 
