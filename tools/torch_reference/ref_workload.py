@@ -11,7 +11,8 @@ implementation, for a speed comparison:
   24 policy samples, temperature 0.5, std clamped to [0.05, 2], terminal value V, discount
   0.99, warm start), in ``torch.no_grad()``.
 
-Eager mode only (no torch.compile, no TorchScript), CPU only, float32. Synthetic seeded
+Eager by default; ``--compile`` hands the whole training step and the whole MPPI call to
+torch.compile (inductor, CPU C++ backend). CPU only, float32. Synthetic seeded
 data of the right shapes, as the Rust perf workloads use. The dense-layer FLOPs of one
 unit are counted the way the Rust crate counts them (``graphop_wm::flops``): every Linear
 ``2*rows*in*out`` forward; in training the backward is 2x forward for trained weights on a
@@ -19,7 +20,8 @@ gradient path, 1x for layers applied with detached weights, 0x for no-grad work.
 
 Usage:
     python3 ref_workload.py --family hopper --unit train --threads 2 --warmup 3 --iters 15 --json
-    python3 ref_workload.py --check
+    python3 ref_workload.py --family hopper --unit plan --compile --warmup 3 --iters 15 --json
+    python3 ref_workload.py --check [--compile]
 """
 
 import argparse
@@ -596,12 +598,13 @@ class TrainWorkload:
         """Loss, backward, clipping, Adam and the Polyak update: the region --compile compiles."""
         self.opt.zero_grad(set_to_none=True)
         total, terms = self.loss(policy_eps)
+        terms = {k: v.detach() for k, v in terms.items()}
         total.backward()
         torch.nn.utils.clip_grad_norm_(self.params, self.clip)
         self.opt.step()
         with torch.no_grad():
             torch._foreach_lerp_(self.target_params, self.value_params, self.tau)
-        return total.detach(), terms
+        return terms["total"], terms
 
     def step(self, eager=False):
         """One training step. The noise is drawn outside the compiled region (Dynamo does not
@@ -869,7 +872,11 @@ def check(compile_mode=None, adam="fused"):
         if compile_mode is not None:
             line += f"; compiled vs eager: loss {rel:.2e} rel, plan mean {diff:.2e} max abs"
         print(line)
-    print(f"check OK ({'compiled' if compile_mode is not None else 'eager'}, mish {MISH_NAME})")
+    how = "eager"
+    if compile_mode is not None:
+        graphs, breaks = dynamo_stats()
+        how = f"compiled: {graphs} graphs, {breaks} graph breaks in all"
+    print(f"check OK ({how}, mish {MISH_NAME})")
 
 
 def dynamo_stats():
@@ -908,6 +915,9 @@ def main(argv=None):
                     help="one-exp: x n / (n + 2) with n = e^x (e^x + 2) (default); native: F.mish")
     ap.add_argument("--compile", action="store_true",
                     help="torch.compile (inductor, CPU C++) the whole training step / MPPI call")
+    ap.add_argument("--trace-autograd", action="store_true",
+                    help="with --compile: torch._dynamo.config.trace_autograd_ops = True, so that the "
+                         "backward pass joins the forward graph (experimental in PyTorch)")
     ap.add_argument("--compile-mode", default=None,
                     help="torch.compile mode (default, reduce-overhead, max-autotune, ...)")
     args = ap.parse_args(argv)
@@ -916,6 +926,8 @@ def main(argv=None):
     torch.set_default_dtype(torch.float32)
     mish, MISH_NAME = MISH[args.mish], args.mish
     mode = (args.compile_mode or "default") if args.compile else None
+    if args.trace_autograd:
+        torch._dynamo.config.trace_autograd_ops = True
     if args.check:
         check(mode, args.adam)
         return 0
@@ -936,6 +948,7 @@ def main(argv=None):
         "threads": args.threads,
         "torch_version": torch.__version__,
         "compile": mode,
+        "trace_autograd": args.trace_autograd,
         "mish": args.mish,
         "adam": args.adam,
         "median_ms": round(median * 1e3, 3),
