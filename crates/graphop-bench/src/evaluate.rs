@@ -112,9 +112,7 @@ pub fn predict(
     let arrays = &dataset.data;
     let segs: Vec<Segment> = starts
         .iter()
-        .map(|s| {
-            graphop_splits::source::segment(&task.spec(), arrays, s.segment, s.step, horizon, 0)
-        })
+        .map(|s| graphop_splits::segment(&task.spec(), arrays, s.segment, s.step, horizon, 0))
         .collect();
     let batch =
         SegmentBatch::from_segments(vec![arrays.statics.clone()], &segs, horizon, arrays.obs_dim)

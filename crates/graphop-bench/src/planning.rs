@@ -515,9 +515,8 @@ mod tests {
         let prepared = PreparedVariant::new(&fm, variant).unwrap();
         let config = CollectionConfig::new(1, 3, 0, 0, 0);
         let task = graphop_sim::Task::Hopper;
-        let d =
-            graphop_splits::dataset::collect_variant(task, "hopper", &prepared, &config).unwrap();
-        let seg = graphop_splits::source::segment(&task.spec(), &d.data, 0, 0, 1, 0);
+        let d = graphop_splits::collect_variant(task, "hopper", &prepared, &config).unwrap();
+        let seg = graphop_splits::segment(&task.spec(), &d.data, 0, 0, 1, 0);
         let batch = graphop_morph::SegmentBatch::from_segments(
             vec![d.data.statics.clone()],
             &[seg],

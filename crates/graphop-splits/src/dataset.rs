@@ -236,7 +236,7 @@ pub struct VariantInfo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetMeta {
-    /// [`FORMAT`].
+    /// [`crate::DATASET_FORMAT`].
     pub format: String,
     /// The family.
     pub family: String,

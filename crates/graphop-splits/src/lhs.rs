@@ -36,12 +36,8 @@ impl Design {
         self.coords.len().checked_div(self.dims).unwrap_or(0)
     }
 
-    /// Whether the design has no points.
-    pub fn is_empty(&self) -> bool {
-        self.coords.is_empty()
-    }
-
     /// The dimension.
+    #[cfg(test)]
     pub fn dims(&self) -> usize {
         self.dims
     }

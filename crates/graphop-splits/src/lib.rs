@@ -1,22 +1,24 @@
 //! The morphology-parameter splits of the GraphOp-WM benchmark (paper Section 6, Table
 //! `tab:morphology_splits`), their generation and the evaluation metrics.
 //!
-//! - [`table`]: the table as data (`data/splits.toml`), validated.
-//! - [`morphology`]: a variant's multipliers and overrides, its stable id, its MJCF edits.
-//! - [`space`]: the normalized space (envelope onto `[0, 1]`) and distances in it.
-//! - [`lhs`]: maximin Latin-hypercube sampling with constraints.
-//! - [`mod@generate`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
-//!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed.
-//! - [`manifest`]: the JSON manifest of a split set.
-//! - [`selection`]: the stratified choice of a profile's evaluated test variants.
-//! - [`family_model`]: the canonical model of a family and the MJCF of each variant.
-//! - [`mod@audit`]: an independent check of a split set against the table.
-//! - [`dataset`]: collection per variant and per pair, safetensors storage, the content-hash
-//!   cache.
-//! - [`source`]: the `SegmentSource` over a training split's datasets, its normalizers.
-//! - [`npz`]: D4RL-style `.npz` export for Python users.
-//! - [`normalizer`]: per-feature normalizers fitted on training-split data only.
-//! - [`metrics`]: open-loop H-step prediction error, IQM, stratified-bootstrap intervals.
+//! - [`SplitTable`]: the table as data (`data/splits.toml`), validated; the normalized space
+//!   (envelope onto `[0, 1]`) and distances in it.
+//! - [`Morphology`]: a variant's multipliers and overrides, its stable id, its MJCF edits.
+//! - [`generate()`]: the split set of a family (`train`, `interpolation`, `extrapolation`,
+//!   `composition`, `corner_train`, `corner_test`) from the table, a [`SplitSpec`] and a seed,
+//!   by maximin Latin-hypercube sampling with constraints; [`audit()`] checks a set against the
+//!   table independently.
+//! - [`Manifest`]: the JSON manifest of a split set; [`stratified`]: the stratified choice of
+//!   a profile's evaluated test variants.
+//! - [`FamilyModel`]: the canonical model of a family and the MJCF of each variant.
+//! - [`Datasets`]: collection per variant and per pair ([`collect_variant`]), safetensors
+//!   storage, the content-hash cache.
+//! - [`DatasetSource`]: the `SegmentSource` over a training split's datasets
+//!   ([`segment`] cuts one segment), with its [`DatasetNormalizers`].
+//! - [`d4rl_arrays`] / [`to_npz`]: D4RL-style `.npz` export for Python users.
+//! - [`Normalizer`]: per-feature normalizers fitted on training-split data only.
+//! - [`h_step_errors`], [`iqm_with_ci`], [`stratified_bootstrap`]: open-loop H-step
+//!   prediction error, IQM, stratified-bootstrap intervals.
 //!
 //! # Usage
 //!
@@ -39,30 +41,31 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod audit;
-pub mod dataset;
-pub mod error;
-pub mod family_model;
-pub mod fsio;
-pub mod generate;
-pub mod groups;
-pub mod lhs;
-pub mod manifest;
-pub mod metrics;
-pub mod morphology;
-pub mod normalizer;
-pub mod npz;
-pub mod quantity;
-pub mod selection;
-pub mod source;
-pub mod space;
-pub mod table;
-pub mod variant;
+mod audit;
+mod dataset;
+mod error;
+mod family_model;
+mod fsio;
+mod generate;
+mod groups;
+mod lhs;
+mod manifest;
+mod metrics;
+mod morphology;
+mod normalizer;
+mod npz;
+mod quantity;
+mod selection;
+mod source;
+mod space;
+mod table;
+mod variant;
 
 pub use audit::audit;
 pub use dataset::{
-    CacheStatus, CollectionConfig, DatasetMeta, Datasets, ExplorationPolicy, PairDataset,
-    PreparedVariant, SegmentArrays, VariantDataset, VariantInfo, paired_jobs, rollout_jobs,
+    CacheStatus, CollectionConfig, DatasetMeta, Datasets, ExplorationPolicy,
+    FORMAT as DATASET_FORMAT, MAX_ATTEMPTS, PairDataset, PreparedVariant, SegmentArrays,
+    VariantDataset, VariantInfo, collect_variant, paired_jobs, rollout_jobs,
 };
 pub use error::SplitsError;
 pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
@@ -75,10 +78,10 @@ pub use metrics::{
     iqm_with_ci, stratified_bootstrap,
 };
 pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
-pub use normalizer::{Normalizer, Tagged, TrainingBlock, training_blocks};
+pub use normalizer::{MIN_STD, Normalizer, Tagged, TrainingBlock, training_blocks};
 pub use npz::{NpyArray, NpyType, d4rl_arrays, to_npz};
 pub use quantity::{Multipliers, Quantity};
 pub use selection::{Chosen, stratified, stratum};
-pub use source::{DatasetNormalizers, DatasetSource};
+pub use source::{DatasetNormalizers, DatasetSource, segment};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
 pub use variant::{Split, Variant};
