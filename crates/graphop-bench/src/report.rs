@@ -543,68 +543,81 @@ fn planning(md: &mut String, family: &str, fam: &[&Row]) -> Result<()> {
             .copied()
             .filter(|r| r.split == split)
             .collect();
-        let reference = |model: &str, variant: &str| {
-            let v: Vec<f64> = cell
-                .iter()
-                .filter(|r| r.model == model && r.variant == variant)
-                .map(|r| r.value)
-                .collect();
-            mean(&v)
-        };
         for m in distinct(cell.iter().map(|r| r.model.as_str())) {
-            let mr: Vec<&Row> = cell.iter().copied().filter(|r| r.model == m).collect();
-            let variants = distinct(mr.iter().map(|r| r.variant.as_str())).len();
-            let seeds = distinct(
-                mr.iter()
-                    .map(|r| r.seed.to_string())
-                    .collect::<Vec<_>>()
-                    .iter()
-                    .map(String::as_str),
-            )
-            .len();
-            let ci = aggregate(&mr, &format!("{family}/{split}/{m}/return"))?;
-            let normalized: Vec<Row> = if given.is_empty() {
-                mr.iter()
-                    .filter_map(|r| {
-                        let (lo, hi) = (
-                            reference(RANDOM, &r.variant)?,
-                            reference(ORACLE, &r.variant)?,
-                        );
-                        (hi > lo).then(|| Row {
-                            value: (r.value - lo) / (hi - lo),
-                            ..(*r).clone()
-                        })
-                    })
-                    .collect()
-            } else {
-                given
-                    .iter()
-                    .filter(|r| r.split == split && r.model == m)
-                    .map(|r| (*r).clone())
-                    .collect()
-            };
-            let nrefs: Vec<&Row> = normalized.iter().collect();
-            let (ncell, on) = if nrefs.is_empty() || m == RANDOM || m == ORACLE {
-                ("–".to_string(), "–".to_string())
-            } else {
-                let n = aggregate(&nrefs, &format!("{family}/{split}/{m}/return_normalized"))?;
-                let on = distinct(nrefs.iter().map(|r| r.variant.as_str())).len();
-                (
-                    format!("{} [{}, {}]", fmt(n.point), fmt(n.lo), fmt(n.hi)),
-                    format!("{on} variants"),
-                )
-            };
-            writeln!(
-                md,
-                "| {split} | {m} | {variants} | {seeds} | {} [{}, {}] | {ncell} | {on} |",
-                fmt(ci.point),
-                fmt(ci.lo),
-                fmt(ci.hi)
-            )?;
+            let line = planning_row(family, &split, &m, &cell, &given)?;
+            writeln!(md, "{line}")?;
         }
     }
     writeln!(md)?;
     Ok(())
+}
+
+/// Model `m`'s line of the planning table on one split: variants, seeds, the return's IQM
+/// and interval, and the normalized return's (from `given` rows, else against the split's
+/// random and oracle rows per variant).
+fn planning_row(
+    family: &str,
+    split: &str,
+    m: &str,
+    cell: &[&Row],
+    given: &[&Row],
+) -> Result<String> {
+    let reference = |model: &str, variant: &str| {
+        let v: Vec<f64> = cell
+            .iter()
+            .filter(|r| r.model == model && r.variant == variant)
+            .map(|r| r.value)
+            .collect();
+        mean(&v)
+    };
+    let mr: Vec<&Row> = cell.iter().copied().filter(|r| r.model == m).collect();
+    let variants = distinct(mr.iter().map(|r| r.variant.as_str())).len();
+    let seeds = distinct(
+        mr.iter()
+            .map(|r| r.seed.to_string())
+            .collect::<Vec<_>>()
+            .iter()
+            .map(String::as_str),
+    )
+    .len();
+    let ci = aggregate(&mr, &format!("{family}/{split}/{m}/return"))?;
+    let normalized: Vec<Row> = if given.is_empty() {
+        mr.iter()
+            .filter_map(|r| {
+                let (lo, hi) = (
+                    reference(RANDOM, &r.variant)?,
+                    reference(ORACLE, &r.variant)?,
+                );
+                (hi > lo).then(|| Row {
+                    value: (r.value - lo) / (hi - lo),
+                    ..(*r).clone()
+                })
+            })
+            .collect()
+    } else {
+        given
+            .iter()
+            .filter(|r| r.split == split && r.model == m)
+            .map(|r| (*r).clone())
+            .collect()
+    };
+    let nrefs: Vec<&Row> = normalized.iter().collect();
+    let (ncell, on) = if nrefs.is_empty() || m == RANDOM || m == ORACLE {
+        ("–".to_string(), "–".to_string())
+    } else {
+        let n = aggregate(&nrefs, &format!("{family}/{split}/{m}/return_normalized"))?;
+        let on = distinct(nrefs.iter().map(|r| r.variant.as_str())).len();
+        (
+            format!("{} [{}, {}]", fmt(n.point), fmt(n.lo), fmt(n.hi)),
+            format!("{on} variants"),
+        )
+    };
+    Ok(format!(
+        "| {split} | {m} | {variants} | {seeds} | {} [{}, {}] | {ncell} | {on} |",
+        fmt(ci.point),
+        fmt(ci.lo),
+        fmt(ci.hi)
+    ))
 }
 
 /// A controlled diagnostic variant: its id, the quantity it changes and its value.
