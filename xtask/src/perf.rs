@@ -69,28 +69,34 @@ fn median(t: &mut [f64]) -> f64 {
 }
 
 /// Prints `p` as a table, largest share first: phase, kind, milliseconds, share of the
-/// profiled total, calls; `wall_s` is the profiled unit's wall time. To stderr when `json`
+/// profiled total, calls, the milliseconds inside matrix products and the rest; `wall_s` is the profiled unit's wall time. To stderr when `json`
 /// (stdout then holds the JSON object alone).
 fn print_profile(title: &str, p: &graphop_tensor::profile::OpProfile, wall_s: f64, json: bool) {
     let total = p.total();
     let mut rows: Vec<_> = p.entries.iter().collect();
     rows.sort_by(|a, b| b.1.seconds.total_cmp(&a.1.seconds));
     let mut out = format!(
-        "{title}: profiled {:.1} ms of thread time (wall {:.1} ms)\n{:<9} {:<54} {:>9} {:>6} {:>7}\n",
+        "{title}: profiled {:.1} ms of thread time (wall {:.1} ms), {:.1} ms of it in matrix \
+         products\n{:<9} {:<54} {:>9} {:>6} {:>7} {:>11} {:>9}\n",
         total * 1e3,
         wall_s * 1e3,
+        p.product_total() * 1e3,
         "phase",
         "kind",
         "ms",
         "share",
-        "calls"
+        "calls",
+        "products ms",
+        "other ms"
     );
     for ((phase, kind), e) in rows {
         out.push_str(&format!(
-            "{phase:<9} {kind:<54} {:>9.2} {:>5.1}% {:>7}\n",
+            "{phase:<9} {kind:<54} {:>9.2} {:>5.1}% {:>7} {:>11.2} {:>9.2}\n",
             e.seconds * 1e3,
             100.0 * e.seconds / total.max(f64::MIN_POSITIVE),
-            e.calls
+            e.calls,
+            e.product_seconds * 1e3,
+            (e.seconds - e.product_seconds) * 1e3
         ));
     }
     if json {

@@ -6,7 +6,9 @@
 //! plus whatever the caller did between the two nodes. Backward: each node's gradient
 //! propagation, timed on its own. A no-grad MLP run as one
 //! [`Mlp::forward_into`](crate::Mlp::forward_into) call is its own kind. Work outside tapes
-//! counts only inside a [`section`].
+//! counts only inside a [`section`]. Each entry also holds the part of its time spent inside
+//! matrix products ([`product`]), so that the rest — what the op does beyond its products —
+//! is seen per kind.
 
 use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
@@ -19,6 +21,8 @@ pub struct Entry {
     pub seconds: f64,
     /// Calls (nodes recorded, gradients propagated, sections run).
     pub calls: u64,
+    /// Seconds of [`Entry::seconds`] spent inside matrix products.
+    pub product_seconds: f64,
 }
 
 /// Time per `(phase, kind)`: phase `forward`, `backward` or `other` (sections).
@@ -40,19 +44,36 @@ impl OpProfile {
             let mine = self.entries.entry(k).or_default();
             mine.seconds += e.seconds;
             mine.calls += e.calls;
+            mine.product_seconds += e.product_seconds;
         }
     }
 
-    fn add(&mut self, phase: &'static str, kind: &'static str, seconds: f64) {
+    /// Seconds inside matrix products, summed over every entry.
+    pub fn product_total(&self) -> f64 {
+        self.entries.values().map(|e| e.product_seconds).sum()
+    }
+
+    fn add(&mut self, phase: &'static str, kind: &'static str, seconds: f64, products: f64) {
         let e = self.entries.entry((phase, kind)).or_default();
         e.seconds += seconds;
         e.calls += 1;
+        e.product_seconds += products;
     }
 }
 
 struct State {
     profile: OpProfile,
     mark: Instant,
+    /// Seconds inside [`product`] since the last entry was added.
+    products: f64,
+}
+
+impl State {
+    /// Adds an entry of `seconds`, charging it the product time accumulated since the last.
+    fn add(&mut self, phase: &'static str, kind: &'static str, seconds: f64) {
+        let products = std::mem::take(&mut self.products);
+        self.profile.add(phase, kind, seconds, products);
+    }
 }
 
 thread_local! {
@@ -66,6 +87,7 @@ pub fn profile<T>(f: impl FnOnce() -> T) -> (T, OpProfile) {
     let fresh = State {
         profile: OpProfile::default(),
         mark: Instant::now(),
+        products: 0.0,
     };
     let outer = STATE.with(|s| s.replace(Some(fresh)));
     let was_on = ON.with(|o| o.replace(true));
@@ -114,7 +136,7 @@ pub fn section<T>(kind: &'static str, f: impl FnOnce() -> T) -> T {
     let out = f();
     let now = Instant::now();
     with_state(|st| {
-        st.profile.add("other", kind, (now - start).as_secs_f64());
+        st.add("other", kind, (now - start).as_secs_f64());
         st.mark = now;
     });
     out
@@ -131,7 +153,10 @@ fn with_state(f: impl FnOnce(&mut State)) {
 /// Restarts the forward clock (a tape starts).
 pub(crate) fn restart() {
     if is_active() {
-        with_state(|st| st.mark = Instant::now());
+        with_state(|st| {
+            st.mark = Instant::now();
+            st.products = 0.0;
+        });
     }
 }
 
@@ -140,8 +165,8 @@ pub(crate) fn forward(kind: &'static str) {
     if is_active() {
         let now = Instant::now();
         with_state(|st| {
-            st.profile
-                .add("forward", kind, (now - st.mark).as_secs_f64());
+            let seconds = (now - st.mark).as_secs_f64();
+            st.add("forward", kind, seconds);
             st.mark = now;
         });
     }
@@ -156,8 +181,21 @@ pub(crate) fn clock() -> Option<Instant> {
 pub(crate) fn backward(kind: &'static str, start: Option<Instant>) {
     if let Some(start) = start {
         let s = start.elapsed().as_secs_f64();
-        with_state(|st| st.profile.add("backward", kind, s));
+        with_state(|st| st.add("backward", kind, s));
     }
+}
+
+/// Runs the matrix product `f`; when profiling, its time is counted as product time of the
+/// entry it falls in (the node being recorded or propagated, or the section).
+pub(crate) fn product<T>(f: impl FnOnce() -> T) -> T {
+    if !is_active() {
+        return f();
+    }
+    let start = Instant::now();
+    let out = f();
+    let s = start.elapsed().as_secs_f64();
+    with_state(|st| st.products += s);
+    out
 }
 
 #[cfg(test)]
@@ -172,7 +210,9 @@ mod tests {
             forward("a");
             let ((), inner) = profile(|| section("s", || forward("b")));
             assert_eq!(inner.entries.len(), 2);
-            backward("c", clock());
+            let start = clock();
+            product(|| std::thread::sleep(std::time::Duration::from_millis(2)));
+            backward("c", start);
         });
         let keys: Vec<_> = outer.entries.keys().copied().collect();
         assert_eq!(
@@ -185,6 +225,12 @@ mod tests {
             ]
         );
         assert!(outer.entries.values().all(|e| e.calls == 1));
+        let c = outer.entries[&("backward", "c")];
+        assert!(
+            c.product_seconds >= 0.002 && c.product_seconds <= c.seconds,
+            "{c:?}"
+        );
+        assert_eq!(outer.entries[&("forward", "a")].product_seconds, 0.0);
         let ((), off) = profile_if(false, || forward("d"));
         assert!(off.entries.is_empty());
     }

@@ -45,7 +45,7 @@ pub(crate) fn gemm(
     let (m, n) = (av.nrows(), bv.ncols());
     let (dr, dc) = if dst_t { (n, m) } else { (m, n) };
     let dv = view_mut(dst, dr, dc, dst_t);
-    matmul(dv, accum(replace), av, bv, 1.0f32, par);
+    crate::profile::product(|| matmul(dv, accum(replace), av, bv, 1.0f32, par));
 }
 
 /// `out[row] += bias` for every row.
