@@ -3,6 +3,7 @@
 
 use crate::error::{Result, TensorError};
 use crate::io::{FORMAT_KEY, load_tensors, match_tensors, save_tensors};
+use crate::kernels;
 use crate::param::{Gradients, ParamId, ParamStore};
 use crate::tensor::Tensor;
 use std::collections::BTreeMap;
@@ -60,6 +61,38 @@ impl AdamConfig {
             });
         }
         Ok(())
+    }
+}
+
+/// One parameter's Adam update (PyTorch's formula): `g ← g + l2·θ`, `m ← β₁m + (1 − β₁)g`,
+/// `v ← β₂v + (1 − β₂)g²`, `θ ← θ·decay − step_size·m / (√v·inv_bc2 + ε)`.
+struct AdamUpdate<'a> {
+    p: &'a mut [f32],
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    g: &'a [f32],
+    step_size: f32,
+    inv_bc2: f32,
+    decay: f32,
+    l2: f32,
+    cfg: AdamConfig,
+}
+
+impl kernels::Kernel for AdamUpdate<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let n = self.p.len();
+        let (m, v, g) = (&mut self.m[..n], &mut self.v[..n], &self.g[..n]);
+        let (b1, b2, eps) = (self.cfg.beta1, self.cfg.beta2, self.cfg.eps);
+        let (step_size, inv_bc2, decay, l2) = (self.step_size, self.inv_bc2, self.decay, self.l2);
+        for (((p, m), v), &g) in self.p.iter_mut().zip(m).zip(v).zip(g) {
+            let gi = g + l2 * *p;
+            *m = b1 * *m + (1.0 - b1) * gi;
+            *v = b2 * *v + (1.0 - b2) * gi * gi;
+            let denom = v.sqrt() * inv_bc2 + eps;
+            *p = *p * decay - step_size * *m / denom;
+        }
     }
 }
 
@@ -161,26 +194,27 @@ impl Adam {
         let c = self.cfg;
         let bc1 = 1.0 - (c.beta1 as f64).powi(t);
         let bc2_sqrt = (1.0 - (c.beta2 as f64).powi(t)).sqrt();
+        let inv_bc2 = (1.0 / bc2_sqrt) as f32;
+        // Each parameter's entries are updated in vectors of the CPU's widest instruction set:
+        // the same operations in the same order as one entry at a time (no fused
+        // multiply-adds, exact `sqrt` and division), so the result does not depend on it.
         for (k, &id) in self.params.iter().enumerate() {
             let lr = c.lr * self.lr_scale[k];
-            let step_size = (lr as f64 / bc1) as f32;
-            let inv_bc2 = (1.0 / bc2_sqrt) as f32;
-            let g = grads.get(id).data();
-            let p = store.get_mut(id).data_mut();
-            let (m, v) = (self.m[k].data_mut(), self.v[k].data_mut());
-            let decay = if c.decoupled {
-                1.0 - lr * c.weight_decay
-            } else {
-                1.0
-            };
-            let l2 = if c.decoupled { 0.0 } else { c.weight_decay };
-            for i in 0..p.len() {
-                let gi = g[i] + l2 * p[i];
-                m[i] = c.beta1 * m[i] + (1.0 - c.beta1) * gi;
-                v[i] = c.beta2 * v[i] + (1.0 - c.beta2) * gi * gi;
-                let denom = v[i].sqrt() * inv_bc2 + c.eps;
-                p[i] = p[i] * decay - step_size * m[i] / denom;
-            }
+            kernels::simd(AdamUpdate {
+                p: store.get_mut(id).data_mut(),
+                m: self.m[k].data_mut(),
+                v: self.v[k].data_mut(),
+                g: grads.get(id).data(),
+                step_size: (lr as f64 / bc1) as f32,
+                inv_bc2,
+                decay: if c.decoupled {
+                    1.0 - lr * c.weight_decay
+                } else {
+                    1.0
+                },
+                l2: if c.decoupled { 0.0 } else { c.weight_decay },
+                cfg: c,
+            });
         }
         Ok(())
     }
@@ -251,6 +285,67 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vector_step_equals_the_entrywise_formula_bit_for_bit() {
+        // Lengths that leave vector tails; Adam and AdamW, with a learning-rate scale.
+        for cfg in [AdamConfig::adam(3e-4), AdamConfig::adamw(1e-2, 0.1)] {
+            let mut s = ParamStore::new();
+            let ids: Vec<ParamId> = [(37, 5), (1, 3), (64, 64), (1, 1)]
+                .iter()
+                .enumerate()
+                .map(|(k, &(r, c))| {
+                    let t = Tensor::from_vec(
+                        r,
+                        c,
+                        (0..r * c)
+                            .map(|i| ((i * 13 + k) as f32 * 0.11).sin())
+                            .collect(),
+                    )
+                    .unwrap();
+                    s.add(format!("p{k}"), t).unwrap()
+                })
+                .collect();
+            let mut g = Gradients::new(&s);
+            let mut opt = Adam::new(cfg, &s, ids.clone()).unwrap();
+            opt.set_lr_scale(&ids[1..2], 0.3).unwrap();
+            let mut want: Vec<Vec<f32>> = ids.iter().map(|&id| s.get(id).data().to_vec()).collect();
+            let mut mv: Vec<(Vec<f32>, Vec<f32>)> = want
+                .iter()
+                .map(|p| (vec![0.0; p.len()], vec![0.0; p.len()]))
+                .collect();
+            for step in 1..=3i32 {
+                for (k, &id) in ids.iter().enumerate() {
+                    for (i, v) in g.get_mut(id).data_mut().iter_mut().enumerate() {
+                        *v = ((i * 7 + k) as f32 * 0.37 + step as f32).cos() * 0.01;
+                    }
+                }
+                opt.step(&mut s, &g).unwrap();
+                let bc1 = 1.0 - (cfg.beta1 as f64).powi(step);
+                let inv_bc2 = (1.0 / (1.0 - (cfg.beta2 as f64).powi(step)).sqrt()) as f32;
+                for (k, &id) in ids.iter().enumerate() {
+                    let lr = cfg.lr * if k == 1 { 0.3 } else { 1.0 };
+                    let step_size = (lr as f64 / bc1) as f32;
+                    let (decay, l2) = if cfg.decoupled {
+                        (1.0 - lr * cfg.weight_decay, 0.0)
+                    } else {
+                        (1.0, cfg.weight_decay)
+                    };
+                    let (m, v) = &mut mv[k];
+                    let p = &mut want[k];
+                    let gr = g.get(id).data();
+                    for i in 0..p.len() {
+                        let gi = gr[i] + l2 * p[i];
+                        m[i] = cfg.beta1 * m[i] + (1.0 - cfg.beta1) * gi;
+                        v[i] = cfg.beta2 * v[i] + (1.0 - cfg.beta2) * gi * gi;
+                        let denom = v[i].sqrt() * inv_bc2 + cfg.eps;
+                        p[i] = p[i] * decay - step_size * m[i] / denom;
+                    }
+                    assert_eq!(s.get(id).data(), &p[..], "{cfg:?}, step {step}, p{k}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn first_step_moves_by_lr_in_the_gradient_sign() {

@@ -6,6 +6,7 @@
 
 use crate::error::{Result, Shape, TensorError};
 use crate::tensor::Tensor;
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Handle of one parameter in a [`ParamStore`].
@@ -232,7 +233,8 @@ impl Gradients {
     }
 
     /// Adds `other`'s gradients into these, parameter by parameter (data-parallel shards of
-    /// one batch, summed in a fixed order). Both must cover the same store.
+    /// one batch, summed in a fixed order), the parameters shared out over rayon's pool.
+    /// Both must cover the same store.
     pub fn add_assign(&mut self, other: &Gradients) -> Result<()> {
         if self.grads.len() != other.grads.len() {
             return Err(TensorError::Invalid {
@@ -255,10 +257,15 @@ impl Gradients {
                     ),
                 });
             }
-            for (x, &y) in g.data_mut().iter_mut().zip(o.data()) {
-                *x += y;
-            }
         }
+        self.grads
+            .par_iter_mut()
+            .zip(&other.grads)
+            .for_each(|(g, o)| {
+                for (x, &y) in g.data_mut().iter_mut().zip(o.data()) {
+                    *x += y;
+                }
+            });
         Ok(())
     }
 
