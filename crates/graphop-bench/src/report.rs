@@ -99,7 +99,8 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
     writeln!(
         md,
         "Metric `nmse`: open-loop H-step prediction error in the gymnasium observation layout \
-         (qpos without x, qvel), each dimension divided by its training-split std, squared and \
+         (qpos without the root's horizontal position — x for the planar robots, x and y for \
+         Swimmer and Ant — then qvel), each dimension divided by its training-split std, squared and \
          averaged over dimensions and rollouts of a variant.\n\n\
          Aggregation rule: per family, split, model and horizon the values of all variants \
          (morphologies) and seeds are pooled and summarized by the interquartile mean (IQM); \
