@@ -81,51 +81,73 @@ pub fn summary(
             .draw()
             .plot()?;
         let floor = |v: f64| v.max(y.lo);
-        for m in models.iter().filter(|m| is_reference(&m.model)) {
-            let i = ink(&m.model);
-            let dashed = i.dashed && m.model != crate::references::SIM_BLIND;
-            for (s, ci) in m.per_split.iter().enumerate() {
-                let Some(ci) = ci else { continue };
-                #[allow(clippy::cast_precision_loss)]
-                let pts = vec![
-                    (s as f64 - 0.42, floor(ci.point)),
-                    (s as f64 + 0.42, floor(ci.point)),
-                ];
-                if dashed {
-                    ch.draw_series(std::iter::once(DashedPathElement::new(
-                        pts,
-                        6,
-                        4,
-                        i.color.stroke_width(2),
-                    )))
-                    .plot()?;
-                } else {
-                    ch.draw_series(std::iter::once(PathElement::new(
-                        pts,
-                        i.color.stroke_width(2),
-                    )))
-                    .plot()?;
-                }
-            }
-        }
-        #[allow(clippy::cast_precision_loss)]
-        let gap = 0.64 / learned.len().max(1) as f64;
-        for (k, m) in learned.iter().enumerate() {
-            let c = ink(&m.model);
-            #[allow(clippy::cast_precision_loss)]
-            let dx = (k as f64 - (learned.len() as f64 - 1.0) / 2.0) * gap;
-            #[allow(clippy::cast_precision_loss)]
-            let bars: Vec<(f64, f64, f64, f64)> = m
-                .per_split
-                .iter()
-                .enumerate()
-                .filter_map(|(s, ci)| {
-                    let ci = ci.as_ref()?;
-                    Some((s as f64 + dx, floor(ci.lo), floor(ci.point), floor(ci.hi)))
-                })
-                .collect();
-            intervals(&mut ch, &bars, c, 2, 9)?;
-        }
+        draw_levels(&mut ch, models, &floor)?;
+        draw_intervals(&mut ch, &learned, &floor)?;
         Ok(())
     })
+}
+
+/// Each reference's IQM per split as a horizontal level across the split (dashed but for
+/// the morphology-blind floor `sim-blind`), clamped to the axis by `floor`.
+fn draw_levels(
+    ch: &mut super::Chart<'_>,
+    models: &[SummaryModel],
+    floor: &dyn Fn(f64) -> f64,
+) -> Result<()> {
+    for m in models.iter().filter(|m| is_reference(&m.model)) {
+        let i = ink(&m.model);
+        let dashed = i.dashed && m.model != crate::references::SIM_BLIND;
+        for (s, ci) in m.per_split.iter().enumerate() {
+            let Some(ci) = ci else { continue };
+            #[allow(clippy::cast_precision_loss)]
+            let pts = vec![
+                (s as f64 - 0.42, floor(ci.point)),
+                (s as f64 + 0.42, floor(ci.point)),
+            ];
+            if dashed {
+                ch.draw_series(std::iter::once(DashedPathElement::new(
+                    pts,
+                    6,
+                    4,
+                    i.color.stroke_width(2),
+                )))
+                .plot()?;
+            } else {
+                ch.draw_series(std::iter::once(PathElement::new(
+                    pts,
+                    i.color.stroke_width(2),
+                )))
+                .plot()?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Each learned model's IQM per split as a dot with its 95 % interval, the models side by
+/// side within a split.
+fn draw_intervals(
+    ch: &mut super::Chart<'_>,
+    learned: &[&SummaryModel],
+    floor: &dyn Fn(f64) -> f64,
+) -> Result<()> {
+    #[allow(clippy::cast_precision_loss)]
+    let gap = 0.64 / learned.len().max(1) as f64;
+    for (k, m) in learned.iter().enumerate() {
+        let c = ink(&m.model);
+        #[allow(clippy::cast_precision_loss)]
+        let dx = (k as f64 - (learned.len() as f64 - 1.0) / 2.0) * gap;
+        #[allow(clippy::cast_precision_loss)]
+        let bars: Vec<(f64, f64, f64, f64)> = m
+            .per_split
+            .iter()
+            .enumerate()
+            .filter_map(|(s, ci)| {
+                let ci = ci.as_ref()?;
+                Some((s as f64 + dx, floor(ci.lo), floor(ci.point), floor(ci.hi)))
+            })
+            .collect();
+        intervals(ch, &bars, c, 2, 9)?;
+    }
+    Ok(())
 }
