@@ -32,6 +32,7 @@ use anyhow::{Context, Result, bail};
 use graphop_tensor::Par;
 use graphop_tensor::perf::{MlpStepBench, ProductFloor};
 use graphop_wm::WmConfig;
+use graphop_wm::flops::FlopCount;
 use graphop_wm::graph_input::FamilyTopology;
 use graphop_wm::perf::TrainStepWorkload;
 use std::time::Instant;
@@ -80,23 +81,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         None => graphop_tensor::threads::threads_from_env()?,
     };
     graphop_tensor::threads::init_thread_pool(threads)?;
-    let family = match a.family {
-        Family::Hopper => FamilyTopology::hopper(),
-        Family::HalfCheetah => FamilyTopology::half_cheetah(),
-    };
-    let mut workload = if a.config == "ref" {
-        TrainStepWorkload::reference(&family)?
-    } else {
-        let text = std::fs::read_to_string(&a.config)
-            .with_context(|| format!("--config {}: neither `ref` nor a readable file", a.config))?;
-        TrainStepWorkload::new(
-            WmConfig::from_toml_str(&text, &a.config)?,
-            &family,
-            256,
-            64,
-            0,
-        )?
-    };
+    let mut workload = workload(&a)?;
     let (_, flops) = workload.step_counted()?;
     let products: Vec<_> = flops.layers.iter().flat_map(|l| l.products()).collect();
     let mut floor = ProductFloor::new(&products, threads);
@@ -105,11 +90,62 @@ pub fn run(a: TrainArgs) -> Result<()> {
         workload.step()?;
         floor.run();
     }
-    // Step and floor take turns, so that a change of load affects both alike.
-    let (mut ms, mut floor_ms) = (Vec::with_capacity(a.iters), Vec::with_capacity(a.iters));
+    let timed = timed_rounds(&mut workload, &mut floor, a.iters)?;
+    let faer = faer_gemm_gflops(a.iters.max(5))?;
+    print_result(&a, threads, &flops, products.len(), &timed, faer);
+    if a.profile {
+        let start = Instant::now();
+        let (_, p) = workload.step_profiled()?;
+        let wall = start.elapsed().as_secs_f64();
+        let title = format!(
+            "training step per op kind ({:?}, {threads} thread(s), shards' time summed)",
+            a.family
+        );
+        super::print_profile(&title, &p, wall, a.json);
+    }
+    Ok(())
+}
+
+/// The training step of `--config` (`ref`, or a GraphOp-WM TOML file at 256 segments and 64
+/// pairs) on the family's topology.
+fn workload(a: &TrainArgs) -> Result<TrainStepWorkload> {
+    let family = match a.family {
+        Family::Hopper => FamilyTopology::hopper(),
+        Family::HalfCheetah => FamilyTopology::half_cheetah(),
+    };
+    if a.config == "ref" {
+        return Ok(TrainStepWorkload::reference(&family)?);
+    }
+    let text = std::fs::read_to_string(&a.config)
+        .with_context(|| format!("--config {}: neither `ref` nor a readable file", a.config))?;
+    Ok(TrainStepWorkload::new(
+        WmConfig::from_toml_str(&text, &a.config)?,
+        &family,
+        256,
+        64,
+        0,
+    )?)
+}
+
+/// The medians of the timed rounds: the step's wall time, its process CPU time (when the
+/// platform reports it) and the floor's wall time.
+struct Timed {
+    median: f64,
+    cpu_ms: Option<f64>,
+    floor_ms: f64,
+}
+
+/// `iters` rounds of one step then the floor: they take turns, so that a change of load
+/// affects both alike. A non-finite loss is an error.
+fn timed_rounds(
+    workload: &mut TrainStepWorkload,
+    floor: &mut ProductFloor,
+    iters: usize,
+) -> Result<Timed> {
+    let (mut ms, mut floor_ms) = (Vec::with_capacity(iters), Vec::with_capacity(iters));
     let mut cpu_s = 0.0;
     let mut cpu_known = true;
-    for _ in 0..a.iters {
+    for _ in 0..iters {
         let cpu0 = process_cpu_seconds();
         let start = Instant::now();
         let loss = workload.step()?;
@@ -125,13 +161,26 @@ pub fn run(a: TrainArgs) -> Result<()> {
         floor.run();
         floor_ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
-    let cpu_ms = cpu_known.then(|| cpu_s * 1e3 / a.iters as f64);
-    let median = super::median(&mut ms);
-    let floor_ms = super::median(&mut floor_ms);
+    Ok(Timed {
+        median: super::median(&mut ms),
+        cpu_ms: cpu_known.then(|| cpu_s * 1e3 / iters as f64),
+        floor_ms: super::median(&mut floor_ms),
+    })
+}
+
+/// Prints the result as one JSON line (`--json`) or one sentence.
+fn print_result(
+    a: &TrainArgs,
+    threads: usize,
+    flops: &FlopCount,
+    n_products: usize,
+    t: &Timed,
+    faer: f64,
+) {
+    let (median, floor_ms, cpu_ms) = (t.median, t.floor_ms, t.cpu_ms);
     let ratio_to_floor = median / floor_ms;
     let steps_per_s = 1e3 / median;
     let gflops = flops.total() / (median * 1e6);
-    let faer = faer_gemm_gflops(a.iters.max(5))?;
     if a.json {
         println!(
             "{}",
@@ -163,20 +212,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
             flops.forward / 1e9,
             gflops / threads as f64,
             cpu_ms.map_or(String::new(), |c| format!("; {c:.1} ms CPU per step")),
-            products.len(),
+            n_products,
         );
     }
-    if a.profile {
-        let start = Instant::now();
-        let (_, p) = workload.step_profiled()?;
-        let wall = start.elapsed().as_secs_f64();
-        let title = format!(
-            "training step per op kind ({:?}, {threads} thread(s), shards' time summed)",
-            a.family
-        );
-        super::print_profile(&title, &p, wall, a.json);
-    }
-    Ok(())
 }
 
 /// faer's single-thread (`Par::Seq`) GEMM rate on the matrix products of an MLP 64 → 128 → 128 → 64
