@@ -337,6 +337,22 @@ fn body_child_paths(body: &Body, path: &str) -> Vec<String> {
     label_paths(path, &labels)
 }
 
+/// The element path of each child of an `<actuator>` section at `path` (by tag and name).
+pub(crate) fn actuator_paths(section: &crate::tree::ActuatorSection, path: &str) -> Vec<String> {
+    let labels: Vec<(String, Option<String>)> = section
+        .children
+        .iter()
+        .map(|c| match c {
+            ActuatorChild::Actuator(a) => (
+                a.kind.keyword().to_string(),
+                a.attrs.name.as_ref().map(|n| n.value().clone()),
+            ),
+            ActuatorChild::Raw(r) => (r.name.clone(), None),
+        })
+        .collect();
+    label_paths(path, &labels)
+}
+
 /// `tag[name]`, `tag[i]` (1-based, when the tag repeats) or `tag`, joined under `parent`.
 pub(crate) fn label_paths(parent: &str, labels: &[(String, Option<String>)]) -> Vec<String> {
     // Per tag: (siblings with the tag, seen so far). Hashed, not scanned: a hostile file
@@ -467,18 +483,7 @@ fn validate(model: &Mjcf) -> Result<(), MjcfError> {
         let Section::Actuator(a) = section else {
             continue;
         };
-        let labels: Vec<(String, Option<String>)> = a
-            .children
-            .iter()
-            .map(|c| match c {
-                ActuatorChild::Actuator(a) => (
-                    a.kind.keyword().to_string(),
-                    a.attrs.name.as_ref().map(|n| n.value().clone()),
-                ),
-                ActuatorChild::Raw(r) => (r.name.clone(), None),
-            })
-            .collect();
-        for (child, p) in a.children.iter().zip(label_paths(path, &labels)) {
+        for (child, p) in a.children.iter().zip(actuator_paths(a, path)) {
             let ActuatorChild::Actuator(act) = child else {
                 continue;
             };

@@ -833,15 +833,7 @@ fn resolve_actuators(
         let Section::Actuator(a) = section else {
             continue;
         };
-        let labels: Vec<(String, Option<String>)> = a
-            .children
-            .iter()
-            .map(|c| match c {
-                ActuatorChild::Actuator(a) => (a.kind.keyword().to_string(), val(&a.attrs.name)),
-                ActuatorChild::Raw(r) => (r.name.clone(), None),
-            })
-            .collect();
-        for (child, p) in a.children.iter().zip(label_paths(path, &labels)) {
+        for (child, p) in a.children.iter().zip(crate::parse::actuator_paths(a, path)) {
             if let ActuatorChild::Actuator(act) = child {
                 actuators.push(resolve_actuator(act, p, &walk.ctx, &joint_ids)?);
             }
