@@ -120,6 +120,7 @@ pub(crate) fn mish_and_grad_k<S: pulp::Simd>(x: f32) -> (f32, f32) {
 /// Mish `x·tanh(softplus(x))` with one exponential: with `e = eˣ` and `n = e(e + 2)`,
 /// `mish(x) = x·n / (n + 2)`; for `x > 28·ln2 ≈ 19.41`, `mish(x) = x` (the clamp guards `e²`
 /// against overflow).
+#[cfg(test)]
 #[inline(always)]
 pub fn mish(x: f32) -> f32 {
     mish_k::<pulp::Scalar>(x)
@@ -127,6 +128,7 @@ pub fn mish(x: f32) -> f32 {
 
 /// Mish and its derivative from the same exponential:
 /// `mish'(x) = n/(n+2) + 4x·e(e+1)/(n+2)²`.
+#[cfg(test)]
 #[inline(always)]
 pub fn mish_and_grad(x: f32) -> (f32, f32) {
     mish_and_grad_k::<pulp::Scalar>(x)
@@ -460,45 +462,6 @@ pub(crate) fn sq_dev_sum<S: pulp::Simd>(simd: S, x: &[f32], m: f32) -> f32 {
     for &v in xt {
         let d = v - m;
         s = d.mul_add(d, s);
-    }
-    s
-}
-
-/// Sum with eight interleaved accumulators (vectorizes; the order is fixed, so the result
-/// does not depend on the SIMD width of the machine).
-#[inline(always)]
-pub fn sum(x: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let chunks = x.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for i in 0..8 {
-            acc[i] += c[i];
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for &v in rest {
-        s += v;
-    }
-    s
-}
-
-/// Dot product with eight interleaved accumulators (see [`sum`]).
-#[inline(always)]
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for (&x, &y) in ra.iter().zip(rb) {
-        s += x * y;
     }
     s
 }

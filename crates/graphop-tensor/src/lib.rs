@@ -9,7 +9,7 @@
 //!   is a topological order; [`Tape::backward`] accumulates parameter gradients; dropping the
 //!   tape recycles every buffer into the workspace pool, so a warmed-up step allocates
 //!   nothing. [`Tape::no_grad`] records nothing for backward (planning rollouts).
-//! - Ops ([`ops`]): matmul with transposes, Linear, the fused Linear → LayerNorm → Mish
+//! - Ops (methods of [`Tape`]): matmul with transposes, Linear, the fused Linear → LayerNorm → Mish
 //!   block, broadcasting arithmetic, unary functions, layer norm, softmax / log-softmax,
 //!   SimNorm, reductions, segment sum / mean / softmax, gather / scatter-add of rows,
 //!   concat / slice, per-graph batched matmul, block-diagonal embedding, per-graph thin QR,
@@ -64,18 +64,18 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod error;
+mod error;
 pub mod gradcheck;
 pub mod io;
-pub mod kernels;
-pub mod mlp;
-pub mod ops;
-pub mod optim;
-pub mod param;
+mod kernels;
+mod mlp;
+mod ops;
+mod optim;
+mod param;
 pub mod perf;
 pub mod profile;
-pub mod tape;
-pub mod tensor;
+mod tape;
+mod tensor;
 #[cfg(test)]
 mod testutil;
 pub mod threads;

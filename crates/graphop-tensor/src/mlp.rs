@@ -323,7 +323,7 @@ impl Mlp {
 
     /// Inference without a tape: the MLP on `rows` rows of the row-major slice `x`
     /// (`rows × in`), written into `out` (`rows × out`). Sequential products take
-    /// [`FORWARD_PANEL_ROWS`] rows at a time through every layer (the per-row kernels are
+    /// `FORWARD_PANEL_ROWS` (256) rows at a time through every layer (the per-row kernels are
     /// those of the layer-by-layer [`Mlp::forward`] on a recording tape, and so is the
     /// result, bit for bit), without copying the input or the output: the hidden activations
     /// live in two buffers of `ws`'s pool, so a warmed-up call allocates nothing. Products

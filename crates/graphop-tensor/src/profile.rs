@@ -7,7 +7,7 @@
 //! propagation, timed on its own. A no-grad MLP run as one
 //! [`Mlp::forward_into`](crate::Mlp::forward_into) call is its own kind. Work outside tapes
 //! counts only inside a [`section`]. Each entry also holds the part of its time spent inside
-//! matrix products ([`product`]), so that the rest — what the op does beyond its products —
+//! matrix products (timed by `product`), so that the rest — what the op does beyond its products —
 //! is seen per kind.
 
 use std::cell::{Cell, RefCell};

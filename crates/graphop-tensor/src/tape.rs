@@ -307,7 +307,7 @@ impl<'a> Tape<'a> {
     }
 
     /// A constant input (no gradient) borrowed from `t` for the tape's lifetime instead of
-    /// copied (up to [`MAX_LENT`] per tape; further ones are copied as by
+    /// copied (up to `MAX_LENT` (8) per tape; further ones are copied as by
     /// [`Tape::constant`]).
     pub fn constant_ref(&mut self, t: &'a Tensor) -> Var {
         self.lend(t.rows(), t.cols(), t.data())

@@ -138,7 +138,7 @@ impl Tape<'_> {
     /// Thin QR of each graph's `n × r` block by modified Gram–Schmidt, returning `Q` with the
     /// same packed shape (`U_m = qr(Ũ_m)`): the first `min(r, n)` columns of each block are
     /// orthonormal, columns beyond the effective rank `min(r, n)` are zero. R's diagonal is
-    /// kept away from zero by [`QR_EPS`]. Differentiable.
+    /// kept away from zero by `QR_EPS` (1e-6). Differentiable.
     pub fn thin_qr(&mut self, x: Var, n: usize) -> Result<Var> {
         self.check("thin_qr", x)?;
         if n == 0 || !x.rows().is_multiple_of(n) {
