@@ -103,7 +103,7 @@ impl Audit<'_> {
     fn ids_and_distances(&mut self) {
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
+        let quantities = self.quantities.as_slice();
         let mut ids: Vec<&str> = set.variants.iter().map(|v| v.id.as_str()).collect();
         ids.sort_unstable();
         ids.dedup();
@@ -111,7 +111,7 @@ impl Audit<'_> {
             self.bad.push("variant ids are not unique".into());
         }
         for v in &set.variants {
-            if !v.morphology.changes_only(&quantities) {
+            if !v.morphology.changes_only(quantities) {
                 self.bad.push(format!(
                     "{} {}: changes a quantity that does not apply to the family",
                     v.split, v.id
@@ -140,7 +140,7 @@ impl Audit<'_> {
         let spec = &self.set.spec;
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
+        let quantities = self.quantities.as_slice();
         if set.count(Split::Train) != spec.train {
             self.bad.push(format!(
                 "{} train variants, {} asked",
@@ -163,7 +163,7 @@ impl Audit<'_> {
                 self.bad.push(format!("train {}: has overrides", v.id));
             }
         }
-        if !is_latin(&self.normalized(Split::Train), &quantities) {
+        if !is_latin(&self.normalized(Split::Train), quantities) {
             self.bad
                 .push("train is not one point per stratum per dimension".into());
         }
@@ -176,7 +176,7 @@ impl Audit<'_> {
         let r = self.set.exclusion_radius;
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
+        let quantities = self.quantities.as_slice();
         let listed: usize = quantities
             .iter()
             .map(|&q| table.quantity(q).interpolation.len())
@@ -188,7 +188,7 @@ impl Audit<'_> {
                 spec.interpolation_combinations
             ));
         }
-        for &q in &quantities {
+        for &q in quantities {
             for &value in &table.quantity(q).interpolation {
                 let one = Multipliers::one_factor(q, value);
                 if !set.split(Split::Interpolation).any(|v| {
@@ -228,7 +228,7 @@ impl Audit<'_> {
         let spec = &self.set.spec;
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
+        let quantities = self.quantities.as_slice();
         let one_factor = quantities.len() * 2 * spec.extrapolation_per_side;
         let singles = set
             .split(Split::Extrapolation)
@@ -259,7 +259,7 @@ impl Audit<'_> {
                 }
             }
         }
-        for &q in &quantities {
+        for &q in quantities {
             for side in [Side::Low, Side::High] {
                 let range = table.quantity(q).extrapolation(side);
                 if !set.split(Split::Extrapolation).any(|v| {
@@ -278,7 +278,7 @@ impl Audit<'_> {
     fn compositions(&mut self) {
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
+        let quantities = self.quantities.as_slice();
         let got: Vec<&Morphology> = set
             .split(Split::Composition)
             .map(|v| &v.morphology)
@@ -286,7 +286,7 @@ impl Audit<'_> {
         let rows: Vec<&Morphology> = table
             .compositions()
             .iter()
-            .filter(|c| c.applies_to(&quantities))
+            .filter(|c| c.applies_to(quantities))
             .map(|c| &c.morphology)
             .collect();
         if got != rows {
@@ -302,8 +302,8 @@ impl Audit<'_> {
         let r = self.set.exclusion_radius;
         let table = self.table;
         let set = self.set;
-        let quantities = self.quantities.clone();
-        let corners = self.corners.clone();
+        let quantities = self.quantities.as_slice();
+        let corners = self.corners.as_slice();
         let corner_train = self.normalized(Split::CornerTrain);
         if corner_train.len() != spec.corner_train
             || set.count(Split::CornerTest) != spec.corner_test
@@ -316,7 +316,7 @@ impl Audit<'_> {
                 spec.corner_test
             ));
         }
-        if !corner_train.is_empty() && !is_latin(&corner_train, &quantities) {
+        if !corner_train.is_empty() && !is_latin(&corner_train, quantities) {
             self.bad
                 .push("corner_train is not one point per stratum per dimension".into());
         }
@@ -352,7 +352,7 @@ impl Audit<'_> {
             }
         }
         if spec.corner_test >= corners.len() {
-            for c in &corners {
+            for c in corners {
                 if !set
                     .split(Split::CornerTest)
                     .any(|v| c.contains(&table.normalized(v.morphology.multipliers())))
