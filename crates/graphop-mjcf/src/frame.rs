@@ -1,5 +1,11 @@
-//! Frames: a small quaternion toolkit (w, x, y, z order, as MuJoCo) and MuJoCo's
-//! alternative orientation specifications (quat, axisangle, euler, xyaxes, zaxis).
+//! Frames: MuJoCo's alternative orientation specifications (quat, axisangle, euler, xyaxes,
+//! zaxis) on nalgebra's vectors, quaternions and rotation matrices.
+//!
+//! Values are stored as plain arrays, as MJCF writes them (quaternions in MuJoCo's
+//! `w, x, y, z` order); the arithmetic is nalgebra's. Only MuJoCo's own conventions are
+//! written here: `z2quat`'s half-turn for −z, the Euler sequences, and `w ≥ 0`.
+
+use nalgebra::{Matrix3, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3};
 
 /// A 3-vector.
 pub type Vec3 = [f64; 3];
@@ -11,132 +17,94 @@ pub type Mat3 = [[f64; 3]; 3];
 /// The identity rotation.
 pub const IDENTITY: Quat = [1.0, 0.0, 0.0, 0.0];
 
-/// Dot product.
+/// The array as a nalgebra vector.
+pub(crate) fn vector(a: Vec3) -> Vector3<f64> {
+    Vector3::from(a)
+}
+
+/// The row-major array as a nalgebra matrix.
+pub(crate) fn matrix(m: Mat3) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| m[i][j])
+}
+
+/// The nalgebra matrix as a row-major array.
+pub(crate) fn rows(m: &Matrix3<f64>) -> Mat3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+/// The `w, x, y, z` array as a unit quaternion (not renormalized).
+fn unit(q: Quat) -> UnitQuaternion<f64> {
+    UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]))
+}
+
+/// The quaternion as a `w, x, y, z` array.
+fn wxyz(q: &Quaternion<f64>) -> Quat {
+    [q.w, q.i, q.j, q.k]
+}
+
+/// Dot product `a · b`.
 pub fn dot(a: Vec3, b: Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    vector(a).dot(&vector(b))
 }
 
-/// Cross product.
+/// Cross product `a × b`.
 pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    vector(a).cross(&vector(b)).into()
 }
 
-/// Euclidean norm.
+/// Euclidean norm `‖a‖`.
 pub fn norm(a: Vec3) -> f64 {
-    dot(a, a).sqrt()
+    vector(a).norm()
 }
 
 /// `a + b`.
 pub fn add(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    (vector(a) + vector(b)).into()
 }
 
 /// `a - b`.
 pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+    (vector(a) - vector(b)).into()
 }
 
 /// `s · a`.
 pub fn scale(a: Vec3, s: f64) -> Vec3 {
-    [a[0] * s, a[1] * s, a[2] * s]
+    (vector(a) * s).into()
 }
 
 /// Hamilton product `a ⊗ b` (apply `b` first, then `a`).
 pub fn quat_mul(a: Quat, b: Quat) -> Quat {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
+    wxyz(&(unit(a).into_inner() * unit(b).into_inner()))
 }
 
 /// The quaternion scaled to unit norm; `None` for a (near) zero quaternion.
 pub fn quat_normalize(q: Quat) -> Option<Quat> {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    (n > 1e-10).then(|| [q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+    let q = Quaternion::new(q[0], q[1], q[2], q[3]);
+    (q.norm() > 1e-10).then(|| wxyz(&q.normalize()))
 }
 
 /// Rotation matrix of a unit quaternion.
 pub fn quat_to_mat(q: Quat) -> Mat3 {
-    let [w, x, y, z] = q;
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
+    rows(unit(q).to_rotation_matrix().matrix())
 }
 
-/// Unit quaternion of a rotation matrix (Shepperd's method, w ≥ 0).
+/// Unit quaternion of a rotation matrix, with MuJoCo's sign convention `w ≥ 0`.
 pub fn mat_to_quat(m: Mat3) -> Quat {
-    let tr = m[0][0] + m[1][1] + m[2][2];
-    let q = if tr > 0.0 {
-        let s = (tr + 1.0).sqrt() * 2.0;
-        [
-            0.25 * s,
-            (m[2][1] - m[1][2]) / s,
-            (m[0][2] - m[2][0]) / s,
-            (m[1][0] - m[0][1]) / s,
-        ]
-    } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
-        let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
-        [
-            (m[2][1] - m[1][2]) / s,
-            0.25 * s,
-            (m[0][1] + m[1][0]) / s,
-            (m[0][2] + m[2][0]) / s,
-        ]
-    } else if m[1][1] > m[2][2] {
-        let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
-        [
-            (m[0][2] - m[2][0]) / s,
-            (m[0][1] + m[1][0]) / s,
-            0.25 * s,
-            (m[1][2] + m[2][1]) / s,
-        ]
-    } else {
-        let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
-        [
-            (m[1][0] - m[0][1]) / s,
-            (m[0][2] + m[2][0]) / s,
-            (m[1][2] + m[2][1]) / s,
-            0.25 * s,
-        ]
-    };
-    let q = if q[0] < 0.0 {
-        [-q[0], -q[1], -q[2], -q[3]]
-    } else {
-        q
-    };
-    quat_normalize(q).unwrap_or(IDENTITY)
+    let r = Rotation3::from_matrix_unchecked(matrix(m));
+    let q = UnitQuaternion::from_rotation_matrix(&r).into_inner();
+    let q = if q.w < 0.0 { -q } else { q };
+    quat_normalize(wxyz(&q)).unwrap_or(IDENTITY)
 }
 
 /// Rotates `v` by the unit quaternion `q`.
 pub fn rotate(q: Quat, v: Vec3) -> Vec3 {
-    let m = quat_to_mat(q);
-    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
+    unit(q).transform_vector(&vector(v)).into()
 }
 
 /// Rotation by `angle` (radians) about the unit `axis`.
 pub fn axis_angle(axis: Vec3, angle: f64) -> Quat {
-    let (s, c) = (angle / 2.0).sin_cos();
-    [c, axis[0] * s, axis[1] * s, axis[2] * s]
+    let axis = Unit::new_unchecked(vector(axis));
+    wxyz(UnitQuaternion::from_axis_angle(&axis, angle).quaternion())
 }
 
 /// The minimal rotation taking +z onto the direction of `v` (MuJoCo's `z2quat`: a

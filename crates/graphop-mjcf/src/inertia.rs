@@ -170,68 +170,19 @@ fn check_body(body: &crate::resolve::ResolvedBody, p: &MassProperties) -> Result
     })
 }
 
-/// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations: eigenvalues
-/// in decreasing order and the eigenvectors as the columns of a proper rotation.
+/// Eigen-decomposition of a symmetric 3×3 matrix (nalgebra's `SymmetricEigen`) in MuJoCo's
+/// convention: eigenvalues in decreasing order and the eigenvectors as the columns of a
+/// proper rotation (`det = +1`), so that `a = V · diag(λ) · Vᵀ`.
 pub fn symmetric_eigen(a: Mat3) -> ([f64; 3], Mat3) {
-    let mut a = a;
-    let mut v: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    for _ in 0..64 {
-        let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
-        let scale = a[0][0].abs() + a[1][1].abs() + a[2][2].abs();
-        if off <= f64::EPSILON * 1e-3 * scale || off == 0.0 {
-            break;
-        }
-        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            if a[p][q] == 0.0 {
-                continue;
-            }
-            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-            let t = if theta == 0.0 { 1.0 } else { t };
-            let c = 1.0 / (t * t + 1.0).sqrt();
-            let s = t * c;
-            // a <- Jᵀ a J with the rotation J in the (p, q) plane.
-            for row in &mut a {
-                let akp = row[p];
-                let akq = row[q];
-                row[p] = c * akp - s * akq;
-                row[q] = s * akp + c * akq;
-            }
-            let (rp, rq) = (a[p], a[q]);
-            for k in 0..3 {
-                a[p][k] = c * rp[k] - s * rq[k];
-                a[q][k] = s * rp[k] + c * rq[k];
-            }
-            for row in &mut v {
-                let vp = row[p];
-                let vq = row[q];
-                row[p] = c * vp - s * vq;
-                row[q] = s * vp + c * vq;
-            }
-        }
-    }
+    let eigen = nalgebra::SymmetricEigen::new(frame::matrix(a));
     let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| a[j][j].total_cmp(&a[i][i]));
-    let values = [
-        a[order[0]][order[0]],
-        a[order[1]][order[1]],
-        a[order[2]][order[2]],
-    ];
-    let mut vectors = [[0.0; 3]; 3];
-    for (col, &src) in order.iter().enumerate() {
-        for row in 0..3 {
-            vectors[row][col] = v[row][src];
-        }
+    order.sort_by(|&i, &j| eigen.eigenvalues[j].total_cmp(&eigen.eigenvalues[i]));
+    let values = order.map(|k| eigen.eigenvalues[k]);
+    let mut vectors = nalgebra::Matrix3::from_fn(|row, col| eigen.eigenvectors[(row, order[col])]);
+    if vectors.determinant() < 0.0 {
+        vectors.column_mut(2).neg_mut();
     }
-    let c0 = [vectors[0][0], vectors[1][0], vectors[2][0]];
-    let c1 = [vectors[0][1], vectors[1][1], vectors[2][1]];
-    let c2 = [vectors[0][2], vectors[1][2], vectors[2][2]];
-    if frame::dot(frame::cross(c0, c1), c2) < 0.0 {
-        for row in &mut vectors {
-            row[2] = -row[2];
-        }
-    }
-    (values, vectors)
+    (values, frame::rows(&vectors))
 }
 
 fn combine(parts: &[(f64, Vec3, Quat, [f64; 3])]) -> MassProperties {
