@@ -46,7 +46,7 @@ pyo3::create_exception!(
 #[pymodule]
 fn _graphop(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GraphopError", m.py().get_type::<GraphopError>())?;
-    m.add("MUJOCO_VERSION", graphop_sim::runtime::bound_version())?;
+    m.add("MUJOCO_VERSION", graphop_sim::bound_version())?;
     m.add_class::<env::RustEnv>()?;
     m.add_function(wrap_pyfunction!(assets::canonical_mjcf, m)?)?;
     m.add_function(wrap_pyfunction!(assets::profile_names, m)?)?;

@@ -1,18 +1,4 @@
 //! The `Env` trait and the locomotion environment with gymnasium v5 semantics.
-//!
-//! [`LocomotionEnv`] runs any MJCF variant of a task family under that task's rules: frame
-//! skip, observation (`qpos` without the root's horizontal position, then `qvel`, clipped for
-//! Hopper and Walker2d, then Ant's clipped external forces `cfrc_ext[1..]`), reward terms,
-//! healthy ranges, termination, reset noise and the 1000-step time limit (see
-//! [`crate::task`]). Actions are
-//! normalized to `[-1, 1]` and mapped affinely onto each actuator's ctrlrange
-//! (`ctrl = c + h·a` with centre `c` and half-width `h`, exact for the canonical ±1 ranges).
-//!
-//! Reset noise: gymnasium draws it from numpy's PCG64; we draw it from
-//! `ChaCha8Rng::seed_from_u64(seed)`, so the random stream differs from gymnasium while the
-//! distribution is identical (first nq draws for qpos, then nv for qvel, as gymnasium). With
-//! reset noise off, the environment starts exactly at `qpos0` with zero velocity and
-//! reproduces gymnasium's trajectories bit for bit.
 
 use crate::data::{Data, State, WarningCounts};
 use crate::error::SimError;
@@ -197,6 +183,20 @@ pub struct Snapshot {
 
 /// Hopper, Walker2d, HalfCheetah, Swimmer or Ant on any MJCF variant of the family, with
 /// gymnasium v5 semantics.
+///
+/// [`LocomotionEnv`] runs any MJCF variant of a task family under that task's rules: frame
+/// skip, observation (`qpos` without the root's horizontal position, then `qvel`, clipped for
+/// Hopper and Walker2d, then Ant's clipped external forces `cfrc_ext[1..]`), reward terms,
+/// healthy ranges, termination, reset noise and the 1000-step time limit (see
+/// [`Task`](crate::Task)). Actions are
+/// normalized to `[-1, 1]` and mapped affinely onto each actuator's ctrlrange
+/// (`ctrl = c + h·a` with centre `c` and half-width `h`, exact for the canonical ±1 ranges).
+///
+/// Reset noise: gymnasium draws it from numpy's PCG64; we draw it from
+/// `ChaCha8Rng::seed_from_u64(seed)`, so the random stream differs from gymnasium while the
+/// distribution is identical (first nq draws for qpos, then nv for qvel, as gymnasium). With
+/// reset noise off, the environment starts exactly at `qpos0` with zero velocity and
+/// reproduces gymnasium's trajectories bit for bit.
 pub struct LocomotionEnv {
     task: Task,
     spec: TaskSpec,

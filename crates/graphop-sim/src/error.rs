@@ -6,7 +6,7 @@ use std::path::PathBuf;
 ///
 /// MuJoCo's own fatal errors (`mju_error`) never reach this type: inputs are validated before
 /// they are handed to C, and a fatal error inside MuJoCo aborts the process (see
-/// [`crate::runtime`]).
+/// [`ensure_ready`](crate::ensure_ready)).
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A task name that is not one of `hopper`, `walker2d`, `half_cheetah`, `swimmer`, `ant`.
@@ -54,7 +54,7 @@ pub enum SimError {
         /// What is missing or unexpected.
         reason: String,
     },
-    /// A state cannot be carried from one model onto another ([`crate::transfer`]).
+    /// A state cannot be carried from one model onto another ([`Aligner`](crate::Aligner)).
     #[error("cannot transfer the state: {reason}")]
     Transfer {
         /// Why.

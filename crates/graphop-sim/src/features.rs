@@ -1,29 +1,4 @@
 //! Dynamic features per body (graph node) and per joint edge, read from the simulation state.
-//!
-//! Nodes are the bodies of the model except the world, in MuJoCo body order. Edges are the
-//! hinge and slide joints of non-root bodies and the actuated joints of root bodies (the
-//! roots' unactuated joints — rootx, rootz, rooty — are the free-floating base, not
-//! edges), in MuJoCo joint order; each connects the joint's body to its parent body (the
-//! world, body 0, for an actuated root joint). The column orders below are the contract with
-//! graphop-morph's feature schema and its graph.
-//!
-//! Frames and conventions:
-//! - positions are the body frame origins (`xpos`); x is taken relative to the x of the
-//!   body's kinematic-tree root (the torso), y and z are absolute world coordinates;
-//! - orientation is the world orientation of the body frame (`xquat`, w x y z);
-//! - velocities are world-frame (world-aligned axes): the angular velocity of the body and the
-//!   linear velocity of its frame origin, obtained from MuJoCo's com-based `cvel` by moving
-//!   the reference point from the root subtree's centre of mass to `xpos`
-//!   (`v = v_com + ω × (xpos - subtree_com[root])`), which is what `mj_objectVelocity`
-//!   computes with `flg_local = 0`;
-//! - `contact` is 1 when MuJoCo's contact list holds an active (not excluded) contact between
-//!   a geom of the body and a geom of the world body (the floor), else 0. MuJoCo lists a
-//!   contact once the geoms are closer than their margin.
-//!
-//! All quantities must describe the current state: after `mj_step` MuJoCo's derived arrays
-//! describe the state before the last integration, so the environment steps with
-//! [`crate::Data::step_refreshed`] (free with the Euler integrator, one kinematics + collision
-//! pass otherwise) before reading them.
 
 use crate::data::Data;
 use crate::error::SimError;
@@ -79,6 +54,31 @@ pub struct JointEdge {
 }
 
 /// Where each feature comes from in a model: nodes, edges, actuators, floor geoms.
+///
+/// Nodes are the bodies of the model except the world, in MuJoCo body order. Edges are the
+/// hinge and slide joints of non-root bodies and the actuated joints of root bodies (the
+/// roots' unactuated joints — rootx, rootz, rooty — are the free-floating base, not
+/// edges), in MuJoCo joint order; each connects the joint's body to its parent body (the
+/// world, body 0, for an actuated root joint). The column orders below are the contract with
+/// graphop-morph's feature schema and its graph.
+///
+/// Frames and conventions:
+/// - positions are the body frame origins (`xpos`); x is taken relative to the x of the
+///   body's kinematic-tree root (the torso), y and z are absolute world coordinates;
+/// - orientation is the world orientation of the body frame (`xquat`, w x y z);
+/// - velocities are world-frame (world-aligned axes): the angular velocity of the body and the
+///   linear velocity of its frame origin, obtained from MuJoCo's com-based `cvel` by moving
+///   the reference point from the root subtree's centre of mass to `xpos`
+///   (`v = v_com + ω × (xpos - subtree_com[root])`), which is what `mj_objectVelocity`
+///   computes with `flg_local = 0`;
+/// - `contact` is 1 when MuJoCo's contact list holds an active (not excluded) contact between
+///   a geom of the body and a geom of the world body (the floor), else 0. MuJoCo lists a
+///   contact once the geoms are closer than their margin.
+///
+/// All quantities must describe the current state: after `mj_step` MuJoCo's derived arrays
+/// describe the state before the last integration, so the environment steps with
+/// [`Data::step_refreshed`](crate::Data::step_refreshed) (free with the Euler integrator, one kinematics + collision
+/// pass otherwise) before reading them.
 #[derive(Clone, Debug)]
 pub struct FeatureLayout {
     nbody: usize,

@@ -1,33 +1,37 @@
 //! Safe MuJoCo 2.2.2 model/data wrappers and the gymnasium-v5 locomotion environments.
 //!
-//! Layers, bottom up:
-//! - [`runtime`]: the library version check and MuJoCo's error/warning handlers;
-//! - [`Model`] (shared, read-only, `Send + Sync`) and [`Data`] (per thread, `Send`): the only
-//!   place where `unsafe` meets MuJoCo;
-//! - [`task`]: the gymnasium v5 constants and the pure reward/health rules of Hopper,
-//!   Walker2d, HalfCheetah, Swimmer and Ant;
-//! - [`features`]: per-body and per-joint-edge dynamic features;
-//! - [`env`]: the [`Env`] trait and [`LocomotionEnv`];
-//! - [`policy`]: exploration policies (uniform, Ornstein–Uhlenbeck, closures);
-//! - [`planner`]: a behaviour policy that locomotes (random shooting through the simulator);
-//! - [`rollout`]: trajectories, paired rollouts and parallel collection;
-//! - [`transfer`]: the aligned pose, a state of one variant carried onto another.
+//! The API, bottom up:
+//! - MuJoCo itself: [`ensure_ready`] (the library version check and MuJoCo's error/warning
+//!   handlers), [`bound_version`], [`take_warning_messages`]; [`Model`] (shared, read-only,
+//!   `Send + Sync`) and [`Data`] (per thread, `Send`), the only place where `unsafe` meets
+//!   MuJoCo, with [`State`], [`Contact`], [`SimWarning`] and [`WarningCounts`];
+//! - the tasks: [`Task`] and its gymnasium v5 constants ([`TaskSpec`], [`RootKind`],
+//!   [`HealthRule`], [`ContactCost`], [`RewardTerms`], …) as pure functions of the state;
+//! - dynamic graph features: [`FeatureLayout`] and [`JointEdge`], with the column names
+//!   [`NODE_FEATURE_NAMES`] and [`EDGE_FEATURE_NAMES`];
+//! - environments: the [`Env`] trait and [`LocomotionEnv`] ([`EnvConfig`], [`Step`],
+//!   [`Observation`], [`Snapshot`]);
+//! - behaviour: [`Policy`] ([`NoisePolicy`], [`ReplayPolicy`]) and the simulator planner
+//!   [`Planner`] that keeps robots moving for data collection;
+//! - trajectories: [`rollout`], [`paired_rollout`], [`collect`] and [`collect_paired`] (rayon,
+//!   results independent of the thread count), as [`Trajectory`]s;
+//! - the aligned pose: [`Aligner`] carries a state of one variant onto another.
 //!
-//! No `unsafe` leaves this crate's wrappers.
+//! Errors are [`SimError`]. No `unsafe` leaves this crate's wrappers.
 
 #![warn(missing_docs)]
 
-pub mod data;
-pub mod env;
-pub mod error;
-pub mod features;
-pub mod model;
-pub mod planner;
-pub mod policy;
-pub mod rollout;
-pub mod runtime;
-pub mod task;
-pub mod transfer;
+mod data;
+mod env;
+mod error;
+mod features;
+mod model;
+mod planner;
+mod policy;
+mod rollout;
+mod runtime;
+mod task;
+mod transfer;
 
 pub use data::{Contact, Data, SimWarning, State, WarningCounts};
 pub use env::{
@@ -39,12 +43,13 @@ pub use features::{
     NODE_FEATURE_NAMES,
 };
 pub use model::{JointType, Model, Transmission};
-pub use planner::{Planner, PlannerSpec};
-pub use policy::{NoisePolicy, NoiseSpec, Policy, ReplayPolicy};
+pub use planner::{PLANNER_STREAM, Planner, PlannerSpec};
+pub use policy::{NoisePolicy, NoiseSpec, POLICY_STREAM, Policy, ReplayPolicy};
 pub use rollout::{
     PairedJob, RolloutJob, Trajectory, collect, collect_paired, noise_rollout, paired_rollout,
     rollout, rollout_from, rollout_from_state, rollout_with_planner,
 };
+pub use runtime::{bound_version, ensure_ready, take_warning_messages};
 pub use task::{
     ContactCost, HealthRule, Progress, RewardTerms, RootKind, Task, TaskSpec, VelocityNoise,
     numpy_sum,

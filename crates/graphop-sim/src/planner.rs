@@ -1,16 +1,5 @@
 //! A behaviour policy that locomotes: random-shooting model-predictive control through the
 //! variant's own simulator.
-//!
-//! Random exploration leaves Hopper and Walker2d on the floor within about 20 steps, so data
-//! of it show mostly fallen robots. This policy keeps the robot moving instead, at a cost of
-//! `samples × horizon` simulator steps per step and with no learning: at every step it
-//! restores the current state into a planning copy of the environment, rolls `samples`
-//! action sequences (the previous plan shifted by one step, plus Gaussian perturbations of
-//! std `sigma`; one candidate is the plan itself) for `horizon` steps, keeps the one with
-//! the largest sum of the task's rewards, and acts with its first action plus exploration
-//! noise of std `action_sigma` (clipped to `[-1, 1]`). Every draw comes from the rollout's
-//! seed (ChaCha8, stream [`PLANNER_STREAM`]), so a trajectory is a pure function of
-//! (model, seed, spec).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -63,7 +52,18 @@ impl PlannerSpec {
     }
 }
 
-/// The planner of one rollout ([module docs](self)).
+/// The planner of one rollout.
+///
+/// Random exploration leaves Hopper and Walker2d on the floor within about 20 steps, so data
+/// of it show mostly fallen robots. This policy keeps the robot moving instead, at a cost of
+/// `samples × horizon` simulator steps per step and with no learning: at every step it
+/// restores the current state into a planning copy of the environment, rolls `samples`
+/// action sequences (the previous plan shifted by one step, plus Gaussian perturbations of
+/// std `sigma`; one candidate is the plan itself) for `horizon` steps, keeps the one with
+/// the largest sum of the task's rewards, and acts with its first action plus exploration
+/// noise of std `action_sigma` (clipped to `[-1, 1]`). Every draw comes from the rollout's
+/// seed (ChaCha8, stream [`PLANNER_STREAM`]), so a trajectory is a pure function of
+/// (model, seed, spec).
 pub struct Planner {
     spec: PlannerSpec,
     sim: LocomotionEnv,

@@ -1,8 +1,5 @@
 //! Data-collection policies: uniform random actions, temporally correlated
 //! (Ornstein–Uhlenbeck) noise, or any closure.
-//!
-//! Random policies draw from `ChaCha8Rng::seed_from_u64(seed)` on stream 1 (the reset noise
-//! uses stream 0 of the same seed), so one seed fixes a whole rollout.
 
 use crate::env::Observation;
 use crate::error::SimError;
@@ -13,6 +10,9 @@ use rand_chacha::ChaCha8Rng;
 pub const POLICY_STREAM: u64 = 1;
 
 /// Chooses normalized actions in `[-1, 1]`.
+///
+/// Random policies draw from `ChaCha8Rng::seed_from_u64(seed)` on stream 1 (the reset noise
+/// uses stream 0 of the same seed), so one seed fixes a whole rollout.
 pub trait Policy {
     /// Writes the action of step `t` (0-based) for the current observation into `action`.
     fn act(&mut self, t: usize, observation: &Observation, action: &mut [f64]);
@@ -39,7 +39,7 @@ pub enum NoiseSpec {
         /// Stationary standard deviation, positive.
         sigma: f64,
     },
-    /// Not noise: the closed-loop planner of [`crate::planner`] through the variant's own
+    /// Not noise: the closed-loop planner of [`Planner`](crate::Planner) through the variant's own
     /// simulator (a behaviour policy that locomotes). Rollouts under it plan on the first
     /// variant; a paired second variant replays the first one's actions.
     Planner(crate::planner::PlannerSpec),

@@ -1,14 +1,5 @@
 //! Trajectories: single rollouts, paired rollouts of two morphology variants, and parallel
 //! collection over many (variant, seed) jobs.
-//!
-//! Paired rollouts are the paper's paired-morphology data: two variants start from one state
-//! at the aligned pose (a state of the first variant and its counterpart on the second, see
-//! [`crate::transfer`]) and are driven by the same normalized action sequence.
-//!
-//! Parallel collection runs each job on its own [`LocomotionEnv`] (its own `mjData`, a shared
-//! read-only `Model`) inside the caller's rayon pool. Every random number of a job comes from
-//! the job's seed, and results are returned in job order, so the output does not depend on
-//! the number of threads.
 
 use crate::data::WarningCounts;
 use crate::env::{Env, EnvConfig, LocomotionEnv, Observation, ResetNoise};
@@ -25,6 +16,15 @@ use std::sync::Arc;
 /// One episode (or fixed-length segment) of a task on one variant. Arrays are flat and
 /// row-major; state-indexed arrays have `len() + 1` rows (the initial state first),
 /// step-indexed arrays `len()` rows.
+///
+/// Paired rollouts are the paper's paired-morphology data: two variants start from one state
+/// at the aligned pose (a state of the first variant and its counterpart on the second, see
+/// [`Aligner`](crate::Aligner)) and are driven by the same normalized action sequence.
+///
+/// Parallel collection runs each job on its own [`LocomotionEnv`] (its own `mjData`, a shared
+/// read-only `Model`) inside the caller's rayon pool. Every random number of a job comes from
+/// the job's seed, and results are returned in job order, so the output does not depend on
+/// the number of threads.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trajectory {
     /// The task.
@@ -245,7 +245,7 @@ pub fn noise_rollout(
     rollout(env, seed, &mut policy, steps)
 }
 
-/// Runs one episode reset with `seed` under the simulator planner of [`crate::planner`],
+/// Runs one episode reset with `seed` under the simulator planner of [`Planner`](crate::Planner),
 /// stopping early as [`rollout_from`] does.
 pub fn rollout_with_planner(
     env: &mut LocomotionEnv,

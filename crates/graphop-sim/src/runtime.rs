@@ -1,16 +1,4 @@
 //! Process-wide MuJoCo set-up: the library version check and the error/warning handlers.
-//!
-//! [`ensure_ready`] runs once, before the first model is loaded:
-//! - it refuses a `libmujoco` whose `mj_version()` differs from the `mjVERSION_HEADER` the
-//!   bindings were generated from (bindings against another version read wrong fields
-//!   silently);
-//! - it installs `mju_user_error` and `mju_user_warning`. MuJoCo's default error handler
-//!   writes `MUJOCO_LOG.TXT`, waits for Enter and exits the process. Ours prints the message
-//!   to stderr and aborts: it must neither return into MuJoCo (which would continue with a
-//!   corrupt state) nor unwind through C. Inputs are validated on the Rust side so that this
-//!   handler is reached only by genuine internal failures (e.g. MuJoCo's stack overflowing).
-//!   The warning handler keeps the most recent messages of the calling thread, readable with
-//!   [`take_warning_messages`]; the machine-readable counters are on every step result.
 
 use crate::error::SimError;
 use std::cell::RefCell;
@@ -30,6 +18,18 @@ static READY: OnceLock<Result<(), (i32, i32)>> = OnceLock::new();
 ///
 /// Called by every constructor of [`crate::Model`]; calling it directly is only needed to
 /// check the installation early.
+///
+/// [`ensure_ready`] runs once, before the first model is loaded:
+/// - it refuses a `libmujoco` whose `mj_version()` differs from the `mjVERSION_HEADER` the
+///   bindings were generated from (bindings against another version read wrong fields
+///   silently);
+/// - it installs `mju_user_error` and `mju_user_warning`. MuJoCo's default error handler
+///   writes `MUJOCO_LOG.TXT`, waits for Enter and exits the process. Ours prints the message
+///   to stderr and aborts: it must neither return into MuJoCo (which would continue with a
+///   corrupt state) nor unwind through C. Inputs are validated on the Rust side so that this
+///   handler is reached only by genuine internal failures (e.g. MuJoCo's stack overflowing).
+///   The warning handler keeps the most recent messages of the calling thread, readable with
+///   [`take_warning_messages`]; the machine-readable counters are on every step result.
 pub fn ensure_ready() -> Result<(), SimError> {
     let state = READY.get_or_init(|| {
         // SAFETY: mj_version has no arguments and returns a constant of the library.

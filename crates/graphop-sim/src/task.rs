@@ -1,9 +1,5 @@
 //! The locomotion tasks and their gymnasium v5 constants: root joints, frame skip, reward
 //! weights, contact cost, healthy ranges, observation layout, reset noise and episode length.
-//!
-//! The constants follow gymnasium 1.x (`Hopper-v5`, `Walker2d-v5`, `HalfCheetah-v5`,
-//! `Swimmer-v5`, `Ant-v5`). The reward and health rules are pure functions of the state, so
-//! they can be tested on hand-built states without a simulator.
 
 use std::fmt;
 use std::str::FromStr;
@@ -12,6 +8,10 @@ use crate::error::SimError;
 
 /// A locomotion task family (the paper's Hopper, Walker2d and HalfCheetah benchmarks, and
 /// gymnasium's Swimmer and Ant).
+///
+/// The constants follow gymnasium 1.x (`Hopper-v5`, `Walker2d-v5`, `HalfCheetah-v5`,
+/// `Swimmer-v5`, `Ant-v5`). The reward and health rules are pure functions of the state, so
+/// they can be tested on hand-built states without a simulator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Task {
     /// One-legged hopper (`Hopper-v5`).

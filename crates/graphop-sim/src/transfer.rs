@@ -1,24 +1,4 @@
 //! The paper's aligned pose: a state of one variant of a family carried onto another.
-//!
-//! Two variants of a family share their joints, so a state of one has a natural counterpart
-//! on the other: every generalized coordinate keeps its displacement from its own model's
-//! reference configuration (`qpos − qpos0`: the same joint angles, the root at the same
-//! offset from each model's own reference height) and the velocities are copied. Variants
-//! reset with the same normalized noise start exactly at counterparts of each other. The
-//! orientation quaternion of a free or ball joint keeps its rotation from the reference one:
-//! `q_to = q0_to ⊗ q0_from⁻¹ ⊗ q` (with equal reference orientations, as between variants of
-//! a family, the source's quaternion itself).
-//!
-//! A longer leg would then start deeper in the floor than the shorter one did, and MuJoCo's
-//! contact solver would throw it out of the floor at the first step. So the root is raised
-//! along its vertical coordinate until the target's deepest floor penetration is no deeper
-//! than the source's (one shift suffices: raising the root moves every geom up by the same
-//! amount). The vertical coordinate is the root slide joint that moves the root straight up
-//! (`rootz` of the planar xz robots) or the height `qpos[2]` of a free root joint (Ant). A
-//! root that moves only in the horizontal plane (Swimmer: slides along x and y, a hinge about
-//! z) has none: its lift is 0, and a transfer that would need one is refused (Swimmer's
-//! bodies do not collide with the floor, so it never does). Copying raw `qpos` instead is
-//! not a fair transfer.
 
 use std::sync::Arc;
 
@@ -29,7 +9,27 @@ use crate::model::{JointType, Model};
 /// Probe displacement used to find the vertical root coordinate.
 const PROBE: f64 = 1e-3;
 
-/// Carries states of one model onto another model of the same family ([module docs](self)).
+/// Carries states of one model onto another model of the same family.
+///
+/// Two variants of a family share their joints, so a state of one has a natural counterpart
+/// on the other: every generalized coordinate keeps its displacement from its own model's
+/// reference configuration (`qpos − qpos0`: the same joint angles, the root at the same
+/// offset from each model's own reference height) and the velocities are copied. Variants
+/// reset with the same normalized noise start exactly at counterparts of each other. The
+/// orientation quaternion of a free or ball joint keeps its rotation from the reference one:
+/// `q_to = q0_to ⊗ q0_from⁻¹ ⊗ q` (with equal reference orientations, as between variants of
+/// a family, the source's quaternion itself).
+///
+/// A longer leg would then start deeper in the floor than the shorter one did, and MuJoCo's
+/// contact solver would throw it out of the floor at the first step. So the root is raised
+/// along its vertical coordinate until the target's deepest floor penetration is no deeper
+/// than the source's (one shift suffices: raising the root moves every geom up by the same
+/// amount). The vertical coordinate is the root slide joint that moves the root straight up
+/// (`rootz` of the planar xz robots) or the height `qpos[2]` of a free root joint (Ant). A
+/// root that moves only in the horizontal plane (Swimmer: slides along x and y, a hinge about
+/// z) has none: its lift is 0, and a transfer that would need one is refused (Swimmer's
+/// bodies do not collide with the floor, so it never does). Copying raw `qpos` instead is
+/// not a fair transfer.
 pub struct Aligner {
     from: Data,
     to: Data,

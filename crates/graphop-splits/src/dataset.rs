@@ -459,7 +459,7 @@ fn meta(family: &str, sides: &[&PreparedVariant], config: &CollectionConfig) -> 
         edge_features: names(&EDGE_FEATURE_NAMES),
         node_static: names(&NODE_STATIC_NAMES),
         edge_static: names(&EDGE_STATIC_NAMES),
-        mujoco_version: graphop_sim::runtime::bound_version(),
+        mujoco_version: graphop_sim::bound_version(),
     }
 }
 

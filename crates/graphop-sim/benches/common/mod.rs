@@ -25,7 +25,7 @@ pub struct RawSim {
 impl RawSim {
     pub fn load(task: Task) -> RawSim {
         // The version check and error handlers of graphop-sim, installed once per process.
-        graphop_sim::runtime::ensure_ready().expect("MuJoCo 2.2.2");
+        graphop_sim::ensure_ready().expect("MuJoCo 2.2.2");
         let path = CString::new(canonical_path(task).to_str().expect("UTF-8 path")).unwrap();
         let mut error = [0 as std::ffi::c_char; 1000];
         // SAFETY: path is NUL-terminated, the VFS is null (load from disk), the error
