@@ -1,28 +1,4 @@
-//! The skeleton of TD-MPC2's online loop, generic over the environment and the learner:
-//! a replay buffer of finished episodes sampled as fixed-length segments, seed steps of
-//! uniform random actions, one burst of pretraining updates when the seed steps end, then
-//! `updates_per_step` updates per environment step. One morphology per episode, drawn from
-//! a mixture of environments.
-//!
-//! Every random choice of the loop (environment and reset seed of an episode, seed-step
-//! actions) is a pure function of [`OnlineConfig::seed`] and a counter (the episode number,
-//! the step number), so the loop's random state is its counters; the learner draws its
-//! segments and planner noise the same way (see [`Learner`]).
-//!
-//! # Checkpoints
-//!
-//! With [`OnlineConfig::checkpoint`] set, the loop writes its state every `every`
-//! environment steps (and after the last one): `online-<step>.json` (written under a
-//! temporary name and renamed) holds the step and episode counters, the finished episodes'
-//! statistics, the replay buffer, the running episode (its reset seed, the actions taken so
-//! far and what was stored) and the learner's in-episode state; then the learner writes its
-//! own checkpoint ([`Learner::save_checkpoint`]: model, optimizer, target networks). The two
-//! newest loop files are kept, so a kill between the two writes leaves a loop state that
-//! matches the learner's last checkpoint by its update count. Restarted with the same
-//! configuration, [`run_online`] resumes from the newest matching state: it replays the
-//! running episode's actions from its reset seed (the simulator is deterministic), checks
-//! that the replay reproduces the stored observation, and continues, ending bit-identical
-//! to a run that was never interrupted.
+//! TD-MPC2's online loop, generic over the environment and the learner.
 
 use crate::error::PlanError;
 use crate::eval::Controller;
@@ -455,6 +431,32 @@ fn replay<E: Env, L: Learner<E>>(
 /// after every later step; the learner fails (an error, not a skip) while the buffer holds
 /// no segment, so the seed steps must let at least one long enough episode finish. Episodes
 /// enter the buffer when they finish; an unfinished last episode is dropped.
+///
+/// The skeleton of TD-MPC2's online loop, generic over the environment and the learner:
+/// a replay buffer of finished episodes sampled as fixed-length segments, seed steps of
+/// uniform random actions, one burst of pretraining updates when the seed steps end, then
+/// `updates_per_step` updates per environment step. One morphology per episode, drawn from
+/// a mixture of environments.
+///
+/// Every random choice of the loop (environment and reset seed of an episode, seed-step
+/// actions) is a pure function of [`OnlineConfig::seed`] and a counter (the episode number,
+/// the step number), so the loop's random state is its counters; the learner draws its
+/// segments and planner noise the same way (see [`Learner`]).
+///
+/// # Checkpoints
+///
+/// With [`OnlineConfig::checkpoint`] set, the loop writes its state every `every`
+/// environment steps (and after the last one): `online-<step>.json` (written under a
+/// temporary name and renamed) holds the step and episode counters, the finished episodes'
+/// statistics, the replay buffer, the running episode (its reset seed, the actions taken so
+/// far and what was stored) and the learner's in-episode state; then the learner writes its
+/// own checkpoint ([`Learner::save_checkpoint`]: model, optimizer, target networks). The two
+/// newest loop files are kept, so a kill between the two writes leaves a loop state that
+/// matches the learner's last checkpoint by its update count. Restarted with the same
+/// configuration, [`run_online`] resumes from the newest matching state: it replays the
+/// running episode's actions from its reset seed (the simulator is deterministic), checks
+/// that the replay reproduces the stored observation, and continues, ending bit-identical
+/// to a run that was never interrupted.
 pub fn run_online<E: Env, L: Learner<E>>(
     envs: &mut [E],
     learner: &mut L,

@@ -1,6 +1,4 @@
-//! Planning evaluation over any environment: episodes under a controller (a planner, a
-//! uniform-random policy, the oracle) with health termination on, and the return
-//! normalization between random and oracle.
+//! Planning evaluation over any environment.
 
 use crate::error::PlanError;
 use crate::model::PlanningModel;
@@ -60,6 +58,10 @@ pub struct Episode {
 }
 
 /// Runs one episode from `env.reset(seed)` until it ends, or for at most `max_steps` steps.
+///
+/// Planning evaluation over any environment: episodes under a controller (a planner, a
+/// uniform-random policy, the oracle) with health termination on, and the return
+/// normalization between random and oracle.
 pub fn run_episode<E: EvaluationEnv, C: Controller<E>>(
     env: &mut E,
     controller: &mut C,

@@ -1,27 +1,4 @@
-//! The locomotion tasks' known rewards over decoded physical quantities, for the
-//! known-reward diagnostic (paper Sec. "Reward, Value, and Variable-Action Heads": "known
-//! MuJoCo reward functions can be evaluated directly from predicted physical quantities,
-//! isolating transition quality from reward-model error").
-//!
-//! gymnasium's reward of a step is `w_f·(x' − x)/dt + healthy(s')·r_h − w_c·‖a‖²`
-//! ([`graphop_sim::TaskSpec::reward`]). From a decoded full state (`qpos ++ qvel`, as the
-//! oracle decodes) it is evaluated exactly. From a decoded gymnasium observation
-//! (`qpos[1..] ++ qvel`, as a world model's observation head predicts it) the root x is not
-//! observed, so the forward term uses the trapezoidal mean `(v + v')/2` of the root velocity
-//! `qvel[0]` before and after the step instead of the exact mean velocity (within a few
-//! hundredths for Hopper and Walker2d, but up to about 0.6 for HalfCheetah, whose root
-//! velocity swings within a step), and the health rule is
-//! applied to the decoded state with x = 0 (the rule does not read x).
-//!
-//! The observation leaves out the root's horizontal position: `qpos[0]` for the planar xz
-//! robots, `qpos[0..2]` for Swimmer and Ant (their excluded entries are 0 in the decoded
-//! state; no rule reads them). Ant's contact cost `w·Σ clip(cfrc_ext)²` needs the external
-//! contact forces: from the observation layout it is read from the observation's clipped
-//! `cfrc_ext[1..]` tail (the world's row is zero; the sum is not in numpy's order, so equal
-//! to gymnasium's within rounding); a full state `qpos ++ qvel` does not determine them, so
-//! the known reward from a full state leaves the contact cost out (it is not estimated).
-//! Ant's forward progress is the torso's `xpos`, which for its free root is `qpos[0..3]` at
-//! the step's last integrator stage; the full-state layout reads `qpos[0]` after the step.
+//! The locomotion tasks' known rewards over decoded physical quantities.
 
 use crate::model::KnownReward;
 use graphop_sim::{Task, TaskSpec};
@@ -36,6 +13,31 @@ pub enum DecodedLayout {
 }
 
 /// A task's reward and termination rule on decoded states.
+///
+/// The locomotion tasks' known rewards over decoded physical quantities, for the
+/// known-reward diagnostic (paper Sec. "Reward, Value, and Variable-Action Heads": "known
+/// MuJoCo reward functions can be evaluated directly from predicted physical quantities,
+/// isolating transition quality from reward-model error").
+///
+/// gymnasium's reward of a step is `w_f·(x' − x)/dt + healthy(s')·r_h − w_c·‖a‖²`
+/// ([`graphop_sim::TaskSpec::reward`]). From a decoded full state (`qpos ++ qvel`, as the
+/// oracle decodes) it is evaluated exactly. From a decoded gymnasium observation
+/// (`qpos[1..] ++ qvel`, as a world model's observation head predicts it) the root x is not
+/// observed, so the forward term uses the trapezoidal mean `(v + v')/2` of the root velocity
+/// `qvel[0]` before and after the step instead of the exact mean velocity (within a few
+/// hundredths for Hopper and Walker2d, but up to about 0.6 for HalfCheetah, whose root
+/// velocity swings within a step), and the health rule is
+/// applied to the decoded state with x = 0 (the rule does not read x).
+///
+/// The observation leaves out the root's horizontal position: `qpos[0]` for the planar xz
+/// robots, `qpos[0..2]` for Swimmer and Ant (their excluded entries are 0 in the decoded
+/// state; no rule reads them). Ant's contact cost `w·Σ clip(cfrc_ext)²` needs the external
+/// contact forces: from the observation layout it is read from the observation's clipped
+/// `cfrc_ext[1..]` tail (the world's row is zero; the sum is not in numpy's order, so equal
+/// to gymnasium's within rounding); a full state `qpos ++ qvel` does not determine them, so
+/// the known reward from a full state leaves the contact cost out (it is not estimated).
+/// Ant's forward progress is the torso's `xpos`, which for its free root is `qpos[0..3]` at
+/// the step's last integrator stage; the full-state layout reads `qpos[0]` after the step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TaskReward {
     spec: TaskSpec,

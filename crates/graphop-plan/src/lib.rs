@@ -1,46 +1,44 @@
 //! TD-MPC2-style MPPI planning over graph world models with a per-morphology action
 //! dimension (paper Sec. "Model-Based Control with Variable Graphs").
 //!
-//! - [`model`]: the [`PlanningModel`] trait (encode once, replicate, batched step with
+//! The API:
+//! - the model interface: [`PlanningModel`] (encode once, replicate, batched step with
 //!   reward, terminal value, policy prior, optional decoder) and [`KnownReward`];
-//! - [`config`]: [`MppiConfig`] and its `reference()` preset;
-//! - [`mppi`]: the planner [`Mppi`], its warm start and the elite update;
-//! - [`known_reward`]: the locomotion rewards on decoded states, for the known-reward
-//!   diagnostic;
-//! - [`oracle`]: the true simulator as a planning model, for oracle MPPI;
-//! - [`point_mass`]: a known-dynamics test environment and its exact model;
-//! - [`wm_planner`]: any `graphop_wm::WorldModel` bound to one morphology as a
-//!   [`PlanningModel`] ([`WorldModelPlanner`]);
-//! - [`wm_parallel`]: the same with the candidates split over model copies on rayon
-//!   workers ([`ParallelWorldModelPlanner`]);
-//! - [`agent`]: the online loop (replay buffer of segments, seed steps, updates per step,
-//!   checkpoints and bit-identical resume) over a [`agent::Learner`];
-//! - [`online_agent`]: the TD-MPC2-style [`OnlineAgent`] over a graph world model, trained
-//!   with graphop-wm's trainer through [`ReplaySource`];
-//! - [`perf`]: the reference planning step on GraphOp-WM as a timed workload, and its
-//!   FLOP count;
-//! - [`eval`]: episodes under a controller with health termination on, and the return
-//!   normalization between random and oracle.
+//! - the planner: [`Mppi`] with [`MppiConfig`] (and its `reference()` preset), its
+//!   [`WarmStart`] and [`Plan`];
+//! - models to plan through: [`WorldModelPlanner`] (any `graphop_wm::WorldModel` bound to one
+//!   morphology), [`ParallelWorldModelPlanner`] (the same with the candidates split over
+//!   model copies on rayon workers), [`SimModel`] (the true simulator, for oracle MPPI) and
+//!   [`PointMassModel`] (the exact model of the known-dynamics [`PointMassEnv`]);
+//! - the known-reward diagnostic: [`TaskReward`] over a [`DecodedLayout`];
+//! - evaluation: [`run_episode`] / [`run_episodes`] under a [`Controller`] with health
+//!   termination on, and [`normalized_return`] between random and oracle;
+//! - the online loop: [`run_online`] over a [`Learner`] (replay buffer of segments, seed
+//!   steps, updates per step, checkpoints and bit-identical resume), and the TD-MPC2-style
+//!   [`OnlineAgent`] trained with graphop-wm's trainer through [`ReplaySource`];
+//! - [`perf`]: the reference planning step on GraphOp-WM as a timed workload, and its FLOP
+//!   count.
 //!
-//! The action dimension is read from the model at every call: one planner serves
-//! morphologies with different actuator counts in the same process, without padding.
+//! Errors are [`PlanError`]. The action dimension is read from the model at every call: one
+//! planner serves morphologies with different actuator counts in the same process, without
+//! padding.
 
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod agent;
-pub mod config;
-pub mod error;
-pub mod eval;
-pub mod known_reward;
-pub mod model;
-pub mod mppi;
-pub mod online_agent;
-pub mod oracle;
+mod agent;
+mod config;
+mod error;
+mod eval;
+mod known_reward;
+mod model;
+mod mppi;
+mod online_agent;
+mod oracle;
 pub mod perf;
-pub mod point_mass;
-pub mod wm_parallel;
-pub mod wm_planner;
+mod point_mass;
+mod wm_parallel;
+mod wm_planner;
 
 pub use agent::{
     Checkpointing, Learner, OnlineConfig, OnlineReport, ReplayBuffer, Segment, StoredEpisode,

@@ -1,30 +1,4 @@
-//! The model interface MPPI plans through: [`PlanningModel`].
-//!
-//! The planner needs five batched operations of a model bound to one morphology (paper
-//! Sec. "Model-Based Control with Variable Graphs"): encode the current observation once,
-//! replicate that state across candidates, step a batch of candidates under per-actuator
-//! actions (reward and next state), a terminal value, and a policy-prior sample. A decoder
-//! of physical quantities is optional and serves the known-reward diagnostic (paper
-//! Sec. "Reward, Value, and Variable-Action Heads").
-//!
-//! Batches are plain row-major `f32` buffers: actions of `n` candidates are `n × A`, where
-//! `A = action_dim()` is the current morphology's actuator count. All candidates of one
-//! MPPI iteration go through a single [`PlanningModel::rollout`] call; its provided
-//! implementation is built from [`PlanningModel::step`], and a model may override it (the
-//! true-simulator oracle does, to run candidates in parallel).
-//!
-//! # Adapting a world model
-//!
-//! A learned `graphop_wm::WorldModel` becomes a `PlanningModel` through
-//! [`crate::WorldModelPlanner`], bound to one morphology for an episode: it prepares the
-//! morphology once (the morphology encoder runs outside the planning loop), caches its
-//! context repeated for the `policy_samples` and the `samples` candidates, and maps
-//! `encode` / `replicate` / `step` (reward `r̂(z, a)` then `z' = d(z, a)`, no termination
-//! head: all `false`) / `terminal_value` (`V(z)` or `V̄(z)`) / `sample_policy`
-//! (`tanh(μ + σ·ε)` from the edge policy's `(μ, log σ)`) / `decode` (the observation head)
-//! onto the model's no-grad calls. [`crate::ParallelWorldModelPlanner`] splits the
-//! candidates over model copies. Action rows are in actuator order, the order of
-//! [`graphop_sim::Env::step`]'s action.
+//! The model interface MPPI plans through.
 
 use rand_chacha::ChaCha8Rng;
 
@@ -65,9 +39,37 @@ pub struct Rollout {
 
 /// A dynamics model bound to the current morphology, as MPPI uses it.
 ///
-/// Implemented by the true simulator ([`crate::oracle::SimModel`]), by the known-dynamics
-/// test model ([`crate::point_mass::PointMassModel`]), and — through an adapter binding a
+/// Implemented by the true simulator ([`SimModel`](crate::SimModel)), by the known-dynamics
+/// test model ([`PointMassModel`](crate::PointMassModel)), and — through an adapter binding a
 /// world model to one morphology graph — by every learned world model.
+///
+/// The model interface MPPI plans through: [`PlanningModel`].
+///
+/// The planner needs five batched operations of a model bound to one morphology (paper
+/// Sec. "Model-Based Control with Variable Graphs"): encode the current observation once,
+/// replicate that state across candidates, step a batch of candidates under per-actuator
+/// actions (reward and next state), a terminal value, and a policy-prior sample. A decoder
+/// of physical quantities is optional and serves the known-reward diagnostic (paper
+/// Sec. "Reward, Value, and Variable-Action Heads").
+///
+/// Batches are plain row-major `f32` buffers: actions of `n` candidates are `n × A`, where
+/// `A = action_dim()` is the current morphology's actuator count. All candidates of one
+/// MPPI iteration go through a single [`PlanningModel::rollout`] call; its provided
+/// implementation is built from [`PlanningModel::step`], and a model may override it (the
+/// true-simulator oracle does, to run candidates in parallel).
+///
+/// # Adapting a world model
+///
+/// A learned `graphop_wm::WorldModel` becomes a `PlanningModel` through
+/// [`WorldModelPlanner`](crate::WorldModelPlanner), bound to one morphology for an episode: it prepares the
+/// morphology once (the morphology encoder runs outside the planning loop), caches its
+/// context repeated for the `policy_samples` and the `samples` candidates, and maps
+/// `encode` / `replicate` / `step` (reward `r̂(z, a)` then `z' = d(z, a)`, no termination
+/// head: all `false`) / `terminal_value` (`V(z)` or `V̄(z)`) / `sample_policy`
+/// (`tanh(μ + σ·ε)` from the edge policy's `(μ, log σ)`) / `decode` (the observation head)
+/// onto the model's no-grad calls. [`ParallelWorldModelPlanner`](crate::ParallelWorldModelPlanner) splits the
+/// candidates over model copies. Action rows are in actuator order, the order of
+/// [`graphop_sim::Env::step`]'s action.
 pub trait PlanningModel {
     /// What [`PlanningModel::encode`] reads: the current observation.
     type Observation: ?Sized;

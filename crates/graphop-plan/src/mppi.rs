@@ -1,20 +1,4 @@
-//! MPPI as TD-MPC2 runs it, over any [`PlanningModel`] and with the current morphology's
-//! action dimension (paper Sec. "Model-Based Control with Variable Graphs", Eq. (planning
-//! objective): `A* = argmax_A Σ_{k<K} γ^k r̂_{t+k} + γ^K V(Ẑ_{t+K})`).
-//!
-//! One decision:
-//! 1. encode the observation once;
-//! 2. roll `policy_samples` trajectories with the policy prior (sampled, not its mean);
-//!    they occupy candidate slots `0..policy_samples` and stay fixed across iterations;
-//! 3. start the Gaussian at the previous decision's mean shifted by one step (last step 0;
-//!    zeros on the first step of an episode) with std `max_std` everywhere;
-//! 4. per iteration: draw the other candidates `clamp(mean + std·ε, -1, 1)`, score all
-//!    candidates with ONE batched [`PlanningModel::rollout`], keep the top `elites`, weight
-//!    them `w ∝ exp(temperature·(v − max v))`, and set mean and std to the weighted moments
-//!    (std clamped to `[min_std, max_std]`, no momentum);
-//! 5. draw one elite of the last iteration from Categorical(w), take its first action, add
-//!    `N(0, std_0²)` noise in training mode, clamp to `[-1, 1]`, and store the weighted mean
-//!    as the next warm start.
+//! MPPI as TD-MPC2 runs it.
 
 use crate::config::MppiConfig;
 use crate::error::PlanError;
@@ -329,6 +313,24 @@ pub struct Plan {
 }
 
 /// The MPPI planner: a validated configuration, a seeded random stream and scratch buffers.
+///
+/// MPPI as TD-MPC2 runs it, over any [`PlanningModel`] and with the current morphology's
+/// action dimension (paper Sec. "Model-Based Control with Variable Graphs", Eq. (planning
+/// objective): `A* = argmax_A Σ_{k<K} γ^k r̂_{t+k} + γ^K V(Ẑ_{t+K})`).
+///
+/// One decision:
+/// 1. encode the observation once;
+/// 2. roll `policy_samples` trajectories with the policy prior (sampled, not its mean);
+///    they occupy candidate slots `0..policy_samples` and stay fixed across iterations;
+/// 3. start the Gaussian at the previous decision's mean shifted by one step (last step 0;
+///    zeros on the first step of an episode) with std `max_std` everywhere;
+/// 4. per iteration: draw the other candidates `clamp(mean + std·ε, -1, 1)`, score all
+///    candidates with ONE batched [`PlanningModel::rollout`], keep the top `elites`, weight
+///    them `w ∝ exp(temperature·(v − max v))`, and set mean and std to the weighted moments
+///    (std clamped to `[min_std, max_std]`, no momentum);
+/// 5. draw one elite of the last iteration from Categorical(w), take its first action, add
+///    `N(0, std_0²)` noise in training mode, clamp to `[-1, 1]`, and store the weighted mean
+///    as the next warm start.
 #[derive(Clone, Debug)]
 pub struct Mppi {
     config: MppiConfig,

@@ -1,18 +1,4 @@
-//! The TD-MPC2-style online agent over a graph world model: [`OnlineAgent`] is a
-//! [`Learner`] that plans with MPPI through its current model (policy prior and terminal
-//! value included) and trains that model with graphop-wm's [`Trainer`] on segments of its
-//! replay buffer, served through graphop-morph's [`SegmentSource`] ([`ReplaySource`]).
-//!
-//! Episodes of one run may come from morphologies with different actuator counts: the
-//! buffer stores each step's dynamic graph features ([`StepRecord`]), and a batch packs
-//! segments of several morphologies with their static graphs, as the offline datasets do.
-//! The termination flag of a segment's last transition is the episode's own (health
-//! termination is on online, as in gymnasium), and the TD target `r + γ(1 − d)V̄` reads it.
-//!
-//! Random state: the planner is reseeded at every environment step from `(seed, step)`, and
-//! the trainer draws batch `k` from `(seed, k)`; with the trainer's checkpoints (parameters,
-//! Adam moments, target value, Q scale) and the warm start saved by the loop, a resumed run
-//! is bit-identical to an uninterrupted one.
+//! The TD-MPC2-style online agent over a graph world model.
 
 use crate::agent::{Learner, ReplayBuffer};
 use crate::config::MppiConfig;
@@ -288,6 +274,22 @@ pub struct AgentConfig {
 const STREAM_PLAN: u64 = 21;
 
 /// The online agent: MPPI through the current world model, trained from its replay buffer.
+///
+/// The TD-MPC2-style online agent over a graph world model: [`OnlineAgent`] is a
+/// [`Learner`] that plans with MPPI through its current model (policy prior and terminal
+/// value included) and trains that model with graphop-wm's [`Trainer`] on segments of its
+/// replay buffer, served through graphop-morph's [`SegmentSource`] ([`ReplaySource`]).
+///
+/// Episodes of one run may come from morphologies with different actuator counts: the
+/// buffer stores each step's dynamic graph features ([`StepRecord`]), and a batch packs
+/// segments of several morphologies with their static graphs, as the offline datasets do.
+/// The termination flag of a segment's last transition is the episode's own (health
+/// termination is on online, as in gymnasium), and the TD target `r + γ(1 − d)V̄` reads it.
+///
+/// Random state: the planner is reseeded at every environment step from `(seed, step)`, and
+/// the trainer draws batch `k` from `(seed, k)`; with the trainer's checkpoints (parameters,
+/// Adam moments, target value, Q scale) and the warm start saved by the loop, a resumed run
+/// is bit-identical to an uninterrupted one.
 pub struct OnlineAgent<M: WorldModel + Trainable + Clone = GraphOpWm> {
     trainer: Trainer<M>,
     /// The planner's copy of the model (the trainer owns the trained one), synced after

@@ -1,16 +1,4 @@
-//! The oracle: MPPI that plans with the true simulator (copies of the real MuJoCo state),
-//! with the same budget as the learned model, so planning returns can be normalized
-//! between a random policy and this upper reference.
-//!
-//! A candidate's state is an exact [`Snapshot`] of MuJoCo's state (qpos, qvel, activations,
-//! controls, the solver's warm start, time). Each simulated step restores it into a scratch
-//! [`LocomotionEnv`] of the same compiled model ([`LocomotionEnv::restore_for_step`], no
-//! `mj_resetData`), steps it with the task's frame skip, reward and health rule, and takes the
-//! snapshot again, so a candidate that repeats the real actions reproduces the real
-//! trajectory bit for bit.
-//!
-//! The true simulator has no value function: the terminal value is 0. A step whose
-//! simulation diverges counts as terminal with reward 0.
+//! The oracle: MPPI through the true simulator.
 
 use crate::error::PlanError;
 use crate::eval::{Controller, write_action};
@@ -57,6 +45,20 @@ pub struct SimStates {
 }
 
 /// The true simulator as a [`PlanningModel`], for one variant of a task family.
+///
+/// The oracle: MPPI that plans with the true simulator (copies of the real MuJoCo state),
+/// with the same budget as the learned model, so planning returns can be normalized
+/// between a random policy and this upper reference.
+///
+/// A candidate's state is an exact [`Snapshot`] of MuJoCo's state (qpos, qvel, activations,
+/// controls, the solver's warm start, time). Each simulated step restores it into a scratch
+/// [`LocomotionEnv`] of the same compiled model ([`LocomotionEnv::restore_for_step`], no
+/// `mj_resetData`), steps it with the task's frame skip, reward and health rule, and takes the
+/// snapshot again, so a candidate that repeats the real actions reproduces the real
+/// trajectory bit for bit.
+///
+/// The true simulator has no value function: the terminal value is 0. A step whose
+/// simulation diverges counts as terminal with reward 0.
 pub struct SimModel {
     workers: Vec<LocomotionEnv>,
     nq: usize,

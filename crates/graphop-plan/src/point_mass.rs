@@ -1,10 +1,4 @@
-//! A known-dynamics test environment: a point mass in `D` dimensions driven to a goal, with
-//! one actuator per dimension, and its exact model.
-//!
-//! Dynamics (semi-implicit Euler, per dimension `j`, action `a_j ∈ [-1, 1]`):
-//! `v' = damping·v + dt·gain·a`, `p' = p + dt·v'`. Reward of a step: `−‖p' − goal‖ −
-//! ctrl_cost·‖a‖²`. No terminal states; episodes are truncated after `max_steps`.
-//! The observation vector is `p ++ v`; it is the full state, so the model is exact.
+//! A known-dynamics test environment and its exact model.
 
 use crate::error::PlanError;
 use crate::eval::EvaluationEnv;
@@ -79,6 +73,14 @@ impl PointMassSpec {
 }
 
 /// The point-mass task as a graphop-sim [`Env`].
+///
+/// A known-dynamics test environment: a point mass in `D` dimensions driven to a goal, with
+/// one actuator per dimension, and its exact model.
+///
+/// Dynamics (semi-implicit Euler, per dimension `j`, action `a_j ∈ [-1, 1]`):
+/// `v' = damping·v + dt·gain·a`, `p' = p + dt·v'`. Reward of a step: `−‖p' − goal‖ −
+/// ctrl_cost·‖a‖²`. No terminal states; episodes are truncated after `max_steps`.
+/// The observation vector is `p ++ v`; it is the full state, so the model is exact.
 #[derive(Clone, Debug)]
 pub struct PointMassEnv {
     spec: PointMassSpec,

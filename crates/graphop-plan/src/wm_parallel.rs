@@ -1,11 +1,4 @@
-//! [`ParallelWorldModelPlanner`]: the world-model adapter of [`crate::wm_planner`] with the
-//! candidates of an MPPI iteration split into contiguous chunks, one per worker, each chunk
-//! one batched no-grad pass per rollout step on the worker's own copy of the model.
-//!
-//! GraphOp-WM's no-grad passes run their matrix products sequentially, so on a multi-core
-//! CPU the planner's parallelism lives here, above the kernels: the workers are rayon tasks
-//! of the global pool. Every candidate row goes through the same kernels as in the
-//! single-worker adapter; only the batch it shares a pass with changes.
+//! The world-model adapter with candidates split over model copies.
 
 use crate::model::{Decoded, PlanningModel, Rollout, Transition};
 use crate::wm_planner::{TerminalValue, WorldModelPlanner};
@@ -23,6 +16,15 @@ struct Worker<M> {
 
 /// A world model bound to one morphology whose [`PlanningModel::rollout`] runs on several
 /// copies of the model in parallel; every other call runs on the first copy.
+///
+/// [`ParallelWorldModelPlanner`]: the world-model adapter of [`WorldModelPlanner`](crate::WorldModelPlanner) with the
+/// candidates of an MPPI iteration split into contiguous chunks, one per worker, each chunk
+/// one batched no-grad pass per rollout step on the worker's own copy of the model.
+///
+/// GraphOp-WM's no-grad passes run their matrix products sequentially, so on a multi-core
+/// CPU the planner's parallelism lives here, above the kernels: the workers are rayon tasks
+/// of the global pool. Every candidate row goes through the same kernels as in the
+/// single-worker adapter; only the batch it shares a pass with changes.
 pub struct ParallelWorldModelPlanner<M: WorldModel + Clone + Send> {
     workers: Vec<Worker<M>>,
     action_dim: usize,

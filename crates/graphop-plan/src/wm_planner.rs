@@ -1,19 +1,4 @@
-//! Any [`graphop_wm::WorldModel`] as a [`PlanningModel`]: the adapter that binds a learned
-//! world model to one morphology for an episode (paper Sec. "Model-Based Control with
-//! Variable Graphs": "the planner replicates the current graph state across candidates").
-//!
-//! Work placement follows `docs/reference-workload.md` ("Details fixed"): the morphology encoder
-//! runs in [`WorldModelPlanner::new`] — once per episode, outside the timed planning step —
-//! and its context is repeated there for every batch size MPPI uses (one graph, the policy
-//! samples, the candidates), so a planning call only encodes the current observation once,
-//! rolls the policy prior once, and runs one batched no-grad pass per rollout step over all
-//! candidates of an iteration.
-//!
-//! The mapping onto the model: `step` is `(r̂(z, a), d(z, a))` through
-//! [`WorldModel::step`] (no termination head: all `false`), `terminal_value` is `V` or `V̄`
-//! ([`TerminalValue`]), `sample_policy` is `tanh(μ + σ·ε)` from the edge policy's
-//! `(μ, log σ)` per actuator, and `decode` is the observation head (gymnasium's observation
-//! layout, for [`crate::DecodedLayout::GymObservation`] in the known-reward mode).
+//! Any world model as a planning model.
 
 use crate::config::MppiConfig;
 use crate::model::{Decoded, PlanningModel, Transition};
@@ -49,6 +34,23 @@ fn input_error(what: &str, reason: String) -> WmError {
 /// Holds the model by mutable borrow, so that the same model serves episode after episode
 /// (and morphology after morphology, whatever their actuator counts) and can be trained
 /// between them.
+///
+/// Any [`graphop_wm::WorldModel`] as a [`PlanningModel`]: the adapter that binds a learned
+/// world model to one morphology for an episode (paper Sec. "Model-Based Control with
+/// Variable Graphs": "the planner replicates the current graph state across candidates").
+///
+/// Work placement follows `docs/reference-workload.md` ("Details fixed"): the morphology encoder
+/// runs in [`WorldModelPlanner::new`] — once per episode, outside the timed planning step —
+/// and its context is repeated there for every batch size MPPI uses (one graph, the policy
+/// samples, the candidates), so a planning call only encodes the current observation once,
+/// rolls the policy prior once, and runs one batched no-grad pass per rollout step over all
+/// candidates of an iteration.
+///
+/// The mapping onto the model: `step` is `(r̂(z, a), d(z, a))` through
+/// [`WorldModel::step`] (no termination head: all `false`), `terminal_value` is `V` or `V̄`
+/// ([`TerminalValue`]), `sample_policy` is `tanh(μ + σ·ε)` from the edge policy's
+/// `(μ, log σ)` per actuator, and `decode` is the observation head (gymnasium's observation
+/// layout, for [`crate::DecodedLayout::GymObservation`] in the known-reward mode).
 pub struct WorldModelPlanner<'m, M: WorldModel + ?Sized> {
     model: &'m mut M,
     /// The prepared context of one graph, then its repetitions, each with a distinct graph
