@@ -1,8 +1,4 @@
 //! `WmConfig`: sizes, ablation switches and loss weights of GraphOp-WM.
-//!
-//! [`WmConfig::reference`] is the `ref` configuration of `docs/reference-workload.md` (Hopper graphs);
-//! [`WmConfig::tiny`] is a small preset for tests. Configs read from TOML reject unknown
-//! fields and are range-checked by [`WmConfig::validate`].
 
 use crate::error::{Result, WmError};
 use serde::{Deserialize, Serialize};
@@ -194,6 +190,10 @@ impl Default for LossWeights {
 }
 
 /// The complete configuration of a GraphOp-WM model.
+///
+/// [`WmConfig::reference`] is the `ref` configuration of `docs/reference-workload.md` (Hopper graphs);
+/// [`WmConfig::tiny`] is a small preset for tests. Configs read from TOML reject unknown
+/// fields and are range-checked by [`WmConfig::validate`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WmConfig {

@@ -122,11 +122,6 @@ impl DataParallel {
         })
     }
 
-    /// Number of shards S.
-    pub fn shards(&self) -> usize {
-        self.shards.len()
-    }
-
     /// Records `model`'s objective on every shard of `batch` (and `pairs`), and writes the
     /// full batch's gradient into `grads` (overwritten) unless the loss is not finite, in
     /// which case `grads` is left zeroed and the returned total is not finite. The batch

@@ -1,8 +1,8 @@
 //! An analytic count of the floating-point operations of the dense layers, for reporting
 //! the achieved GFLOP/s of a training step (`cargo xtask perf train`).
 //!
-//! Every matrix product of the models with trained weights goes through [`crate::nn`]'s
-//! `Linear` and `Mlp`; each records `2·rows·in·out` forward FLOPs while a count is active
+//! Every matrix product of the models with trained weights goes through
+//! [`Linear`](crate::Linear) and [`Mlp`](crate::Mlp); each records `2·rows·in·out` forward FLOPs while a count is active
 //! ([`count`]). The backward pass is counted per layer from how its weights are read:
 //! trained weights cost `dX = dY·Wᵀ` and `dW = Xᵀ·dY` (2 × forward), detached weights only
 //! `dX` (1 × forward), nothing on a no-gradient tape or inside [`no_backward`] (encodings of
@@ -53,7 +53,7 @@ pub struct FlopCount {
     /// Backward FLOPs of the dense layers (see the module doc).
     pub backward: f64,
     /// Every recorded layer, in the order recorded (a worker's layers after the caller's
-    /// layers up to the point [`add`] merged them).
+    /// layers up to the point `add` merged them).
     pub layers: Vec<DenseLayer>,
 }
 

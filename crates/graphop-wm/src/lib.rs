@@ -7,13 +7,21 @@
 //! [`operator`] `A = I + Diag(d) + E Diag(w) Eᵀ + U Diag(s) Uᵀ`, `Ẑ' = Z + A B̄`;
 //! [`readout`] `g = [z_root; h_g]` feeds the [`heads`]; [`loss`] is Eq. (total_loss);
 //! [`trainer`] trains any [`trainer::Trainable`] over a `graphop_morph::SegmentSource`;
-//! [`world_model::WorldModel`] is the interface of the benchmark and the planner.
+//! [`WorldModel`] is the interface of the benchmark and the planner.
 //!
 //! Information separation is a property of types ([`graph_input`]): the encoder takes a
 //! [`graph_input::DynamicInput`], the basis and the gates [`graph_input::DynamicEdges`] —
 //! neither has a field for static attributes; only the morphology encoder (and the heads'
 //! `p_e`) take a [`graph_input::StaticInput`]. The `leak_static_into_basis` ablation is the
 //! one explicit exception ([`basis::LocalBasis::forward_leaky`]).
+//!
+//! At the crate root: the model [`GraphOpWm`] and its [`WmConfig`] ([`Ablation`],
+//! [`FeatureDims`], [`LossWeights`]); the [`WorldModel`] interface with its batches
+//! ([`MorphologyBatch`], [`ObservationBatch`], [`Latent`], [`MorphologyContext`]); the dense
+//! blocks [`Linear`] and [`Mlp`]; the train-only feature statistics [`Normalization`]; the
+//! error [`WmError`]. The paper's components stay modules (table below), as do
+//! [`baselines`] (the flat MLP and the message-passing GNN), [`trainer`], [`graph_input`]
+//! (the information-separated inputs), [`flops`] and [`perf`] (the timed reference step).
 //!
 //! | paper | module | test |
 //! |---|---|---|
@@ -36,29 +44,31 @@
 pub mod baselines;
 pub mod basis;
 pub mod basis_norm;
-pub mod config;
-pub mod data_parallel;
+mod config;
+mod data_parallel;
 pub mod encoder;
-pub mod error;
+mod error;
 pub mod flops;
 pub mod gates;
 pub mod graph_input;
 pub mod heads;
 pub mod loss;
-pub mod model;
+mod model;
 pub mod morphology_encoder;
-pub mod nn;
-pub mod normalization;
+mod nn;
+mod normalization;
 pub mod operator;
 pub mod perf;
 pub mod qr;
 pub mod readout;
 pub mod trainer;
-pub mod world_model;
+mod world_model;
 
 pub use config::{Ablation, FeatureDims, LossWeights, RolloutEdgeFeatures, WmConfig};
 pub use error::{Result, WmError};
-pub use model::GraphOpWm;
+pub use model::{GraphOpWm, OperatorFactors, Transition};
+pub use nn::{Linear, Mlp, ParamMode};
+pub use normalization::Normalization;
 pub use world_model::{
     Latent, MorphologyBatch, MorphologyContext, ObservationBatch, PolicyOutput, WorldModel,
 };

@@ -8,7 +8,7 @@
 //! - Observation anchor and decoder: MSE of the observation head (x^v) on every latent of the
 //!   rollout; the decoders (gymnasium layout) are anchored on increments (`decoder_loss`).
 //! - Every input and target is standardized by the model's train-only statistics
-//!   ([`crate::normalization`]) before the objective is recorded.
+//!   ([`Normalization`](crate::Normalization)) before the objective is recorded.
 //! - L_r, L_V, L_Q on `Ẑ_0..H−1` with `y = r + γ(1 − d) V̄(g(Z^tar_{t+1}))`, weighted by ρ^h.
 //! - L_op: `λ_d‖d_{m,t}‖² + λ_w‖w_{m,t}‖² + λ_s‖s_{m,t}‖₁` over the rollout, per graph.
 //! - L_pair, Eq. (pair_loss): teacher-forced on encodings of both morphologies; one basis
@@ -143,7 +143,7 @@ pub struct LossOptions {
     /// Seed of the policy's reparameterization noise.
     pub noise_seed: u64,
     /// Index of this batch's first segment in the batch whose noise stream it shares: a
-    /// data-parallel shard ([`crate::data_parallel`]) draws its segments' rows of the full
+    /// data-parallel shard (see [`TrainConfig::shards`](crate::trainer::TrainConfig::shards)) draws its segments' rows of the full
     /// batch's noise (0 for a whole batch).
     pub first_segment: usize,
 }

@@ -1,9 +1,4 @@
 //! `GraphOpWm`: the components of Sec. 4 assembled, with the transition of Algorithm 1.
-//!
-//! Every parameter lives in one [`ParamStore`] under the component's name (`encoder.*`,
-//! `basis.*`, `morphology.*`, `gates.*`, `readout.*`, `edge_embedding.*`, `reward.*`,
-//! `value.*`, `value_target.*`, `q{k}.*`, `policy.*`, `observation.*`, `decoder.*`, and the
-//! untrained feature statistics `norm.*`).
 
 use crate::basis::LocalBasis;
 use crate::basis_norm::basis_norm;
@@ -60,6 +55,11 @@ impl Clone for Scratch {
 }
 
 /// GraphOp-WM.
+///
+/// Every parameter lives in one [`ParamStore`] under the component's name (`encoder.*`,
+/// `basis.*`, `morphology.*`, `gates.*`, `readout.*`, `edge_embedding.*`, `reward.*`,
+/// `value.*`, `value_target.*`, `q{k}.*`, `policy.*`, `observation.*`, `decoder.*`, and the
+/// untrained feature statistics `norm.*`).
 #[derive(Clone, Debug)]
 pub struct GraphOpWm {
     cfg: WmConfig,

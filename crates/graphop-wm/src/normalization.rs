@@ -1,18 +1,4 @@
 //! Train-only per-feature normalization of every model's inputs and targets.
-//!
-//! Raw features span four orders of magnitude (joint velocities of ±10 rad/s next to
-//! positions of ±0.1 m, masses next to inertias), so every model of the crate reads and
-//! predicts standardized features: `(x − mean) / std` per column, with statistics fitted on
-//! training batches only ([`crate::trainer::Trainer`] fits them from its `SegmentSource`
-//! before the first step). The statistics live in the model's `ParamStore` under `norm.*` as
-//! non-trained `2 × F` tensors (row 0 the mean, row 1 the std), so checkpoints carry them and
-//! a resumed run reads the same values. A fresh model holds the identity (mean 0, std 1).
-//!
-//! The gymnasium observation `[root qpos without x, q of each joint, root qvel, q̇ of each
-//! joint]` is normalized layout-aware: the root columns per column, the joint columns with
-//! statistics pooled over joints, so that one set of statistics serves every graph size.
-//! Its one-step increments `o_{t+1} − o_t` get their own scale (`norm.delta_*`), the unit of
-//! the increment-anchored decoder loss (see [`crate::loss`]).
 
 use crate::error::{Result, input_err};
 use crate::loss::{TrainingBatch, TrainingPairs};
@@ -24,6 +10,20 @@ use graphop_tensor::{ParamId, ParamStore, Tensor};
 const MIN_STD: f64 = 1e-6;
 
 /// Parameter ids of the normalization statistics of one model.
+///
+/// Raw features span four orders of magnitude (joint velocities of ±10 rad/s next to
+/// positions of ±0.1 m, masses next to inertias), so every model of the crate reads and
+/// predicts standardized features: `(x − mean) / std` per column, with statistics fitted on
+/// training batches only ([`Trainer`](crate::trainer::Trainer) fits them from its `SegmentSource`
+/// before the first step). The statistics live in the model's `ParamStore` under `norm.*` as
+/// non-trained `2 × F` tensors (row 0 the mean, row 1 the std), so checkpoints carry them and
+/// a resumed run reads the same values. A fresh model holds the identity (mean 0, std 1).
+///
+/// The gymnasium observation `[root qpos without x, q of each joint, root qvel, q̇ of each
+/// joint]` is normalized layout-aware: the root columns per column, the joint columns with
+/// statistics pooled over joints, so that one set of statistics serves every graph size.
+/// Its one-step increments `o_{t+1} − o_t` get their own scale (`norm.delta_*`), the unit of
+/// the increment-anchored decoder loss (see [`loss`](crate::loss)).
 #[derive(Clone, Debug)]
 pub struct Normalization {
     node: ParamId,

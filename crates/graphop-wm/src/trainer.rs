@@ -26,7 +26,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// A model the [`Trainer`] can train: GraphOp-WM and every baseline. `Sync`: the shards of
-/// a batch ([`crate::data_parallel`]) read one model from several threads.
+/// a batch ([`TrainConfig::shards`]) read one model from several threads.
 pub trait Trainable: Sync {
     /// The parameter store.
     fn params(&self) -> &ParamStore;
@@ -51,7 +51,7 @@ pub trait Trainable: Sync {
     ) -> Result<LossOutput>;
     /// The model's configuration as JSON (stored in checkpoints).
     fn config_json(&self) -> String;
-    /// Fits the model's feature statistics ([`crate::normalization`]) on training batches;
+    /// Fits the model's feature statistics ([`Normalization`](crate::Normalization)) on training batches;
     /// the trainer calls it once before the first step of a fresh run.
     fn fit_normalization(&mut self, batches: &[SegmentBatch]) -> Result<()>;
 }
@@ -121,9 +121,14 @@ pub struct TrainConfig {
     /// train a model whose statistics are already fitted).
     #[serde(default = "default_normalization_batches")]
     pub normalization_batches: usize,
-    /// Data-parallel shards of each batch ([`crate::data_parallel`]): the batch and the
-    /// paired batch split into this many equal parts whose gradients are computed on
-    /// rayon's pool and summed. Results depend on it, not on the thread count.
+    /// Data-parallel shards `S` of each batch: the batch split into `S` equal shards of
+    /// consecutive segments (and the paired batch into `S` equal shards of pairs), each
+    /// shard's objective recorded and differentiated on its own tape, in parallel on rayon's
+    /// pool, and the gradients summed in shard order. Every term of the objective is a mean
+    /// over segments (or pairs), so with equal shards `L = (1/S) Σ_s L_s` and
+    /// `∇L = (1/S) Σ_s ∇L_s`: the step is the full-batch step up to floating-point rounding.
+    /// The policy noise of a shard is its segments' rows of the full batch's draw. Results
+    /// depend on `S`, never on the number of threads.
     #[serde(default = "default_shards")]
     pub shards: usize,
 }

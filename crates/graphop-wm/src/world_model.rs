@@ -1,14 +1,5 @@
 //! The narrow `WorldModel` interface through which the benchmark and the planner drive every
 //! model alike, and its implementation by GraphOp-WM.
-//!
-//! A batch is `G` graphs of one family. [`WorldModel::prepare`] turns their static side into
-//! a [`MorphologyContext`] (GraphOp-WM runs G_ψ and the QR there, once); the planner prepares
-//! one graph per episode and [`MorphologyContext::repeat`]s it over its candidates, so the
-//! morphology encoder never runs inside the planning loop. Every model standardizes what it
-//! reads with its train-only statistics ([`crate::normalization`]) inside `prepare` and
-//! `encode` (a context and a latent hold standardized values) and `decode` returns raw
-//! gymnasium units. Latents are host tensors; every
-//! call runs on a no-grad tape. Actions are `G × A` (one row of actuator commands per graph).
 
 use crate::error::{Result, input_err};
 use crate::graph_input::{
@@ -263,6 +254,15 @@ pub struct PolicyOutput {
 }
 
 /// The interface every world model implements (GraphOp-WM and the baselines).
+///
+/// A batch is `G` graphs of one family. [`WorldModel::prepare`] turns their static side into
+/// a [`MorphologyContext`] (GraphOp-WM runs G_ψ and the QR there, once); the planner prepares
+/// one graph per episode and [`MorphologyContext::repeat`]s it over its candidates, so the
+/// morphology encoder never runs inside the planning loop. Every model standardizes what it
+/// reads with its train-only statistics ([`Normalization`](crate::Normalization)) inside `prepare` and
+/// `encode` (a context and a latent hold standardized values) and `decode` returns raw
+/// gymnasium units. Latents are host tensors; every
+/// call runs on a no-grad tape. Actions are `G × A` (one row of actuator commands per graph).
 pub trait WorldModel {
     /// Short name (`graphop`, `mlp`, …).
     fn name(&self) -> &str;
