@@ -42,14 +42,14 @@
 #![forbid(unsafe_code)]
 
 pub mod csv;
-pub mod curve;
+mod curve;
 pub mod diagnostics;
 mod error;
 pub mod evaluate;
 pub mod external;
 pub mod figures;
-pub mod headline;
-pub mod lock;
+mod headline;
+mod lock;
 pub mod pipeline;
 pub mod planning;
 pub mod profile;
@@ -57,7 +57,7 @@ pub mod progress;
 pub mod references;
 pub mod report;
 pub mod slurm;
-pub mod training_log;
+mod training_log;
 
 use std::path::Path;
 use std::time::Duration;

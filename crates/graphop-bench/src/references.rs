@@ -13,7 +13,7 @@
 //!   contact solver starts iterating; the error stays at the solver's tolerance (tested
 //!   below 1e-6).
 //! - [`SIM_BLIND`]: the mean over every training morphology of MuJoCo's prediction, each
-//!   from the aligned pose of the start ([`graphop_sim::transfer`]). Under squared error
+//!   from the aligned pose of the start ([`graphop_sim::Aligner`]). Under squared error
 //!   this mean is the best any predictor can do that sees the state and actions but not the
 //!   morphology and was trained on this set: a model below it must be using morphology.
 //! - [`SIM_NEAREST`]: MuJoCo with the training morphology nearest to the variant in the

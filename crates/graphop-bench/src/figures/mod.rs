@@ -9,8 +9,8 @@
 //!   shaded; [`error_heatmap`]: error over two multipliers;
 //! - [`operator_swap`] and [`spectrum`]: the diagnostics.
 //!
-//! Every figure shares one style: ticks at 1-2-5 steps with short labels ([`axis`]), a light
-//! major grid only, one fixed Okabe–Ito colour per model name ([`palette`]), references
+//! Every figure shares one style: ticks at 1-2-5 steps with short labels (`axis`), a light
+//! major grid only, one fixed Okabe–Ito colour per model name (`palette`), references
 //! dashed, and a legend column that names everything drawn. [`label_problems`] checks that
 //! no two labels of an SVG overlap.
 

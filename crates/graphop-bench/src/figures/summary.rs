@@ -30,7 +30,7 @@ const SLOT: u32 = 132;
 
 /// Writes the summary figure of one family to `path` atomically with its PNG: the splits
 /// on the x axis; each learned model's IQM as a dot with its 95 % interval as error bars,
-/// side by side within a split; each reference ([`is_reference`]) as a horizontal level
+/// side by side within a split; each reference (`is_reference`) as a horizontal level
 /// across the split (dashed but for `sim-blind`, the morphology-blind floor).
 pub fn summary(
     path: &Path,
