@@ -130,15 +130,10 @@ pub(crate) fn training_steps(profile: &Profile, cells: usize) -> u64 {
     profile.train.steps * splits * cells as u64
 }
 
-pub(crate) fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
+/// The commit this crate was built from (`-dirty` when tracked files differed from it), as
+/// `build.rs` recorded it; a run's manifest names it as the code that computed the rows.
+pub(crate) fn git_revision() -> &'static str {
+    env!("GRAPHOP_BUILD_REVISION")
 }
 
 /// Regenerates the results of `dir`: a directory with `parts/` is merged into `metrics.csv`
