@@ -265,40 +265,11 @@ fn measure(args: &SplitsArgs) -> Result<()> {
             data.simulated_steps as f64 / secs
         );
         // The same rollouts for the raw rate: compiled models, same seeds and policies.
-        let task: graphop_sim::Task = family.parse()?;
-        let prepared: Vec<PreparedVariant> = set
-            .variants
-            .iter()
-            .map(|v| PreparedVariant::new(model, v))
-            .collect::<Result<_, _>>()?;
-        let by_id = |id: &str| prepared.iter().find(|p| p.info.id == id);
-        for d in &data.variants {
-            let p = by_id(&d.info().id).context("a dataset of an unknown variant")?;
-            raw_jobs.extend(rollout_jobs(task, p, d));
-        }
-        for d in &data.pairs {
-            let a = by_id(&d.meta.variants[0].id).context("a pair of an unknown variant")?;
-            let b = by_id(&d.meta.variants[1].id).context("a pair of an unknown variant")?;
-            let a_data = data
-                .variants
-                .iter()
-                .find(|v| v.info().id == a.info.id)
-                .context("a pair whose first variant has no dataset")?;
-            raw_paired.extend(paired_jobs(task, (a, a_data), b, d));
-        }
+        let (jobs, paired) = raw_jobs_of(family, model, set, &data)?;
+        raw_jobs.extend(jobs);
+        raw_paired.extend(paired);
     }
-    let start = Instant::now();
-    let single = graphop_sim::collect(&raw_jobs);
-    let paired = graphop_sim::collect_paired(&raw_paired);
-    let raw_secs = start.elapsed().as_secs_f64();
-    let mut raw_steps = 0;
-    for t in single {
-        raw_steps += t?.len();
-    }
-    for r in paired {
-        let (a, b) = r?;
-        raw_steps += a.len() + b.len();
-    }
+    let (raw_steps, raw_secs) = run_raw(&raw_jobs, &raw_paired)?;
     std::fs::remove_dir_all(&scratch)
         .with_context(|| format!("cannot remove {}", scratch.display()))?;
     let pipeline_rate = pipeline_steps as f64 / pipeline_secs;
@@ -312,4 +283,58 @@ fn measure(args: &SplitsArgs) -> Result<()> {
     );
     println!("ratio: {:.1} %", 100.0 * pipeline_rate / raw_rate);
     Ok(())
+}
+
+/// graphop-sim jobs for the rollouts behind `data`: the variants' compiled models with the
+/// datasets' seeds and policies, single and paired.
+fn raw_jobs_of(
+    family: &str,
+    model: &FamilyModel,
+    set: &SplitSet,
+    data: &Datasets,
+) -> Result<(Vec<graphop_sim::RolloutJob>, Vec<graphop_sim::PairedJob>)> {
+    let task: graphop_sim::Task = family.parse()?;
+    let prepared: Vec<PreparedVariant> = set
+        .variants
+        .iter()
+        .map(|v| PreparedVariant::new(model, v))
+        .collect::<Result<_, _>>()?;
+    let by_id = |id: &str| prepared.iter().find(|p| p.info.id == id);
+    let mut raw_jobs = Vec::new();
+    for d in &data.variants {
+        let p = by_id(&d.info().id).context("a dataset of an unknown variant")?;
+        raw_jobs.extend(rollout_jobs(task, p, d));
+    }
+    let mut raw_paired = Vec::new();
+    for d in &data.pairs {
+        let a = by_id(&d.meta.variants[0].id).context("a pair of an unknown variant")?;
+        let b = by_id(&d.meta.variants[1].id).context("a pair of an unknown variant")?;
+        let a_data = data
+            .variants
+            .iter()
+            .find(|v| v.info().id == a.info.id)
+            .context("a pair whose first variant has no dataset")?;
+        raw_paired.extend(paired_jobs(task, (a, a_data), b, d));
+    }
+    Ok((raw_jobs, raw_paired))
+}
+
+/// Runs the jobs on the rayon pool: total simulated steps and seconds.
+fn run_raw(
+    jobs: &[graphop_sim::RolloutJob],
+    paired: &[graphop_sim::PairedJob],
+) -> Result<(usize, f64)> {
+    let start = Instant::now();
+    let single = graphop_sim::collect(jobs);
+    let pairs = graphop_sim::collect_paired(paired);
+    let secs = start.elapsed().as_secs_f64();
+    let mut steps = 0;
+    for t in single {
+        steps += t?.len();
+    }
+    for r in pairs {
+        let (a, b) = r?;
+        steps += a.len() + b.len();
+    }
+    Ok((steps, secs))
 }

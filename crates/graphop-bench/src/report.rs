@@ -674,25 +674,45 @@ fn operator_swap(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -> Res
             .map(|r| r.model.as_str()),
     );
     writeln!(md, "### {family}: operator swap\n")?;
-    let mut header = String::from("| quantity | multiplier | simulator change (RMS) |");
-    let mut rule = String::from("|---|---|---|");
-    for m in &models {
-        write!(header, " {m} cosine (median) | {m} ratio |")?;
-        rule.push_str("---|---|");
-    }
-    writeln!(md, "{header}\n{rule}")?;
     let mut sorted = variants.clone();
     sorted.sort_by(|a, b| {
         (a.1, a.2)
             .partial_cmp(&(b.1, b.2))
             .expect("finite multipliers")
     });
-    for (v, q, x) in &sorted {
+    swap_table(md, fam, &models, &sorted)?;
+    let curves = swap_curves(fam, &models, &sorted);
+    let name = format!("operator_swap_{family}.svg");
+    figures::operator_swap(
+        &dir.join(&name),
+        &format!("{family}: operator swap"),
+        &curves,
+    )?;
+    writeln!(md, "\n![{family} operator swap](figures/{name})\n")?;
+    Ok(())
+}
+
+/// The operator-swap table: per controlled variant, the simulator's change and each model's
+/// cosine (median) and magnitude ratio; then each model's mean cosine.
+fn swap_table(
+    md: &mut String,
+    fam: &[&Row],
+    models: &[String],
+    sorted: &[ControlledVariant],
+) -> Result<()> {
+    let mut header = String::from("| quantity | multiplier | simulator change (RMS) |");
+    let mut rule = String::from("|---|---|---|");
+    for m in models {
+        write!(header, " {m} cosine (median) | {m} ratio |")?;
+        rule.push_str("---|---|");
+    }
+    writeln!(md, "{header}\n{rule}")?;
+    for (v, q, x) in sorted {
         let mut line = format!(
             "| {q} | {x} | {} |",
             or_dash(diag_value(fam, v, SIMULATOR, "opswap:sim_change"))
         );
-        for m in &models {
+        for m in models {
             write!(
                 line,
                 " {} ({}) | {} |",
@@ -703,7 +723,7 @@ fn operator_swap(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -> Res
         }
         writeln!(md, "{line}")?;
     }
-    for m in &models {
+    for m in models {
         let cos: Vec<f64> = sorted
             .iter()
             .filter_map(|(v, _, _)| diag_value(fam, v, m, "opswap:cosine"))
@@ -717,7 +737,16 @@ fn operator_swap(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -> Res
             )?;
         }
     }
-    let curves: Vec<(String, Vec<SwapCurve>)> = models
+    Ok(())
+}
+
+/// Per model, one curve per quantity of (multiplier, cosine, magnitude ratio) points.
+fn swap_curves(
+    fam: &[&Row],
+    models: &[String],
+    sorted: &[ControlledVariant],
+) -> Vec<(String, Vec<SwapCurve>)> {
+    models
         .iter()
         .map(|m| {
             let per_q = Quantity::ALL
@@ -740,15 +769,7 @@ fn operator_swap(md: &mut String, dir: &Path, family: &str, fam: &[&Row]) -> Res
                 .collect();
             (m.clone(), per_q)
         })
-        .collect();
-    let name = format!("operator_swap_{family}.svg");
-    figures::operator_swap(
-        &dir.join(&name),
-        &format!("{family}: operator swap"),
-        &curves,
-    )?;
-    writeln!(md, "\n![{family} operator swap](figures/{name})\n")?;
-    Ok(())
+        .collect()
 }
 
 /// The transition-Jacobian spectrum table and figure of one family.

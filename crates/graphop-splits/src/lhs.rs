@@ -153,36 +153,14 @@ fn optimize<R: Rng, F: Fn(&[f64]) -> bool>(
     let (n, d) = (config.points, config.dims);
     let mut design = random_lhs(n, d, rng);
     let mut violating: Vec<bool> = design.points().map(infeasible).collect();
-    let mut dmat = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            dmat[i * n + j] = dist(design.point(i), design.point(j));
-        }
-    }
+    let mut dmat = distance_matrix(&design);
     let mut new_a = vec![0.0; d];
     let mut new_b = vec![0.0; d];
     let mut row_a = vec![0.0; n];
     let mut row_b = vec![0.0; n];
     if n >= 2 && d >= 1 {
         for _ in 0..config.iterations {
-            let count = violating.iter().filter(|&&v| v).count();
-            let a = if count > 0 && rng.random_bool(0.5) {
-                let pick = rng.random_range(0..count);
-                violating
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, v)| **v)
-                    .nth(pick)
-                    .map(|(i, _)| i)
-                    .expect("pick < count")
-            } else {
-                rng.random_range(0..n)
-            };
-            let mut b = rng.random_range(0..n - 1);
-            if b >= a {
-                b += 1;
-            }
-            let k = rng.random_range(0..d);
+            let (a, b, k) = pick_swap(rng, &violating, d);
             new_a.copy_from_slice(design.point(a));
             new_b.copy_from_slice(design.point(b));
             std::mem::swap(&mut new_a[k], &mut new_b[k]);
@@ -192,17 +170,12 @@ fn optimize<R: Rng, F: Fn(&[f64]) -> bool>(
             if after > before {
                 continue;
             }
-            let mut delta = 0.0;
-            for j in 0..n {
-                if j == a || j == b {
-                    continue;
-                }
-                let pj = design.point(j);
-                row_a[j] = dist(&new_a, pj);
-                row_b[j] = dist(&new_b, pj);
-                delta += phi_term(row_a[j]) - phi_term(dmat[a * n + j]) + phi_term(row_b[j])
-                    - phi_term(dmat[b * n + j]);
-            }
+            let delta = swap_delta(
+                &design,
+                &dmat,
+                (a, &new_a, &mut row_a),
+                (b, &new_b, &mut row_b),
+            );
             // While the design is infeasible, moves that keep the number of violations are
             // taken freely (a random walk off plateaus of the constraint); once feasible, only
             // moves that lower phi_p are.
@@ -230,6 +203,65 @@ fn optimize<R: Rng, F: Fn(&[f64]) -> bool>(
         min_distance,
         violations: violating.iter().filter(|&&v| v).count(),
     }
+}
+
+/// The pairwise distances of the design's points, `n × n` row-major.
+fn distance_matrix(design: &Design) -> Vec<f64> {
+    let n = design.len();
+    let mut dmat = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            dmat[i * n + j] = dist(design.point(i), design.point(j));
+        }
+    }
+    dmat
+}
+
+/// A proposed move: swap coordinate `k` of points `a` and `b`. Half of the time (while some
+/// point violates the constraint) `a` is a violating point; `b ≠ a` is uniform.
+fn pick_swap<R: Rng>(rng: &mut R, violating: &[bool], d: usize) -> (usize, usize, usize) {
+    let n = violating.len();
+    let count = violating.iter().filter(|&&v| v).count();
+    let a = if count > 0 && rng.random_bool(0.5) {
+        let pick = rng.random_range(0..count);
+        violating
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v)
+            .nth(pick)
+            .map(|(i, _)| i)
+            .expect("pick < count")
+    } else {
+        rng.random_range(0..n)
+    };
+    let mut b = rng.random_range(0..n - 1);
+    if b >= a {
+        b += 1;
+    }
+    (a, b, rng.random_range(0..d))
+}
+
+/// The change of `Σ φ(d_ij)` when points `a` and `b` move to `new_a` and `new_b`; the new
+/// distances to every other point are written into `row_a` and `row_b`.
+fn swap_delta(
+    design: &Design,
+    dmat: &[f64],
+    (a, new_a, row_a): (usize, &[f64], &mut [f64]),
+    (b, new_b, row_b): (usize, &[f64], &mut [f64]),
+) -> f64 {
+    let n = row_a.len();
+    let mut delta = 0.0;
+    for j in 0..n {
+        if j == a || j == b {
+            continue;
+        }
+        let pj = design.point(j);
+        row_a[j] = dist(new_a, pj);
+        row_b[j] = dist(new_b, pj);
+        delta += phi_term(row_a[j]) - phi_term(dmat[a * n + j]) + phi_term(row_b[j])
+            - phi_term(dmat[b * n + j]);
+    }
+    delta
 }
 
 #[cfg(test)]
