@@ -409,57 +409,12 @@ fn geom(
         .as_ref()
         .map_or([0.0; 3], |s| s.value().overlay([0.0; 3]));
     let from_fromto = eff.fromto.is_some();
-    let (pos, quat) = if let Some(ft) = &eff.fromto {
-        let v = ft.value();
-        let a = [v[0], v[1], v[2]];
-        let b = [v[3], v[4], v[5]];
-        let d = frame::sub(b, a);
-        let len = frame::norm(d);
-        if len < 1e-10 {
-            return Err(MjcfError::InvalidValue {
-                at: at(),
-                attribute: "fromto".to_string(),
-                value: ft.text().to_string(),
-                expected: "two distinct points".to_string(),
-            });
+    let (pos, quat) = match &eff.fromto {
+        Some(ft) => fromto_frame(ft, kind, &mut size, &at)?,
+        None => {
+            let q = geom_orientation(ctx, own, class, &at)?;
+            (val(&eff.pos).unwrap_or([0.0; 3]), q)
         }
-        match kind {
-            GeomType::Capsule | GeomType::Cylinder => size[1] = len / 2.0,
-            GeomType::Box | GeomType::Ellipsoid => size[2] = len / 2.0,
-            other => {
-                return Err(MjcfError::Structure {
-                    at: at(),
-                    message: format!("fromto is not allowed for {} geoms", other.keyword()),
-                });
-            }
-        }
-        (
-            frame::scale(frame::add(a, b), 0.5),
-            frame::z_to_vec(frame::scale(d, 1.0 / len)),
-        )
-    } else {
-        let own_q = ctx.orientation(
-            own.quat.as_ref(),
-            own.axisangle.as_ref(),
-            own.euler.as_ref(),
-            own.xyaxes.as_ref(),
-            own.zaxis.as_ref(),
-            &at,
-        )?;
-        let q = match own_q {
-            Some(q) => q,
-            None => ctx
-                .orientation(
-                    class.geom.quat.as_ref(),
-                    class.geom.axisangle.as_ref(),
-                    class.geom.euler.as_ref(),
-                    class.geom.xyaxes.as_ref(),
-                    class.geom.zaxis.as_ref(),
-                    &at,
-                )?
-                .unwrap_or(frame::IDENTITY),
-        };
-        (val(&eff.pos).unwrap_or([0.0; 3]), q)
     };
     check_geom_physics(&eff, kind, size, &at)?;
     Ok(ResolvedGeom {
@@ -482,6 +437,74 @@ fn geom(
         from_fromto,
         span: span.clone(),
     })
+}
+
+/// The frame of a geom given by `fromto`: centred between the two points, its z axis along
+/// them, and its half-length written into the size slot MuJoCo reads for `kind`.
+fn fromto_frame(
+    ft: &Attr<[f64; 6]>,
+    kind: GeomType,
+    size: &mut [f64; 3],
+    at: &dyn Fn() -> Location,
+) -> Result<(Vec3, Quat), MjcfError> {
+    let v = ft.value();
+    let a = [v[0], v[1], v[2]];
+    let b = [v[3], v[4], v[5]];
+    let d = frame::sub(b, a);
+    let len = frame::norm(d);
+    if len < 1e-10 {
+        return Err(MjcfError::InvalidValue {
+            at: at(),
+            attribute: "fromto".to_string(),
+            value: ft.text().to_string(),
+            expected: "two distinct points".to_string(),
+        });
+    }
+    match kind {
+        GeomType::Capsule | GeomType::Cylinder => size[1] = len / 2.0,
+        GeomType::Box | GeomType::Ellipsoid => size[2] = len / 2.0,
+        other => {
+            return Err(MjcfError::Structure {
+                at: at(),
+                message: format!("fromto is not allowed for {} geoms", other.keyword()),
+            });
+        }
+    }
+    Ok((
+        frame::scale(frame::add(a, b), 0.5),
+        frame::z_to_vec(frame::scale(d, 1.0 / len)),
+    ))
+}
+
+/// A geom's orientation without `fromto`: its own specification, else its class's, else the
+/// identity.
+fn geom_orientation(
+    ctx: &Ctx<'_>,
+    own: &GeomAttrs,
+    class: &ClassDefaults,
+    at: &dyn Fn() -> Location,
+) -> Result<Quat, MjcfError> {
+    let own_q = ctx.orientation(
+        own.quat.as_ref(),
+        own.axisangle.as_ref(),
+        own.euler.as_ref(),
+        own.xyaxes.as_ref(),
+        own.zaxis.as_ref(),
+        at,
+    )?;
+    match own_q {
+        Some(q) => Ok(q),
+        None => Ok(ctx
+            .orientation(
+                class.geom.quat.as_ref(),
+                class.geom.axisangle.as_ref(),
+                class.geom.euler.as_ref(),
+                class.geom.xyaxes.as_ref(),
+                class.geom.zaxis.as_ref(),
+                at,
+            )?
+            .unwrap_or(frame::IDENTITY)),
+    }
 }
 
 /// An effective attribute that must not be negative (MuJoCo: "mass, inertia or density
@@ -721,6 +744,8 @@ struct Walk<'a> {
 }
 
 impl Walk<'_> {
+    /// Resolves the children of `body` (index `me`, `None` for the world): first its own
+    /// geoms, joints and inertial, then its child bodies depth first, in MuJoCo order.
     fn children(
         &mut self,
         body: &Body,
@@ -731,85 +756,108 @@ impl Walk<'_> {
     ) -> Result<(), MjcfError> {
         let paths = label_paths(path, &body_labels(body));
         for (child, p) in body.children.iter().zip(&paths) {
-            match child {
-                BodyChild::Geom(g) => {
-                    let class = self.ctx.class(g.attrs.class.as_ref(), childclass, || {
-                        Location::new(&g.span, p)
-                    })?;
-                    let rg = geom(&self.ctx, &g.attrs, class, &g.span, p)?;
-                    match me {
-                        Some(i) => self.bodies[i].geoms.push(rg),
-                        None => self.world_geoms.push(rg),
-                    }
-                }
-                BodyChild::Joint(j) => {
-                    let Some(i) = me else { continue };
-                    let class = self.ctx.class(j.attrs.class.as_ref(), childclass, || {
-                        Location::new(&j.span, p)
-                    })?;
-                    let rj = joint(&self.ctx, &j.attrs, class, i, &j.span, p)?;
-                    self.bodies[i].joints.push(self.joints.len());
-                    self.joints.push(rj);
-                }
-                BodyChild::Raw(r) if r.name == "freejoint" => {
-                    let Some(i) = me else { continue };
-                    self.bodies[i].joints.push(self.joints.len());
-                    self.joints.push(free_joint(r, i, p));
-                }
-                BodyChild::Inertial(inr) => {
-                    if let Some(i) = me {
-                        self.bodies[i].inertial =
-                            Some(inertial(&self.ctx, &inr.attrs, &inr.span, p)?);
-                    }
-                }
-                BodyChild::Body(_)
-                | BodyChild::Site(_)
-                | BodyChild::Camera(_)
-                | BodyChild::Light(_)
-                | BodyChild::Raw(_) => {}
-            }
+            self.element(child, p, me, childclass)?;
         }
         for (child, p) in body.children.iter().zip(&paths) {
             let BodyChild::Body(b) = child else { continue };
-            let at = || Location::new(&b.span, p);
-            let quat = self
-                .ctx
-                .orientation(
-                    b.attrs.quat.as_ref(),
-                    b.attrs.axisangle.as_ref(),
-                    b.attrs.euler.as_ref(),
-                    b.attrs.xyaxes.as_ref(),
-                    b.attrs.zaxis.as_ref(),
-                    &at,
-                )?
-                .unwrap_or(frame::IDENTITY);
-            let index = self.bodies.len();
-            self.bodies.push(ResolvedBody {
-                name: val(&b.attrs.name),
-                path: p.clone(),
-                parent: me,
-                depth: me.map_or(0, |_| depth),
-                pos: val(&b.attrs.pos).unwrap_or([0.0; 3]),
-                quat,
-                geoms: Vec::new(),
-                joints: Vec::new(),
-                inertial: None,
-                childclass: None,
-                span: b.span.clone(),
-            });
-            let cc = b
-                .attrs
-                .childclass
-                .as_ref()
-                .map(|a| a.value().as_str())
-                .or(childclass);
-            if let Some(c) = cc {
-                self.ctx.class(Some(&Attr::new(c.to_string())), None, at)?;
-                self.bodies[index].childclass = Some(c.to_string());
-            }
-            self.children(b, p, Some(index), me.map_or(1, |_| depth + 1), cc)?;
+            self.body(b, p, me, depth, childclass)?;
         }
         Ok(())
+    }
+
+    /// One geom, joint, free joint or inertial of body `me` (the world keeps only geoms).
+    fn element(
+        &mut self,
+        child: &BodyChild,
+        p: &str,
+        me: Option<usize>,
+        childclass: Option<&str>,
+    ) -> Result<(), MjcfError> {
+        match child {
+            BodyChild::Geom(g) => {
+                let class = self.ctx.class(g.attrs.class.as_ref(), childclass, || {
+                    Location::new(&g.span, p)
+                })?;
+                let rg = geom(&self.ctx, &g.attrs, class, &g.span, p)?;
+                match me {
+                    Some(i) => self.bodies[i].geoms.push(rg),
+                    None => self.world_geoms.push(rg),
+                }
+            }
+            BodyChild::Joint(j) => {
+                let Some(i) = me else { return Ok(()) };
+                let class = self.ctx.class(j.attrs.class.as_ref(), childclass, || {
+                    Location::new(&j.span, p)
+                })?;
+                let rj = joint(&self.ctx, &j.attrs, class, i, &j.span, p)?;
+                self.bodies[i].joints.push(self.joints.len());
+                self.joints.push(rj);
+            }
+            BodyChild::Raw(r) if r.name == "freejoint" => {
+                let Some(i) = me else { return Ok(()) };
+                self.bodies[i].joints.push(self.joints.len());
+                self.joints.push(free_joint(r, i, p));
+            }
+            BodyChild::Inertial(inr) => {
+                if let Some(i) = me {
+                    self.bodies[i].inertial = Some(inertial(&self.ctx, &inr.attrs, &inr.span, p)?);
+                }
+            }
+            BodyChild::Body(_)
+            | BodyChild::Site(_)
+            | BodyChild::Camera(_)
+            | BodyChild::Light(_)
+            | BodyChild::Raw(_) => {}
+        }
+        Ok(())
+    }
+
+    /// A child body of `me`: its frame and child class, then its own children.
+    fn body(
+        &mut self,
+        b: &Body,
+        p: &str,
+        me: Option<usize>,
+        depth: usize,
+        childclass: Option<&str>,
+    ) -> Result<(), MjcfError> {
+        let at = || Location::new(&b.span, p);
+        let quat = self
+            .ctx
+            .orientation(
+                b.attrs.quat.as_ref(),
+                b.attrs.axisangle.as_ref(),
+                b.attrs.euler.as_ref(),
+                b.attrs.xyaxes.as_ref(),
+                b.attrs.zaxis.as_ref(),
+                &at,
+            )?
+            .unwrap_or(frame::IDENTITY);
+        let index = self.bodies.len();
+        self.bodies.push(ResolvedBody {
+            name: val(&b.attrs.name),
+            path: p.to_string(),
+            parent: me,
+            depth: me.map_or(0, |_| depth),
+            pos: val(&b.attrs.pos).unwrap_or([0.0; 3]),
+            quat,
+            geoms: Vec::new(),
+            joints: Vec::new(),
+            inertial: None,
+            childclass: None,
+            span: b.span.clone(),
+        });
+        let cc = b
+            .attrs
+            .childclass
+            .as_ref()
+            .map(|a| a.value().as_str())
+            .or(childclass);
+        if let Some(c) = cc {
+            self.ctx.class(Some(&Attr::new(c.to_string())), None, at)?;
+            self.bodies[index].childclass = Some(c.to_string());
+        }
+        self.children(b, p, Some(index), me.map_or(1, |_| depth + 1), cc)
     }
 }
 
