@@ -12,7 +12,8 @@
 //! * [`body_mass_properties`] and [`geom_mass`] compute body and geom masses and inertias
 //!   exactly as MuJoCo compiles them.
 //! * [`apply`] performs the deterministic morphology [`Edit`]s of the benchmark (paper
-//!   Section 6): link length, link and torso mass, joint damping, actuator gear.
+//!   Section 6): link length, link and torso mass, joint damping, actuator gear;
+//!   [`append_link`] gives a chain one more link (the within-family topology extension).
 
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
@@ -23,6 +24,7 @@ mod frame;
 mod inertia;
 mod parse;
 mod resolve;
+mod topology;
 mod tree;
 mod value;
 mod xml;
@@ -34,6 +36,7 @@ pub use resolve::{
     InertiaSpec, ResolvedActuator, ResolvedBody, ResolvedGeom, ResolvedInertial, ResolvedJoint,
     ResolvedModel,
 };
+pub use topology::append_link;
 pub use tree::{
     Actuator, ActuatorAttrs, ActuatorChild, ActuatorSection, Body, BodyAttrs, BodyChild, Camera,
     CameraAttrs, Compiler, CompilerAttrs, DefaultAttrs, DefaultChild, DefaultClass, Element, Geom,
