@@ -565,29 +565,34 @@ fn sim_step_state(env: &mut LocomotionEnv, x0: f64, x: &[f64], action: &[f64]) -
     Ok(d.qpos()[1..].iter().chain(d.qvel()).copied().collect())
 }
 
-/// Coordinates of `(qpos[1..], qvel)` grouped by the body their joint moves.
+/// Coordinates of `(qpos[1..], qvel)` grouped by the body their joint moves (all seven
+/// coordinates and six velocities of a free root belong to its body; a weld moves none).
 fn sim_blocks(graph: &MorphologyGraph, model: &graphop_sim::Model) -> Result<BlockStructure> {
-    let nq = model.nq();
-    let mut node_of_q = vec![None; nq];
+    let mut node_of_joint = vec![None; model.njnt()];
     let joints = graph
         .joint_edges
         .iter()
-        .map(|e| (e.joint_id, e.child))
+        .filter_map(|e| e.joint_id.map(|j| (j, e.child)))
         .chain(graph.root_joints.iter().map(|r| (r.joint_id, r.node)));
     for (joint, node) in joints {
-        let adr = *model
-            .jnt_qposadr()
-            .get(joint)
-            .with_context(|| format!("joint {joint} is not in the compiled model"))?;
-        node_of_q[usize::try_from(adr)?] = Some(node);
+        *node_of_joint
+            .get_mut(joint)
+            .with_context(|| format!("joint {joint} is not in the compiled model"))? = Some(node);
     }
-    let node_of_q: Vec<usize> = node_of_q
-        .into_iter()
-        .enumerate()
-        .map(|(i, n)| n.with_context(|| format!("qpos {i} belongs to no graph joint")))
-        .collect::<Result<_>>()?;
-    // qpos and qvel share addresses (hinge and slide joints only).
-    let node_of = node_of_q[1..].iter().chain(&node_of_q).copied().collect();
+    // Coordinate i belongs to the last joint whose first address is at most i.
+    let owners = |adr: &[i32], len: usize, what: &str| -> Result<Vec<usize>> {
+        (0..len)
+            .map(|i| {
+                adr.iter()
+                    .rposition(|&a| usize::try_from(a).is_ok_and(|a| a <= i))
+                    .and_then(|j| node_of_joint[j])
+                    .with_context(|| format!("{what} {i} belongs to no graph joint"))
+            })
+            .collect()
+    };
+    let node_of_q = owners(model.jnt_qposadr(), model.nq(), "qpos")?;
+    let node_of_v = owners(model.jnt_dofadr(), model.nv(), "qvel")?;
+    let node_of = node_of_q[1..].iter().chain(&node_of_v).copied().collect();
     Ok(BlockStructure {
         node_of,
         adjacent: adjacency(graph),

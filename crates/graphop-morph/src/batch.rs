@@ -35,11 +35,13 @@ fn check_index(what: &str, index: usize, bound: usize) -> Result<(), MorphError>
     }
 }
 
-/// The topology of one graph: nodes, joint edges, actuator edges and body types.
+/// The topology of one graph: nodes, joint edges (welds among them), actuator edges and
+/// body types.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Topology {
     num_nodes: usize,
     edges: Vec<(usize, usize)>,
+    welds: Vec<usize>,
     actuator_edges: Vec<usize>,
     root: usize,
     node_type: Vec<usize>,
@@ -72,11 +74,33 @@ impl Topology {
         Ok(Self {
             num_nodes,
             edges,
+            welds: Vec::new(),
             actuator_edges,
             root,
             node_type,
             num_types,
         })
+    }
+
+    /// The same topology with the edges `welds` (ascending, unactuated) marked as welds:
+    /// edges without a degree of freedom ([`crate::EdgeKind::Weld`]).
+    pub fn with_welds(mut self, welds: Vec<usize>) -> Result<Self, MorphError> {
+        for (k, &e) in welds.iter().enumerate() {
+            check_index("weld edge", e, self.edges.len())?;
+            if k > 0 && welds[k - 1] >= e {
+                return Err(MorphError::Mismatch(format!(
+                    "weld edges must ascend, got {} then {e}",
+                    welds[k - 1]
+                )));
+            }
+            if self.actuator_edges.contains(&e) {
+                return Err(MorphError::Mismatch(format!(
+                    "weld edge {e} is driven by an actuator"
+                )));
+            }
+        }
+        self.welds = welds;
+        Ok(self)
     }
 
     /// The topology of a morphology graph; refused when the graph is a forest (several
@@ -107,6 +131,10 @@ impl Topology {
         Ok(Self {
             num_nodes: graph.nodes.len(),
             edges,
+            welds: (graph.joint_edges.iter().enumerate())
+                .filter(|(_, e)| !e.kind.has_dof())
+                .map(|(k, _)| k)
+                .collect(),
             actuator_edges: graph.actuator_edges.iter().map(|a| a.joint_edge).collect(),
             root: graph.root,
             node_type: graph.nodes.iter().map(|n| n.body_type).collect(),
@@ -121,6 +149,10 @@ impl Topology {
     /// Joint edges as (parent, child).
     pub fn edges(&self) -> &[(usize, usize)] {
         &self.edges
+    }
+    /// The joint edges that are welds (no degree of freedom), ascending.
+    pub fn welds(&self) -> &[usize] {
+        &self.welds
     }
     /// Joint edge of each actuator.
     pub fn actuator_edges(&self) -> &[usize] {

@@ -9,7 +9,11 @@
 //! actuated one (the cart's slider of a cart-pole, a fixed-base arm's first joint): that is
 //! a joint edge from the world, with no parent node (in the incidence matrix, a column with
 //! only its child's −1 — the grounded incidence of a graph whose world row is dropped).
-//! Several joints between one body pair are parallel edges.
+//! Several joints between one body pair are parallel edges. A non-root body without a joint
+//! is welded to its parent: it gets one edge of kind [`EdgeKind::Weld`] from its parent, with
+//! no degree of freedom (Ant's hip links), so the bodies of one tree still form a tree.
+//! Edges are in MuJoCo body order of their child, a body's joints in MuJoCo joint order
+//! (MuJoCo numbers joints body by body, so without welded bodies this is joint order).
 
 use graphop_mjcf::{
     ActuatorChild, GeomType, JointType, Location, Mjcf, MjcfError, ResolvedGeom, ResolvedModel,
@@ -43,6 +47,43 @@ fn ser_joint_type<S: serde::Serializer>(t: &JointType, s: S) -> Result<S::Ok, S:
     s.serialize_str(t.keyword())
 }
 
+/// What an edge between a parent body and a child body is: one of the child's joints, or
+/// the weld of a child that has no joint (no degree of freedom).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EdgeKind {
+    /// A MuJoCo joint of the child body (hinge, slide or ball; a free joint only as an
+    /// actuated root joint, which is then refused).
+    Joint(JointType),
+    /// The child body has no joint: it is welded to its parent.
+    Weld,
+}
+
+impl EdgeKind {
+    /// The MJCF keyword of the joint type, `weld` for a weld.
+    pub fn keyword(self) -> &'static str {
+        match self {
+            EdgeKind::Joint(t) => t.keyword(),
+            EdgeKind::Weld => "weld",
+        }
+    }
+
+    /// Whether the edge carries one joint coordinate (a hinge or a slide).
+    pub fn is_axial(self) -> bool {
+        matches!(self, EdgeKind::Joint(JointType::Hinge | JointType::Slide))
+    }
+
+    /// Whether the edge has a degree of freedom (every joint; not a weld).
+    pub fn has_dof(self) -> bool {
+        self != EdgeKind::Weld
+    }
+}
+
+impl Serialize for EdgeKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.keyword())
+    }
+}
+
 /// A body node with its static attributes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BodyNode {
@@ -68,20 +109,20 @@ pub struct BodyNode {
     pub quat: [f64; 4],
 }
 
-/// A joint edge (parent body → child body) with its static attributes.
+/// A joint edge (parent body → child body) with its static attributes; for a weld
+/// ([`EdgeKind::Weld`]) every attribute but the kind is 0 and masked as absent.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct JointEdge {
-    /// Joint name (the element path for an unnamed joint).
+    /// Joint name (the element path for an unnamed joint); a weld's is its child body's.
     pub name: String,
-    /// MuJoCo joint id.
-    pub joint_id: usize,
+    /// MuJoCo joint id, `None` for a weld.
+    pub joint_id: Option<usize>,
     /// Parent node, `None` for an edge from the world (an actuated joint of a root body).
     pub parent: Option<usize>,
     /// Child node (the body that carries the joint).
     pub child: usize,
-    /// Hinge, slide or ball.
-    #[serde(serialize_with = "ser_joint_type")]
-    pub kind: JointType,
+    /// Hinge, slide or ball joint, or a weld.
+    pub kind: EdgeKind,
     /// Unit axis in the child frame (MuJoCo's value; a ball joint has no axis, see
     /// [`MorphologyGraph::edge_static_mask`]).
     pub axis: [f64; 3],
@@ -201,8 +242,8 @@ fn body_nodes(
     Ok(nodes)
 }
 
-/// The joint edges in MuJoCo joint order, the unactuated root joints, and the edge of each
-/// joint (`None` for a root joint that stays root state).
+/// The joint edges (see the module docs for their order), the unactuated root joints, and
+/// the edge of each joint (`None` for a root joint that stays root state).
 type JointSplit = (Vec<JointEdge>, Vec<RootJoint>, Vec<Option<usize>>);
 
 fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, MorphError> {
@@ -214,7 +255,6 @@ fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, MorphError> {
     }
     let mut edges = Vec::new();
     let mut root_joints = Vec::new();
-    let mut edge_of_joint = vec![None; resolved.joints.len()];
     for (id, j) in resolved.joints.iter().enumerate() {
         let name = label(j.name.as_ref(), &j.path);
         let parent = resolved.bodies[j.body].parent;
@@ -234,13 +274,12 @@ fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, MorphError> {
                 kind: j.kind.keyword(),
             });
         }
-        edge_of_joint[id] = Some(edges.len());
         edges.push(JointEdge {
             name,
-            joint_id: id,
+            joint_id: Some(id),
             parent,
             child: j.body,
-            kind: j.kind,
+            kind: EdgeKind::Joint(j.kind),
             axis: j.axis,
             origin: j.pos,
             range: if j.limited { j.range } else { [0.0, 0.0] },
@@ -251,7 +290,46 @@ fn joint_edges(resolved: &ResolvedModel) -> Result<JointSplit, MorphError> {
             actuator: None,
         });
     }
+    edges.extend(weld_edges(resolved));
+    // Stable: a body's joints keep MuJoCo joint order, and without welds (joints numbered
+    // body by body) the order is joint order.
+    edges.sort_by_key(|e| e.child);
+    let mut edge_of_joint = vec![None; resolved.joints.len()];
+    for (k, e) in edges.iter().enumerate() {
+        if let Some(id) = e.joint_id {
+            edge_of_joint[id] = Some(k);
+        }
+    }
     Ok((edges, root_joints, edge_of_joint))
+}
+
+/// One [`EdgeKind::Weld`] edge per non-root body without a joint, from its parent.
+fn weld_edges(resolved: &ResolvedModel) -> Vec<JointEdge> {
+    let mut jointed = vec![false; resolved.bodies.len()];
+    for j in &resolved.joints {
+        jointed[j.body] = true;
+    }
+    resolved
+        .bodies
+        .iter()
+        .enumerate()
+        .filter(|&(b, body)| body.parent.is_some() && !jointed[b])
+        .map(|(b, body)| JointEdge {
+            name: label(body.name.as_ref(), &body.path),
+            joint_id: None,
+            parent: body.parent,
+            child: b,
+            kind: EdgeKind::Weld,
+            axis: [0.0; 3],
+            origin: [0.0; 3],
+            range: [0.0, 0.0],
+            limited: false,
+            damping: 0.0,
+            armature: 0.0,
+            stiffness: 0.0,
+            actuator: None,
+        })
+        .collect()
 }
 
 /// The actuator edges in MuJoCo actuator order, each recorded on its joint edge.
@@ -280,12 +358,16 @@ fn actuator_edges(
             return Err(refuse(format!("joint {joint} is not an edge")));
         };
         let kind = joint_edges[edge].kind;
-        if !matches!(kind, JointType::Hinge | JointType::Slide) {
+        if !kind.is_axial() {
             return Err(refuse(format!(
                 "actuator on a {} joint: its gear acts on {} degrees of freedom, an edge \
                  carries one",
                 kind.keyword(),
-                if kind == JointType::Ball { 3 } else { 6 }
+                if kind == EdgeKind::Joint(JointType::Ball) {
+                    3
+                } else {
+                    6
+                }
             )));
         }
         if let Some(other) = joint_edges[edge].actuator {
@@ -397,9 +479,16 @@ impl MorphologyGraph {
         }
         for (e, row) in self.joint_edges.iter().zip(self.edge_static()) {
             if !finite(&row) {
-                let joint = &resolved.joints[e.joint_id];
+                // A weld's row is all 0; only a joint's can be non-finite.
+                let (span, path) = match e.joint_id {
+                    Some(id) => (&resolved.joints[id].span, &resolved.joints[id].path),
+                    None => (
+                        &resolved.bodies[e.child].span,
+                        &resolved.bodies[e.child].path,
+                    ),
+                };
                 return Err(MorphError::NonFinite {
-                    at: Location::new(&joint.span, &joint.path),
+                    at: Location::new(span, path),
                     field: "static attributes",
                 });
             }
@@ -479,12 +568,13 @@ impl MorphologyGraph {
             .map(|e| {
                 let mut row = [0.0; EDGE_STATIC_DIM];
                 match e.kind {
-                    JointType::Hinge => row[0] = 1.0,
-                    JointType::Slide => row[1] = 1.0,
-                    // Neither one-hot; the axis does not exist (see the mask).
-                    JointType::Ball | JointType::Free => {}
+                    EdgeKind::Joint(JointType::Hinge) => row[0] = 1.0,
+                    EdgeKind::Joint(JointType::Slide) => row[1] = 1.0,
+                    // Neither one-hot; the axis does not exist (see the mask), nor does
+                    // anything but the one-hot for a weld (its other entries are 0).
+                    EdgeKind::Joint(JointType::Ball | JointType::Free) | EdgeKind::Weld => {}
                 }
-                if matches!(e.kind, JointType::Hinge | JointType::Slide) {
+                if e.kind.is_axial() {
                     row[2..5].copy_from_slice(&e.axis);
                 }
                 row[5..8].copy_from_slice(&e.origin);
@@ -611,7 +701,7 @@ pub(crate) mod tests {
                 floats(&c, "actuator_ctrlrange"),
             );
             for e in &g.joint_edges {
-                let j = e.joint_id;
+                let j = e.joint_id.unwrap();
                 assert!(
                     close(e.range[0], range[2 * j], 1e-12)
                         && close(e.range[1], range[2 * j + 1], 1e-12),
@@ -723,7 +813,7 @@ pub(crate) mod tests {
             let damping = floats(&c, "dof_damping");
             for e in &g.joint_edges {
                 assert!(
-                    close(e.damping, damping[e.joint_id], 1e-15),
+                    close(e.damping, damping[e.joint_id.unwrap()], 1e-15),
                     "{name} {} damping",
                     e.name
                 );
@@ -872,6 +962,38 @@ pub(crate) mod tests {
             }
             other => panic!("unexpected {other:?}"),
         }
+    }
+
+    /// Ant's hip links have no joint: each is welded to the torso by an edge of kind
+    /// `weld`, so its 13 bodies are joined by 12 edges (8 hinges, 4 welds), in body order.
+    #[test]
+    fn welded_bodies_get_a_weld_edge_from_their_parent() {
+        let g = MorphologyGraph::from_mjcf(&canonical("ant")).unwrap();
+        assert_eq!(
+            (g.nodes.len(), g.joint_edges.len(), g.actuator_edges.len()),
+            (13, 12, 8)
+        );
+        let kinds: Vec<&str> = g.joint_edges.iter().map(|e| e.kind.keyword()).collect();
+        assert_eq!(kinds, ["weld", "hinge", "hinge"].repeat(4));
+        let children: Vec<usize> = g.joint_edges.iter().map(|e| e.child).collect();
+        assert_eq!(children, (1..13).collect::<Vec<_>>());
+        let hip = &g.joint_edges[0];
+        assert_eq!(
+            (hip.name.as_str(), hip.parent, hip.joint_id, hip.actuator),
+            ("front_left_leg", Some(0), None, None)
+        );
+        assert_eq!(g.edge_static()[0], [0.0; EDGE_STATIC_DIM]);
+        // Joint ids and actuators still name MuJoCo's: hip_1 is joint 1 and actuator 2
+        // (Ant's motors start with hip_4's, which drives edge 10).
+        assert_eq!(
+            (g.joint_edges[1].joint_id, g.joint_edges[1].actuator),
+            (Some(1), Some(2))
+        );
+        assert_eq!(g.actuator_edges[0].joint_edge, 10);
+        assert_eq!(g.root_joints.len(), 1, "the free joint is root state");
+        let t = crate::Topology::of(&g).unwrap();
+        assert_eq!(t.welds(), [0, 3, 6, 9]);
+        assert_eq!(g.incidence_entries()[..2], [(0, 0, 1.0), (1, 0, -1.0)]);
     }
 
     /// Several bodies on the world make a forest; an actuated root joint is an edge from

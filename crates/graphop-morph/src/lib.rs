@@ -28,7 +28,9 @@ pub use batch::{
     StaticBatch, StaticGraph, Topology,
 };
 pub use error::MorphError;
-pub use graph::{ActuatorEdge, BodyNode, GeomSummary, JointEdge, MorphologyGraph, RootJoint};
+pub use graph::{
+    ActuatorEdge, BodyNode, EdgeKind, GeomSummary, JointEdge, MorphologyGraph, RootJoint,
+};
 pub use schema::{
     Column, EDGE_ACTION_COLUMN, EDGE_DYNAMIC, EDGE_DYNAMIC_DIM, EDGE_DYNAMIC_NAMES, EDGE_STATIC,
     EDGE_STATIC_DIM, EDGE_STATIC_NAMES, FeatureKind, FeatureSchema, NODE_DYNAMIC, NODE_DYNAMIC_DIM,

@@ -3,9 +3,9 @@
 //! (the third size of a capsule, the axis of a ball joint, the gear of an unactuated joint)
 //! is explicit rather than a silent 0. The attribute rows keep 0 in those places.
 
-use graphop_mjcf::{GeomType, JointType};
+use graphop_mjcf::GeomType;
 
-use crate::graph::{BodyNode, JointEdge, MorphologyGraph};
+use crate::graph::{BodyNode, EdgeKind, JointEdge, MorphologyGraph};
 use crate::schema::{EDGE_STATIC_DIM, NODE_STATIC_DIM};
 
 /// Columns of the node attributes (see [`crate::schema::NODE_STATIC`]).
@@ -14,6 +14,7 @@ const GEOM_SIZE: usize = 9;
 const CONTACT: std::ops::Range<usize> = 12..14;
 
 /// Columns of the edge attributes (see [`crate::schema::EDGE_STATIC`]).
+const JOINT_ONE_HOT: std::ops::Range<usize> = 0..2;
 const AXIS: std::ops::Range<usize> = 2..5;
 const RANGE_LO: usize = 8;
 const RANGE_HI: usize = 9;
@@ -53,9 +54,15 @@ fn node_mask(node: &BodyNode) -> [bool; NODE_STATIC_DIM] {
 /// armature and stiffness always exist; the axis for hinges and slides; the range when the
 /// joint is limited (a ball joint's range is its cone angle, `range_hi` only); gear and
 /// control bounds when an actuator drives the joint (the bounds when it clamps controls).
+/// A weld has no degree of freedom: only its joint-type one-hot exists (both 0).
 fn edge_mask(edge: &JointEdge, ctrllimited: Option<bool>) -> [bool; EDGE_STATIC_DIM] {
     let mut mask = [true; EDGE_STATIC_DIM];
-    let axial = matches!(edge.kind, JointType::Hinge | JointType::Slide);
+    if edge.kind == EdgeKind::Weld {
+        mask.fill(false);
+        mask[JOINT_ONE_HOT].fill(true);
+        return mask;
+    }
+    let axial = edge.kind.is_axial();
     mask[AXIS].fill(axial);
     mask[RANGE_LO] = edge.limited && axial;
     mask[RANGE_HI] = edge.limited;
@@ -117,6 +124,28 @@ mod tests {
             }
             assert!(g.edge_static_mask().iter().flatten().all(|&m| m), "{name}");
         }
+    }
+
+    /// A weld (Ant's hip links) has no degree of freedom: only its joint-type one-hot
+    /// exists (both 0), every other attribute is masked.
+    #[test]
+    fn a_weld_has_only_its_joint_type() {
+        let g = MorphologyGraph::from_mjcf(&canonical("ant")).unwrap();
+        let masks = g.edge_static_mask();
+        for (e, mask) in g.joint_edges.iter().zip(&masks) {
+            let present: Vec<String> = EDGE_STATIC_NAMES
+                .iter()
+                .zip(mask)
+                .filter(|(_, m)| **m)
+                .map(|(n, _)| n.to_string())
+                .collect();
+            if e.kind.has_dof() {
+                assert_eq!(present.len(), EDGE_STATIC_NAMES.len(), "{}", e.name);
+            } else {
+                assert_eq!(present, ["joint_hinge", "joint_slide"], "{}", e.name);
+            }
+        }
+        assert_eq!(masks.iter().filter(|m| !m[2]).count(), 4);
     }
 
     #[test]

@@ -188,7 +188,7 @@ fn graph_located(e: &MorphError) -> bool {
 
 /// JSON keys whose value may be `null` (optional fields); anywhere else a `null` is a
 /// non-finite number that serde_json could not print.
-const OPTIONAL: [&str; 5] = ["model", "parent", "geom", "actuator", "name"];
+const OPTIONAL: [&str; 6] = ["model", "parent", "geom", "actuator", "name", "joint_id"];
 
 fn check_json(value: &Value, key: &str, trail: &str) -> Result<(), String> {
     match value {

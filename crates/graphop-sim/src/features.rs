@@ -1,11 +1,13 @@
 //! Dynamic features per body (graph node) and per joint edge, read from the simulation state.
 //!
 //! Nodes are the bodies of the model except the world, in MuJoCo body order. Edges are the
-//! hinge and slide joints of non-root bodies and the actuated joints of root bodies (the
+//! hinge and slide joints of non-root bodies, the actuated joints of root bodies (the
 //! roots' unactuated joints — rootx, rootz, rooty — are the free-floating base, not
-//! edges), in MuJoCo joint order; each connects the joint's body to its parent body (the
-//! world, body 0, for an actuated root joint). The column orders below are the contract with
-//! graphop-morph's feature schema and its graph.
+//! edges) and one weld per non-root body without a joint (Ant's hip links; its features are
+//! 0: it has no coordinate, velocity or actuator), in MuJoCo body order of the body they
+//! move, a body's joints in MuJoCo joint order; each connects that body to its parent body
+//! (the world, body 0, for an actuated root joint). The column orders below are the contract
+//! with graphop-morph's feature schema and its graph.
 //!
 //! Frames and conventions:
 //! - positions are the body frame origins (`xpos`); x is taken relative to the x of the
@@ -57,23 +59,30 @@ pub const NODE_FEATURE_NAMES: [&str; NODE_FEATURE_DIM] = [
 /// velocity, and the control of the actuator driving it (0 when unactuated).
 pub const EDGE_FEATURE_NAMES: [&str; EDGE_FEATURE_DIM] = ["q", "qdot", "action"];
 
-/// One joint edge of the morphology graph.
+/// The MuJoCo joint of a joint edge.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct JointEdge {
+pub struct EdgeJoint {
     /// MuJoCo joint index.
-    pub joint: usize,
-    /// Joint name (empty when unnamed).
-    pub name: String,
-    /// Body the joint moves (the edge's child node is `child_body - 1`).
-    pub child_body: usize,
-    /// Parent of `child_body` (0, the world, for an actuated joint of a root body).
-    pub parent_body: usize,
+    pub id: usize,
     /// Hinge or slide.
     pub kind: JointType,
     /// Address of the joint coordinate in qpos.
     pub qpos_adr: usize,
     /// Address of the joint velocity in qvel.
     pub dof_adr: usize,
+}
+
+/// One joint edge of the morphology graph.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct JointEdge {
+    /// The joint, `None` for the weld of a body without joints.
+    pub joint: Option<EdgeJoint>,
+    /// Joint name (empty when unnamed); a weld's is its body's.
+    pub name: String,
+    /// Body the joint moves (the edge's child node is `child_body - 1`).
+    pub child_body: usize,
+    /// Parent of `child_body` (0, the world, for an actuated joint of a root body).
+    pub parent_body: usize,
     /// The actuator driving this joint, if any.
     pub actuator: Option<usize>,
 }
@@ -117,23 +126,29 @@ impl FeatureLayout {
                 )));
             }
             edges.push(JointEdge {
-                joint,
+                joint: Some(EdgeJoint {
+                    id: joint,
+                    kind,
+                    qpos_adr: model.jnt_qposadr()[joint] as usize,
+                    dof_adr: model.jnt_dofadr()[joint] as usize,
+                }),
                 name: model.joint_name(joint).unwrap_or("").to_owned(),
                 child_body: body,
                 parent_body: parent[body] as usize,
-                kind,
-                qpos_adr: model.jnt_qposadr()[joint] as usize,
-                dof_adr: model.jnt_dofadr()[joint] as usize,
                 actuator: None,
             });
         }
+        edges.extend(weld_edges(model));
+        // Stable: MuJoCo numbers joints body by body, so without welds this is joint order.
+        edges.sort_by_key(|e| e.child_body);
         for actuator in 0..model.nu() {
             let Transmission::Joint(joint) = model.actuator_transmission(actuator) else {
                 return Err(incompatible(format!(
                     "actuator {actuator} does not act on a joint"
                 )));
             };
-            let edge = edges.iter_mut().find(|e| e.joint == joint).ok_or_else(|| {
+            let of_joint = |e: &&mut JointEdge| e.joint.as_ref().is_some_and(|j| j.id == joint);
+            let edge = edges.iter_mut().find(of_joint).ok_or_else(|| {
                 incompatible(format!(
                     "actuator {actuator} drives joint {joint}, which is not a joint edge"
                 ))
@@ -201,9 +216,31 @@ impl FeatureLayout {
         out.reserve(self.n_edges() * EDGE_FEATURE_DIM);
         for e in &self.edges {
             let action = e.actuator.map_or(0.0, |a| ctrl[a]);
-            out.extend_from_slice(&[qpos[e.qpos_adr], qvel[e.dof_adr], action]);
+            match &e.joint {
+                Some(j) => out.extend_from_slice(&[qpos[j.qpos_adr], qvel[j.dof_adr], action]),
+                None => out.extend_from_slice(&[0.0; EDGE_FEATURE_DIM]),
+            }
         }
     }
+}
+
+/// One weld edge per non-root body without a joint, from its parent.
+fn weld_edges(model: &Model) -> Vec<JointEdge> {
+    let parent = model.body_parentid();
+    let mut jointed = vec![false; model.nbody()];
+    for &b in model.jnt_bodyid() {
+        jointed[b as usize] = true;
+    }
+    (1..model.nbody())
+        .filter(|&b| parent[b] != 0 && !jointed[b])
+        .map(|b| JointEdge {
+            joint: None,
+            name: model.body_name(b).unwrap_or("").to_owned(),
+            child_body: b,
+            parent_body: parent[b] as usize,
+            actuator: None,
+        })
+        .collect()
 }
 
 /// World-frame linear velocity of the point `p` of a body, from its com-based velocity
@@ -255,6 +292,36 @@ mod tests {
         // bthigh and fthigh both hang from the torso.
         assert_eq!(layout.edges()[0].parent_body, 1);
         assert_eq!(layout.edges()[3].parent_body, 1);
+    }
+
+    /// Ant's hip links have no joint: a weld edge each, in body order, with 0 features.
+    #[test]
+    fn ant_layout_welds_its_hip_links_with_zero_features() {
+        let mut d = data_of(&canonical_xml("ant.xml"));
+        let layout = FeatureLayout::new(d.model()).unwrap();
+        assert_eq!((layout.n_nodes(), layout.n_edges()), (13, 12));
+        let welds: Vec<&str> = (layout.edges().iter())
+            .filter(|e| e.joint.is_none())
+            .map(|e| e.name.as_str())
+            .collect();
+        assert_eq!(
+            welds,
+            [
+                "front_left_leg",
+                "front_right_leg",
+                "back_leg",
+                "right_back_leg"
+            ]
+        );
+        let bodies: Vec<usize> = layout.edges().iter().map(|e| e.child_body).collect();
+        assert_eq!(bodies, (2..14).collect::<Vec<_>>());
+        d.ctrl_mut().fill(0.5);
+        d.qvel_mut().fill(0.3);
+        d.forward();
+        let mut e = Vec::new();
+        layout.write_edge_features(&d, &mut e);
+        assert_eq!(&e[..3], &[0.0; 3], "a weld has no coordinate");
+        assert_eq!(e[3 + 1], 0.3, "hip_1's velocity");
     }
 
     #[test]

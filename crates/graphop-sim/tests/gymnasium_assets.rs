@@ -1,7 +1,8 @@
 //! Every gymnasium v5 MuJoCo asset, read from an installed `gymnasium` package, gives a
 //! morphology graph whose masses and inertias are MuJoCo 2.2.2's own compile of the same
 //! file (1e-9 relative), whose nodes are MuJoCo's bodies and whose edges are the joints
-//! MuJoCo's arrays say are edges (non-root joints, and actuated joints of root bodies).
+//! MuJoCo's arrays say are edges (non-root joints, and actuated joints of root bodies) and
+//! one weld per non-root body MuJoCo gives no joint, in body order.
 //!
 //! The asset folder comes from `GRAPHOP_GYMNASIUM_ASSETS` (`.ci/run` sets it from a virtual
 //! environment with gymnasium; by hand: `python3 -c "import gymnasium, os;
@@ -59,21 +60,32 @@ fn relative_close(got: f64, want: f64) -> bool {
     (got - want).abs() <= 1e-9 * want.abs() || got == want
 }
 
-/// MuJoCo's view of the edges: the joints of non-root bodies and the actuated joints of
-/// root bodies, in joint order.
-fn mujoco_edges(model: &Model) -> Vec<usize> {
+/// MuJoCo's view of the edges, body by body: the joints of a non-root body (a weld, `None`,
+/// when it has none) and the actuated joints of a root body, in joint order.
+fn mujoco_edges(model: &Model) -> Vec<Option<usize>> {
     let mut actuated = vec![false; model.njnt()];
     for a in 0..model.nu() {
         if let Transmission::Joint(j) = model.actuator_transmission(a) {
             actuated[j] = true;
         }
     }
-    (0..model.njnt())
-        .filter(|&j| {
-            let body = model.jnt_bodyid()[j] as usize;
-            model.body_parentid()[body] != 0 || actuated[j]
-        })
-        .collect()
+    let mut edges = Vec::new();
+    for body in 1..model.nbody() {
+        let root = model.body_parentid()[body] == 0;
+        let joints: Vec<usize> = (0..model.njnt())
+            .filter(|&j| model.jnt_bodyid()[j] as usize == body)
+            .collect();
+        if joints.is_empty() && !root {
+            edges.push(None);
+        }
+        edges.extend(
+            joints
+                .into_iter()
+                .filter(|&j| !root || actuated[j])
+                .map(Some),
+        );
+    }
+    edges
 }
 
 fn check_asset(path: &Path) {
@@ -107,18 +119,27 @@ fn check_asset(path: &Path) {
         assert_eq!(node.parent, parent.checked_sub(1), "{file}/{name}: parent");
     }
     let edges = mujoco_edges(&model);
-    let ours: Vec<usize> = graph.joint_edges.iter().map(|e| e.joint_id).collect();
-    assert_eq!(ours, edges, "{file}: joint edges (MuJoCo joint ids)");
+    let ours: Vec<Option<usize>> = graph.joint_edges.iter().map(|e| e.joint_id).collect();
+    assert_eq!(
+        ours, edges,
+        "{file}: joint edges (MuJoCo joint ids, None: weld)"
+    );
     for e in &graph.joint_edges {
+        let body = match e.joint_id {
+            Some(j) => model.jnt_bodyid()[j] as usize,
+            None => e.child + 1,
+        };
+        assert_eq!(e.child + 1, body, "{file}/{}: child", e.name);
         assert_eq!(
-            e.child + 1,
-            model.jnt_bodyid()[e.joint_id] as usize,
-            "{file}/{}: child",
+            e.parent.map_or(0, |p| p + 1),
+            model.body_parentid()[body] as usize,
+            "{file}/{}: parent",
             e.name
         );
     }
+    let welds = ours.iter().filter(|j| j.is_none()).count();
     assert_eq!(
-        graph.joint_edges.len() + graph.root_joints.len(),
+        graph.joint_edges.len() - welds + graph.root_joints.len(),
         model.njnt(),
         "{file}: every joint is an edge or a root joint"
     );
@@ -130,7 +151,7 @@ fn check_asset(path: &Path) {
         "{file}: dynamic features"
     );
     eprintln!(
-        "{file}: {} nodes, {} joint edges ({} from the world), {} actuators, {} root joints, {} trees",
+        "{file}: {} nodes, {} joint edges ({welds} welds, {} from the world), {} actuators, {} root joints, {} trees",
         graph.nodes.len(),
         graph.joint_edges.len(),
         graph

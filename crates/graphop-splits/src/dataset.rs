@@ -876,6 +876,16 @@ impl SegmentArrays {
             vec![2],
             i64_bytes([t.root(), t.num_types()]),
         );
+        // Only a graph with welds has the array, so the other families' files are unchanged.
+        if !t.welds().is_empty() {
+            push(
+                out,
+                p("static/welds"),
+                Dtype::I64,
+                vec![t.welds().len()],
+                i64_bytes(t.welds().iter().copied()),
+            );
+        }
     }
 }
 
@@ -1087,6 +1097,15 @@ impl Decoded<'_> {
             rt[1],
         )
         .map_err(|err| self.corrupt(format!("static graph: {err}")))?;
+        let topology = match self.tensors.tensor(&p("static/welds")) {
+            Ok(w) => {
+                let welds = self.indices(&p("static/welds"), &[w.shape()[0]])?;
+                topology
+                    .with_welds(welds)
+                    .map_err(|err| self.corrupt(format!("static graph: {err}")))?
+            }
+            Err(_) => topology,
+        };
         let statics = StaticGraph::new(
             topology,
             self.f32s(&p("static/node_attrs"), &[n, NODE_STATIC_DIM])?,

@@ -12,14 +12,15 @@
 use crate::error::{Result, input_err};
 use graphop_tensor::{Idx, Tape, Tensor, Var};
 
-/// The fixed topology of a family: body nodes, joint edges (parent → child) and actuator
-/// edges mapped onto joint edges.
+/// The fixed topology of a family: body nodes, joint edges (parent → child; some of them
+/// welds, without a degree of freedom) and actuator edges mapped onto joint edges.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FamilyTopology {
     n_nodes: usize,
     root: usize,
     node_type: Vec<usize>,
     joint_edges: Vec<(usize, usize)>,
+    welds: Vec<usize>,
     actuator_edges: Vec<usize>,
 }
 
@@ -90,8 +91,34 @@ impl FamilyTopology {
             root,
             node_type,
             joint_edges,
+            welds: Vec::new(),
             actuator_edges,
         })
+    }
+
+    /// The same topology with the joint edges `welds` (ascending, unactuated) marked as
+    /// welds: edges without a degree of freedom, which have no `(q, q̇)` columns in the
+    /// observation (Ant's hip links).
+    pub fn with_welds(mut self, welds: Vec<usize>) -> Result<Self> {
+        for (k, &e) in welds.iter().enumerate() {
+            if e >= self.joint_edges.len() || (k > 0 && welds[k - 1] >= e) {
+                return Err(input_err(
+                    format!("topology.welds[{k}]"),
+                    format!(
+                        "weld edges must ascend within {} edges",
+                        self.joint_edges.len()
+                    ),
+                ));
+            }
+            if self.actuator_edges.contains(&e) {
+                return Err(input_err(
+                    format!("topology.welds[{k}]"),
+                    format!("edge {e} is driven by an actuator"),
+                ));
+            }
+        }
+        self.welds = welds;
+        Ok(self)
     }
 
     /// Hopper's topology (torso → thigh → leg → foot, every hinge actuated, 4 body types).
@@ -124,9 +151,22 @@ impl FamilyTopology {
         self.n_nodes
     }
 
-    /// Number of joint edges |E_joint|.
+    /// Number of joint edges |E_joint| (welds included).
     pub fn n_joints(&self) -> usize {
         self.joint_edges.len()
+    }
+
+    /// The joint edges that are welds, ascending.
+    pub fn welds(&self) -> &[usize] {
+        &self.welds
+    }
+
+    /// The joint edges with a degree of freedom (not welds), in edge order: the edges with
+    /// `(q, q̇)` columns in the observation.
+    pub fn dof_edges(&self) -> Vec<usize> {
+        (0..self.joint_edges.len())
+            .filter(|e| self.welds.binary_search(e).is_err())
+            .collect()
     }
 
     /// Number of actuator edges |E_act|.
@@ -173,8 +213,14 @@ pub struct PackedTopology {
     pub graphs: usize,
     /// Nodes per graph N.
     pub nodes: usize,
-    /// Joint edges per graph.
+    /// Joint edges per graph (welds included).
     pub joints: usize,
+    /// Joint edges with a degree of freedom per graph (the observation's joint columns).
+    pub dof_joints: usize,
+    /// With welds: the rows of the degree-of-freedom edges among the G·E edge rows (len
+    /// G·`dof_joints`, bound G·E), and the G·E × 1 constant that is 1 on them and 0 on the
+    /// welds. `None` without welds (every edge has a degree of freedom).
+    pub dof: Option<(Idx, Var)>,
     /// Actuators per graph.
     pub actuators: usize,
     /// Graph of each node (len G·N, bound G): segment index and per-graph → per-node gather.
@@ -267,10 +313,28 @@ impl PackedTopology {
                 onehot[(g * n + i) * body_types + t] = 1.0;
             }
         }
+        let dof = if topo.welds.is_empty() {
+            None
+        } else {
+            let per_graph = topo.dof_edges();
+            let rows: Vec<usize> = (0..graphs)
+                .flat_map(|g| per_graph.iter().map(move |&k| g * e + k))
+                .collect();
+            let mut mask = vec![0.0f32; graphs * e];
+            for &r in &rows {
+                mask[r] = 1.0;
+            }
+            Some((
+                tape.index(&rows, graphs * e)?,
+                tape.constant_from(graphs * e, 1, &mask)?,
+            ))
+        };
         Ok(Self {
             graphs,
             nodes: n,
             joints: e,
+            dof_joints: e - topo.welds.len(),
+            dof,
             actuators: a,
             node_graph,
             edge_graph,

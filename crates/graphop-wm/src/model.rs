@@ -290,9 +290,17 @@ impl GraphOpWm {
         z_next: Var,
         frozen: Var,
     ) -> Result<Var> {
-        match self.cfg.rollout_edge_features {
-            RolloutEdgeFeatures::Frozen => Ok(frozen),
-            RolloutEdgeFeatures::Decoded => self.decoded_joint_state(tape, topo, z_next),
+        match (self.cfg.rollout_edge_features, topo.dof) {
+            (RolloutEdgeFeatures::Frozen, _) => Ok(frozen),
+            (RolloutEdgeFeatures::Decoded, None) => self.decoded_joint_state(tape, topo, z_next),
+            // A weld has no joint state to decode: it keeps the observed one (always 0).
+            (RolloutEdgeFeatures::Decoded, Some((_, dof))) => {
+                let decoded = self.decoded_joint_state(tape, topo, z_next)?;
+                let moving = tape.mul(decoded, dof)?;
+                let welded = tape.mul(frozen, dof)?;
+                let welded = tape.sub(frozen, welded)?;
+                Ok(tape.add(moving, welded)?)
+            }
         }
     }
 

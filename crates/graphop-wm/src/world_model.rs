@@ -644,7 +644,8 @@ impl FamilyTopology {
             t.node_type().to_vec(),
             t.edges().to_vec(),
             t.actuator_edges().to_vec(),
-        )
+        )?
+        .with_welds(t.welds().to_vec())
     }
 
     /// The common topology of every graph of a packed [`GraphBatch`]; errors when the graphs
@@ -772,6 +773,47 @@ mod tests {
         }
         let (frozen_z, frozen_next) = one_step(&WmConfig::tiny(), 3);
         assert_eq!(frozen_next.joint_state, frozen_z.joint_state);
+    }
+
+    /// A weld (here Hopper's thigh edge, unactuated) has no observation columns and, in
+    /// decoded rollouts, keeps its observed joint state.
+    #[test]
+    fn welds_have_no_observation_columns_and_keep_their_joint_state() {
+        let cfg = WmConfig {
+            rollout_edge_features: RolloutEdgeFeatures::Decoded,
+            ..WmConfig::tiny()
+        };
+        let family = FamilyTopology::new(
+            4,
+            0,
+            vec![0, 1, 2, 3],
+            vec![(0, 1), (1, 2), (2, 3)],
+            vec![1, 2],
+        )
+        .unwrap()
+        .with_welds(vec![0])
+        .unwrap();
+        assert_eq!(family.dof_edges(), [1, 2]);
+        let morph = MorphologyBatch::new(
+            family,
+            2,
+            uniform(8, cfg.dims.node_static, 1),
+            uniform(6, cfg.dims.edge_static, 2),
+        )
+        .unwrap();
+        let mut model = GraphOpWm::new(cfg.clone(), 2).unwrap();
+        let ctx = model.prepare(&morph).unwrap();
+        let z = model.encode(&ctx, &observations(&cfg, 2, 5)).unwrap();
+        let next = model.next(&ctx, &z, &uniform(2, 2, 8)).unwrap();
+        let decoded = model.decode(&ctx, &next).unwrap();
+        assert_eq!(decoded.cols(), cfg.observation_dim(2));
+        for g in 0..2 {
+            let weld = 3 * g;
+            assert_eq!(next.joint_state.row(weld), z.joint_state.row(weld));
+            assert_ne!(next.joint_state.row(weld + 1), z.joint_state.row(weld + 1));
+        }
+        let err = FamilyTopology::hopper().with_welds(vec![1]).unwrap_err();
+        assert!(err.to_string().contains("actuator"), "{err}");
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! orientation, velocities, contact). [`ObservationDecoder`] maps the latent to the
 //! gymnasium vector of the planar robots, `[root qpos without x, q of each joint edge,
 //! root qvel, q̇ of each joint edge]`: `(q, q̇)` of joint edge `(i, j)` from `[z_i, z_j]`, the
-//! root coordinates from the root token.
+//! root coordinates from the root token. A weld (no degree of freedom) has no columns.
 
 use crate::config::WmConfig;
 use crate::error::Result;
@@ -88,13 +88,17 @@ impl ObservationDecoder {
         self.joint.forward(tape, inp)
     }
 
-    /// The gymnasium observation (G × (root_qpos + root_qvel + 2E)).
+    /// The gymnasium observation (G × (root_qpos + root_qvel + 2E), E the edges with a
+    /// degree of freedom).
     pub fn forward(&self, tape: &mut Tape<'_>, topo: &PackedTopology, z: Var) -> Result<Var> {
-        let j = self.joints(tape, topo, z)?;
+        let mut j = self.joints(tape, topo, z)?;
+        if let Some((rows, _)) = topo.dof {
+            j = tape.gather_rows(j, rows)?;
+        }
         let q = tape.slice_cols(j, 0, 1)?;
-        let q = tape.reshape(q, topo.graphs, topo.joints)?;
+        let q = tape.reshape(q, topo.graphs, topo.dof_joints)?;
         let qd = tape.slice_cols(j, 1, 1)?;
-        let qd = tape.reshape(qd, topo.graphs, topo.joints)?;
+        let qd = tape.reshape(qd, topo.graphs, topo.dof_joints)?;
         let zr = tape.gather_rows(z, topo.root)?;
         let r = self.root.forward(tape, zr)?;
         let mut parts = Vec::with_capacity(4);
