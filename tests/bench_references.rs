@@ -98,6 +98,7 @@ fn blind_by_hand(data: &FamilyData, profile: &Profile, variant: usize) -> Vec<f6
         reset_noise: false,
         max_episode_steps: None,
         features: false,
+        contact_forces_in_observation: false,
     };
     let mut mean = vec![0.0; starts.len() * horizon * d.data.obs_dim];
     for t in &training {

@@ -120,6 +120,8 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         reset_noise: !args.no_reset_noise,
         max_episode_steps: None,
         features: false,
+        // gymnasium's default observation, for the bit-exact comparison.
+        contact_forces_in_observation: true,
     };
     let mut env = LocomotionEnv::from_mjcf(args.task, &mjcf, config)
         .with_context(|| format!("cannot load {} as {}", args.model.display(), args.task))?;

@@ -538,6 +538,8 @@ fn env_of(data: &FamilyData, p: &PreparedVariant) -> Result<LocomotionEnv> {
         reset_noise: false,
         max_episode_steps: None,
         features: false,
+        // The observation the models decode (see `sim_next_observation`).
+        contact_forces_in_observation: false,
     };
     LocomotionEnv::new(data.task, p.model.clone(), config)
         .with_context(|| format!("environment of variant {}", p.info.id))

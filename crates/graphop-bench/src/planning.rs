@@ -69,6 +69,8 @@ fn env_config(planning: &PlanningSection) -> EnvConfig {
         reset_noise: true,
         max_episode_steps: Some(planning.max_steps),
         features: true,
+        // The models read the observation they were trained on (no contact forces).
+        contact_forces_in_observation: false,
     }
 }
 

@@ -68,6 +68,8 @@ fn env_config() -> EnvConfig {
         reset_noise: false,
         max_episode_steps: None,
         features: false,
+        // Scored in the datasets' observation layout (no contact forces).
+        contact_forces_in_observation: false,
     }
 }
 

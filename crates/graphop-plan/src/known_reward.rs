@@ -20,6 +20,11 @@
 //! `cfrc_ext[1..]` tail (the world's row is zero; the sum is not in numpy's order, so equal
 //! to gymnasium's within rounding); a full state `qpos ++ qvel` does not determine them, so
 //! the known reward from a full state leaves the contact cost out (it is not estimated).
+//! The benchmark's Ant observation has no contact forces (its models decode root and joint
+//! coordinates, `qpos[2..] ++ qvel`, 27 values): from it the known reward also leaves the
+//! contact cost out, a term of at most `5e-4 · 78 = 0.039` per step (each clipped force
+//! squared is at most 1), so the known reward of such a state is an upper bound of
+//! gymnasium's by at most that much, besides the trapezoidal forward term.
 //! Ant's forward progress is the torso's `xpos`, which for its free root is `qpos[0..3]` at
 //! the step's last integrator stage; the full-state layout reads `qpos[0]` after the step.
 
@@ -94,14 +99,17 @@ impl TaskReward {
     }
 
     /// Ant's contact cost from the observation's clipped `cfrc_ext[1..]` tail (module docs);
-    /// `None` for a task without one or a full state, which does not determine it.
+    /// `None` for a task without one, a full state, or an observation without the tail,
+    /// which do not determine it.
     fn contact_cost(&self, decoded: &[f32]) -> Option<f64> {
         let cost = self.spec.contact_cost.filter(|c| c.in_observation)?;
         if self.layout == DecodedLayout::FullState {
             return None;
         }
         let (lo, hi) = cost.force_range;
-        let tail = decoded.get(self.qpos_end() + self.nv..)?;
+        let tail = decoded
+            .get(self.qpos_end() + self.nv..)
+            .filter(|t| !t.is_empty())?;
         let sum: f64 = tail
             .iter()
             .map(|&f| {
@@ -164,6 +172,33 @@ mod tests {
 
     fn narrow(a: &[f64]) -> Vec<f32> {
         a.iter().map(|&x| x as f32).collect()
+    }
+
+    /// From Ant's observation without contact forces the known reward is the one with the
+    /// forces minus their contact cost (left out, not read as 0 forces by accident).
+    #[test]
+    fn ant_without_contact_forces_leaves_the_contact_cost_out() {
+        let mut e = env(Task::Ant);
+        e.reset(3);
+        let nq = e.model().nq();
+        let gym = TaskReward::new(Task::Ant, nq, e.dt(), DecodedLayout::GymObservation, true);
+        // Steps until the legs touch the floor (contact forces, so a contact cost).
+        for _ in 0..30 {
+            e.step(&[0.5; 8]).unwrap();
+        }
+        let before = narrow(&e.observation().vector);
+        let step = e.step(&[0.5; 8]).unwrap();
+        let after = narrow(&step.observation.vector);
+        let a = [0.5f32; 8];
+        let with = gym.reward(&before[..27], &after, &a);
+        let without = gym.reward(&before[..27], &after[..27], &a);
+        let cost = gym.contact_cost(&after).unwrap();
+        assert_eq!(gym.contact_cost(&after[..27]), None);
+        assert!(
+            (f64::from(without - with) - cost).abs() < 1e-6,
+            "{with} {without} {cost}"
+        );
+        assert!(cost > 0.0 && cost <= 5e-4 * 78.0, "{cost}");
     }
 
     #[test]

@@ -90,6 +90,7 @@ impl SimModel {
             reset_noise: false,
             max_episode_steps: None,
             features: false,
+            contact_forces_in_observation: env.config().contact_forces_in_observation,
         };
         let workers = (0..workers.max(1))
             .map(|_| LocomotionEnv::new(env.task(), env.model().clone(), config))

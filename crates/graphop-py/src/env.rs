@@ -69,6 +69,8 @@ impl RustEnv {
             reset_noise: true,
             max_episode_steps: None,
             features: false,
+            // gymnasium's default observation.
+            contact_forces_in_observation: true,
         };
         let env = LocomotionEnv::from_mjcf(task, mjcf, config).map_err(BindingError::from)?;
         let qpos0 = env.model().qpos0().to_vec();

@@ -116,6 +116,11 @@ pub struct EnvConfig {
     pub max_episode_steps: Option<usize>,
     /// Compute per-body and per-edge features on every reset and step.
     pub features: bool,
+    /// End Ant's observation with the clipped external contact forces `cfrc_ext[1..]`
+    /// (gymnasium's `include_cfrc_ext_in_observation`, true by default). The benchmark
+    /// turns it off: its models decode root and joint coordinates only. The contact cost of
+    /// the reward is the same either way. No effect on tasks without a contact cost.
+    pub contact_forces_in_observation: bool,
 }
 
 impl EnvConfig {
@@ -126,6 +131,7 @@ impl EnvConfig {
             reset_noise: true,
             max_episode_steps: Some(task.spec().max_episode_steps),
             features: true,
+            contact_forces_in_observation: true,
         }
     }
 }
@@ -241,7 +247,10 @@ impl LocomotionEnv {
     ) -> Result<LocomotionEnv, SimError> {
         check_structure(task, &model)?;
         let layout = FeatureLayout::new(&model)?;
-        let spec = task.spec();
+        let mut spec = task.spec();
+        if let Some(cost) = spec.contact_cost.as_mut() {
+            cost.in_observation &= config.contact_forces_in_observation;
+        }
         let (ctrl_centre, ctrl_half) = model
             .actuator_ctrlrange()
             .iter()
@@ -1102,6 +1111,30 @@ mod tests {
         v[0] = 25.0;
         let obs = env.reset_to_state(&[0.0; 9], &v).unwrap();
         assert_eq!(obs.vector[8], 25.0, "HalfCheetah does not clip qvel");
+    }
+
+    /// Without its contact forces Ant's observation is gymnasium's first 27 entries
+    /// (`qpos[2..]`, `qvel`), and the reward (its contact cost included) is unchanged.
+    #[test]
+    fn ant_observation_without_contact_forces_keeps_the_reward() {
+        let xml = canonical_xml("ant.xml");
+        let mut full = LocomotionEnv::from_mjcf(Task::Ant, &xml, no_noise(Task::Ant)).unwrap();
+        let config = EnvConfig {
+            contact_forces_in_observation: false,
+            ..no_noise(Task::Ant)
+        };
+        let mut short = LocomotionEnv::from_mjcf(Task::Ant, &xml, config).unwrap();
+        assert_eq!((full.observation_dim(), short.observation_dim()), (105, 27));
+        full.reset(0);
+        short.reset(0);
+        let action = [0.3, -0.5, 0.8, -0.1, 0.2, -0.9, 0.4, 0.6];
+        for _ in 0..20 {
+            let (a, b) = (full.step(&action).unwrap(), short.step(&action).unwrap());
+            assert_eq!(a.reward, b.reward);
+            assert_eq!(a.info, b.info);
+            assert_eq!(&a.observation.vector[..27], &b.observation.vector[..]);
+        }
+        assert!(short.spec().contact_cost.is_some_and(|c| !c.in_observation));
     }
 
     #[test]

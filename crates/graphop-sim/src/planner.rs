@@ -84,6 +84,7 @@ impl Planner {
             reset_noise: false,
             max_episode_steps: None,
             features: false,
+            contact_forces_in_observation: env.config().contact_forces_in_observation,
         };
         let sim = LocomotionEnv::new(env.task(), env.model().clone(), config)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

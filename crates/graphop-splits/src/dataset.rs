@@ -12,7 +12,10 @@
 //! `[S, L+1, obs]` (gymnasium), and the static graph `static/node_attrs` f32 `[N, 21]`,
 //! `static/edge_attrs` f32 `[E, 16]`, `static/edges` i64 `[E, 2]` (parent, child),
 //! `static/actuator_edges` i64 `[A]`, `static/node_type` i64 `[N]`, `static/root_and_types`
-//! i64 `[2]`; shared `seeds` u64 `[S]` and `policy` u64 `[S]` (index into the policy mix).
+//! i64 `[2]` and, for a graph with welds only (Ant), `static/welds` i64 `[W]` (the weld
+//! edges, ascending); shared `seeds` u64 `[S]` and `policy` u64 `[S]` (index into the
+//! policy mix). The observation is gymnasium's without Ant's contact forces
+//! ([`DatasetMeta::observation_omits`]).
 //! The safetensors metadata holds `graphop.metadata` ([`DatasetMeta`] as JSON) and
 //! `graphop.checksum`: the SHA-256 of the metadata text and of every tensor (name, dtype,
 //! shape, bytes, in name order). A file whose checksum, parse or metadata does not match is
@@ -206,12 +209,16 @@ impl CollectionConfig {
         Ok(())
     }
 
+    /// The environment of every collected segment: gymnasium's without termination or a
+    /// time limit, and without Ant's contact forces in the observation (the models decode
+    /// root and joint coordinates only).
     fn env_config() -> EnvConfig {
         EnvConfig {
             terminate_when_unhealthy: false,
             reset_noise: true,
             max_episode_steps: None,
             features: true,
+            contact_forces_in_observation: false,
         }
     }
 }
@@ -256,6 +263,12 @@ pub struct DatasetMeta {
     pub edge_static: Vec<String>,
     /// The MuJoCo version the data were simulated with (`mj_version`, e.g. 222).
     pub mujoco_version: i32,
+    /// What the recorded observation leaves out of gymnasium's default one, if anything:
+    /// `cfrc_ext` for Ant (its clipped contact forces, see
+    /// [`graphop_sim::EnvConfig::contact_forces_in_observation`]); absent for the other
+    /// tasks, whose observation is gymnasium's (so their files are unchanged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observation_omits: Option<String>,
 }
 
 /// The arrays of S fixed-length segments of one variant, row-major as in the file.
@@ -446,7 +459,12 @@ impl PreparedVariant {
     }
 }
 
-fn meta(family: &str, sides: &[&PreparedVariant], config: &CollectionConfig) -> DatasetMeta {
+fn meta(
+    task: Task,
+    family: &str,
+    sides: &[&PreparedVariant],
+    config: &CollectionConfig,
+) -> DatasetMeta {
     let texts: Vec<&str> = sides.iter().map(|p| p.mjcf.as_str()).collect();
     let names = |n: &[&str]| n.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     DatasetMeta {
@@ -460,6 +478,11 @@ fn meta(family: &str, sides: &[&PreparedVariant], config: &CollectionConfig) -> 
         node_static: names(&NODE_STATIC_NAMES),
         edge_static: names(&EDGE_STATIC_NAMES),
         mujoco_version: graphop_sim::runtime::bound_version(),
+        observation_omits: (task.spec().contact_cost)
+            .filter(|c| {
+                c.in_observation && !CollectionConfig::env_config().contact_forces_in_observation
+            })
+            .map(|_| "cfrc_ext".to_string()),
     }
 }
 
@@ -571,7 +594,7 @@ pub fn collect_variant(
         trajs.push(t);
     }
     Ok(VariantDataset {
-        meta: meta(family, &[variant], config),
+        meta: meta(task, family, &[variant], config),
         seeds,
         policy: (0..config.segments_per_variant)
             .map(|i| (i % config.policies.len()) as u64)
@@ -627,7 +650,7 @@ pub fn collect_pair(
         tb.push(y);
     }
     Ok(PairDataset {
-        meta: meta(family, &[a, b], config),
+        meta: meta(task, family, &[a, b], config),
         seeds: origins.iter().map(|o| o.seed).collect(),
         policy: origins.iter().map(|o| a_data.policy[o.segment]).collect(),
         origin_segment: origins.iter().map(|o| o.segment as u64).collect(),
@@ -1307,7 +1330,7 @@ pub fn ensure_variant(
     config: &CollectionConfig,
 ) -> Result<(VariantDataset, CacheStatus), SplitsError> {
     let path = variant_path(dir, &variant.info.id);
-    let expected = meta(family, &[variant], config);
+    let expected = meta(task, family, &[variant], config);
     let status = if path.exists() {
         let loaded = VariantDataset::load(&path);
         match unusable(&loaded, |d| &d.meta, &expected) {
@@ -1333,7 +1356,7 @@ pub fn ensure_pair(
     config: &CollectionConfig,
 ) -> Result<(PairDataset, CacheStatus), SplitsError> {
     let path = pair_path(dir, &a.info.id, &b.info.id);
-    let expected = meta(family, &[a, b], config);
+    let expected = meta(task, family, &[a, b], config);
     let status = if path.exists() {
         let loaded = PairDataset::load(&path);
         match unusable(&loaded, |d| &d.meta, &expected) {
@@ -1592,6 +1615,28 @@ pub(crate) mod tests {
         let c = collect_variant(Task::Hopper, "hopper", &p, &other).unwrap();
         assert_ne!(c.data.actions, a.data.actions);
         assert_ne!(c.meta.cache_key, a.meta.cache_key);
+    }
+
+    /// Ant's datasets: 13 nodes joined by 12 edges (4 welds, kept through the file), and
+    /// the observation without its contact forces (`qpos[2..]`, `qvel`: 27 columns).
+    #[test]
+    fn ant_datasets_keep_their_welds_and_omit_contact_forces() {
+        let (fm, set) = tiny_set("ant");
+        let p = prepared(&fm, &set, 0);
+        let a = collect_variant(Task::Ant, "ant", &p, &tiny_config()).unwrap();
+        let d = &a.data;
+        assert_eq!(
+            (d.n_nodes, d.n_edges, d.nq, d.nv, d.obs_dim),
+            (13, 12, 15, 14, 27)
+        );
+        assert_eq!(a.meta.observation_omits.as_deref(), Some("cfrc_ext"));
+        assert_eq!(d.statics.topology().welds(), [0, 3, 6, 9]);
+        let obs = &d.observations[..d.obs_dim];
+        assert_eq!(&obs[..13], &d.qpos[2..15]);
+        assert_eq!(&obs[13..], &d.qvel[..14]);
+        let back = VariantDataset::from_bytes(Path::new("x"), &a.to_bytes()).unwrap();
+        assert_eq!(back, a);
+        assert_eq!(back.data.statics.topology().welds(), [0, 3, 6, 9]);
     }
 
     #[test]

@@ -103,6 +103,7 @@ pub fn env_config(features: bool) -> EnvConfig {
         reset_noise: false,
         max_episode_steps: None,
         features,
+        contact_forces_in_observation: true,
     }
 }
 
