@@ -782,6 +782,21 @@ mod tests {
             Topology::new(2, vec![(0, 1)], vec![1], 0, vec![0, 1], 2),
             Err(MorphError::Index { .. })
         ));
+        // Welds: existing, ascending, unactuated edges.
+        let chain = Topology::new(3, vec![(0, 1), (1, 2)], vec![1], 0, vec![0, 1, 2], 3).unwrap();
+        assert_eq!(chain.clone().with_welds(vec![0]).unwrap().welds(), [0]);
+        assert!(matches!(
+            chain.clone().with_welds(vec![2]),
+            Err(MorphError::Index { .. })
+        ));
+        assert!(matches!(
+            chain.clone().with_welds(vec![1]),
+            Err(MorphError::Mismatch(_))
+        ));
+        assert!(matches!(
+            chain.with_welds(vec![0, 0]),
+            Err(MorphError::Mismatch(_))
+        ));
         let b = GraphBatch::pack([&t]).unwrap();
         assert!(
             DynamicBatch::new(
