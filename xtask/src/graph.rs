@@ -324,8 +324,10 @@ mod tests {
         assert!(table.contains("torso -> thigh") && table.contains("actuator edges"));
     }
 
-    /// Forests, edges from the world and masks left the three families' JSON byte for byte
-    /// as it was (SHA-256 of `graph --json` before they existed, commit bdae2c1).
+    /// Forests, edges from the world, masks and weld edges left the three families' JSON byte
+    /// for byte as it was (SHA-256 of `graph --json` before they existed, commit bdae2c1),
+    /// except HalfCheetah's since the inertia eigen-decomposition is nalgebra's (commit
+    /// 43a68cf): its torso's principal inertias moved by at most 6e-16 relative.
     #[test]
     fn canonical_json_is_unchanged() {
         use sha2::{Digest, Sha256};
@@ -340,7 +342,7 @@ mod tests {
             ),
             (
                 "half_cheetah",
-                "e1b8b8ef25d48d256e9002f625090cfcc87156d135d6562ae67cf2012e77bce1",
+                "05362553a0d370f5108ad98254a285afa2de82faa610df995c61680ee89a5fba",
             ),
         ] {
             let text = json(&graph(name), false).unwrap();
