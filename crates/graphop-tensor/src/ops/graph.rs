@@ -7,39 +7,136 @@
 
 use super::Op;
 use crate::error::{Result, TensorError};
+use crate::kernels;
 use crate::tape::{Ctx, Node, Tape, Var};
 
 /// Floor on the diagonal of R in the thin QR: a column with residual norm `ρ` is divided by
 /// `sqrt(ρ² + QR_EPS²)`, which keeps the factorization differentiable when a mode degenerates.
 pub const QR_EPS: f32 = 1e-6;
 
-/// `out (m × n) += op(a) · op(b)` for one small block pair; `a` is stored `ar × ac`, `b` is
-/// stored `br × bc` (row-major), `op` transposes when the flag is set.
-#[allow(clippy::too_many_arguments)]
-fn small_mm(
-    out: &mut [f32],
-    a: &[f32],
-    ac: usize,
-    ta: bool,
-    b: &[f32],
-    bc: usize,
-    tb: bool,
+/// Columns of one output row kept in registers by [`BlockProducts`] (four AVX-512 or eight
+/// AVX2 vectors).
+const MM_CHUNK: usize = 64;
+
+/// One operand of [`BlockProducts`]: `groups` row-major blocks of `cols` columns, `block`
+/// entries apart, read transposed when `t`.
+#[derive(Clone, Copy)]
+struct BlockOperand<'a> {
+    data: &'a [f32],
+    block: usize,
+    cols: usize,
+    t: bool,
+}
+
+impl BlockOperand<'_> {
+    /// Entry `(i, kk)` of `op(block g)`.
+    #[inline(always)]
+    fn at(&self, g: usize, i: usize, kk: usize) -> f32 {
+        let base = g * self.block;
+        if self.t {
+            self.data[base + kk * self.cols + i]
+        } else {
+            self.data[base + i * self.cols + kk]
+        }
+    }
+}
+
+/// `out_g (m × n) += op(a_g) · op(b_g)` for every block `g`, run under the CPU's widest
+/// vectors. Every output entry is accumulated as `o ← o + a·b` over `kk = 0..k` in order,
+/// each product rounded before its sum: the same bits as the naive triple loop, whatever
+/// the loop order or vector width.
+struct BlockProducts<'a> {
+    out: &'a mut [f32],
+    a: BlockOperand<'a>,
+    b: BlockOperand<'a>,
     m: usize,
     k: usize,
     n: usize,
-) {
-    for i in 0..m {
-        let orow = &mut out[i * n..(i + 1) * n];
+}
+
+impl kernels::Kernel for BlockProducts<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let BlockProducts { out, a, b, m, k, n } = self;
+        if m * n == 0 {
+            return;
+        }
+        let pair = BlockPair { a, b, k };
+        for (g, og) in out.chunks_exact_mut(m * n).enumerate() {
+            for (i, orow) in og.chunks_exact_mut(n).enumerate() {
+                if b.t {
+                    pair.row_dots(g, i, orow);
+                } else {
+                    pair.row_axpys(g, i, orow);
+                }
+            }
+        }
+    }
+}
+
+/// The two operands of [`BlockProducts`] and their inner dimension `k`.
+struct BlockPair<'a> {
+    a: BlockOperand<'a>,
+    b: BlockOperand<'a>,
+    k: usize,
+}
+
+impl BlockPair<'_> {
+    /// Row `i` of block `g` when `b` is stored untransposed: `orow += Σ_kk a(i,kk)·b_row(kk)`,
+    /// [`MM_CHUNK`] columns at a time held in registers across `kk`.
+    #[inline(always)]
+    fn row_axpys(&self, g: usize, i: usize, orow: &mut [f32]) {
+        let (k, bc) = (self.k, self.b.cols);
+        let bg = &self.b.data[g * self.b.block..];
+        let c0 = orow.len() - orow.len() % MM_CHUNK;
+        let mut chunks = orow.chunks_exact_mut(MM_CHUNK);
+        for (c, chunk) in (&mut chunks).enumerate() {
+            let c0 = c * MM_CHUNK;
+            let mut acc = [0.0f32; MM_CHUNK];
+            acc.copy_from_slice(chunk);
+            for kk in 0..k {
+                let av = self.a.at(g, i, kk);
+                let brow = &bg[kk * bc + c0..kk * bc + c0 + MM_CHUNK];
+                for (x, &bv) in acc.iter_mut().zip(brow) {
+                    *x += av * bv;
+                }
+            }
+            chunk.copy_from_slice(&acc);
+        }
+        let tail = chunks.into_remainder();
         for kk in 0..k {
-            let av = if ta { a[kk * ac + i] } else { a[i * ac + kk] };
-            if tb {
-                for (j, o) in orow.iter_mut().enumerate() {
-                    *o += av * b[j * bc + kk];
+            let av = self.a.at(g, i, kk);
+            let brow = &bg[kk * bc + c0..kk * bc + c0 + tail.len()];
+            for (x, &bv) in tail.iter_mut().zip(brow) {
+                *x += av * bv;
+            }
+        }
+    }
+
+    /// Row `i` of block `g` when `b` is read transposed: entry `j` is a dot product of row
+    /// `i` of `op(a)` with stored row `j` of `b`, four entries side by side.
+    #[inline(always)]
+    fn row_dots(&self, g: usize, i: usize, orow: &mut [f32]) {
+        let (k, bc) = (self.k, self.b.cols);
+        let bg = &self.b.data[g * self.b.block..];
+        let n = orow.len();
+        let whole = n - n % 4;
+        for j in (0..whole).step_by(4) {
+            let rows: [&[f32]; 4] = std::array::from_fn(|q| &bg[(j + q) * bc..(j + q) * bc + k]);
+            let mut acc = [orow[j], orow[j + 1], orow[j + 2], orow[j + 3]];
+            for kk in 0..k {
+                let av = self.a.at(g, i, kk);
+                for (x, r) in acc.iter_mut().zip(&rows) {
+                    *x += av * r[kk];
                 }
-            } else {
-                for (o, &bv) in orow.iter_mut().zip(&b[kk * bc..kk * bc + n]) {
-                    *o += av * bv;
-                }
+            }
+            orow[j..j + 4].copy_from_slice(&acc);
+        }
+        for (j, o) in orow.iter_mut().enumerate().skip(whole) {
+            let r = &bg[j * bc..j * bc + k];
+            for (kk, &bv) in r.iter().enumerate() {
+                *o += self.a.at(g, i, kk) * bv;
             }
         }
     }
@@ -84,23 +181,24 @@ impl Tape<'_> {
         }
         let mut out = self.take(groups * m * n);
         out.fill(0.0);
-        {
-            let (av, bv) = (self.val(a.idx()), self.val(b.idx()));
-            for gi in 0..groups {
-                small_mm(
-                    &mut out[gi * m * n..(gi + 1) * m * n],
-                    &av[gi * ar * ac..(gi + 1) * ar * ac],
-                    ac,
-                    ta,
-                    &bv[gi * br * bc..(gi + 1) * br * bc],
-                    bc,
-                    tb,
-                    m,
-                    k1,
-                    n,
-                );
-            }
-        }
+        kernels::simd(BlockProducts {
+            out: &mut out,
+            a: BlockOperand {
+                data: self.val(a.idx()),
+                block: ar * ac,
+                cols: ac,
+                t: ta,
+            },
+            b: BlockOperand {
+                data: self.val(b.idx()),
+                block: br * bc,
+                cols: bc,
+                t: tb,
+            },
+            m,
+            k: k1,
+            n,
+        });
         let ng = self.needs(a) || self.needs(b);
         let op = Op::BatchedMatMul {
             a: a.idx(),
@@ -200,36 +298,73 @@ pub(crate) fn backward_batched_matmul(
     let (br, bc) = (ctx.nodes[b].rows / groups, ctx.nodes[b].cols);
     let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
     let n = if tb { br } else { bc };
-    let (av, bv) = (ctx.val(a), ctx.val(b));
+    let op_a = BlockOperand {
+        data: ctx.val(a),
+        block: ar * ac,
+        cols: ac,
+        t: ta,
+    };
+    let op_b = BlockOperand {
+        data: ctx.val(b),
+        block: br * bc,
+        cols: bc,
+        t: tb,
+    };
+    let op_g = |t: bool| BlockOperand {
+        data: g,
+        block: m * n,
+        cols: n,
+        t,
+    };
     if ctx.needs(a) {
-        let ga = ctx.grad(a);
-        for gi in 0..groups {
-            let gg = &g[gi * m * n..(gi + 1) * m * n];
-            let bb = &bv[gi * br * bc..(gi + 1) * br * bc];
-            let dst = &mut ga[gi * ar * ac..(gi + 1) * ar * ac];
-            if ta {
-                // d a_g (k × m) = op(b_g) · g_gᵀ
-                small_mm(dst, bb, bc, tb, gg, n, true, k, n, m);
-            } else {
-                // d a_g (m × k) = g_g · op(b_g)ᵀ
-                small_mm(dst, gg, n, false, bb, bc, !tb, m, n, k);
+        let out = ctx.grad(a);
+        kernels::simd(if ta {
+            // d a_g (k × m) = op(b_g) · g_gᵀ
+            BlockProducts {
+                out,
+                a: op_b,
+                b: op_g(true),
+                m: k,
+                k: n,
+                n: m,
             }
-        }
+        } else {
+            // d a_g (m × k) = g_g · op(b_g)ᵀ
+            let b = BlockOperand { t: !tb, ..op_b };
+            BlockProducts {
+                out,
+                a: op_g(false),
+                b,
+                m,
+                k: n,
+                n: k,
+            }
+        });
     }
     if ctx.needs(b) {
-        let gb = ctx.grad(b);
-        for gi in 0..groups {
-            let gg = &g[gi * m * n..(gi + 1) * m * n];
-            let aa = &av[gi * ar * ac..(gi + 1) * ar * ac];
-            let dst = &mut gb[gi * br * bc..(gi + 1) * br * bc];
-            if tb {
-                // d b_g (n × k) = g_gᵀ · op(a_g)
-                small_mm(dst, gg, n, true, aa, ac, ta, n, m, k);
-            } else {
-                // d b_g (k × n) = op(a_g)ᵀ · g_g
-                small_mm(dst, aa, ac, !ta, gg, n, false, k, m, n);
+        let out = ctx.grad(b);
+        kernels::simd(if tb {
+            // d b_g (n × k) = g_gᵀ · op(a_g)
+            BlockProducts {
+                out,
+                a: op_g(true),
+                b: op_a,
+                m: n,
+                k: m,
+                n: k,
             }
-        }
+        } else {
+            // d b_g (k × n) = op(a_g)ᵀ · g_g
+            let a = BlockOperand { t: !ta, ..op_a };
+            BlockProducts {
+                out,
+                a,
+                b: op_g(false),
+                m: k,
+                k: m,
+                n,
+            }
+        });
     }
 }
 
@@ -339,6 +474,75 @@ mod tests {
             }
         }
         assert!(t.batched_matmul(va, false, vb, false, 5).is_err());
+    }
+
+    /// The naive triple loop `o += a·b` over `kk` in order that [`super::BlockProducts`]
+    /// must reproduce bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    fn naive_block(
+        out: &mut [f32],
+        a: &[f32],
+        ac: usize,
+        ta: bool,
+        b: &[f32],
+        bc: usize,
+        tb: bool,
+        (m, k, n): (usize, usize, usize),
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                for kk in 0..k {
+                    let av = if ta { a[kk * ac + i] } else { a[i * ac + kk] };
+                    let bv = if tb { b[j * bc + kk] } else { b[kk * bc + j] };
+                    out[i * n + j] += av * bv;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn block_products_match_the_naive_loop_bit_for_bit() {
+        use super::{BlockOperand, BlockProducts};
+        let groups = 3;
+        for (m, k, n) in [(4, 4, 130), (6, 5, 3), (3, 70, 7), (5, 2, 64), (9, 9, 128)] {
+            for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+                let (ar, ac) = if ta { (k, m) } else { (m, k) };
+                let (br, bc) = if tb { (n, k) } else { (k, n) };
+                let a = rand_t(groups * ar, ac, -1.0, 1.0, 5);
+                let b = rand_t(groups * br, bc, -1.0, 1.0, 6);
+                let init = rand_t(groups * m, n, -1.0, 1.0, 7);
+                let mut want = init.data().to_vec();
+                for g in 0..groups {
+                    naive_block(
+                        &mut want[g * m * n..(g + 1) * m * n],
+                        &a.data()[g * ar * ac..],
+                        ac,
+                        ta,
+                        &b.data()[g * br * bc..],
+                        bc,
+                        tb,
+                        (m, k, n),
+                    );
+                }
+                let mut got = init.data().to_vec();
+                let op = |data, block, cols, t| BlockOperand {
+                    data,
+                    block,
+                    cols,
+                    t,
+                };
+                crate::kernels::simd(BlockProducts {
+                    out: &mut got,
+                    a: op(a.data(), ar * ac, ac, ta),
+                    b: op(b.data(), br * bc, bc, tb),
+                    m,
+                    k,
+                    n,
+                });
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{m}x{k}x{n} ta {ta} tb {tb}");
+            }
+        }
     }
 
     #[test]
