@@ -508,6 +508,98 @@ pub fn sq_diff_sum_f64(a: &[f32], b: &[f32]) -> f64 {
     s
 }
 
+/// Rows at most this wide are moved with explicit vectors by [`RowMoves`]; wider ones go to
+/// the C library's `memcpy` (fewer calls per byte).
+const SHORT_ROW: usize = 256;
+
+/// `dst ← src` for a short row: whole vectors loaded by masked load (so LLVM does not turn
+/// the loop back into a `memcpy` call per row) and stored, the tail by masked store.
+#[inline(always)]
+fn copy_row<S: pulp::Simd>(simd: S, dst: &mut [f32], src: &[f32]) {
+    if S::IS_SCALAR || dst.len() > SHORT_ROW {
+        dst.copy_from_slice(src);
+        return;
+    }
+    let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+    let (dh, dt) = S::as_mut_simd_f32s(dst);
+    for (i, d) in dh.iter_mut().enumerate() {
+        *d = simd.partial_load_f32s(&src[i * lanes..(i + 1) * lanes]);
+    }
+    if !dt.is_empty() {
+        let tail = &src[dh.len() * lanes..];
+        simd.partial_store_f32s(dt, simd.partial_load_f32s(tail));
+    }
+}
+
+/// `dst += src` entry by entry (the same bits as the scalar loop).
+#[inline(always)]
+fn add_row<S: pulp::Simd>(simd: S, dst: &mut [f32], src: &[f32]) {
+    let body = if S::IS_SCALAR {
+        0
+    } else {
+        let (dh, _) = S::as_mut_simd_f32s(dst);
+        let (sh, _) = S::as_simd_f32s(src);
+        for (d, &s) in dh.iter_mut().zip(sh) {
+            *d = simd.add_f32s(*d, s);
+        }
+        sh.len() * (std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>())
+    };
+    for (d, &s) in dst[body..].iter_mut().zip(&src[body..]) {
+        *d += s;
+    }
+}
+
+/// Where the rows of one side of [`RowMoves`] lie: row `r` is
+/// `data[r·stride + offset ..][..width]`.
+#[derive(Clone, Copy)]
+pub(crate) struct RowLayout {
+    /// Entries from one row to the next.
+    pub(crate) stride: usize,
+    /// Entry of row 0's first column.
+    pub(crate) offset: usize,
+}
+
+/// Row-wise moves between two row-major buffers, the kernel of concatenation, gathers,
+/// scatters and their gradients: for every `(d, s)` of `pairs`, row `d` of `dst` receives
+/// row `s` of `src` (`dst += src` when `add`, entry by entry: the same bits as the scalar
+/// loop). Short rows are moved with explicit vectors instead of one library call each.
+pub(crate) struct RowMoves<'a, I> {
+    /// The destination buffer.
+    pub(crate) dst: &'a mut [f32],
+    /// Its rows.
+    pub(crate) dst_rows: RowLayout,
+    /// The source buffer.
+    pub(crate) src: &'a [f32],
+    /// Its rows.
+    pub(crate) src_rows: RowLayout,
+    /// Entries per row moved.
+    pub(crate) width: usize,
+    /// `(destination row, source row)` pairs.
+    pub(crate) pairs: I,
+    /// Accumulate instead of copy.
+    pub(crate) add: bool,
+}
+
+impl<I: Iterator<Item = (usize, usize)>> Kernel for RowMoves<'_, I> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, simd: S) {
+        let (w, dl, sl) = (self.width, self.dst_rows, self.src_rows);
+        if w == 0 {
+            return;
+        }
+        for (d, s) in self.pairs {
+            let dst = &mut self.dst[d * dl.stride + dl.offset..][..w];
+            let src = &self.src[s * sl.stride + sl.offset..][..w];
+            if self.add {
+                add_row(simd, dst, src);
+            } else {
+                copy_row(simd, dst, src);
+            }
+        }
+    }
+}
+
 /// Runs `k` compiled for the best instruction set of this CPU (AVX2+FMA or AVX-512 when
 /// present, detected at run time), so its loops vectorize wider than the x86-64 baseline
 /// the crate is compiled for, and with fused multiply-adds. The reductions use a fixed
@@ -550,6 +642,48 @@ pub fn sigmoid(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn row_moves_match_the_scalar_copy_and_sum() {
+        // Widths around the vector lengths, a row past `SHORT_ROW`, signed zeros.
+        for width in [0, 1, 3, 7, 8, 15, 16, 17, 33, 64, 67, SHORT_ROW + 5] {
+            let (rows, dst_stride, src_stride) = (5, width + 3, width + 1);
+            let val = |i: usize| match i % 5 {
+                0 => -0.0,
+                k => (i as f32 * 0.37).sin() * k as f32,
+            };
+            let src: Vec<f32> = (0..rows * src_stride).map(val).collect();
+            let init: Vec<f32> = (0..rows * dst_stride).map(|i| val(i + 2)).collect();
+            let pairs = [(4, 0), (0, 2), (2, 2), (1, 4), (3, 1)];
+            for add in [false, true] {
+                let mut want = init.clone();
+                for &(d, s) in &pairs {
+                    for c in 0..width {
+                        let (o, v) = (&mut want[d * dst_stride + 2 + c], src[s * src_stride + c]);
+                        *o = if add { *o + v } else { v };
+                    }
+                }
+                let mut got = init.clone();
+                simd(RowMoves {
+                    dst: &mut got,
+                    dst_rows: RowLayout {
+                        stride: dst_stride,
+                        offset: 2,
+                    },
+                    src: &src,
+                    src_rows: RowLayout {
+                        stride: src_stride,
+                        offset: 0,
+                    },
+                    width,
+                    pairs: pairs.iter().copied(),
+                    add,
+                });
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "width {width}, add {add}");
+            }
+        }
+    }
 
     /// `eˣ` over a buffer under [`simd`] (the fused multiply-add path on this machine).
     struct ExpAll<'a>(&'a mut [f32]);

@@ -3,8 +3,33 @@
 
 use super::Op;
 use crate::error::{Result, TensorError};
-use crate::kernels;
+use crate::kernels::{self, RowLayout, RowMoves};
 use crate::tape::{Ctx, Idx, Node, Tape, Var};
+
+/// Row `d` of `dst` receives (`add`: accumulates) row `s` of `src` for every `(d, s)` of
+/// `pairs`; both buffers are dense with `cols` columns.
+fn move_rows(
+    dst: &mut [f32],
+    src: &[f32],
+    cols: usize,
+    pairs: impl Iterator<Item = (usize, usize)>,
+    add: bool,
+) {
+    kernels::simd(RowMoves {
+        dst,
+        dst_rows: rows_of(cols, 0),
+        src,
+        src_rows: rows_of(cols, 0),
+        width: cols,
+        pairs,
+        add,
+    });
+}
+
+/// Rows `stride` entries apart starting at entry `offset`.
+fn rows_of(stride: usize, offset: usize) -> RowLayout {
+    RowLayout { stride, offset }
+}
 
 fn counts_into(counts: &mut [f32], idx: &[u32]) {
     counts.fill(0.0);
@@ -51,12 +76,13 @@ impl Tape<'_> {
         let mut counts = if mean { self.take(nseg) } else { Vec::new() };
         {
             let (xv, ix) = (self.val(x.idx()), self.idx_entries(idx));
-            for (r, &s) in ix.iter().enumerate() {
-                let dst = &mut out[s as usize * cols..(s as usize + 1) * cols];
-                dst.iter_mut()
-                    .zip(&xv[r * cols..(r + 1) * cols])
-                    .for_each(|(o, &v)| *o += v);
-            }
+            move_rows(
+                &mut out,
+                xv,
+                cols,
+                ix.iter().enumerate().map(|(r, &s)| (s as usize, r)),
+                true,
+            );
             if mean {
                 counts_into(&mut counts, ix);
                 for (s, &n) in counts.iter().enumerate() {
@@ -97,10 +123,13 @@ impl Tape<'_> {
         let mut out = self.take(idx.len() * cols);
         {
             let (xv, ix) = (self.val(x.idx()), self.idx_entries(idx));
-            for (r, &s) in ix.iter().enumerate() {
-                out[r * cols..(r + 1) * cols]
-                    .copy_from_slice(&xv[s as usize * cols..(s as usize + 1) * cols]);
-            }
+            move_rows(
+                &mut out,
+                xv,
+                cols,
+                ix.iter().enumerate().map(|(r, &s)| (r, s as usize)),
+                false,
+            );
         }
         let ng = self.needs(x);
         Ok(self.push(
@@ -197,10 +226,16 @@ impl Tape<'_> {
         let mut out = self.take(rows * cols);
         let mut off = 0;
         for &p in parts {
-            let (pv, pc) = (self.val(p.idx()), p.cols());
-            for r in 0..rows {
-                out[r * cols + off..r * cols + off + pc].copy_from_slice(&pv[r * pc..(r + 1) * pc]);
-            }
+            let pc = p.cols();
+            kernels::simd(RowMoves {
+                dst: &mut out,
+                dst_rows: rows_of(cols, off),
+                src: self.val(p.idx()),
+                src_rows: rows_of(pc, 0),
+                width: pc,
+                pairs: (0..rows).map(|r| (r, r)),
+                add: false,
+            });
             off += pc;
         }
         let ng = parts.iter().any(|&p| self.needs(p));
@@ -345,9 +380,20 @@ pub(crate) fn backward_scatter_add(
         counts_into(&mut counts, ix);
     }
     let gx = ctx.grad(x);
+    if !mean {
+        // Each input row receives its target's gradient row (`v · 1` is `v`).
+        move_rows(
+            gx,
+            g,
+            cols,
+            ix.iter().enumerate().map(|(r, &s)| (r, s as usize)),
+            true,
+        );
+        return;
+    }
     for (r, &s) in ix.iter().enumerate() {
         let s = s as usize;
-        let scale = if mean { 1.0 / counts[s] } else { 1.0 };
+        let scale = 1.0 / counts[s];
         gx[r * cols..(r + 1) * cols]
             .iter_mut()
             .zip(&g[s * cols..(s + 1) * cols])
@@ -362,14 +408,13 @@ pub(crate) fn backward_gather(ctx: &mut Ctx<'_>, node: &Node, g: &[f32], x: usiz
     }
     let cols = node.cols;
     let ix = ctx.index(idx);
-    let gx = ctx.grad(x);
-    for (r, &s) in ix.iter().enumerate() {
-        let s = s as usize;
-        gx[s * cols..(s + 1) * cols]
-            .iter_mut()
-            .zip(&g[r * cols..(r + 1) * cols])
-            .for_each(|(o, &v)| *o += v);
-    }
+    move_rows(
+        ctx.grad(x),
+        g,
+        cols,
+        ix.iter().enumerate().map(|(r, &s)| (s as usize, r)),
+        true,
+    );
 }
 
 pub(crate) fn backward_segment_softmax(
@@ -419,13 +464,15 @@ pub(crate) fn backward_concat_cols(
     for &p in links {
         let pc = ctx.nodes[p].cols;
         if ctx.needs(p) {
-            let gp = ctx.grad(p);
-            for r in 0..rows {
-                gp[r * pc..(r + 1) * pc]
-                    .iter_mut()
-                    .zip(&g[r * cols + off..r * cols + off + pc])
-                    .for_each(|(o, &v)| *o += v);
-            }
+            kernels::simd(RowMoves {
+                dst: ctx.grad(p),
+                dst_rows: rows_of(pc, 0),
+                src: g,
+                src_rows: rows_of(cols, off),
+                width: pc,
+                pairs: (0..rows).map(|r| (r, r)),
+                add: true,
+            });
         }
         off += pc;
     }
