@@ -269,10 +269,13 @@ impl Gradients {
         Ok(())
     }
 
-    /// Euclidean norm over the gradients of `ids` taken together (accumulated in f64).
+    /// Euclidean norm over the gradients of `ids` taken together (accumulated in f64). Each
+    /// parameter's sum of squares is one sequential sum, the parameters shared out over
+    /// rayon's pool; their sums are then added in the order of `ids`, so the result does
+    /// not depend on the thread count.
     pub fn global_norm(&self, ids: &[ParamId]) -> f32 {
-        let sq: f64 = ids
-            .iter()
+        let per_param: Vec<f64> = ids
+            .par_iter()
             .map(|id| {
                 self.grads[id.0]
                     .data()
@@ -280,7 +283,8 @@ impl Gradients {
                     .map(|&g| (g as f64) * (g as f64))
                     .sum::<f64>()
             })
-            .sum();
+            .collect();
+        let sq: f64 = per_param.iter().sum();
         sq.sqrt() as f32
     }
 
@@ -290,11 +294,15 @@ impl Gradients {
         let norm = self.global_norm(ids);
         let coef = max_norm / (norm + 1e-6);
         if coef < 1.0 {
+            let mut chosen = vec![false; self.grads.len()];
             for id in ids {
-                for g in self.grads[id.0].data_mut() {
-                    *g *= coef;
-                }
+                chosen[id.0] = true;
             }
+            self.grads
+                .par_iter_mut()
+                .zip(chosen)
+                .filter(|(_, c)| *c)
+                .for_each(|(g, _)| g.data_mut().iter_mut().for_each(|g| *g *= coef));
         }
         norm
     }
@@ -397,5 +405,38 @@ mod tests {
         let n2 = g.clip_global_norm(&[a], 10.0);
         assert!((n2 - 1.0).abs() < 1e-5);
         assert!((g.global_norm(&[a]) - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn clipping_a_subset_leaves_the_rest_and_sums_in_id_order() {
+        let mut s = ParamStore::new();
+        let ids: Vec<_> = (0..40)
+            .map(|k| s.add(format!("p{k}"), Tensor::zeros(3, 7)).unwrap())
+            .collect();
+        let mut g = Gradients::new(&s);
+        for (k, &id) in ids.iter().enumerate() {
+            for (i, v) in g.get_mut(id).data_mut().iter_mut().enumerate() {
+                *v = ((k * 31 + i) as f32 * 0.71).sin() * (1 + k % 5) as f32;
+            }
+        }
+        let chosen: Vec<_> = ids.iter().copied().step_by(3).collect();
+        let sequential: f64 = chosen
+            .iter()
+            .map(|id| {
+                g.get(*id)
+                    .data()
+                    .iter()
+                    .map(|&v| (v as f64) * (v as f64))
+                    .sum::<f64>()
+            })
+            .sum();
+        assert_eq!(
+            g.global_norm(&chosen).to_bits(),
+            (sequential.sqrt() as f32).to_bits()
+        );
+        let before = g.get(ids[1]).data().to_vec();
+        g.clip_global_norm(&chosen, 1.0);
+        assert!((g.global_norm(&chosen) - 1.0).abs() < 1e-5);
+        assert_eq!(g.get(ids[1]).data(), &before[..]);
     }
 }
