@@ -395,15 +395,61 @@ fn broadcast_dim(a: usize, b: usize) -> Option<usize> {
     }
 }
 
+/// `out = a ∘ b` with broadcasting, run under [`kernels::simd`] (each entry one IEEE
+/// operation: the same bits at every vector width).
+struct BinaryForward<'a> {
+    kind: BinaryKind,
+    out: &'a mut [f32],
+    ops: Operands<'a>,
+}
+
+impl kernels::Kernel for BinaryForward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let (out, ops) = (self.out, self.ops);
+        match self.kind {
+            BinaryKind::Add => forward_rows(|x, y| x + y, out, ops),
+            BinaryKind::Sub => forward_rows(|x, y| x - y, out, ops),
+            BinaryKind::Mul => forward_rows(|x, y| x * y, out, ops),
+            BinaryKind::Div => forward_rows(|x, y| x / y, out, ops),
+        }
+    }
+}
+
 fn forward_binary(kind: BinaryKind, out: &mut [f32], ops: Operands) {
     if out.is_empty() {
         return;
     }
-    match kind {
-        BinaryKind::Add => forward_rows(|x, y| x + y, out, ops),
-        BinaryKind::Sub => forward_rows(|x, y| x - y, out, ops),
-        BinaryKind::Mul => forward_rows(|x, y| x * y, out, ops),
-        BinaryKind::Div => forward_rows(|x, y| x / y, out, ops),
+    kernels::simd(BinaryForward { kind, out, ops });
+}
+
+/// The gradient of one operand (`b` when `of_b`) of a binary op, accumulated into `t`,
+/// run under [`kernels::simd`] (sums in the fixed order of [`sum_row`]).
+struct BinaryBackward<'a> {
+    kind: BinaryKind,
+    of_b: bool,
+    t: &'a mut [f32],
+    lt: Layout,
+    g: &'a [f32],
+    ops: Operands<'a>,
+}
+
+impl kernels::Kernel for BinaryBackward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let (t, lt, g, ops) = (self.t, self.lt, self.g, self.ops);
+        match (self.of_b, self.kind) {
+            (false, BinaryKind::Add | BinaryKind::Sub) | (true, BinaryKind::Add) => {
+                backward_rows(|g, _, _| g, t, lt, g, ops)
+            }
+            (false, BinaryKind::Mul) => backward_rows(|g, _, y| g * y, t, lt, g, ops),
+            (false, BinaryKind::Div) => backward_rows(|g, _, y| g / y, t, lt, g, ops),
+            (true, BinaryKind::Sub) => backward_rows(|g, _, _| -g, t, lt, g, ops),
+            (true, BinaryKind::Mul) => backward_rows(|g, x, _| g * x, t, lt, g, ops),
+            (true, BinaryKind::Div) => backward_rows(|g, x, y| -g * x / (y * y), t, lt, g, ops),
+        }
     }
 }
 
@@ -422,23 +468,17 @@ pub(crate) fn backward_binary(
     let (na, nb) = (&ctx.nodes[a], &ctx.nodes[b]);
     let (sa, sb) = ((na.rows, na.cols), (nb.rows, nb.cols));
     let ops = Operands::new((node.rows, node.cols), (ctx.val(a), sa), (ctx.val(b), sb));
-    if ctx.needs(a) {
-        let ga = ctx.grad(a);
-        let la = ops.la;
-        match kind {
-            BinaryKind::Add | BinaryKind::Sub => backward_rows(|g, _, _| g, ga, la, g, ops),
-            BinaryKind::Mul => backward_rows(|g, _, y| g * y, ga, la, g, ops),
-            BinaryKind::Div => backward_rows(|g, _, y| g / y, ga, la, g, ops),
-        }
-    }
-    if ctx.needs(b) {
-        let gb = ctx.grad(b);
-        let lb = ops.lb;
-        match kind {
-            BinaryKind::Add => backward_rows(|g, _, _| g, gb, lb, g, ops),
-            BinaryKind::Sub => backward_rows(|g, _, _| -g, gb, lb, g, ops),
-            BinaryKind::Mul => backward_rows(|g, x, _| g * x, gb, lb, g, ops),
-            BinaryKind::Div => backward_rows(|g, x, y| -g * x / (y * y), gb, lb, g, ops),
+    for (of_b, input, lt) in [(false, a, ops.la), (true, b, ops.lb)] {
+        if ctx.needs(input) {
+            let t = ctx.grad(input);
+            kernels::simd(BinaryBackward {
+                kind,
+                of_b,
+                t,
+                lt,
+                g,
+                ops,
+            });
         }
     }
 }
@@ -688,6 +728,37 @@ mod tests {
     use super::*;
     use crate::testutil::{assert_grads, rand_signed_away, rand_t};
     use crate::{ParamStore, Workspace};
+
+    #[test]
+    fn binary_values_and_gradients_are_the_scalar_formulas_bit_for_bit() {
+        // 5 × 37 against a full operand and a 1 × 37 row vector (37: vector tails).
+        let a = rand_t(5, 37, -2.0, 2.0, 11);
+        let seed = rand_t(5, 37, -1.0, 1.0, 13);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for b in [rand_signed_away(5, 37, 12), rand_signed_away(1, 37, 14)] {
+            let bcol = |i: usize| b.data()[i % b.len()];
+            let store = ParamStore::new();
+            let mut ws = Workspace::new();
+            let mut t = Tape::new(&store, &mut ws);
+            let (va, vb) = (t.variable(&a), t.variable(&b));
+            let y = t.div(va, vb).unwrap();
+            let want: Vec<f32> = (0..a.len()).map(|i| a.data()[i] / bcol(i)).collect();
+            assert_eq!(bits(t.value(y)), bits(&want));
+            let mut grads = crate::Gradients::new(&store);
+            t.backward_seeded(y, seed.data(), &mut grads).unwrap();
+            let g = seed.data();
+            let ga: Vec<f32> = (0..a.len()).map(|i| g[i] / bcol(i)).collect();
+            assert_eq!(bits(t.grad(va).unwrap()), bits(&ga));
+            let mut gb = vec![0.0f32; b.len()];
+            if b.len() == a.len() {
+                for (i, o) in gb.iter_mut().enumerate() {
+                    let y = bcol(i);
+                    *o += -g[i] * a.data()[i] / (y * y);
+                }
+                assert_eq!(bits(t.grad(vb).unwrap()), bits(&gb));
+            }
+        }
+    }
 
     fn check_unary(kind: UnaryKind, x: crate::Tensor) {
         assert_grads(&[x], move |t, v| t.unary(kind, v[0]));
