@@ -63,6 +63,10 @@ impl kernels::Kernel for BlockProducts<'_> {
             return;
         }
         let pair = BlockPair { a, b, k };
+        if b.t && n <= NARROW {
+            pair.narrow_dots(out, m, n);
+            return;
+        }
         for (g, og) in out.chunks_exact_mut(m * n).enumerate() {
             for (i, orow) in og.chunks_exact_mut(n).enumerate() {
                 if b.t {
@@ -74,6 +78,10 @@ impl kernels::Kernel for BlockProducts<'_> {
         }
     }
 }
+
+/// Output rows at most this wide, with `b` read transposed, go through
+/// [`BlockPair::narrow_dots`] (one vector of accumulators per row).
+const NARROW: usize = 16;
 
 /// The two operands of [`BlockProducts`] and their inner dimension `k`.
 struct BlockPair<'a> {
@@ -114,31 +122,64 @@ impl BlockPair<'_> {
         }
     }
 
-    /// Row `i` of block `g` when `b` is read transposed: entry `j` is a dot product of row
-    /// `i` of `op(a)` with stored row `j` of `b`, four entries side by side.
+    /// All blocks when `b` is read transposed and the output is at most [`NARROW`] wide
+    /// (`g·Bᵀ` with `B` of N ≤ 16 rows): each block of `b` is first laid out `k × NARROW`
+    /// (zero-padded), so row `i` of the output is one vector of accumulators updated by
+    /// `a(i,kk)·bᵀ[kk]` for `kk` in order — the same sums as [`Self::row_dots`].
     #[inline(always)]
-    fn row_dots(&self, g: usize, i: usize, orow: &mut [f32]) {
+    fn narrow_dots(&self, out: &mut [f32], m: usize, n: usize) {
         let (k, bc) = (self.k, self.b.cols);
-        let bg = &self.b.data[g * self.b.block..];
-        let n = orow.len();
-        let whole = n - n % 4;
-        for j in (0..whole).step_by(4) {
-            let rows: [&[f32]; 4] = std::array::from_fn(|q| &bg[(j + q) * bc..(j + q) * bc + k]);
-            let mut acc = [orow[j], orow[j + 1], orow[j + 2], orow[j + 3]];
-            for kk in 0..k {
-                let av = self.a.at(g, i, kk);
-                for (x, r) in acc.iter_mut().zip(&rows) {
-                    *x += av * r[kk];
+        let mut bt = vec![0.0f32; k * NARROW];
+        for (g, og) in out.chunks_exact_mut(m * n).enumerate() {
+            let bg = &self.b.data[g * self.b.block..];
+            for j in 0..n {
+                for (kk, &v) in bg[j * bc..j * bc + k].iter().enumerate() {
+                    bt[kk * NARROW + j] = v;
                 }
             }
-            orow[j..j + 4].copy_from_slice(&acc);
-        }
-        for (j, o) in orow.iter_mut().enumerate().skip(whole) {
-            let r = &bg[j * bc..j * bc + k];
-            for (kk, &bv) in r.iter().enumerate() {
-                *o += self.a.at(g, i, kk) * bv;
+            for (i, orow) in og.chunks_exact_mut(n).enumerate() {
+                let mut acc = [0.0f32; NARROW];
+                acc[..n].copy_from_slice(orow);
+                for (kk, col) in bt.chunks_exact(NARROW).enumerate() {
+                    let av = self.a.at(g, i, kk);
+                    for (x, &v) in acc.iter_mut().zip(col) {
+                        *x += av * v;
+                    }
+                }
+                orow.copy_from_slice(&acc[..n]);
             }
         }
+    }
+
+    /// Row `i` of block `g` when `b` is read transposed: entry `j` is a dot product of row
+    /// `i` of `op(a)` with stored row `j` of `b`, all entries of a row (up to 16 at a time)
+    /// accumulated side by side so their sums overlap.
+    #[inline(always)]
+    fn row_dots(&self, g: usize, i: usize, orow: &mut [f32]) {
+        for (c, part) in orow.chunks_mut(16).enumerate() {
+            self.dots_from::<16>(g, i, c * 16, part);
+        }
+    }
+
+    /// Entries `j0 .. j0 + part.len()` (at most `W`) of row `i` of block `g`, into `part`:
+    /// `W` accumulators, the lanes past the row reading row `j0` of `b` and dropped.
+    #[inline(always)]
+    fn dots_from<const W: usize>(&self, g: usize, i: usize, j0: usize, part: &mut [f32]) {
+        let (k, bc, n) = (self.k, self.b.cols, part.len());
+        let bg = &self.b.data[g * self.b.block..];
+        let rows: [&[f32]; W] = std::array::from_fn(|q| {
+            let j = j0 + if q < n { q } else { 0 };
+            &bg[j * bc..j * bc + k]
+        });
+        let mut acc = [0.0f32; W];
+        acc[..n].copy_from_slice(part);
+        for kk in 0..k {
+            let av = self.a.at(g, i, kk);
+            for (x, r) in acc.iter_mut().zip(&rows) {
+                *x += av * r[kk];
+            }
+        }
+        part.copy_from_slice(&acc[..n]);
     }
 }
 
@@ -504,7 +545,15 @@ mod tests {
     fn block_products_match_the_naive_loop_bit_for_bit() {
         use super::{BlockOperand, BlockProducts};
         let groups = 3;
-        for (m, k, n) in [(4, 4, 130), (6, 5, 3), (3, 70, 7), (5, 2, 64), (9, 9, 128)] {
+        for (m, k, n) in [
+            (4, 4, 130),
+            (6, 5, 3),
+            (3, 70, 7),
+            (5, 2, 64),
+            (9, 9, 128),
+            (7, 64, 7),
+            (4, 9, 21),
+        ] {
             for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
                 let (ar, ac) = if ta { (k, m) } else { (m, k) };
                 let (br, bc) = if tb { (n, k) } else { (k, n) };
