@@ -663,24 +663,46 @@ mod tests {
                         *o = if add { *o + v } else { v };
                     }
                 }
-                let mut got = init.clone();
-                simd(RowMoves {
-                    dst: &mut got,
-                    dst_rows: RowLayout {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let layouts = (
+                    RowLayout {
                         stride: dst_stride,
                         offset: 2,
                     },
-                    src: &src,
-                    src_rows: RowLayout {
+                    RowLayout {
                         stride: src_stride,
                         offset: 0,
                     },
-                    width,
-                    pairs: pairs.iter().copied(),
-                    add,
-                });
-                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                );
+                fn moves<'a>(
+                    dst: &'a mut [f32],
+                    src: &'a [f32],
+                    (dst_rows, src_rows): (RowLayout, RowLayout),
+                    width: usize,
+                    pairs: &'a [(usize, usize)],
+                    add: bool,
+                ) -> RowMoves<'a, std::iter::Copied<std::slice::Iter<'a, (usize, usize)>>>
+                {
+                    RowMoves {
+                        dst,
+                        dst_rows,
+                        src,
+                        src_rows,
+                        width,
+                        pairs: pairs.iter().copied(),
+                        add,
+                    }
+                }
+                let mut got = init.clone();
+                simd(moves(&mut got, &src, layouts, width, &pairs, add));
                 assert_eq!(bits(&got), bits(&want), "width {width}, add {add}");
+                // The AVX2 path (8-wide masks) too, on machines that have it.
+                #[cfg(target_arch = "x86_64")]
+                if let Some(v3) = pulp::x86::V3::try_new() {
+                    let mut got = init.clone();
+                    v3.vectorize(|| moves(&mut got, &src, layouts, width, &pairs, add).run(v3));
+                    assert_eq!(bits(&got), bits(&want), "AVX2, width {width}, add {add}");
+                }
             }
         }
     }
