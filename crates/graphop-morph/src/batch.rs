@@ -1,11 +1,4 @@
-//! Packed graph processing (Section 4.1): many graphs concatenated node-wise and edge-wise
-//! with graph-membership indices, the information-separated views a world model consumes
-//! ([`StaticGraph`] / [`StaticBatch`] for the morphology encoder, [`DynamicBatch`] for the
-//! state pathway, which has no field for static attributes), training segments
-//! ([`SegmentBatch`]) and the [`SegmentSource`] trait through which they arrive.
-//!
-//! All arrays are row-major `f32` (what the model computes in); shapes are checked by the
-//! constructors, so a value of these types is always consistent.
+//! Packed graph processing (Section 4.1): batches of graphs and of training segments.
 
 use crate::error::MorphError;
 use crate::graph::MorphologyGraph;

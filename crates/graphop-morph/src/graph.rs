@@ -1,19 +1,4 @@
-//! The morphology graph G_m = (V_m, E_joint, E_act) of Section 4.1 built from a parsed MJCF
-//! model: one node per body (world excluded, MuJoCo body order), one joint edge per
-//! hinge, slide or ball joint of a non-root body (parent body → child body), one actuator
-//! edge per actuator, mapped onto the joint edge it drives.
-//!
-//! The world is not a node: every body attached to the world is the root of one tree of a
-//! forest (one tree for Hopper, Walker2d and HalfCheetah; an arm and its target for
-//! Reacher). A root body's joints are its free-floating state ([`RootJoint`]), except an
-//! actuated one (the cart's slider of a cart-pole, a fixed-base arm's first joint): that is
-//! a joint edge from the world, with no parent node (in the incidence matrix, a column with
-//! only its child's −1 — the grounded incidence of a graph whose world row is dropped).
-//! Several joints between one body pair are parallel edges. A non-root body without a joint
-//! is welded to its parent: it gets one edge of kind [`EdgeKind::Weld`] from its parent, with
-//! no degree of freedom (Ant's hip links), so the bodies of one tree still form a tree.
-//! Edges are in MuJoCo body order of their child, a body's joints in MuJoCo joint order
-//! (MuJoCo numbers joints body by body, so without welded bodies this is joint order).
+//! The morphology graph of Section 4.1, built from a parsed MJCF model.
 
 use graphop_mjcf::{
     ActuatorChild, GeomType, JointType, Location, Mjcf, MjcfError, ResolvedGeom, ResolvedModel,
@@ -178,6 +163,23 @@ pub struct RootJoint {
 }
 
 /// The morphology graph of one model (Section 4.1).
+///
+/// The morphology graph G_m = (V_m, E_joint, E_act) of Section 4.1 built from a parsed MJCF
+/// model: one node per body (world excluded, MuJoCo body order), one joint edge per
+/// hinge, slide or ball joint of a non-root body (parent body → child body), one actuator
+/// edge per actuator, mapped onto the joint edge it drives.
+///
+/// The world is not a node: every body attached to the world is the root of one tree of a
+/// forest (one tree for Hopper, Walker2d and HalfCheetah; an arm and its target for
+/// Reacher). A root body's joints are its free-floating state ([`RootJoint`]), except an
+/// actuated one (the cart's slider of a cart-pole, a fixed-base arm's first joint): that is
+/// a joint edge from the world, with no parent node (in the incidence matrix, a column with
+/// only its child's −1 — the grounded incidence of a graph whose world row is dropped).
+/// Several joints between one body pair are parallel edges. A non-root body without a joint
+/// is welded to its parent: it gets one edge of kind [`EdgeKind::Weld`] from its parent, with
+/// no degree of freedom (Ant's hip links), so the bodies of one tree still form a tree.
+/// Edges are in MuJoCo body order of their child, a body's joints in MuJoCo joint order
+/// (MuJoCo numbers joints body by body, so without welded bodies this is joint order).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MorphologyGraph {
     /// Model name.

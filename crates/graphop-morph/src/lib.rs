@@ -3,6 +3,22 @@
 //! masses and inertias, the feature schema, and the packed batches through which graphs
 //! and training segments reach a world model.
 //!
+//! - [`MorphologyGraph`] (with [`BodyNode`], [`JointEdge`] of an [`EdgeKind`],
+//!   [`ActuatorEdge`], [`RootJoint`]): the graph of one model, its static attribute rows and
+//!   their masks;
+//! - the feature schema: [`FeatureSchema`] and the column lists [`NODE_STATIC`],
+//!   [`EDGE_STATIC`], [`NODE_DYNAMIC`], [`EDGE_DYNAMIC`] (name and meaning of every column of
+//!   p_v, p_e and of the dynamic features);
+//! - packed graph processing: many graphs concatenated node-wise and edge-wise with
+//!   graph-membership indices ([`GraphBatch`]), the information-separated views a world model
+//!   consumes ([`StaticGraph`] / [`StaticBatch`] for the morphology encoder, [`DynamicBatch`]
+//!   for the state pathway, which has no field for static attributes), training segments
+//!   ([`SegmentBatch`], [`PairedSegmentBatch`]) and the [`SegmentSource`] trait through which
+//!   they arrive. All arrays are row-major `f32` (what the model computes in); shapes are
+//!   checked by the constructors, so a value of these types is always consistent.
+//!
+//! Errors are [`MorphError`].
+//!
 //! ```
 //! use graphop_morph::MorphologyGraph;
 //! let g = MorphologyGraph::from_mjcf_str(
@@ -17,11 +33,11 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod batch;
+mod batch;
 mod error;
-pub mod graph;
-pub mod mask;
-pub mod schema;
+mod graph;
+mod mask;
+mod schema;
 
 pub use batch::{
     DynamicBatch, GraphBatch, PairedSegmentBatch, Segment, SegmentBatch, SegmentSource,

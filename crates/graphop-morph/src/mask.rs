@@ -1,7 +1,4 @@
-//! Which static attributes exist: a mask beside each row of [`MorphologyGraph::node_static`]
-//! and [`MorphologyGraph::edge_static`], so that an attribute a body or joint does not have
-//! (the third size of a capsule, the axis of a ball joint, the gear of an unactuated joint)
-//! is explicit rather than a silent 0. The attribute rows keep 0 in those places.
+//! Which static attributes exist: the masks beside the attribute rows.
 
 use graphop_mjcf::GeomType;
 
@@ -79,6 +76,11 @@ fn edge_mask(edge: &JointEdge, ctrllimited: Option<bool>) -> [bool; EDGE_STATIC_
 impl MorphologyGraph {
     /// Which entries of [`MorphologyGraph::node_static`] exist (`true`) and which are a 0
     /// standing for an attribute the body does not have (`false`), row by row.
+    ///
+    /// Which static attributes exist: a mask beside each row of [`MorphologyGraph::node_static`]
+    /// and [`MorphologyGraph::edge_static`], so that an attribute a body or joint does not have
+    /// (the third size of a capsule, the axis of a ball joint, the gear of an unactuated joint)
+    /// is explicit rather than a silent 0. The attribute rows keep 0 in those places.
     pub fn node_static_mask(&self) -> Vec<[bool; NODE_STATIC_DIM]> {
         self.nodes.iter().map(node_mask).collect()
     }

@@ -422,7 +422,7 @@ mod tests {
 
     #[test]
     fn column_order_matches_the_graphop_morph_schema() {
-        use graphop_morph::schema::{
+        use graphop_morph::{
             EDGE_DYNAMIC_DIM, EDGE_DYNAMIC_NAMES, NODE_DYNAMIC_DIM, NODE_DYNAMIC_NAMES,
         };
         assert_eq!(NODE_FEATURE_DIM, NODE_DYNAMIC_DIM);
