@@ -114,6 +114,51 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let floor_ms = super::median(&mut floor_times);
     let ratio_to_floor = median / floor_ms;
     let gflops = flops / (median * 1e6);
+    let timing = Timing {
+        times: &times,
+        median,
+        floor_ms,
+        ratio_to_floor,
+        gflops,
+        flops,
+        threads,
+        products: products.len(),
+    };
+    report(&args, &family, &mppi, &timing);
+    drop(bound);
+    if args.profile {
+        let (p, wall) = workload.profile_call()?;
+        let title = format!("planning call per op kind ({:?}, one worker)", args.family);
+        super::print_profile(&title, &p, wall, args.json);
+    }
+    Ok(())
+}
+
+/// What one `perf plan` measured.
+struct Timing<'a> {
+    /// Per-call milliseconds, sorted.
+    times: &'a [f64],
+    median: f64,
+    floor_ms: f64,
+    ratio_to_floor: f64,
+    gflops: f64,
+    flops: f64,
+    threads: usize,
+    products: usize,
+}
+
+/// Prints the measurement as one JSON line or as text.
+fn report(args: &PlanArgs, family: &FamilyTopology, mppi: &MppiConfig, t: &Timing<'_>) {
+    let Timing {
+        times,
+        median,
+        floor_ms,
+        ratio_to_floor,
+        gflops,
+        flops,
+        threads,
+        products,
+    } = *t;
     if args.json {
         // Keys in the documented order (serde_json's map would sort them).
         let num = |v: f64| serde_json::Value::from(v).to_string();
@@ -145,14 +190,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         );
         println!(
             "  floor (its {} dense products alone through faer) {floor_ms:.3} ms, ratio to floor {ratio_to_floor:.2}",
-            products.len()
+            products
         );
     }
-    drop(bound);
-    if args.profile {
-        let (p, wall) = workload.profile_call()?;
-        let title = format!("planning call per op kind ({:?}, one worker)", args.family);
-        super::print_profile(&title, &p, wall, args.json);
-    }
-    Ok(())
 }

@@ -180,7 +180,12 @@ impl SegmentArrays {
     }
 }
 
-pub(super) fn segment_seed(config: &CollectionConfig, shas: &[&str], segment: usize, attempt: u64) -> u64 {
+pub(super) fn segment_seed(
+    config: &CollectionConfig,
+    shas: &[&str],
+    segment: usize,
+    attempt: u64,
+) -> u64 {
     let mut parts: Vec<&[u8]> = vec![b"segment"];
     let seed = config.seed.to_le_bytes();
     let seg = (segment as u64).to_le_bytes();

@@ -24,7 +24,13 @@ pub(super) fn u64_bytes(v: &[u64]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-pub(super) fn push(out: &mut Vec<Array>, name: String, dtype: Dtype, shape: Vec<usize>, bytes: Vec<u8>) {
+pub(super) fn push(
+    out: &mut Vec<Array>,
+    name: String,
+    dtype: Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+) {
     out.push(Array {
         name,
         dtype,
@@ -161,7 +167,10 @@ impl SegmentArrays {
     }
 }
 
-pub(super) fn checksum(meta_json: &str, arrays: &mut [(String, Dtype, Vec<usize>, &[u8])]) -> String {
+pub(super) fn checksum(
+    meta_json: &str,
+    arrays: &mut [(String, Dtype, Vec<usize>, &[u8])],
+) -> String {
     arrays.sort_by(|a, b| a.0.cmp(&b.0));
     let mut h = Sha256::new();
     h.update((meta_json.len() as u64).to_le_bytes());
@@ -279,7 +288,12 @@ impl Decoded<'_> {
         }
     }
 
-    pub(super) fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], SplitsError> {
+    pub(super) fn raw(
+        &self,
+        name: &str,
+        dtype: Dtype,
+        shape: &[usize],
+    ) -> Result<&[u8], SplitsError> {
         let t = self
             .tensors
             .tensor(name)
