@@ -264,17 +264,7 @@ impl PackedTopology {
         if graphs == 0 {
             return Err(input_err("batch", "a batch needs at least one graph"));
         }
-        if let Some((i, &t)) = topo
-            .node_type
-            .iter()
-            .enumerate()
-            .find(|&(_, &t)| t >= body_types)
-        {
-            return Err(input_err(
-                format!("topology.node_type[{i}]"),
-                format!("type {t} outside {body_types} body types"),
-            ));
-        }
+        check_body_types(topo, body_types)?;
         let (n, e, a) = (topo.n_nodes, topo.n_joints(), topo.n_actuators());
         let rep = |per: usize| -> Vec<usize> {
             (0..graphs)
@@ -307,28 +297,8 @@ impl PackedTopology {
             slot(&parents, &children),
         ]
         .concat();
-        let mut onehot = vec![0.0f32; graphs * n * body_types];
-        for g in 0..graphs {
-            for (i, &t) in topo.node_type.iter().enumerate() {
-                onehot[(g * n + i) * body_types + t] = 1.0;
-            }
-        }
-        let dof = if topo.welds.is_empty() {
-            None
-        } else {
-            let per_graph = topo.dof_edges();
-            let rows: Vec<usize> = (0..graphs)
-                .flat_map(|g| per_graph.iter().map(move |&k| g * e + k))
-                .collect();
-            let mut mask = vec![0.0f32; graphs * e];
-            for &r in &rows {
-                mask[r] = 1.0;
-            }
-            Some((
-                tape.index(&rows, graphs * e)?,
-                tape.constant_from(graphs * e, 1, &mask)?,
-            ))
-        };
+        let onehot = body_type_onehot(topo, graphs, body_types);
+        let dof = register_dof(tape, topo, graphs)?;
         Ok(Self {
             graphs,
             nodes: n,
@@ -379,6 +349,59 @@ impl PackedTopology {
         }
         Ok(())
     }
+}
+
+/// Refuses a node type outside the one-hot width.
+fn check_body_types(topo: &FamilyTopology, body_types: usize) -> Result<()> {
+    match topo
+        .node_type
+        .iter()
+        .enumerate()
+        .find(|&(_, &t)| t >= body_types)
+    {
+        Some((i, &t)) => Err(input_err(
+            format!("topology.node_type[{i}]"),
+            format!("type {t} outside {body_types} body types"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The `G·N × body_types` one-hot of every node's body type.
+fn body_type_onehot(topo: &FamilyTopology, graphs: usize, body_types: usize) -> Vec<f32> {
+    let n = topo.n_nodes;
+    let mut onehot = vec![0.0f32; graphs * n * body_types];
+    for g in 0..graphs {
+        for (i, &t) in topo.node_type.iter().enumerate() {
+            onehot[(g * n + i) * body_types + t] = 1.0;
+        }
+    }
+    onehot
+}
+
+/// For a topology with welds: the rows of the edges that move and their 0/1 mask over all
+/// `G·E` edge rows (`None` without welds: every edge moves).
+fn register_dof(
+    tape: &mut Tape<'_>,
+    topo: &FamilyTopology,
+    graphs: usize,
+) -> Result<Option<(Idx, Var)>> {
+    if topo.welds.is_empty() {
+        return Ok(None);
+    }
+    let e = topo.n_joints();
+    let per_graph = topo.dof_edges();
+    let rows: Vec<usize> = (0..graphs)
+        .flat_map(|g| per_graph.iter().map(move |&k| g * e + k))
+        .collect();
+    let mut mask = vec![0.0f32; graphs * e];
+    for &r in &rows {
+        mask[r] = 1.0;
+    }
+    Ok(Some((
+        tape.index(&rows, graphs * e)?,
+        tape.constant_from(graphs * e, 1, &mask)?,
+    )))
 }
 
 /// Dynamic features of a packed batch: the only input of the body encoder and of the local

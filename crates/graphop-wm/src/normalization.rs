@@ -207,81 +207,36 @@ impl Normalization {
         let first = batches
             .first()
             .ok_or_else(|| input_err("normalization", "needs at least one batch"))?;
-        let nd = store.get(self.node).cols();
-        let (pv, pe) = (
-            store.get(self.node_static).cols(),
-            store.get(self.edge_static).cols(),
-        );
-        let root = self.root_qpos + self.root_qvel;
-        let (mut node, mut joint) = (Moments::new(nd), Moments::new(2));
-        let (mut obs_m, mut delta_m) = (ObsMoments::new(root), ObsMoments::new(root));
-        let (mut s_node, mut s_edge) = (Moments::new(pv), Moments::new(pe));
         let od = first.obs_dim();
-        let e = self.joints_of(od)?;
+        let mut fit = Fit {
+            nd: store.get(self.node).cols(),
+            pv: store.get(self.node_static).cols(),
+            pe: store.get(self.edge_static).cols(),
+            od,
+            e: self.joints_of(od)?,
+            node: Moments::new(store.get(self.node).cols()),
+            joint: Moments::new(2),
+            obs: ObsMoments::new(self.root_qpos + self.root_qvel),
+            delta: ObsMoments::new(self.root_qpos + self.root_qvel),
+            s_node: Moments::new(store.get(self.node_static).cols()),
+            s_edge: Moments::new(store.get(self.edge_static).cols()),
+        };
         for b in batches {
-            if b.obs_dim() != od {
-                return Err(input_err(
-                    "normalization",
-                    "batches of different observation widths",
-                ));
-            }
-            for row in b.node_features().chunks_exact(nd) {
-                node.push(row.iter().copied());
-            }
-            for row in b.edge_state().chunks_exact(2) {
-                joint.push(row.iter().copied());
-            }
-            let (h, g) = (b.horizon(), b.batch_size());
-            let obs = b.observations();
-            for row in obs.chunks_exact(od) {
-                obs_m.push(self, row, e);
-            }
-            // Increments between consecutive observations of a segment: observation k of
-            // segment s is row k·G + s.
-            let row = |k: usize, s: usize| &obs[(k * g + s) * od..(k * g + s + 1) * od];
-            for k in 0..h {
-                for s in 0..g {
-                    let d: Vec<f32> = row(k + 1, s)
-                        .iter()
-                        .zip(row(k, s))
-                        .map(|(x, y)| x - y)
-                        .collect();
-                    delta_m.push(self, &d, e);
-                }
-            }
-            for st in b.statics() {
-                for row in st.node_attrs().chunks_exact(pv) {
-                    s_node.push(row.iter().copied());
-                }
-                for row in st.edge_attrs().chunks_exact(pe) {
-                    s_edge.push(row.iter().copied());
-                }
-            }
+            fit.push(self, b)?;
         }
-        let (or, oj) = obs_m.tensors(false);
-        let (dr, dj) = delta_m.tensors(true);
+        let (or, oj) = fit.obs.tensors(false);
+        let (dr, dj) = fit.delta.tensors(true);
         let fitted = [
-            ("node", node.tensor(false)),
-            ("joint", joint.tensor(false)),
+            ("node", fit.node.tensor(false)),
+            ("joint", fit.joint.tensor(false)),
             ("obs_root", or),
             ("obs_joint", oj),
             ("delta_root", dr),
             ("delta_joint", dj),
-            ("node_static", s_node.tensor(false)),
-            ("edge_static", s_edge.tensor(false)),
+            ("node_static", fit.s_node.tensor(false)),
+            ("edge_static", fit.s_edge.tensor(false)),
         ];
-        for (name, t) in &fitted {
-            if let Some(c) = t.data().iter().position(|v| !v.is_finite()) {
-                return Err(input_err(
-                    format!("normalization.{name}"),
-                    format!(
-                        "statistic {} of column {} is not finite (non-finite training features)",
-                        if c < t.cols() { "mean" } else { "std" },
-                        c % t.cols()
-                    ),
-                ));
-            }
-        }
+        check_finite(&fitted)?;
         for (id, (_, t)) in self.params().into_iter().zip(fitted) {
             *store.get_mut(id) = t;
         }
@@ -442,6 +397,85 @@ impl Normalization {
             second: self.training_batch(store, &p.second)?,
         })
     }
+}
+
+/// The running moments of every statistic while [`Normalization::fit`] reads its batches.
+struct Fit {
+    nd: usize,
+    pv: usize,
+    pe: usize,
+    od: usize,
+    e: usize,
+    node: Moments,
+    joint: Moments,
+    obs: ObsMoments,
+    delta: ObsMoments,
+    s_node: Moments,
+    s_edge: Moments,
+}
+
+impl Fit {
+    /// Adds one batch: node and joint features, observations and their increments within
+    /// each segment, and the static attributes of its graphs.
+    fn push(&mut self, norm: &Normalization, b: &SegmentBatch) -> Result<()> {
+        let (nd, od, e) = (self.nd, self.od, self.e);
+        if b.obs_dim() != od {
+            return Err(input_err(
+                "normalization",
+                "batches of different observation widths",
+            ));
+        }
+        for row in b.node_features().chunks_exact(nd) {
+            self.node.push(row.iter().copied());
+        }
+        for row in b.edge_state().chunks_exact(2) {
+            self.joint.push(row.iter().copied());
+        }
+        let (h, g) = (b.horizon(), b.batch_size());
+        let obs = b.observations();
+        for row in obs.chunks_exact(od) {
+            self.obs.push(norm, row, e);
+        }
+        // Increments between consecutive observations of a segment: observation k of
+        // segment s is row k·G + s.
+        let row = |k: usize, s: usize| &obs[(k * g + s) * od..(k * g + s + 1) * od];
+        for k in 0..h {
+            for s in 0..g {
+                let d: Vec<f32> = row(k + 1, s)
+                    .iter()
+                    .zip(row(k, s))
+                    .map(|(x, y)| x - y)
+                    .collect();
+                self.delta.push(norm, &d, e);
+            }
+        }
+        for st in b.statics() {
+            for row in st.node_attrs().chunks_exact(self.pv) {
+                self.s_node.push(row.iter().copied());
+            }
+            for row in st.edge_attrs().chunks_exact(self.pe) {
+                self.s_edge.push(row.iter().copied());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Refuses a fitted statistic that is not finite, naming it, its row and its column.
+fn check_finite(fitted: &[(&str, Tensor)]) -> Result<()> {
+    for (name, t) in fitted {
+        if let Some(c) = t.data().iter().position(|v| !v.is_finite()) {
+            return Err(input_err(
+                format!("normalization.{name}"),
+                format!(
+                    "statistic {} of column {} is not finite (non-finite training features)",
+                    if c < t.cols() { "mean" } else { "std" },
+                    c % t.cols()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
