@@ -135,18 +135,9 @@ impl DataParallel {
         grads: &mut Gradients,
     ) -> Result<ShardedLoss> {
         let s = self.shards.len();
-        let split = |what: &str, n: usize| -> Result<usize> {
-            if !n.is_multiple_of(s) {
-                return Err(WmError::Config {
-                    field: "train.shards".into(),
-                    reason: format!("{s} shards do not split the {n} {what} into equal parts"),
-                });
-            }
-            Ok(n / s)
-        };
-        let gs = split("segments of the batch", batch.graphs())?;
+        let gs = shard_size(s, "segments of the batch", batch.graphs())?;
         let ps = pairs
-            .map(|p| split("pairs of the paired batch", p.first.graphs()))
+            .map(|p| shard_size(s, "pairs of the paired batch", p.first.graphs()))
             .transpose()?;
         let weight = 1.0 / s as f32;
         let profiled = graphop_tensor::profile::is_active();
@@ -156,19 +147,7 @@ impl DataParallel {
             .enumerate()
             .map(
                 |(k, shard)| -> Result<(LossTerms, Vec<f32>, FlopCount, OpProfile)> {
-                    // One shard is the whole batch: no copy.
-                    let (part, part_pairs) = if s == 1 {
-                        (Cow::Borrowed(batch), pairs.map(Cow::Borrowed))
-                    } else {
-                        let part_pairs = match (pairs, ps) {
-                            (Some(p), Some(ps)) => Some(Cow::Owned(TrainingPairs {
-                                first: p.first.segment_range(k * ps, ps)?,
-                                second: p.second.segment_range(k * ps, ps)?,
-                            })),
-                            _ => None,
-                        };
-                        (Cow::Owned(batch.segment_range(k * gs, gs)?), part_pairs)
-                    };
+                    let (part, part_pairs) = shard_of(batch, pairs, s, k, gs, ps)?;
                     let opts = LossOptions {
                         first_segment: opts.first_segment + k * gs,
                         ..*opts
@@ -213,6 +192,40 @@ impl DataParallel {
         }
         Ok(ShardedLoss { terms, policy_q_t0 })
     }
+}
+
+/// Segments (or pairs) per shard: `n / s`, refused unless `s` divides `n`.
+fn shard_size(s: usize, what: &str, n: usize) -> Result<usize> {
+    if !n.is_multiple_of(s) {
+        return Err(WmError::Config {
+            field: "train.shards".into(),
+            reason: format!("{s} shards do not split the {n} {what} into equal parts"),
+        });
+    }
+    Ok(n / s)
+}
+
+/// Shard `k` of `s`: `gs` consecutive segments of the batch and `ps` consecutive pairs of
+/// the paired batch (borrowed, not copied, when one shard is the whole batch).
+fn shard_of<'a>(
+    batch: &'a TrainingBatch,
+    pairs: Option<&'a TrainingPairs>,
+    s: usize,
+    k: usize,
+    gs: usize,
+    ps: Option<usize>,
+) -> Result<(Cow<'a, TrainingBatch>, Option<Cow<'a, TrainingPairs>>)> {
+    if s == 1 {
+        return Ok((Cow::Borrowed(batch), pairs.map(Cow::Borrowed)));
+    }
+    let part_pairs = match (pairs, ps) {
+        (Some(p), Some(ps)) => Some(Cow::Owned(TrainingPairs {
+            first: p.first.segment_range(k * ps, ps)?,
+            second: p.second.segment_range(k * ps, ps)?,
+        })),
+        _ => None,
+    };
+    Ok((Cow::Owned(batch.segment_range(k * gs, gs)?), part_pairs))
 }
 
 #[cfg(test)]

@@ -887,38 +887,21 @@ fn operator_penalty(
     Ok(tape.add(lo, s1)?)
 }
 
-/// Records Eq. (total_loss) for `batch` (and `pairs` if given) on a gradient tape.
-pub fn total_loss(
+/// The latent rollout `Ẑ_0..H` of Eq. (total_loss) from the only encoding with gradient:
+/// per step the transition, its rolled joint state, the operator penalty (mean over steps)
+/// and the ρ-discounted `L_dyn` against the detached targets `z_tar`; the operator
+/// diagnostics of the first step.
+fn latent_rollout(
     model: &GraphOpWm,
     tape: &mut Tape<'_>,
     batch: &TrainingBatch,
-    pairs: Option<&TrainingPairs>,
-    opts: &LossOptions,
-) -> Result<LossOutput> {
-    batch.validate("batch")?;
-    let norm = &model.normalization;
-    let normalized = norm.training_batch(model.params(), batch)?;
-    let batch = &normalized;
-    let pairs = pairs
-        .map(|p| norm.training_pairs(model.params(), p))
-        .transpose()?;
-    let inc_scale = norm.increment_scale(model.params(), batch.observations[0].cols())?;
-    let cfg = model.config().clone();
-    let w = &cfg.loss;
+    b: &Bound,
+    z_tar: &[Var],
+    leak: Option<&StaticInput>,
+) -> Result<(GraphRollout, Var, Option<Var>, OperatorDiagnostics)> {
+    let w = &model.config().loss;
     let (h, g) = (batch.horizon(), batch.graphs());
-    let b = bind(model, tape, &batch.morphology)?;
     let topo = b.topo;
-    let leak = cfg.ablation.leak_static_into_basis.then_some(&b.statics);
-
-    // Targets without gradient and the TD targets, all H steps in one call each.
-    let (topo_tar, z_tar_all, z_tar) = crate::flops::no_backward(|| {
-        encode_stacked(model, tape, batch, 1, h, ParamMode::Detached)
-    })?;
-    let y = crate::flops::no_backward(|| {
-        td_targets_stacked(&model.heads, w.gamma, tape, &topo_tar, batch, z_tar_all)
-    })?;
-
-    // The rollout Ẑ_0..H from the only encoding with gradient, L_dyn and L_op.
     let mut z = encode_step(model, tape, &topo, batch, 0, ParamMode::Train)?;
     let js0 = tape.constant(&batch.joint_state[0]);
     let mut js = js0;
@@ -949,6 +932,42 @@ pub fn total_loss(
         roll.latents.push(z);
         rho *= w.rho;
     }
+    Ok((roll, l_dyn.expect("horizon ≥ 1"), l_op, diagnostics))
+}
+
+/// Records Eq. (total_loss) for `batch` (and `pairs` if given) on a gradient tape.
+pub fn total_loss(
+    model: &GraphOpWm,
+    tape: &mut Tape<'_>,
+    batch: &TrainingBatch,
+    pairs: Option<&TrainingPairs>,
+    opts: &LossOptions,
+) -> Result<LossOutput> {
+    batch.validate("batch")?;
+    let norm = &model.normalization;
+    let normalized = norm.training_batch(model.params(), batch)?;
+    let batch = &normalized;
+    let pairs = pairs
+        .map(|p| norm.training_pairs(model.params(), p))
+        .transpose()?;
+    let inc_scale = norm.increment_scale(model.params(), batch.observations[0].cols())?;
+    let cfg = model.config().clone();
+    let w = &cfg.loss;
+    let h = batch.horizon();
+    let b = bind(model, tape, &batch.morphology)?;
+    let topo = b.topo;
+    let leak = cfg.ablation.leak_static_into_basis.then_some(&b.statics);
+
+    // Targets without gradient and the TD targets, all H steps in one call each.
+    let (topo_tar, z_tar_all, z_tar) = crate::flops::no_backward(|| {
+        encode_stacked(model, tape, batch, 1, h, ParamMode::Detached)
+    })?;
+    let y = crate::flops::no_backward(|| {
+        td_targets_stacked(&model.heads, w.gamma, tape, &topo_tar, batch, z_tar_all)
+    })?;
+
+    // The rollout Ẑ_0..H from the only encoding with gradient, L_dyn and L_op.
+    let (roll, l_dyn, l_op, diagnostics) = latent_rollout(model, tape, batch, &b, &z_tar, leak)?;
     let heads = head_losses(
         &model.heads,
         w,
@@ -965,14 +984,7 @@ pub fn total_loss(
         Some(p) if cfg.pair_weight() > 0.0 => Some(pair_loss(model, tape, p)?),
         _ => None,
     };
-    let mut out = combine(
-        tape,
-        w,
-        l_dyn.expect("horizon ≥ 1"),
-        heads,
-        (l_pair, cfg.pair_weight()),
-        l_op,
-    )?;
+    let mut out = combine(tape, w, l_dyn, heads, (l_pair, cfg.pair_weight()), l_op)?;
     out.terms.operator = diagnostics;
     Ok(out)
 }
