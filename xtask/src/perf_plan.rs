@@ -110,16 +110,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
         floor_times.push(start.elapsed().as_secs_f64() * 1e3);
     }
     times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
-    let floor_ms = super::median(&mut floor_times);
-    let ratio_to_floor = median / floor_ms;
-    let gflops = flops / (median * 1e6);
     let timing = Timing {
-        times: &times,
-        median,
-        floor_ms,
-        ratio_to_floor,
-        gflops,
+        times,
+        floor_ms: super::median(&mut floor_times),
         flops,
         threads,
         products: products.len(),
@@ -135,30 +128,25 @@ pub fn run(args: PlanArgs) -> Result<()> {
 }
 
 /// What one `perf plan` measured.
-struct Timing<'a> {
+struct Timing {
     /// Per-call milliseconds, sorted.
-    times: &'a [f64],
-    median: f64,
+    times: Vec<f64>,
+    /// Median milliseconds of the dense products alone.
     floor_ms: f64,
-    ratio_to_floor: f64,
-    gflops: f64,
+    /// Matrix-product FLOPs of one call.
     flops: f64,
     threads: usize,
+    /// Number of dense products in one call.
     products: usize,
 }
 
-/// Prints the measurement as one JSON line or as text.
-fn report(args: &PlanArgs, family: &FamilyTopology, mppi: &MppiConfig, t: &Timing<'_>) {
-    let Timing {
-        times,
-        median,
-        floor_ms,
-        ratio_to_floor,
-        gflops,
-        flops,
-        threads,
-        products,
-    } = *t;
+/// Prints the measurement as one JSON line or as text: the median call, its GFLOP/s and its
+/// ratio to the floor.
+fn report(args: &PlanArgs, family: &FamilyTopology, mppi: &MppiConfig, t: &Timing) {
+    let (times, floor_ms, flops, threads) = (&t.times, t.floor_ms, t.flops, t.threads);
+    let median = times[times.len() / 2];
+    let ratio_to_floor = median / floor_ms;
+    let gflops = flops / (median * 1e6);
     if args.json {
         // Keys in the documented order (serde_json's map would sort them).
         let num = |v: f64| serde_json::Value::from(v).to_string();
@@ -190,7 +178,7 @@ fn report(args: &PlanArgs, family: &FamilyTopology, mppi: &MppiConfig, t: &Timin
         );
         println!(
             "  floor (its {} dense products alone through faer) {floor_ms:.3} ms, ratio to floor {ratio_to_floor:.2}",
-            products
+            t.products
         );
     }
 }

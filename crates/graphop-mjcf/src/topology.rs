@@ -76,11 +76,10 @@ pub fn append_link(model: &Mjcf, distal: &str, name: &str) -> Result<Mjcf, MjcfE
     Ok(out)
 }
 
-/// `body` without its child bodies, named `name`, its named elements renamed.
+/// A copy of the leaf `body` named `name`, its named elements renamed.
 fn copy_link(body: &Body, name: &str) -> Body {
     let mut link = body.clone();
     link.attrs.name = Some(Attr::new(name.to_string()));
-    link.children.retain(|c| !matches!(c, BodyChild::Body(_)));
     for child in &mut link.children {
         match child {
             BodyChild::Geom(g) => rename(&mut g.attrs.name, name),

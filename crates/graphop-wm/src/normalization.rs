@@ -208,18 +208,24 @@ impl Normalization {
             .first()
             .ok_or_else(|| input_err("normalization", "needs at least one batch"))?;
         let od = first.obs_dim();
+        let (nd, pv, pe) = (
+            store.get(self.node).cols(),
+            store.get(self.node_static).cols(),
+            store.get(self.edge_static).cols(),
+        );
+        let root = self.root_qpos + self.root_qvel;
         let mut fit = Fit {
-            nd: store.get(self.node).cols(),
-            pv: store.get(self.node_static).cols(),
-            pe: store.get(self.edge_static).cols(),
+            nd,
+            pv,
+            pe,
             od,
             e: self.joints_of(od)?,
-            node: Moments::new(store.get(self.node).cols()),
+            node: Moments::new(nd),
             joint: Moments::new(2),
-            obs: ObsMoments::new(self.root_qpos + self.root_qvel),
-            delta: ObsMoments::new(self.root_qpos + self.root_qvel),
-            s_node: Moments::new(store.get(self.node_static).cols()),
-            s_edge: Moments::new(store.get(self.edge_static).cols()),
+            obs: ObsMoments::new(root),
+            delta: ObsMoments::new(root),
+            s_node: Moments::new(pv),
+            s_edge: Moments::new(pe),
         };
         for b in batches {
             fit.push(self, b)?;
