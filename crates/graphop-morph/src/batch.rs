@@ -96,6 +96,23 @@ impl Topology {
         Ok(self)
     }
 
+    /// The same topology over `num_types` body types: a body whose type is `num_types` or
+    /// more takes the last type, `num_types − 1`. A chain grown by the topology extension
+    /// keeps its family's type width this way, each appended link typed as the last link it
+    /// copies. Errors when `num_types` is 0.
+    pub fn with_types_capped(mut self, num_types: usize) -> Result<Self, MorphError> {
+        if num_types == 0 {
+            return Err(MorphError::Mismatch(
+                "a topology needs at least one body type".into(),
+            ));
+        }
+        for t in &mut self.node_type {
+            *t = (*t).min(num_types - 1);
+        }
+        self.num_types = num_types;
+        Ok(self)
+    }
+
     /// The topology of a morphology graph; refused when the graph is a forest (several
     /// bodies on the world) or has a joint edge from the world.
     pub fn of(graph: &MorphologyGraph) -> Result<Self, MorphError> {
@@ -355,6 +372,12 @@ impl StaticGraph {
             node_attrs: to_f32(&nodes),
             edge_attrs: to_f32(&edges),
         })
+    }
+
+    /// The same graph with its body types capped ([`Topology::with_types_capped`]).
+    pub fn with_types_capped(mut self, num_types: usize) -> Result<Self, MorphError> {
+        self.topology = self.topology.with_types_capped(num_types)?;
+        Ok(self)
     }
 
     /// Topology.
@@ -726,6 +749,17 @@ mod tests {
 
     fn graph(name: &str) -> MorphologyGraph {
         MorphologyGraph::from_mjcf(&canonical(name)).unwrap()
+    }
+
+    #[test]
+    fn capped_types_keep_the_width_and_type_deeper_bodies_as_the_last() {
+        let hopper = Topology::of(&graph("hopper")).unwrap();
+        assert_eq!(hopper.node_type(), &[0, 1, 2, 3]);
+        let capped = hopper.clone().with_types_capped(3).unwrap();
+        assert_eq!(capped.node_type(), &[0, 1, 2, 2]);
+        assert_eq!(capped.num_types(), 3);
+        assert_eq!(hopper.clone().with_types_capped(4).unwrap(), hopper);
+        assert!(hopper.with_types_capped(0).is_err());
     }
 
     #[test]
