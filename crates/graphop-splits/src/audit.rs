@@ -42,7 +42,9 @@ fn changed(m: &Multipliers) -> Vec<Quantity> {
 /// - `composition`: exactly the table's compositions that change only the family's quantities;
 /// - `corner_train`: avoids every corner that applies, one point per stratum per dimension;
 /// - `corner_test`: inside a corner, at least the radius from `corner_train`, each corner
-///   factor value seen in `corner_train` (a point within one stratum width), every corner used.
+///   factor value seen in `corner_train` (a point within one stratum width), every corner used;
+/// - `topology`: exactly the first `spec.topology` of the table's topology parameter sets,
+///   each with one appended link; every other variant has none.
 pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
     let quantities = set
         .groups
@@ -72,6 +74,7 @@ pub fn audit(table: &SplitTable, set: &SplitSet) -> Result<(), Vec<String>> {
     audit.extrapolation();
     audit.compositions();
     audit.corner_split();
+    audit.topology();
     if audit.bad.is_empty() {
         Ok(())
     } else {
@@ -90,6 +93,38 @@ struct Audit<'a> {
 }
 
 impl Audit<'_> {
+    /// `topology`: the requested parameter sets in order, one appended link each, and no
+    /// appended link anywhere else.
+    fn topology(&mut self) {
+        let set = self.set;
+        let expected: Vec<Multipliers> =
+            crate::generate::topology_parameters(self.table, &self.quantities)
+                .into_iter()
+                .take(set.spec.topology)
+                .collect();
+        let found: Vec<Multipliers> = set
+            .split(Split::Topology)
+            .map(|v| *v.morphology.multipliers())
+            .collect();
+        if found != expected {
+            self.bad.push(format!(
+                "topology: {} variants, not the first {} topology parameter sets",
+                found.len(),
+                set.spec.topology
+            ));
+        }
+        for v in &set.variants {
+            let links = v.morphology.extra_links();
+            let wanted = u32::from(v.split == Split::Topology);
+            if links != wanted || (wanted == 1 && !v.morphology.overrides().is_empty()) {
+                self.bad.push(format!(
+                    "{} {}: {links} appended links (wanted {wanted}, without overrides)",
+                    v.split, v.id
+                ));
+            }
+        }
+    }
+
     /// The normalized points of one split.
     fn normalized(&self, split: Split) -> Vec<Point> {
         self.set
@@ -376,6 +411,7 @@ mod tests {
         let spec = SplitSpec {
             lhs_restarts: 2,
             lhs_iterations_per_point: 100,
+            topology: 3,
             ..SplitSpec::new(12, 6, 2, 4, 12, 4)
         };
         let set = generate(&table, "walker2d", &spec, 9).unwrap();
@@ -419,6 +455,17 @@ mod tests {
         let i = find(&s, Split::Interpolation);
         s.variants[i].nearest_train_distance = 0.01;
         expect(&s, "recorded nearest distance");
+
+        let mut s = set.clone();
+        let i = find(&s, Split::Train);
+        s.variants[i].morphology = s.variants[i].morphology.clone().with_extra_links(1);
+        s.variants[i].id = s.variants[i].morphology.id(&s.family);
+        expect(&s, "appended links");
+
+        let mut s = set.clone();
+        let i = find(&s, Split::Topology);
+        s.variants.remove(i);
+        expect(&s, "topology: 2 variants");
 
         let mut s = set.clone();
         let train = *s.variants[find(&s, Split::Train)].morphology.multipliers();

@@ -27,6 +27,18 @@ pub struct FamilyModel {
     jointed: Vec<String>,
     /// Limb bodies with an actuated joint (what `actuator_gear` scales).
     actuated: Vec<String>,
+    /// Body types of the canonical model (its deepest body's depth + 1).
+    body_types: usize,
+}
+
+/// The name of the `k`-th link appended to the chain that ends at `distal` (`distal` itself
+/// for `k = 0`).
+pub fn appended_link(distal: &str, k: u32) -> String {
+    if k == 0 {
+        distal.to_string()
+    } else {
+        format!("{distal}_link{k}")
+    }
 }
 
 fn mjcf_quantity(q: Quantity) -> graphop_mjcf::Quantity {
@@ -81,6 +93,20 @@ fn limbs_with_joints(
     (jointed, actuated)
 }
 
+/// The joints of the non-root bodies in MuJoCo order, each as (its body's name, its place
+/// among that body's joints).
+fn limb_joints(resolved: &graphop_mjcf::ResolvedModel) -> Vec<(String, usize)> {
+    resolved
+        .bodies
+        .iter()
+        .filter(|b| b.parent.is_some())
+        .flat_map(|b| {
+            let name = b.name.clone().unwrap_or_else(|| b.path.clone());
+            (0..b.joints.len()).map(move |slot| (name.clone(), slot))
+        })
+        .collect()
+}
+
 /// The canonical model file of a family: `<models_dir>/<family>.xml`.
 pub fn model_path(models_dir: &Path, family: &str) -> PathBuf {
     models_dir.join(format!("{family}.xml"))
@@ -133,6 +159,12 @@ impl FamilyModel {
                 message,
             })?;
         let (jointed, actuated) = limbs_with_joints(&groups, &resolved);
+        let body_types = resolved
+            .bodies
+            .iter()
+            .map(|b| b.depth + 1)
+            .max()
+            .unwrap_or(0);
         Ok(FamilyModel {
             family: family.to_string(),
             task,
@@ -141,7 +173,14 @@ impl FamilyModel {
             canonical,
             jointed,
             actuated,
+            body_types,
         })
+    }
+
+    /// The body types of the canonical model: its deepest body's depth + 1. A topology
+    /// variant's graph keeps this width, each appended link typed as the link it copies.
+    pub fn body_types(&self) -> usize {
+        self.body_types
     }
 
     /// The family name.
@@ -187,15 +226,64 @@ impl FamilyModel {
             .collect()
     }
 
-    /// The edited model of a morphology.
+    /// The edited model of a morphology: the parameter edits, then its extra links — the
+    /// `k`-th a copy of each distal chain's last link ([`graphop_mjcf::append_link`]) named
+    /// [`appended_link`]`(distal, k)`, so an appended link carries the edited parameters of
+    /// the link it copies.
     pub fn variant(&self, morphology: &Morphology) -> Result<Mjcf, SplitsError> {
-        graphop_mjcf::apply(&self.canonical, &self.edits(morphology)).map_err(|e| {
-            SplitsError::Edit {
-                family: self.family.clone(),
-                id: morphology.id(&self.family),
-                source: Box::new(e),
+        let error = |e| SplitsError::Edit {
+            family: self.family.clone(),
+            id: morphology.id(&self.family),
+            source: Box::new(e),
+        };
+        let mut model =
+            graphop_mjcf::apply(&self.canonical, &self.edits(morphology)).map_err(error)?;
+        for k in 1..=morphology.extra_links() {
+            for d in &self.groups.distal {
+                let (tip, name) = (appended_link(d, k - 1), appended_link(d, k));
+                model = graphop_mjcf::append_link(&model, &tip, &name).map_err(error)?;
             }
-        })
+        }
+        Ok(model)
+    }
+
+    /// For each joint of a non-root body of the morphology's model, in MuJoCo order (the
+    /// order of the joint columns of its observation), the index among the canonical model's
+    /// such joints of the joint it is — or, on an appended link, of the joint it copies.
+    pub fn joint_sources(&self, morphology: &Morphology) -> Result<Vec<usize>, SplitsError> {
+        let resolve = |m: &Mjcf, origin: &str| {
+            m.resolve().map_err(|e| SplitsError::Mjcf {
+                origin: origin.to_string(),
+                source: Box::new(e),
+            })
+        };
+        let canonical = limb_joints(&resolve(&self.canonical, &self.origin)?);
+        let id = morphology.id(&self.family);
+        let variant = limb_joints(&resolve(&self.variant(morphology)?, &id)?);
+        variant
+            .iter()
+            .map(|(body, slot)| {
+                let source = self.copied_body(body, morphology.extra_links());
+                canonical
+                    .iter()
+                    .position(|(b, s)| *b == source && s == slot)
+                    .ok_or_else(|| {
+                        SplitsError::Morphology(format!(
+                            "variant {id}: joint {slot} of body `{body}` has no canonical counterpart"
+                        ))
+                    })
+            })
+            .collect()
+    }
+
+    /// The canonical body an appended link copies (the body itself when it is not one).
+    fn copied_body<'a>(&'a self, body: &'a str, extra_links: u32) -> &'a str {
+        for d in &self.groups.distal {
+            if (1..=extra_links).any(|k| appended_link(d, k) == body) {
+                return d;
+            }
+        }
+        body
     }
 
     /// The MJCF text of a morphology (graphop-mjcf's deterministic writer).
@@ -248,6 +336,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::generate::{SplitSpec, generate};
     use crate::manifest::sha256_hex;
+    use crate::quantity::Multipliers;
     use crate::table::tests::shipped;
     use graphop_sim::Model;
 
@@ -428,6 +517,48 @@ pub(crate) mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         let other = generate(&table, "walker2d", &small_spec(), 1).unwrap();
         assert!(fm.manifest(&other).is_err());
+    }
+
+    /// A topology variant is the edited model with a copy of the edited distal link appended:
+    /// one more body, joint and actuator in MuJoCo, the copy as heavy as the scaled link it
+    /// copies, and its joint columns mapped onto the copied joint.
+    #[test]
+    fn topology_variants_append_a_copy_of_the_edited_distal_link() {
+        let table = shipped();
+        let fm = FamilyModel::load(&table, "swimmer", models_dir()).unwrap();
+        assert_eq!(fm.body_types(), 3);
+        let mass = Multipliers::one_factor(Quantity::LinkMass, 0.85);
+        let plain = Morphology::from_multipliers(mass).unwrap();
+        let grown = plain.clone().with_extra_links(1);
+        let m = Model::from_xml_str(&fm.variant_mjcf(&plain).unwrap()).unwrap();
+        let g = Model::from_xml_str(&fm.variant_mjcf(&grown).unwrap()).unwrap();
+        assert_eq!(
+            (g.nbody(), g.njnt(), g.nu()),
+            (m.nbody() + 1, m.njnt() + 1, m.nu() + 1)
+        );
+        let back = (1..m.nbody())
+            .find(|&b| m.body_name(b) == Some("back"))
+            .unwrap();
+        let tip = (1..g.nbody())
+            .find(|&b| g.body_name(b) == Some("back_link1"))
+            .unwrap();
+        assert!(close(g.body_mass()[tip], m.body_mass()[back]));
+        assert_eq!(fm.joint_sources(&plain).unwrap(), [0, 1]);
+        assert_eq!(fm.joint_sources(&grown).unwrap(), [0, 1, 1]);
+        let twice = plain.with_extra_links(2);
+        assert_eq!(fm.joint_sources(&twice).unwrap(), [0, 1, 1, 1]);
+        // Its graph keeps the family's three body types, the new link typed as `back`.
+        let variant = crate::variant::Variant {
+            id: grown.id("swimmer"),
+            split: crate::variant::Split::Topology,
+            morphology: grown,
+            nearest_train_distance: 0.0,
+        };
+        let prepared = crate::dataset::PreparedVariant::new(&fm, &variant).unwrap();
+        let t = prepared.statics.topology();
+        assert_eq!((t.num_nodes(), t.num_types()), (4, 3));
+        assert_eq!(t.node_type(), &[0, 1, 2, 2]);
+        assert_eq!(prepared.info.extra_links, 1);
     }
 
     #[test]

@@ -41,6 +41,12 @@ pub struct SplitSpec {
     pub corner_train: usize,
     /// Test morphologies inside the corners.
     pub corner_test: usize,
+    /// Morphologies of the `topology` split (0: none): the canonical parameters, then one
+    /// quantity at a listed interpolation value (round robin over the family's quantities),
+    /// each with one link appended to every distal chain. Left out of the serialized spec
+    /// when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub topology: usize,
     /// Random starts of the maximin search.
     #[serde(default = "default_lhs_restarts")]
     pub lhs_restarts: usize,
@@ -50,6 +56,10 @@ pub struct SplitSpec {
     /// Rejection sampling gives up after this many draws per requested morphology.
     #[serde(default = "default_max_draws_per_variant")]
     pub max_draws_per_variant: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn default_lhs_restarts() -> usize {
@@ -81,6 +91,7 @@ impl SplitSpec {
             extrapolation_multi_factor,
             corner_train,
             corner_test,
+            topology: 0,
             lhs_restarts: default_lhs_restarts(),
             lhs_iterations_per_point: default_lhs_iterations_per_point(),
             max_draws_per_variant: default_max_draws_per_variant(),
@@ -355,6 +366,8 @@ fn evenly_spaced(lo: f64, hi: f64, count: usize) -> Vec<f64> {
 /// - `corner_test`: round robin over the corners that apply, the corner's quantities uniform
 ///   inside it, the others canonical, redrawn while within the exclusion radius of a
 ///   corner_train point.
+/// - `topology`: the first `spec.topology` of [`topology_parameters`], each with one link
+///   appended to every distal chain (the family's distal bodies must be leaves).
 pub fn generate(
     table: &SplitTable,
     family: &str,
@@ -396,6 +409,7 @@ pub fn generate(
     if spec.corner_train > 0 {
         corner_split(&mut b, spec, &lift, &corners, seed)?;
     }
+    topology_split(&mut b, spec, &quantities)?;
     Ok(SplitSet {
         family: family.to_string(),
         exclusion_radius: table.exclusion_radius(),
@@ -442,6 +456,54 @@ fn train_and_one_factor_interpolation(
             });
         }
         b.push(Split::Interpolation, m)?;
+    }
+    Ok(())
+}
+
+/// The parameters of the `topology` split, in order: the canonical model, then one quantity
+/// of `quantities` at one of its listed interpolation values, round robin over the quantities
+/// (each quantity's first listed value, then each one's second, …). A topology variant's
+/// parameters are thus canonical or seen-like, so the split isolates the new link.
+pub fn topology_parameters(table: &SplitTable, quantities: &[Quantity]) -> Vec<Multipliers> {
+    let lists: Vec<&[f64]> = quantities
+        .iter()
+        .map(|&q| table.quantity(q).interpolation.as_slice())
+        .collect();
+    let longest = lists.iter().map(|l| l.len()).max().unwrap_or(0);
+    let mut out = vec![Multipliers::CANONICAL];
+    for k in 0..longest {
+        for (&q, list) in quantities.iter().zip(&lists) {
+            if let Some(&v) = list.get(k) {
+                out.push(Multipliers::one_factor(q, v));
+            }
+        }
+    }
+    out
+}
+
+/// The `topology` split: the first `spec.topology` parameter sets of
+/// [`topology_parameters`], each with one appended link.
+fn topology_split(
+    b: &mut Builder,
+    spec: &SplitSpec,
+    quantities: &[Quantity],
+) -> Result<(), SplitsError> {
+    let all = topology_parameters(b.table, quantities);
+    if spec.topology > all.len() {
+        return Err(SplitsError::Spec {
+            field: "topology",
+            message: format!(
+                "asks for {} morphologies, the family has {} (canonical and one per listed interpolation value)",
+                spec.topology,
+                all.len()
+            ),
+        });
+    }
+    for m in all.into_iter().take(spec.topology) {
+        b.push(
+            Split::Topology,
+            Morphology::from_multipliers(m)?.with_extra_links(1),
+        )?;
     }
     Ok(())
 }
@@ -807,6 +869,64 @@ mod tests {
             generate(&wide, "hopper", &small_spec(), 0),
             Err(SplitsError::Infeasible { what: "train", .. })
         ));
+    }
+
+    #[test]
+    fn topology_split_appends_one_link_to_canonical_then_one_factor_parameters() {
+        let table = shipped();
+        let spec = SplitSpec {
+            topology: 5,
+            ..small_spec()
+        };
+        let set = generate(&table, "swimmer", &spec, 3).unwrap();
+        let without = generate(&table, "swimmer", &small_spec(), 3).unwrap();
+        // The other splits are untouched, ids included.
+        let others: Vec<&Variant> = set
+            .variants
+            .iter()
+            .filter(|v| v.split != Split::Topology)
+            .collect();
+        assert!(others.iter().copied().eq(without.variants.iter()));
+        let topo: Vec<&Variant> = set.split(Split::Topology).collect();
+        assert_eq!(topo.len(), 5);
+        assert!(topo.iter().all(|v| v.morphology.extra_links() == 1));
+        assert_eq!(*topo[0].morphology.multipliers(), Multipliers::CANONICAL);
+        // Swimmer's quantities in table order, each at its first listed value.
+        let first: Vec<(Quantity, f64)> = topo[1..]
+            .iter()
+            .map(|v| {
+                let [q] = v.morphology.changed_quantities()[..] else {
+                    panic!("{} changes several quantities", v.id)
+                };
+                (q, v.morphology.multipliers().get(q))
+            })
+            .collect();
+        assert_eq!(
+            first,
+            [
+                (Quantity::LinkLength, 0.85),
+                (Quantity::LinkMass, 0.85),
+                (Quantity::TorsoMass, 0.90),
+                (Quantity::ActuatorGear, 0.90)
+            ]
+        );
+        // The appended link makes the canonical parameters a new id.
+        let canonical = Morphology::from_multipliers(Multipliers::CANONICAL).unwrap();
+        assert_ne!(topo[0].id, canonical.id("swimmer"));
+        assert!(topo[0].nearest_train_distance > 0.0);
+        // Asking for more than exist is an error naming the field.
+        let too_many = SplitSpec {
+            topology: 17,
+            ..small_spec()
+        };
+        assert!(matches!(
+            generate(&table, "swimmer", &too_many, 3),
+            Err(SplitsError::Spec {
+                field: "topology",
+                ..
+            })
+        ));
+        assert_eq!(crate::audit::audit(&table, &set), Ok(()));
     }
 
     #[test]

@@ -36,11 +36,18 @@ pub struct ManifestVariant {
     pub multipliers: Multipliers,
     /// The overrides on named body groups.
     pub overrides: Vec<Override>,
+    /// Links appended to each distal chain ([`Morphology::extra_links`]); absent when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub extra_links: u32,
     /// The SHA-256 (hex) of the variant's MJCF text; `null` when the manifest was made without
     /// MJCF generation.
     pub mjcf_sha256: Option<String>,
     /// Normalized distance to the nearest morphology of its training split.
     pub nearest_train_distance: f64,
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 /// The lowercase hex SHA-256 of a text.
@@ -60,6 +67,7 @@ impl ManifestVariant {
             split: v.split,
             multipliers: *v.morphology.multipliers(),
             overrides: v.morphology.overrides().to_vec(),
+            extra_links: v.morphology.extra_links(),
             mjcf_sha256,
             nearest_train_distance: v.nearest_train_distance,
         }
@@ -67,7 +75,8 @@ impl ManifestVariant {
 
     /// The validated morphology, checked against the recorded id.
     pub fn morphology(&self, family: &str) -> Result<Morphology, SplitsError> {
-        let m = Morphology::new(self.multipliers, self.overrides.clone())?;
+        let m = Morphology::new(self.multipliers, self.overrides.clone())?
+            .with_extra_links(self.extra_links);
         let id = m.id(family);
         if id != self.id {
             return Err(SplitsError::Morphology(format!(
@@ -121,6 +130,7 @@ impl SplitSet {
         );
         let counts: Vec<String> = Split::ALL
             .iter()
+            .filter(|&&s| s != Split::Topology || self.count(s) > 0)
             .map(|&s| format!("{s} {}", self.count(s)))
             .collect();
         let _ = writeln!(out, "{}", counts.join("  "));
@@ -139,6 +149,10 @@ impl SplitSet {
                 .overrides()
                 .iter()
                 .map(|o| format!("{}.{}={}", o.group.name(), o.quantity, o.value))
+                .chain(
+                    (v.morphology.extra_links() > 0)
+                        .then(|| format!("extra_links={}", v.morphology.extra_links())),
+                )
                 .collect();
             let _ = writeln!(
                 out,

@@ -23,7 +23,8 @@ pub struct Override {
     pub value: f64,
 }
 
-/// A validated morphology: multipliers and canonical (sorted, non-redundant) overrides.
+/// A validated morphology: multipliers, canonical (sorted, non-redundant) overrides and the
+/// number of links appended to each distal chain (0 but in the `topology` split).
 ///
 /// Invariants: every factor is finite and positive; each override is on a group that is a
 /// proper part of its quantity's scope ([`BodyGroup::can_override`]); at most one override per
@@ -33,6 +34,7 @@ pub struct Override {
 pub struct Morphology {
     multipliers: Multipliers,
     overrides: Vec<Override>,
+    extra_links: u32,
 }
 
 /// Which part of a morphology an edit comes from.
@@ -121,7 +123,21 @@ impl Morphology {
         Ok(Morphology {
             multipliers,
             overrides,
+            extra_links: 0,
         })
+    }
+
+    /// The same parameters with `links` links appended to the end of each distal chain (the
+    /// paper's within-family topology extension; each appended link is a copy of the chain's
+    /// last link after the parameter edits, see `graphop_mjcf::append_link`).
+    pub fn with_extra_links(mut self, links: u32) -> Morphology {
+        self.extra_links = links;
+        self
+    }
+
+    /// The links appended to the end of each distal chain (0: the family's own topology).
+    pub fn extra_links(&self) -> u32 {
+        self.extra_links
     }
 
     /// The family-wide multipliers.
@@ -170,7 +186,8 @@ impl Morphology {
     }
 
     /// The canonical text the id hashes: a version tag, the family, every multiplier and every
-    /// override, one per line, floats in Rust's shortest round-trip form.
+    /// override, one per line, floats in Rust's shortest round-trip form, and the appended
+    /// links when there are any (so the ids of the family's own topology do not change).
     pub fn canonical_text(&self, family: &str) -> String {
         let mut text = String::from("graphop-morphology-v1\n");
         let _ = writeln!(text, "family={family}");
@@ -185,6 +202,9 @@ impl Morphology {
                 o.quantity,
                 o.value
             );
+        }
+        if self.extra_links > 0 {
+            let _ = writeln!(text, "extra_links={}", self.extra_links);
         }
         text
     }

@@ -9,6 +9,7 @@
 //! | `extrapolation` | `<quantity>-low`, `<quantity>-high` (one factor outside the envelope), `multi-factor` |
 //! | `composition` | one stratum per composition (its variant id) |
 //! | `corner_test` | `corner` |
+//! | `topology` | `canonical`, `<quantity>` (the one factor off canonical) |
 //!
 //! With a cap of `max` variants per split, strata are visited round-robin in the order of
 //! their first member (generation order) and each gives its next unused member, until `max`
@@ -38,6 +39,11 @@ pub fn stratum(table: &SplitTable, variant: &Variant) -> String {
     match variant.split {
         Split::Train | Split::CornerTrain => "train".into(),
         Split::CornerTest => "corner".into(),
+        Split::Topology => match variant.morphology.changed_quantities().as_slice() {
+            [] => "canonical".into(),
+            [q] => q.to_string(),
+            _ => "combination".into(),
+        },
         Split::Composition => variant.id.clone(),
         Split::Interpolation => {
             let off: Vec<Quantity> = Quantity::ALL

@@ -23,17 +23,21 @@ pub enum Split {
     CornerTrain,
     /// Test morphologies inside a left-out corner.
     CornerTest,
+    /// The paper's within-family topology extension: morphologies with one more link at the
+    /// end of each distal chain ([`Morphology::extra_links`]), evaluated against `train`.
+    Topology,
 }
 
 impl Split {
     /// Every split, in manifest order.
-    pub const ALL: [Split; 6] = [
+    pub const ALL: [Split; 7] = [
         Split::Train,
         Split::Interpolation,
         Split::Extrapolation,
         Split::Composition,
         Split::CornerTrain,
         Split::CornerTest,
+        Split::Topology,
     ];
 
     /// The snake_case name used in the JSON manifest.
@@ -45,6 +49,7 @@ impl Split {
             Split::Composition => "composition",
             Split::CornerTrain => "corner_train",
             Split::CornerTest => "corner_test",
+            Split::Topology => "topology",
         }
     }
 
@@ -105,5 +110,7 @@ mod tests {
         }
         assert_eq!(Split::CornerTest.training_split(), Split::CornerTrain);
         assert_eq!(Split::Composition.training_split(), Split::Train);
+        assert_eq!(Split::Topology.training_split(), Split::Train);
+        assert!(!Split::Topology.is_training());
     }
 }

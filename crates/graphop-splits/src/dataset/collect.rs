@@ -89,13 +89,18 @@ impl PreparedVariant {
                 )));
             }
         }
-        let statics = StaticGraph::of(&graph).map_err(|e| mismatch(e.to_string()))?;
+        // An appended link is deeper than any canonical body: it keeps the family's type
+        // width, typed as the link it copies (a no-op for the family's own topology).
+        let statics = StaticGraph::of(&graph)
+            .and_then(|g| g.with_types_capped(fm.body_types()))
+            .map_err(|e| mismatch(e.to_string()))?;
         Ok(PreparedVariant {
             info: VariantInfo {
                 id,
                 split: variant.split,
                 multipliers: *variant.morphology.multipliers(),
                 overrides: variant.morphology.overrides().to_vec(),
+                extra_links: variant.morphology.extra_links(),
                 mjcf_sha256: sha256_hex(&mjcf),
             },
             mjcf,
