@@ -7,19 +7,33 @@ use graphop::bench;
 
 /// Runs `tests/bench_tiny.toml` on `family` with the `graphop` and `mlp` models (and, if
 /// given, another split table) into `out`.
+// Each test binary compiles this module; bench_swimmer calls `run_tiny_with` only.
+#[allow(dead_code)]
 pub fn run_tiny(family: &str, table: Option<&Path>, out: &Path) -> bench::profile::Profile {
+    run_tiny_with(family, table, out, |_| {})
+}
+
+/// [`run_tiny`] with the profile changed by `edit` first.
+pub fn run_tiny_with(
+    family: &str,
+    table: Option<&Path>,
+    out: &Path,
+    edit: impl FnOnce(&mut bench::profile::Profile),
+) -> bench::profile::Profile {
     let mut profile = bench::profile::Profile::load(Path::new("tests/bench_tiny.toml")).unwrap();
     profile.families = vec![family.into()];
     profile.table = table.map(Path::to_path_buf);
     profile
         .models
         .retain(|m| m.name == "graphop" || m.name == "mlp");
+    edit(&mut profile);
     bench::run_profile(&profile, out).unwrap();
     profile
 }
 
 /// The rows of `out/metrics.csv`, after checking that `family` has an `nmse` row for every
-/// split and model and that every value is finite and of `family`.
+/// split and model (on the `topology` split, when generated, the graph model's and no
+/// MLP's) and that every value is finite and of `family`.
 pub fn rows_of_every_split(family: &str, out: &Path) -> Vec<bench::csv::Row> {
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     let rows = bench::csv::parse(&csv, "metrics.csv").unwrap();
@@ -28,8 +42,20 @@ pub fn rows_of_every_split(family: &str, out: &Path) -> Vec<bench::csv::Row> {
         .filter(|r| r.family == family && r.metric == "nmse")
         .map(|r| (r.split.clone(), r.model.clone()))
         .collect();
+    let topology = graphop_splits::Split::Topology.to_string();
+    if cells.iter().any(|(s, _)| *s == topology) {
+        assert!(!cells.contains(&(topology.clone(), "mlp".to_string())));
+    }
     for split in graphop_splits::Split::ALL {
-        for model in ["graphop", "mlp", bench::pipeline::NO_CHANGE] {
+        if split == graphop_splits::Split::Topology && !cells.iter().any(|(s, _)| *s == topology) {
+            continue;
+        }
+        let models: &[&str] = if split == graphop_splits::Split::Topology {
+            &["graphop", bench::pipeline::NO_CHANGE]
+        } else {
+            &["graphop", "mlp", bench::pipeline::NO_CHANGE]
+        };
+        for &model in models {
             let key = (split.to_string(), model.to_string());
             assert!(cells.contains(&key), "no {family} nmse row for {key:?}");
         }

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::error::{BenchError, Result, ResultExt as _, bail};
+use crate::error::{BenchError, Result, ResultExt as _, bail, ensure};
 use graphop_sim::Task;
 use graphop_splits::{
     DatasetNormalizers, DatasetSource, Datasets, FamilyModel, Manifest, Split, SplitSet,
@@ -575,13 +575,17 @@ pub(crate) fn trained_model(
     Ok(built)
 }
 
-/// The datasets a cell is evaluated on: every variant whose split trains on the cell's split.
+/// The datasets a cell is evaluated on: every variant whose split trains on the cell's split,
+/// but for a model that cannot take a new topology ([`ModelKind::takes_new_topology`]) the
+/// variants with appended links (the report says "n/a" for them).
 pub(crate) fn eval_splits<'a>(cell: &Cell<'a>) -> Vec<&'a VariantDataset> {
+    let topology = cell.spec.kind.takes_new_topology();
     cell.data
         .datasets
         .variants
         .iter()
         .filter(|d| d.info().split.training_split() == cell.training)
+        .filter(|d| topology || d.info().extra_links == 0)
         .collect()
 }
 
@@ -683,11 +687,52 @@ impl<'a> Scoring<'a> {
     }
 }
 
-/// The training-split std that scores a variant's errors (each observation dimension).
+/// The training-split std that scores a variant's errors (each observation dimension); a
+/// topology variant's come from [`topology_scales`].
 pub(crate) fn scoring_std(data: &FamilyData, d: &VariantDataset) -> Result<Vec<f64>> {
-    Ok(normalizer(data, d.info().split.training_split())?
+    let scales = normalizer(data, d.info().split.training_split())?
         .observation
-        .scales())
+        .scales();
+    if d.info().extra_links == 0 {
+        return Ok(scales);
+    }
+    topology_scales(data, d, &scales)
+}
+
+/// The scoring std of a variant with appended links, whose observation has more joint
+/// columns than the training split's: its root columns keep the training std, and the `q`
+/// and `q̇` columns of each joint take those of the training joint it is or, on an appended
+/// link, copies ([`FamilyModel::joint_sources`]).
+fn topology_scales(data: &FamilyData, d: &VariantDataset, scales: &[f64]) -> Result<Vec<f64>> {
+    let id = &d.info().id;
+    let variant = data
+        .set
+        .variants
+        .iter()
+        .find(|v| &v.id == id)
+        .with_context(|| format!("variant {id} is not in the split set"))?;
+    let sources = data.family_model.joint_sources(&variant.morphology)?;
+    let (rp, rv) = data.task.spec().root.observed_root();
+    let trained = scales.len().saturating_sub(rp + rv) / 2;
+    ensure!(
+        scales.len() == rp + rv + 2 * trained && d.data.obs_dim == rp + rv + 2 * sources.len(),
+        "variant {id}: {} observation columns for {} joints, the training split {} for {trained}",
+        d.data.obs_dim,
+        sources.len(),
+        scales.len()
+    );
+    ensure!(
+        sources.iter().all(|&s| s < trained),
+        "variant {id}: a joint maps outside the training split's {trained} joints"
+    );
+    let joint = |offset: usize| sources.iter().map(move |&s| scales[offset + s]);
+    Ok(scales[..rp]
+        .iter()
+        .copied()
+        .chain(joint(rp))
+        .chain(scales[rp + trained..rp + trained + rv].iter().copied())
+        .chain(joint(rp + trained + rv))
+        .collect())
 }
 
 /// What each variant's dataset shows: the share of healthy states and the mean forward

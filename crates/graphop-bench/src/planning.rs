@@ -274,8 +274,12 @@ pub fn plan_cell(
         return Ok(Vec::new());
     }
     let label = cell.label();
+    // A model with fixed input widths does not play a topology variant (the report's "n/a").
+    let topology = cell.spec.kind.takes_new_topology();
     let targets = targets(profile, cell.data, |s| {
-        s.training_split() == cell.training && cell.data.set.count(s) > 0
+        s.training_split() == cell.training
+            && cell.data.set.count(s) > 0
+            && (topology || s != Split::Topology)
     })?;
     let path = out.join("plan").join(format!("{label}.csv"));
     let key = sha256_hex(&format!(

@@ -146,6 +146,15 @@ pub enum ModelKind {
     MlpContext,
 }
 
+impl ModelKind {
+    /// Whether the model takes a graph of another size than it was trained on (the
+    /// `topology` split): the graph models do; the MLPs' input and output widths are the
+    /// training family's observation, action and context widths.
+    pub fn takes_new_topology(self) -> bool {
+        matches!(self, ModelKind::Graphop | ModelKind::Gnn)
+    }
+}
+
 /// One model of the profile.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -19,6 +19,10 @@
 //! - [`SIM_NEAREST`]: MuJoCo with the training morphology nearest to the variant in the
 //!   normalized multiplier space (graphop-splits' distance).
 //! - [`SIM_CANONICAL`]: MuJoCo with the canonical model.
+//!
+//! A `topology` variant has more joints than every training morphology, so its state cannot
+//! be carried onto them: it gets [`SIM_TRUE`] only, and the report says "n/a" for the other
+//! three.
 
 use std::sync::Arc;
 
@@ -149,7 +153,8 @@ fn mean_prediction(
     Ok(sum)
 }
 
-/// The four references' predictions on one evaluated variant.
+/// The four references' predictions on one evaluated variant (on a topology variant the
+/// variant's own simulator only).
 fn predictions(
     data: &FamilyData,
     simulators: &References,
@@ -165,6 +170,11 @@ fn predictions(
         .find(|v| v.id == info.id)
         .with_context(|| format!("variant {} is not in the split set", info.id))?;
     let own = Simulator::compile(data, &variant.id, &variant.morphology)?;
+    let task = data.task;
+    let truth = simulate(task, &own.model, None, dataset, starts, horizon)?;
+    if variant.morphology.extra_links() > 0 {
+        return Ok(vec![(SIM_TRUE, truth)]);
+    }
     let training = simulators.training(variant.split.training_split());
     ensure!(
         !training.is_empty(),
@@ -179,12 +189,8 @@ fn predictions(
         .iter()
         .min_by(|a, b| distance(a).total_cmp(&distance(b)))
         .expect("training is not empty");
-    let task = data.task;
     Ok(vec![
-        (
-            SIM_TRUE,
-            simulate(task, &own.model, None, dataset, starts, horizon)?,
-        ),
+        (SIM_TRUE, truth),
         (
             SIM_BLIND,
             mean_prediction(task, &own.model, &training, dataset, starts, horizon)?,

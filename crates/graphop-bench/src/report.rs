@@ -132,6 +132,11 @@ fn family_section(md: &mut String, figures_dir: &Path, family: &str, rows: &[Row
             .filter(|r| r.metric == "nmse")
             .map(|r| r.split.as_str()),
     );
+    let models = distinct(
+        fam.iter()
+            .filter(|r| r.metric == "nmse")
+            .map(|r| r.model.as_str()),
+    );
     for split in split_order(with_errors) {
         let cell: Vec<&Row> = fam
             .iter()
@@ -139,6 +144,9 @@ fn family_section(md: &mut String, figures_dir: &Path, family: &str, rows: &[Row
             .filter(|r| r.split == split && r.metric == "nmse")
             .collect();
         split_section(md, figures_dir, family, &split, &cell)?;
+        if split == Split::Topology.name() {
+            not_applicable(md, &cell, &models)?;
+        }
     }
     multiplier_figures(md, figures_dir, family, &fam)?;
     planning(md, family, &fam)?;
@@ -197,6 +205,31 @@ fn split_section(
         &curves,
     )?;
     writeln!(md, "\n![{family} {split}](figures/{name})\n")?;
+    Ok(())
+}
+
+/// The models and references of the family that have no rows on the `topology` split, each
+/// named with the reason (the MLPs' widths are fixed by the training topology; the simulator
+/// references but `sim-true` carry the state onto training morphologies, none of which has
+/// the appended link).
+fn not_applicable(md: &mut String, cell: &[&Row], models: &[String]) -> Result<()> {
+    let missing: Vec<&String> = models
+        .iter()
+        .filter(|m| !cell.iter().any(|r| &r.model == *m))
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    writeln!(md, "| model | topology |\n|---|---|")?;
+    for m in missing {
+        let reason = if m.starts_with("sim-") {
+            "n/a: no training morphology has the appended link to carry the state onto"
+        } else {
+            "n/a: input and output widths fixed by the training topology"
+        };
+        writeln!(md, "| {m} | {reason} |")?;
+    }
+    writeln!(md)?;
     Ok(())
 }
 
