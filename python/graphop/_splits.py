@@ -10,7 +10,15 @@ from typing import Any
 from . import _graphop
 from ._names import family_name
 
-SPLITS = ("train", "interpolation", "extrapolation", "composition", "corner_train", "corner_test")
+SPLITS = (
+    "train",
+    "interpolation",
+    "extrapolation",
+    "composition",
+    "corner_train",
+    "corner_test",
+    "topology",
+)
 
 
 @dataclass(frozen=True)
@@ -28,8 +36,9 @@ class Variant:
 
     ``index`` is its position inside its split (the ``N`` of ``graphop/Hopper-<split>-N``),
     ``multipliers`` the five family-wide multipliers, ``mjcf`` the variant's MJCF text (whose
-    SHA-256 is ``mjcf_sha256``) and ``nearest_train_distance`` the normalized distance to the
-    nearest morphology of its training split.
+    SHA-256 is ``mjcf_sha256``), ``nearest_train_distance`` the normalized distance to the
+    nearest morphology of its training split and ``extra_links`` the links appended to each
+    distal chain (non-zero on the ``topology`` split only).
     """
 
     id: str
@@ -40,6 +49,7 @@ class Variant:
     mjcf_sha256: str
     nearest_train_distance: float
     mjcf: str = field(repr=False)
+    extra_links: int = 0
 
     def graph(self):
         """The morphology graph of this variant's MJCF (see :func:`graphop.graph`)."""
@@ -49,14 +59,17 @@ class Variant:
 
     def to_dict(self) -> dict[str, Any]:
         """The variant's entry of the benchmark's ``manifest.json`` (no MJCF text)."""
-        return {
+        entry: dict[str, Any] = {
             "id": self.id,
             "split": self.split,
             "multipliers": dict(self.multipliers),
             "overrides": [vars(o).copy() for o in self.overrides],
-            "mjcf_sha256": self.mjcf_sha256,
-            "nearest_train_distance": self.nearest_train_distance,
         }
+        if self.extra_links:
+            entry["extra_links"] = self.extra_links
+        entry["mjcf_sha256"] = self.mjcf_sha256
+        entry["nearest_train_distance"] = self.nearest_train_distance
+        return entry
 
 
 @dataclass(frozen=True)
@@ -127,6 +140,7 @@ def _build(family: str, profile: str) -> SplitManifest:
                 mjcf_sha256=entry["mjcf_sha256"],
                 nearest_train_distance=entry["nearest_train_distance"],
                 mjcf=xml,
+                extra_links=entry.get("extra_links", 0),
             )
         )
     return SplitManifest(doc["family"], name, doc["exclusion_radius"], tuple(variants))
