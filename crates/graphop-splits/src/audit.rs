@@ -458,7 +458,11 @@ mod tests {
 
         let mut s = set.clone();
         let i = find(&s, Split::Train);
-        s.variants[i].morphology = s.variants[i].morphology.clone().with_extra_links(1);
+        s.variants[i].morphology = s.variants[i]
+            .morphology
+            .clone()
+            .with_extra_links(1)
+            .unwrap();
         s.variants[i].id = s.variants[i].morphology.id(&s.family);
         expect(&s, "appended links");
 

@@ -529,7 +529,7 @@ pub(crate) mod tests {
         assert_eq!(fm.body_types(), 3);
         let mass = Multipliers::one_factor(Quantity::LinkMass, 0.85);
         let plain = Morphology::from_multipliers(mass).unwrap();
-        let grown = plain.clone().with_extra_links(1);
+        let grown = plain.clone().with_extra_links(1).unwrap();
         let m = Model::from_xml_str(&fm.variant_mjcf(&plain).unwrap()).unwrap();
         let g = Model::from_xml_str(&fm.variant_mjcf(&grown).unwrap()).unwrap();
         assert_eq!(
@@ -545,7 +545,7 @@ pub(crate) mod tests {
         assert!(close(g.body_mass()[tip], m.body_mass()[back]));
         assert_eq!(fm.joint_sources(&plain).unwrap(), [0, 1]);
         assert_eq!(fm.joint_sources(&grown).unwrap(), [0, 1, 1]);
-        let twice = plain.with_extra_links(2);
+        let twice = plain.with_extra_links(2).unwrap();
         assert_eq!(fm.joint_sources(&twice).unwrap(), [0, 1, 1, 1]);
         // Its graph keeps the family's three body types, the new link typed as `back`.
         let variant = crate::variant::Variant {

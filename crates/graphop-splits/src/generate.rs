@@ -502,7 +502,7 @@ fn topology_split(
     for m in all.into_iter().take(spec.topology) {
         b.push(
             Split::Topology,
-            Morphology::from_multipliers(m)?.with_extra_links(1),
+            Morphology::from_multipliers(m)?.with_extra_links(1)?,
         )?;
     }
     Ok(())

@@ -77,7 +77,7 @@ pub use metrics::{
     ConfidenceInterval, HORIZONS, HorizonError, Rollouts, gym_observation, h_step_errors, iqm,
     iqm_with_ci, stratified_bootstrap,
 };
-pub use morphology::{EditSource, Morphology, Override, PlannedEdit};
+pub use morphology::{EditSource, MAX_EXTRA_LINKS, Morphology, Override, PlannedEdit};
 pub use normalizer::{MIN_STD, Normalizer, Tagged, TrainingBlock, training_blocks};
 pub use npz::{NpyArray, NpyType, d4rl_arrays, to_npz};
 pub use quantity::{Multipliers, Quantity};

@@ -76,7 +76,7 @@ impl ManifestVariant {
     /// The validated morphology, checked against the recorded id.
     pub fn morphology(&self, family: &str) -> Result<Morphology, SplitsError> {
         let m = Morphology::new(self.multipliers, self.overrides.clone())?
-            .with_extra_links(self.extra_links);
+            .with_extra_links(self.extra_links)?;
         let id = m.id(family);
         if id != self.id {
             return Err(SplitsError::Morphology(format!(
@@ -268,6 +268,36 @@ mod tests {
             Manifest::from_json("{\"family\": \"hopper\"}"),
             Err(SplitsError::ManifestJson(_))
         ));
+    }
+
+    #[test]
+    fn topology_variants_round_trip_and_huge_link_counts_are_refused() {
+        let spec = SplitSpec {
+            lhs_restarts: 1,
+            lhs_iterations_per_point: 50,
+            topology: 2,
+            ..SplitSpec::new(8, 4, 2, 3, 0, 0)
+        };
+        let manifest = generate(&shipped(), "swimmer", &spec, 1)
+            .unwrap()
+            .manifest_without_mjcf();
+        let text = manifest.to_json();
+        assert_eq!(text.matches("\"extra_links\": 1").count(), 2);
+        assert_eq!(Manifest::from_json(&text).unwrap(), manifest);
+        // A link count past the bound is refused before any model is built; one under it
+        // no longer matches the recorded id.
+        let mut huge = manifest.clone();
+        let last = huge.variants.len() - 1;
+        huge.variants[last].extra_links = 4_000_000_000;
+        let err = Manifest::from_json(&huge.to_json())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("at most 8 links"), "{err}");
+        huge.variants[last].extra_links = 2;
+        let err = Manifest::from_json(&huge.to_json())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("does not match"), "{err}");
     }
 
     #[test]

@@ -37,6 +37,9 @@ pub struct Morphology {
     extra_links: u32,
 }
 
+/// The most links a morphology may append to each distal chain.
+pub const MAX_EXTRA_LINKS: u32 = 8;
+
 /// Which part of a morphology an edit comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EditSource {
@@ -129,10 +132,16 @@ impl Morphology {
 
     /// The same parameters with `links` links appended to the end of each distal chain (the
     /// paper's within-family topology extension; each appended link is a copy of the chain's
-    /// last link after the parameter edits, see `graphop_mjcf::append_link`).
-    pub fn with_extra_links(mut self, links: u32) -> Morphology {
+    /// last link after the parameter edits, see `graphop_mjcf::append_link`). More than
+    /// [`MAX_EXTRA_LINKS`] is an error (a manifest cannot ask for an unbounded model).
+    pub fn with_extra_links(mut self, links: u32) -> Result<Morphology, SplitsError> {
+        if links > MAX_EXTRA_LINKS {
+            return Err(SplitsError::Morphology(format!(
+                "extra_links = {links}: at most {MAX_EXTRA_LINKS} links can be appended"
+            )));
+        }
         self.extra_links = links;
-        self
+        Ok(self)
     }
 
     /// The links appended to the end of each distal chain (0: the family's own topology).
