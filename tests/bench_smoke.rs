@@ -40,6 +40,14 @@ fn figures_read(dir: &std::path::Path) {
     assert!(svgs >= 10, "only {svgs} figures in {}", dir.display());
 }
 
+/// The splits `tests/bench_tiny.toml` generates: all but `topology` (tests/bench_swimmer.rs
+/// covers that one).
+fn profile_splits() -> impl Iterator<Item = graphop_splits::Split> {
+    graphop_splits::Split::ALL
+        .into_iter()
+        .filter(|s| *s != graphop_splits::Split::Topology)
+}
+
 #[test]
 fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
     let profile =
@@ -57,7 +65,7 @@ fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
     let mut models: Vec<String> = profile.models.iter().map(|m| m.name.clone()).collect();
     models.push(bench::pipeline::NO_CHANGE.to_string());
     for family in &profile.families {
-        for split in graphop_splits::Split::ALL {
+        for split in profile_splits() {
             for model in &models {
                 let key = (family.clone(), split.to_string(), model.clone());
                 assert!(cells.contains(&key), "no metrics row for {key:?}");
@@ -76,7 +84,7 @@ fn smoke_pipeline_covers_every_cell_and_is_byte_reproducible() {
     let mut planners: Vec<String> = profile.models.iter().map(|m| m.name.clone()).collect();
     planners.push(bench::planning::RANDOM.to_string());
     for family in &profile.families {
-        for split in graphop_splits::Split::ALL {
+        for split in profile_splits() {
             for model in &planners {
                 let key = (family.clone(), split.to_string(), model.clone());
                 assert!(returns.contains(&key), "no planning return for {key:?}");
