@@ -18,6 +18,7 @@ use super::figures::{
     self, Curve, ModelPoints, MultiplierPanel, SpectrumCurve, SwapCurve, VariantPoint,
 };
 use super::pipeline::derive_seed;
+use super::references::{SIM_BLIND, SIM_CANONICAL, SIM_NEAREST};
 use graphop_splits::Quantity;
 
 /// Bootstrap replicates of every interval.
@@ -222,7 +223,8 @@ fn not_applicable(md: &mut String, cell: &[&Row], models: &[String]) -> Result<(
     }
     writeln!(md, "| model | topology |\n|---|---|")?;
     for m in missing {
-        let reason = if m.starts_with("sim-") {
+        let carried = [SIM_BLIND, SIM_NEAREST, SIM_CANONICAL];
+        let reason = if carried.contains(&m.as_str()) {
             "n/a: no training morphology has the appended link to carry the state onto"
         } else {
             "n/a: input and output widths fixed by the training topology"
