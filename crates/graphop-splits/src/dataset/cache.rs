@@ -3,12 +3,12 @@
 use super::*;
 
 /// The file of a variant's dataset in a cache directory.
-pub fn variant_path(dir: &Path, id: &str) -> PathBuf {
+pub(super) fn variant_path(dir: &Path, id: &str) -> PathBuf {
     dir.join(format!("{id}.safetensors"))
 }
 
 /// The file of a pair's dataset in a cache directory.
-pub fn pair_path(dir: &Path, a: &str, b: &str) -> PathBuf {
+fn pair_path(dir: &Path, a: &str, b: &str) -> PathBuf {
     dir.join(format!("pair_{a}_{b}.safetensors"))
 }
 
@@ -32,7 +32,7 @@ pub(super) fn unusable<T>(
 /// The dataset of a variant from the cache directory `dir`: reused when the file parses,
 /// its checksum holds and its metadata equals the expected one (same MJCF, config, seed,
 /// schema, MuJoCo version, split); otherwise collected and written atomically.
-pub fn ensure_variant(
+fn ensure_variant(
     dir: &Path,
     task: Task,
     family: &str,
@@ -57,7 +57,7 @@ pub fn ensure_variant(
 
 /// The paired dataset of two variants from the cache (as [`ensure_variant`]); `a_data` is
 /// the first variant's dataset, whose states the pairs start from.
-pub fn ensure_pair(
+fn ensure_pair(
     dir: &Path,
     task: Task,
     family: &str,
@@ -84,7 +84,7 @@ pub fn ensure_pair(
 /// The pairs of distinct variants (indices into `count` training variants) that get paired
 /// segments: every pair in order when `config.paired_pairs` is absent, else that many draws
 /// from the collection seed, without repeats while distinct pairs remain.
-pub fn plan_pairs(count: usize, config: &CollectionConfig) -> Vec<(usize, usize)> {
+pub(super) fn plan_pairs(count: usize, config: &CollectionConfig) -> Vec<(usize, usize)> {
     if count < 2 {
         return Vec::new();
     }
