@@ -68,9 +68,9 @@ pub use dataset::{
     VariantDataset, VariantInfo, collect_variant, paired_jobs, rollout_jobs,
 };
 pub use error::SplitsError;
-pub use family_model::{FamilyModel, model_path, to_mjcf_edit};
+pub use family_model::{FamilyModel, appended_link, model_path, to_mjcf_edit};
 pub use fsio::{write_atomic, write_atomic_with};
-pub use generate::{SplitSet, SplitSpec, generate};
+pub use generate::{SplitSet, SplitSpec, generate, topology_parameters};
 pub use groups::{BodyGroup, FamilyGroups};
 pub use manifest::{Manifest, ManifestVariant, sha256_hex};
 pub use metrics::{
