@@ -696,11 +696,21 @@ mod tests {
         std::fs::read_to_string(path).unwrap()
     }
 
+    /// Every profile under `data/profiles/` parses, validates and is named as its file.
     #[test]
     fn shipped_profiles_parse_and_validate() {
-        for name in ["smoke", "quick", "standard", "ablate", "paper"] {
-            let p = Profile::parse(&shipped(name), name).unwrap();
-            assert_eq!(p.name, name);
+        let dir = crate::test_root().join("data/profiles");
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert!(names.len() >= 9, "{names:?}");
+        for name in &names {
+            let p = Profile::parse(&shipped(name), name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(&p.name, name);
         }
     }
 
