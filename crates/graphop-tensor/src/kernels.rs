@@ -612,6 +612,94 @@ pub(crate) fn simd<K: Kernel>(k: K) -> K::Output {
     ARCH.get_or_init(pulp::Arch::new).dispatch(Dispatch(k))
 }
 
+/// Rows summed together by [`row_sums`]: independent addition chains in flight.
+const ROW_GROUP: usize = 8;
+
+/// `out[r] = (Σ_c x[r·cols + c]) · scale` for `out.len()` rows of `cols` entries: every row
+/// summed left to right from −0, the bits of `iter().sum::<f32>()`, but [`ROW_GROUP`] rows at
+/// a time so that their chains of dependent additions overlap instead of running one after
+/// another.
+pub(crate) fn row_sums(x: &[f32], cols: usize, scale: f32, out: &mut [f32]) {
+    let full = out.len() / ROW_GROUP * ROW_GROUP;
+    let (head, tail) = out.split_at_mut(full);
+    for (g, o) in head.chunks_exact_mut(ROW_GROUP).enumerate() {
+        let block = &x[g * ROW_GROUP * cols..(g + 1) * ROW_GROUP * cols];
+        let rows: [&[f32]; ROW_GROUP] = std::array::from_fn(|i| &block[i * cols..(i + 1) * cols]);
+        let mut acc = [-0.0f32; ROW_GROUP];
+        for c in 0..cols {
+            for (a, row) in acc.iter_mut().zip(&rows) {
+                *a += row[c];
+            }
+        }
+        for (o, a) in o.iter_mut().zip(acc) {
+            *o = a * scale;
+        }
+    }
+    for (r, o) in tail.iter_mut().enumerate() {
+        let row = &x[(full + r) * cols..(full + r + 1) * cols];
+        *o = row.iter().sum::<f32>() * scale;
+    }
+}
+
+/// The forward pass of a segment softmax (per column over the rows of each segment):
+/// `out = exp(x − max) / Σ exp(x − max)`, in the portable [`exp`]'s roundings (no fused
+/// multiply-add), so the result has the bits of the scalar loops whatever the instruction set;
+/// run under [`simd`] only so that those loops vectorize wider.
+pub(crate) struct SegmentSoftmax<'a> {
+    /// The input rows.
+    pub(crate) x: &'a [f32],
+    /// Segment of each row.
+    pub(crate) seg: &'a [u32],
+    /// Entries per row.
+    pub(crate) cols: usize,
+    /// The output, shaped as `x`.
+    pub(crate) out: &'a mut [f32],
+    /// Scratch of `segments · cols` entries (per-segment maxima, then sums).
+    pub(crate) stat: &'a mut [f32],
+}
+
+impl Kernel for SegmentSoftmax<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            x,
+            seg,
+            cols,
+            out,
+            stat,
+        } = self;
+        let seg_row = |s: u32| s as usize * cols..(s as usize + 1) * cols;
+        stat.fill(f32::NEG_INFINITY);
+        for (r, &s) in seg.iter().enumerate() {
+            let m = &mut stat[seg_row(s)];
+            let xr = &x[r * cols..(r + 1) * cols];
+            m.iter_mut().zip(xr).for_each(|(m, &v)| *m = m.max(v));
+        }
+        for (r, &s) in seg.iter().enumerate() {
+            let m = &stat[seg_row(s)];
+            let (xr, or) = (
+                &x[r * cols..(r + 1) * cols],
+                &mut out[r * cols..(r + 1) * cols],
+            );
+            for ((o, &v), &m) in or.iter_mut().zip(xr).zip(m) {
+                *o = exp_k::<pulp::Scalar>(v - m);
+            }
+        }
+        stat.fill(0.0);
+        for (r, &s) in seg.iter().enumerate() {
+            let z = &mut stat[seg_row(s)];
+            let or = &out[r * cols..(r + 1) * cols];
+            z.iter_mut().zip(or).for_each(|(z, &e)| *z += e);
+        }
+        for (r, &s) in seg.iter().enumerate() {
+            let z = &stat[seg_row(s)];
+            let or = &mut out[r * cols..(r + 1) * cols];
+            or.iter_mut().zip(z).for_each(|(o, &z)| *o /= z);
+        }
+    }
+}
+
 /// `sign(x)·ln(1 + |x|)`, the TD-MPC2 squashing of regression targets.
 pub fn symlog(x: f32) -> f32 {
     x.signum() * x.abs().ln_1p()
@@ -642,6 +730,68 @@ pub fn sigmoid(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grouped_row_sums_have_the_bits_of_the_sequential_sum() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (rows, cols) in [(0, 3), (1, 0), (7, 5), (8, 1), (9, 13), (17, 64), (24, 3)] {
+            // Mixed magnitudes (so the order matters) and a row of negative zeros.
+            let x: Vec<f32> = (0..rows * cols)
+                .map(|i| match (i / cols.max(1), i % 7) {
+                    (2, _) => -0.0,
+                    (_, 0) => 1.0e7,
+                    (_, k) => (i as f32 * 0.71).sin() * k as f32,
+                })
+                .collect();
+            for scale in [1.0, 1.0 / cols.max(1) as f32] {
+                let want: Vec<f32> = (0..rows)
+                    .map(|r| x[r * cols..(r + 1) * cols].iter().sum::<f32>() * scale)
+                    .collect();
+                let mut got = vec![f32::NAN; rows];
+                row_sums(&x, cols, scale, &mut got);
+                assert_eq!(bits(&got), bits(&want), "{rows} x {cols}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_vector_segment_softmax_has_the_bits_of_the_scalar_loops() {
+        let (cols, seg) = (19, [0u32, 0, 2, 1, 2, 2, 0, 1, 3]);
+        let x: Vec<f32> = (0..seg.len() * cols)
+            .map(|i| (i as f32 * 1.37).sin() * 30.0)
+            .collect();
+        let nseg = 4;
+        let mut want = vec![0.0f32; x.len()];
+        let mut m = vec![f32::NEG_INFINITY; nseg * cols];
+        for (r, &s) in seg.iter().enumerate() {
+            for c in 0..cols {
+                let k = s as usize * cols + c;
+                m[k] = m[k].max(x[r * cols + c]);
+            }
+        }
+        let mut z = vec![0.0f32; nseg * cols];
+        for (r, &s) in seg.iter().enumerate() {
+            for c in 0..cols {
+                want[r * cols + c] = exp(x[r * cols + c] - m[s as usize * cols + c]);
+                z[s as usize * cols + c] += want[r * cols + c];
+            }
+        }
+        for (r, &s) in seg.iter().enumerate() {
+            for c in 0..cols {
+                want[r * cols + c] /= z[s as usize * cols + c];
+            }
+        }
+        let (mut out, mut stat) = (vec![f32::NAN; x.len()], vec![f32::NAN; nseg * cols]);
+        simd(SegmentSoftmax {
+            x: &x,
+            seg: &seg,
+            cols,
+            out: &mut out,
+            stat: &mut stat,
+        });
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&out), bits(&want));
+    }
 
     #[test]
     fn row_moves_match_the_scalar_copy_and_sum() {

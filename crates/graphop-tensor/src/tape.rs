@@ -190,7 +190,7 @@ impl Workspace {
 }
 
 /// Constants one tape can borrow ([`Tape::constant_ref`]); later ones are copied.
-pub const MAX_LENT: usize = 8;
+pub const MAX_LENT: usize = 16;
 
 /// One forward (and optionally backward) pass over a borrowed [`ParamStore`].
 pub struct Tape<'a> {
@@ -307,7 +307,7 @@ impl<'a> Tape<'a> {
     }
 
     /// A constant input (no gradient) borrowed from `t` for the tape's lifetime instead of
-    /// copied (up to `MAX_LENT` (8) per tape; further ones are copied as by
+    /// copied (up to `MAX_LENT` (16) per tape; further ones are copied as by
     /// [`Tape::constant`]).
     pub fn constant_ref(&mut self, t: &'a Tensor) -> Var {
         self.lend(t.rows(), t.cols(), t.data())
@@ -353,19 +353,35 @@ impl<'a> Tape<'a> {
         self.push_node(t.rows(), t.cols(), buf, Vec::new(), Op::Variable, ng)
     }
 
+    /// A constant of `rows × cols` written in place by `fill`, which receives a pooled
+    /// buffer of `rows · cols` entries with stale contents and must overwrite every entry
+    /// (saves the copy of [`Tape::constant_from`] for values assembled per pass).
+    pub fn constant_with(
+        &mut self,
+        rows: usize,
+        cols: usize,
+        fill: impl FnOnce(&mut [f32]),
+    ) -> Var {
+        let mut buf = self.ws.pool.take(rows * cols);
+        fill(&mut buf);
+        self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false)
+    }
+
     /// Registers an index array whose entries must lie in `0..bound`: for segment ops the
     /// segment (graph) of each row and the number of segments; for gathers the source row of
     /// each output row and the number of source rows; for scatters the target row of each
     /// input row and the number of output rows.
     pub fn index(&mut self, entries: &[usize], bound: usize) -> Result<Idx> {
-        if let Some((position, &value)) = entries.iter().enumerate().find(|&(_, &e)| e >= bound) {
-            return Err(TensorError::IndexOutOfBounds {
-                op: "index",
-                position,
-                value,
-                bound,
-            });
-        }
+        self.index_from(entries.iter().copied(), bound)
+    }
+
+    /// [`Tape::index`] of entries produced by an iterator, written straight into the
+    /// workspace's index storage (no intermediate vector).
+    pub fn index_from(
+        &mut self,
+        entries: impl IntoIterator<Item = usize>,
+        bound: usize,
+    ) -> Result<Idx> {
         if bound > u32::MAX as usize {
             return Err(TensorError::Invalid {
                 op: "index",
@@ -374,16 +390,31 @@ impl<'a> Tape<'a> {
         }
         let slot = self.ws.n_indices;
         if slot == self.ws.indices.len() {
-            self.ws.indices.push(Vec::with_capacity(entries.len()));
+            self.ws.indices.push(Vec::new());
         }
         let buf = &mut self.ws.indices[slot];
         buf.clear();
-        buf.extend(entries.iter().map(|&e| e as u32));
+        let mut bad = None;
+        buf.extend(entries.into_iter().enumerate().map(|(i, e)| {
+            if e >= bound && bad.is_none() {
+                bad = Some((i, e));
+            }
+            e as u32
+        }));
+        if let Some((position, value)) = bad {
+            return Err(TensorError::IndexOutOfBounds {
+                op: "index",
+                position,
+                value,
+                bound,
+            });
+        }
+        let len = buf.len();
         self.ws.n_indices += 1;
         Ok(Idx {
             id: slot as u32,
             generation: self.generation,
-            len: entries.len(),
+            len,
             bound,
         })
     }
@@ -771,6 +802,28 @@ mod tests {
             (t.scalar(loss).unwrap(), grads.get(w).data().to_vec())
         };
         assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn indices_from_iterators_and_constants_written_in_place_act_as_copied_ones() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let a = t.index(&[2, 0, 1], 3).unwrap();
+        let b = t.index_from([2, 0, 1], 3).unwrap();
+        assert_eq!(t.idx_entries(a), t.idx_entries(b));
+        assert_eq!((b.len(), b.bound()), (3, 3));
+        match t.index_from([0, 4, 1, 5], 3) {
+            Err(crate::TensorError::IndexOutOfBounds {
+                position, value, ..
+            }) => assert_eq!((position, value), (1, 4)),
+            other => panic!("expected an out-of-bounds error, got {other:?}"),
+        }
+        let c = t.constant_with(2, 2, |buf| buf.copy_from_slice(&[1.0, -0.0, 3.0, 4.0]));
+        let d = t.constant_from(2, 2, &[1.0, -0.0, 3.0, 4.0]).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(t.value(c)), bits(t.value(d)));
+        assert_eq!(c.shape(), (2, 2));
     }
 
     #[test]

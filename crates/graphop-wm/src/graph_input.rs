@@ -266,39 +266,42 @@ impl PackedTopology {
         }
         check_body_types(topo, body_types)?;
         let (n, e, a) = (topo.n_nodes, topo.n_joints(), topo.n_actuators());
-        let rep = |per: usize| -> Vec<usize> {
-            (0..graphs)
-                .flat_map(|g| std::iter::repeat_n(g, per))
-                .collect()
+        let g = graphs;
+        let rep = |per: usize| (0..g).flat_map(move |k| std::iter::repeat_n(k, per));
+        // Every array straight from the topology: no intermediate vectors per pass.
+        let edges = &topo.joint_edges;
+        let acts = &topo.actuator_edges;
+        // Node row of an edge end in graph k.
+        let ends = move |end: EdgeEnd| {
+            (0..g).flat_map(move |k| edges.iter().map(move |&pc| k * n + end(pc)))
         };
-        let node_graph = tape.index(&rep(n), graphs)?;
-        let edge_graph = tape.index(&rep(e), graphs)?;
-        let actuator_graph = tape.index(&rep(a), graphs)?;
-        let parents: Vec<usize> = (0..graphs)
-            .flat_map(|g| topo.joint_edges.iter().map(move |&(p, _)| g * n + p))
-            .collect();
-        let children: Vec<usize> = (0..graphs)
-            .flat_map(|g| topo.joint_edges.iter().map(move |&(_, c)| g * n + c))
-            .collect();
-        let incident_rows: Vec<usize> = parents.iter().chain(&children).copied().collect();
-        let act_edge: Vec<usize> = (0..graphs)
-            .flat_map(|g| topo.actuator_edges.iter().map(move |&k| g * e + k))
-            .collect();
-        let act_parent: Vec<usize> = act_edge.iter().map(|&k| parents[k]).collect();
-        let act_child: Vec<usize> = act_edge.iter().map(|&k| children[k]).collect();
-        let roots: Vec<usize> = (0..graphs).map(|g| g * n + topo.root).collect();
-        let slot = |row: &[usize], col: &[usize]| -> Vec<usize> {
-            row.iter().zip(col).map(|(&r, &c)| r * n + c % n).collect()
+        let per_act = move |end: EdgeEnd| {
+            (0..g).flat_map(move |k| acts.iter().map(move |&j| k * n + end(edges[j])))
         };
-        let operator_slots: Vec<usize> = [
-            slot(&children, &children),
-            slot(&parents, &parents),
-            slot(&children, &parents),
-            slot(&parents, &children),
-        ]
-        .concat();
-        let onehot = body_type_onehot(topo, graphs, body_types);
+        let node_graph = tape.index_from(rep(n), g)?;
+        let edge_graph = tape.index_from(rep(e), g)?;
+        let actuator_graph = tape.index_from(rep(a), g)?;
         let dof = register_dof(tape, topo, graphs)?;
+        let edge_parent = tape.index_from(ends(parent_end), g * n)?;
+        let edge_child = tape.index_from(ends(child_end), g * n)?;
+        let incident = tape.index_from(ends(parent_end).chain(ends(child_end)), g * n)?;
+        let root = tape.index_from((0..g).map(|k| k * n + topo.root), g * n)?;
+        let act_edge = (0..g).flat_map(move |k| acts.iter().map(move |&j| k * e + j));
+        let actuator_edge = tape.index_from(act_edge, g * e)?;
+        let actuator_parent = tape.index_from(per_act(parent_end), g * n)?;
+        let actuator_child = tape.index_from(per_act(child_end), g * n)?;
+        // Flat position of entry (row end, column end) of every edge in the G·N × N operator.
+        let slot = move |row: EdgeEnd, col: EdgeEnd| {
+            (0..g).flat_map(move |k| edges.iter().map(move |&pc| (k * n + row(pc)) * n + col(pc)))
+        };
+        let slots = slot(child_end, child_end)
+            .chain(slot(parent_end, parent_end))
+            .chain(slot(child_end, parent_end))
+            .chain(slot(parent_end, child_end));
+        let node_type = tape.constant_with(g * n, body_types, |buf| {
+            body_type_onehot(topo, body_types, buf)
+        });
+        let operator_slots = tape.index_from(slots, g * n * n)?;
         Ok(Self {
             graphs,
             nodes: n,
@@ -309,15 +312,15 @@ impl PackedTopology {
             node_graph,
             edge_graph,
             actuator_graph,
-            edge_parent: tape.index(&parents, graphs * n)?,
-            edge_child: tape.index(&children, graphs * n)?,
-            incident: tape.index(&incident_rows, graphs * n)?,
-            root: tape.index(&roots, graphs * n)?,
-            actuator_edge: tape.index(&act_edge, graphs * e)?,
-            actuator_parent: tape.index(&act_parent, graphs * n)?,
-            actuator_child: tape.index(&act_child, graphs * n)?,
-            node_type: tape.constant_from(graphs * n, body_types, &onehot)?,
-            operator_slots: tape.index(&operator_slots, graphs * n * n)?,
+            edge_parent,
+            edge_child,
+            incident,
+            root,
+            actuator_edge,
+            actuator_parent,
+            actuator_child,
+            node_type,
+            operator_slots,
         })
     }
 
@@ -351,6 +354,19 @@ impl PackedTopology {
     }
 }
 
+/// One end of a joint edge `(parent, child)`.
+type EdgeEnd = fn((usize, usize)) -> usize;
+
+/// The parent node of a joint edge.
+fn parent_end((p, _): (usize, usize)) -> usize {
+    p
+}
+
+/// The child node of a joint edge.
+fn child_end((_, c): (usize, usize)) -> usize {
+    c
+}
+
 /// Refuses a node type outside the one-hot width.
 fn check_body_types(topo: &FamilyTopology, body_types: usize) -> Result<()> {
     match topo
@@ -368,15 +384,14 @@ fn check_body_types(topo: &FamilyTopology, body_types: usize) -> Result<()> {
 }
 
 /// The `G·N × body_types` one-hot of every node's body type.
-fn body_type_onehot(topo: &FamilyTopology, graphs: usize, body_types: usize) -> Vec<f32> {
-    let n = topo.n_nodes;
-    let mut onehot = vec![0.0f32; graphs * n * body_types];
-    for g in 0..graphs {
-        for (i, &t) in topo.node_type.iter().enumerate() {
-            onehot[(g * n + i) * body_types + t] = 1.0;
-        }
+fn body_type_onehot(topo: &FamilyTopology, body_types: usize, onehot: &mut [f32]) {
+    onehot.fill(0.0);
+    for (row, &t) in onehot
+        .chunks_exact_mut(body_types)
+        .zip(topo.node_type.iter().cycle())
+    {
+        row[t] = 1.0;
     }
-    onehot
 }
 
 /// For a topology with welds: the rows of the edges that move and their 0/1 mask over all

@@ -305,15 +305,23 @@ fn encode_step(
     model.encoder.forward_mode(tape, &x, mode)
 }
 
-/// Rows of `parts` stacked into one tensor (all of one width).
-fn stack(parts: &[Tensor]) -> Result<Tensor> {
+/// Rows of `parts` (all of one width) stacked into one constant, written in place on the tape.
+fn stacked(tape: &mut Tape<'_>, parts: &[Tensor]) -> Result<Var> {
     let cols = parts.first().map_or(0, Tensor::cols);
-    let rows = parts.iter().map(Tensor::rows).sum();
-    let mut data = Vec::with_capacity(rows * cols);
-    for p in parts {
-        data.extend_from_slice(p.data());
+    if let Some((k, p)) = parts.iter().enumerate().find(|(_, p)| p.cols() != cols) {
+        return Err(input_err(
+            format!("batch step {k}"),
+            format!("{} columns where step 0 has {cols}", p.cols()),
+        ));
     }
-    Ok(Tensor::from_vec(rows, cols, data)?)
+    let rows = parts.iter().map(Tensor::rows).sum();
+    Ok(tape.constant_with(rows, cols, |buf| {
+        let mut off = 0;
+        for p in parts {
+            buf[off..off + p.len()].copy_from_slice(p.data());
+            off += p.len();
+        }
+    }))
 }
 
 /// Encodes observations `first..=last` of `b` in one call, on `(last − first + 1)·G` stacked
@@ -331,8 +339,8 @@ fn encode_stacked(
     let g = b.graphs();
     let dims = &model.config().dims;
     let topo = PackedTopology::register(tape, b.morphology.family(), steps * g, dims.body_types)?;
-    let nx = tape.constant(&stack(&b.node_features[first..=last])?);
-    let js = tape.constant(&stack(&b.joint_state[first..=last])?);
+    let nx = stacked(tape, &b.node_features[first..=last])?;
+    let js = stacked(tape, &b.joint_state[first..=last])?;
     let zero = tape.full(topo.actuator_rows(), 1, 0.0);
     let ex = edge_features_with_actions(tape, &topo, js, zero)?;
     let x = DynamicInput::new(topo, nx, ex, dims.node_dynamic)?;
@@ -359,8 +367,8 @@ fn td_targets_stacked(
         .readout
         .forward_mode(tape, topo, z, ParamMode::Detached)?;
     let v = heads.value_target.forward(tape, r.g, ParamMode::Detached)?;
-    let rew = tape.constant(&stack(&batch.rewards)?);
-    let done = tape.constant(&stack(&batch.terminated)?);
+    let rew = stacked(tape, &batch.rewards)?;
+    let done = stacked(tape, &batch.terminated)?;
     let live = tape.scale(done, -gamma)?;
     let live = tape.add_scalar(live, gamma)?;
     let bootstrap = tape.mul(live, v)?;

@@ -350,7 +350,14 @@ impl GraphOpWm {
         Ok(())
     }
 
-    fn bind(&self, tape: &mut Tape<'_>, ctx: &MorphologyContext, z: &Latent) -> Result<Bound> {
+    /// Registers the batch of `ctx` and the latent `z` on `tape`, borrowing every tensor
+    /// (the tape outlives neither): nothing is copied per planning step.
+    fn bind<'t>(
+        &self,
+        tape: &mut Tape<'t>,
+        ctx: &'t MorphologyContext,
+        z: &'t Latent,
+    ) -> Result<Bound> {
         let m = &ctx.morphology;
         if z.graphs != m.graphs || ctx.cache.len() != 5 {
             return Err(input_err(
@@ -363,20 +370,20 @@ impl GraphOpWm {
         }
         let topo =
             PackedTopology::register(tape, &m.family, m.graphs, self.config().dims.body_types)?;
-        let np = tape.constant(&m.node_attributes);
-        let ep = tape.constant(&m.edge_attributes);
+        let np = tape.constant_ref(&m.node_attributes);
+        let ep = tape.constant_ref(&m.edge_attributes);
         let dims = &self.config().dims;
         let statics = StaticInput::new(topo, np, ep, dims.node_static, dims.edge_static)?;
         let c = &ctx.cache;
         let factors = OperatorFactors {
-            d: tape.constant(&c[CACHE_D]),
-            w: tape.constant(&c[CACHE_W]),
-            u: tape.constant(&c[CACHE_U]),
-            s: tape.constant(&c[CACHE_S]),
+            d: tape.constant_ref(&c[CACHE_D]),
+            w: tape.constant_ref(&c[CACHE_W]),
+            u: tape.constant_ref(&c[CACHE_U]),
+            s: tape.constant_ref(&c[CACHE_S]),
         };
-        let p_act = tape.constant(&c[CACHE_P_ACT]);
-        let zv = tape.constant(&z.tokens);
-        let joint_state = tape.constant(&z.joint_state);
+        let p_act = tape.constant_ref(&c[CACHE_P_ACT]);
+        let zv = tape.constant_ref(&z.tokens);
+        let joint_state = tape.constant_ref(&z.joint_state);
         Ok(Bound {
             topo,
             factors,
@@ -385,6 +392,26 @@ impl GraphOpWm {
             z: zv,
             joint_state,
         })
+    }
+
+    /// Runs `f` on a no-grad tape over this model's parameters with `ctx` and `z` bound on
+    /// it ([`GraphOpWm::bind`]).
+    fn no_grad_bound<T>(
+        &mut self,
+        ctx: &MorphologyContext,
+        z: &Latent,
+        f: impl FnOnce(&Self, &mut Tape<'_>, Bound) -> Result<T>,
+    ) -> Result<T> {
+        let mut ws = std::mem::take(&mut self.scratch.0);
+        let out = {
+            let model = &*self;
+            let mut tape = Tape::no_grad(model.params(), &mut ws);
+            model
+                .bind(&mut tape, ctx, z)
+                .and_then(|b| f(model, &mut tape, b))
+        };
+        self.scratch.0 = ws;
+        out
     }
 
     /// Runs `f` on a no-grad tape over this model's parameters.
@@ -404,11 +431,9 @@ impl GraphOpWm {
     fn action_heads_input(
         &self,
         tape: &mut Tape<'_>,
-        ctx: &MorphologyContext,
-        z: &Latent,
+        bound: Bound,
         actions: &Tensor,
     ) -> Result<ActionHeadsInput> {
-        let bound = self.bind(tape, ctx, z)?;
         let a = Self::action_column(tape, actions)?;
         let g = self.heads.readout.forward(tape, &bound.topo, bound.z)?.g;
         let ze = self.heads.edge_embedding.forward(
@@ -427,11 +452,9 @@ impl GraphOpWm {
     fn bound_transition(
         &self,
         tape: &mut Tape<'_>,
-        ctx: &MorphologyContext,
-        z: &Latent,
+        b: Bound,
         actions: &Tensor,
     ) -> Result<(Bound, Var, Transition)> {
-        let b = self.bind(tape, ctx, z)?;
         let a = Self::action_column(tape, actions)?;
         let ex = edge_features_with_actions(tape, &b.topo, b.joint_state, a)?;
         let x = DynamicEdges::new(b.topo, ex)?;
@@ -511,8 +534,8 @@ impl WorldModel for GraphOpWm {
 
     fn next(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Latent> {
         Self::check_actions(ctx, actions)?;
-        let (tokens, joint_state) = self.no_grad(|model, tape| {
-            let (b, _, t) = model.bound_transition(tape, ctx, z, actions)?;
+        let (tokens, joint_state) = self.no_grad_bound(ctx, z, |model, tape, b| {
+            let (b, _, t) = model.bound_transition(tape, b, actions)?;
             let js = model.rollout_joint_state(tape, &b.topo, t.z_next, b.joint_state)?;
             Ok((tape.to_tensor(t.z_next), tape.to_tensor(js)))
         })?;
@@ -525,8 +548,8 @@ impl WorldModel for GraphOpWm {
 
     fn reward(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check_actions(ctx, actions)?;
-        self.no_grad(|model, tape| {
-            let h = model.action_heads_input(tape, ctx, z, actions)?;
+        self.no_grad_bound(ctx, z, |model, tape, b| {
+            let h = model.action_heads_input(tape, b, actions)?;
             let rew = model
                 .heads
                 .reward
@@ -536,8 +559,7 @@ impl WorldModel for GraphOpWm {
     }
 
     fn value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
-        self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
+        self.no_grad_bound(ctx, z, |model, tape, b| {
             let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
             let v = model.heads.value.forward(tape, r.g, ParamMode::Train)?;
             Ok(tape.to_tensor(v))
@@ -545,8 +567,7 @@ impl WorldModel for GraphOpWm {
     }
 
     fn target_value(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
-        self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
+        self.no_grad_bound(ctx, z, |model, tape, b| {
             let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
             let v = model
                 .heads
@@ -558,8 +579,8 @@ impl WorldModel for GraphOpWm {
 
     fn q(&mut self, ctx: &MorphologyContext, z: &Latent, actions: &Tensor) -> Result<Tensor> {
         Self::check_actions(ctx, actions)?;
-        self.no_grad(|model, tape| {
-            let h = model.action_heads_input(tape, ctx, z, actions)?;
+        self.no_grad_bound(ctx, z, |model, tape, b| {
+            let h = model.action_heads_input(tape, b, actions)?;
             let qs = model
                 .heads
                 .q
@@ -573,8 +594,7 @@ impl WorldModel for GraphOpWm {
 
     fn policy(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<PolicyOutput> {
         let g = z.graphs;
-        self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
+        self.no_grad_bound(ctx, z, |model, tape, b| {
             let r = model.heads.readout.forward(tape, &b.topo, b.z)?;
             let p = model
                 .heads
@@ -596,8 +616,8 @@ impl WorldModel for GraphOpWm {
         actions: &Tensor,
     ) -> Result<(Latent, Tensor)> {
         Self::check_actions(ctx, actions)?;
-        let (tokens, r) = self.no_grad(|model, tape| {
-            let (b, a, t) = model.bound_transition(tape, ctx, z, actions)?;
+        let (tokens, r) = self.no_grad_bound(ctx, z, |model, tape, b| {
+            let (b, a, t) = model.bound_transition(tape, b, actions)?;
             let ze = model.heads.edge_embedding.forward(
                 tape,
                 &b.topo,
@@ -625,8 +645,7 @@ impl WorldModel for GraphOpWm {
     }
 
     fn decode(&mut self, ctx: &MorphologyContext, z: &Latent) -> Result<Tensor> {
-        let o = self.no_grad(|model, tape| {
-            let b = model.bind(tape, ctx, z)?;
+        let o = self.no_grad_bound(ctx, z, |model, tape, b| {
             let o = model.heads.decoder.forward(tape, &b.topo, b.z)?;
             Ok(tape.to_tensor(o))
         })?;

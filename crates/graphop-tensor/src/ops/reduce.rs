@@ -42,9 +42,7 @@ impl Tape<'_> {
         {
             let xv = self.val(x.idx());
             let scale = if mean { 1.0 / cols.max(1) as f32 } else { 1.0 };
-            for (r, o) in out.iter_mut().enumerate() {
-                *o = xv[r * cols..(r + 1) * cols].iter().sum::<f32>() * scale;
-            }
+            crate::kernels::row_sums(xv, cols, scale, &mut out);
         }
         let ng = self.needs(x);
         Ok(self.push(

@@ -164,36 +164,13 @@ impl Tape<'_> {
         let (cols, nseg) = (x.cols(), seg.bound());
         let mut out = self.take(x.len());
         let mut stat = self.take(nseg * cols);
-        {
-            let (xv, ix) = (self.val(x.idx()), self.idx_entries(seg));
-            stat.fill(f32::NEG_INFINITY);
-            for (r, &s) in ix.iter().enumerate() {
-                let m = &mut stat[s as usize * cols..(s as usize + 1) * cols];
-                m.iter_mut()
-                    .zip(&xv[r * cols..(r + 1) * cols])
-                    .for_each(|(m, &v)| *m = m.max(v));
-            }
-            for (r, &s) in ix.iter().enumerate() {
-                let m = &stat[s as usize * cols..(s as usize + 1) * cols];
-                for c in 0..cols {
-                    out[r * cols + c] = kernels::exp(xv[r * cols + c] - m[c]);
-                }
-            }
-            stat.fill(0.0);
-            for (r, &s) in ix.iter().enumerate() {
-                let z = &mut stat[s as usize * cols..(s as usize + 1) * cols];
-                z.iter_mut()
-                    .zip(&out[r * cols..(r + 1) * cols])
-                    .for_each(|(z, &e)| *z += e);
-            }
-            for (r, &s) in ix.iter().enumerate() {
-                let z = &stat[s as usize * cols..(s as usize + 1) * cols];
-                out[r * cols..(r + 1) * cols]
-                    .iter_mut()
-                    .zip(z)
-                    .for_each(|(o, &z)| *o /= z);
-            }
-        }
+        kernels::simd(kernels::SegmentSoftmax {
+            x: self.val(x.idx()),
+            seg: self.idx_entries(seg),
+            cols,
+            out: &mut out,
+            stat: &mut stat,
+        });
         self.ws.pool.give(stat);
         let ng = self.needs(x);
         let op = Op::SegmentSoftmax {
