@@ -953,12 +953,17 @@ pub fn total_loss(
 ) -> Result<LossOutput> {
     batch.validate("batch")?;
     let norm = &model.normalization;
-    let normalized = norm.training_batch(model.params(), batch)?;
+    let (normalized, pairs, inc_scale) =
+        graphop_tensor::profile::section("batch normalization", || {
+            let normalized = norm.training_batch(model.params(), batch)?;
+            let pairs = pairs
+                .map(|p| norm.training_pairs(model.params(), p))
+                .transpose()?;
+            let inc_scale =
+                norm.increment_scale(model.params(), normalized.observations[0].cols())?;
+            Ok::<_, crate::error::WmError>((normalized, pairs, inc_scale))
+        })?;
     let batch = &normalized;
-    let pairs = pairs
-        .map(|p| norm.training_pairs(model.params(), p))
-        .transpose()?;
-    let inc_scale = norm.increment_scale(model.params(), batch.observations[0].cols())?;
     let cfg = model.config().clone();
     let w = &cfg.loss;
     let h = batch.horizon();
