@@ -69,9 +69,11 @@ impl StateGates {
         let topo = *x.topology();
         let gd = self.g_d.forward(tape, z)?;
         let gd = tape.tanh(gd)?;
-        let zi = tape.gather_rows(z, topo.edge_parent)?;
-        let zj = tape.gather_rows(z, topo.edge_child)?;
-        let e_in = tape.concat_cols(&[zi, zj, x.edge_features()])?;
+        let e_in = tape.gather_concat_cols(&[
+            (z, Some(topo.edge_parent)),
+            (z, Some(topo.edge_child)),
+            (x.edge_features(), None),
+        ])?;
         let ge = self.g_e.forward(tape, e_in)?;
         let ge = tape.tanh(ge)?;
         let gs = self.g_s.forward(tape, h_g)?;

@@ -71,8 +71,7 @@ impl GlobalReadout {
         let v = self.value.forward_mode(tape, z, mode)?;
         let weighted = tape.mul(v, alpha)?;
         let h_g = tape.segment_sum(weighted, topo.node_graph)?;
-        let root = tape.gather_rows(z, topo.root)?;
-        let g = tape.concat_cols(&[root, h_g])?;
+        let g = tape.gather_concat_cols(&[(z, Some(topo.root)), (h_g, None)])?;
         Ok(Readout { g, h_g })
     }
 }

@@ -98,6 +98,11 @@ pub(crate) enum Op {
         first: usize,
         count: usize,
     },
+    /// `count` parts as `(value, index or usize::MAX)` pairs at `links[first..]`.
+    GatherConcatCols {
+        first: usize,
+        count: usize,
+    },
     ConcatRows {
         first: usize,
         count: usize,
@@ -165,6 +170,7 @@ impl Op {
                 "graph aggregation (scatter, gather, segment softmax)"
             }
             Op::ConcatCols { .. }
+            | Op::GatherConcatCols { .. }
             | Op::ConcatRows { .. }
             | Op::SliceCols { .. }
             | Op::SliceRows { .. }
@@ -206,6 +212,9 @@ pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
         Op::SegmentSoftmax { x, idx } => segment::backward_segment_softmax(ctx, node, i, g, x, idx),
         Op::ConcatCols { first, count } => {
             segment::backward_concat_cols(ctx, node, g, first, count)
+        }
+        Op::GatherConcatCols { first, count } => {
+            segment::backward_gather_concat_cols(ctx, node, g, first, count)
         }
         Op::ConcatRows { first, count } => segment::backward_concat_rows(ctx, g, first, count),
         Op::SliceCols { x, start } => segment::backward_slice_cols(ctx, node, g, x, start),

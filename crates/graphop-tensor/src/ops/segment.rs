@@ -227,6 +227,97 @@ impl Tape<'_> {
         Ok(self.push(rows, cols, out, Vec::new(), op, ng))
     }
 
+    /// Concatenates along columns parts that are values or rows gathered from values: part
+    /// `(x, Some(idx))` gives output row `r` the row `x[idx[r]]` (as [`Tape::gather_rows`]),
+    /// `(x, None)` the row `x[r]`. The bits of gathering and then [`Tape::concat_cols`],
+    /// without writing the gathered rows out first (the inputs of the edge MLPs).
+    pub fn gather_concat_cols(&mut self, parts: &[(Var, Option<Idx>)]) -> Result<Var> {
+        let rows = self.check_gather_concat(parts)?;
+        let cols: usize = parts.iter().map(|(p, _)| p.cols()).sum();
+        let mut out = self.take(rows * cols);
+        let mut off = 0;
+        for &(p, idx) in parts {
+            let (pc, src) = (p.cols(), self.val(p.idx()));
+            let (dst_rows, src_rows) = (rows_of(cols, off), rows_of(pc, 0));
+            let dst = &mut out;
+            match idx {
+                Some(ix) => kernels::simd(RowMoves {
+                    dst,
+                    dst_rows,
+                    src,
+                    src_rows,
+                    width: pc,
+                    pairs: self
+                        .idx_entries(ix)
+                        .iter()
+                        .enumerate()
+                        .map(|(r, &s)| (r, s as usize)),
+                    add: false,
+                }),
+                None => kernels::simd(RowMoves {
+                    dst,
+                    dst_rows,
+                    src,
+                    src_rows,
+                    width: pc,
+                    pairs: (0..rows).map(|r| (r, r)),
+                    add: false,
+                }),
+            }
+            off += pc;
+        }
+        let ng = parts.iter().any(|&(p, _)| self.needs(p));
+        let start = self.ws.links.len();
+        if ng {
+            for &(p, idx) in parts {
+                let ix = idx.map_or(usize::MAX, |i| i.id as usize);
+                self.ws.links.extend([p.idx(), ix]);
+            }
+        }
+        let op = Op::GatherConcatCols {
+            first: start,
+            count: parts.len(),
+        };
+        Ok(self.push(rows, cols, out, Vec::new(), op, ng))
+    }
+
+    /// The common number of output rows of [`Tape::gather_concat_cols`]'s parts.
+    fn check_gather_concat(&self, parts: &[(Var, Option<Idx>)]) -> Result<usize> {
+        const OP: &str = "gather_concat_cols";
+        let mut rows = None;
+        for &(p, idx) in parts {
+            self.check(OP, p)?;
+            let n = match idx {
+                Some(ix) => {
+                    self.check_idx(OP, ix)?;
+                    if ix.bound() != p.rows() {
+                        return Err(TensorError::Invalid {
+                            op: OP,
+                            reason: format!(
+                                "index bound {} for a source of {} rows {}",
+                                ix.bound(),
+                                p.rows(),
+                                p.shp()
+                            ),
+                        });
+                    }
+                    ix.len()
+                }
+                None => p.rows(),
+            };
+            if *rows.get_or_insert(n) != n {
+                return Err(TensorError::Invalid {
+                    op: OP,
+                    reason: format!("a part of {n} rows among parts of {}", rows.unwrap_or(0)),
+                });
+            }
+        }
+        rows.ok_or_else(|| TensorError::Invalid {
+            op: OP,
+            reason: "no parts".into(),
+        })
+    }
+
     /// Concatenates along rows; all parts have the same number of columns.
     pub fn concat_rows(&mut self, parts: &[Var]) -> Result<Var> {
         let Some(&first) = parts.first() else {
@@ -428,6 +519,26 @@ pub(crate) fn backward_segment_softmax(
     ctx.give(dot);
 }
 
+/// `dst[d] += g[s][off .. off + width]` for every `(d, s)` of `pairs`, with `g` `cols` wide
+/// and `dst` `width` wide (`block = (cols, off, width)`): one part's share of a
+/// column-concatenation's gradient.
+fn add_column_block(
+    dst: &mut [f32],
+    g: &[f32],
+    (cols, off, width): (usize, usize, usize),
+    pairs: impl Iterator<Item = (usize, usize)>,
+) {
+    kernels::simd(RowMoves {
+        dst,
+        dst_rows: rows_of(width, 0),
+        src: g,
+        src_rows: rows_of(cols, off),
+        width,
+        pairs,
+        add: true,
+    });
+}
+
 pub(crate) fn backward_concat_cols(
     ctx: &mut Ctx<'_>,
     node: &Node,
@@ -435,23 +546,62 @@ pub(crate) fn backward_concat_cols(
     first: usize,
     count: usize,
 ) {
-    let (rows, cols) = (node.rows, node.cols);
     let links: &[usize] = &ctx.links[first..first + count];
+    add_plain_parts(ctx, node, g, links.iter().map(|&p| (p, true)));
+}
+
+/// The column blocks of `g` (the gradient of `node`, a column concatenation) added to the
+/// gradients of its parts `(part, plain)`, in order; parts not `plain` only take their width.
+fn add_plain_parts(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    parts: impl Iterator<Item = (usize, bool)>,
+) {
+    let (rows, cols) = (node.rows, node.cols);
     let mut off = 0;
-    for &p in links {
+    for (p, plain) in parts {
         let pc = ctx.nodes[p].cols;
-        if ctx.needs(p) {
-            kernels::simd(RowMoves {
-                dst: ctx.grad(p),
-                dst_rows: rows_of(pc, 0),
-                src: g,
-                src_rows: rows_of(cols, off),
-                width: pc,
-                pairs: (0..rows).map(|r| (r, r)),
-                add: true,
-            });
+        if plain && ctx.needs(p) {
+            add_column_block(ctx.grad(p), g, (cols, off, pc), (0..rows).map(|r| (r, r)));
         }
         off += pc;
+    }
+}
+
+/// Backward of [`Tape::gather_concat_cols`] in the order of the separate ops it replaces:
+/// the concatenation's gradients of the plain parts (in part order), then the gathered
+/// parts' scatter-adds into their sources, last part first (a gather recorded later runs
+/// its backward earlier).
+pub(crate) fn backward_gather_concat_cols(
+    ctx: &mut Ctx<'_>,
+    node: &Node,
+    g: &[f32],
+    first: usize,
+    count: usize,
+) {
+    let cols = node.cols;
+    let links: &[usize] = &ctx.links[first..first + 2 * count];
+    add_plain_parts(
+        ctx,
+        node,
+        g,
+        links.chunks_exact(2).map(|p| (p[0], p[1] == usize::MAX)),
+    );
+    let mut off = cols;
+    for part in links.chunks_exact(2).rev() {
+        let (p, ix) = (part[0], part[1]);
+        let pc = ctx.nodes[p].cols;
+        off -= pc;
+        if ix != usize::MAX && ctx.needs(p) {
+            let pairs = ctx.index(ix as u32).iter().enumerate();
+            add_column_block(
+                ctx.grad(p),
+                g,
+                (cols, off, pc),
+                pairs.map(|(r, &s)| (s as usize, r)),
+            );
+        }
     }
 }
 
@@ -522,6 +672,44 @@ mod tests {
     use crate::{ParamStore, Tape, Tensor, Workspace};
 
     const SEG: [usize; 7] = [0, 0, 1, 1, 1, 3, 3];
+
+    #[test]
+    fn gathered_concatenation_has_the_bits_of_gathers_then_concat() {
+        let mut store = ParamStore::new();
+        let z = store.add("z", rand_t(4, 3, -1.0, 1.0, 1)).unwrap();
+        let e = store.add("e", rand_t(5, 2, -1.0, 1.0, 2)).unwrap();
+        let w = store.add("w", rand_t(8, 3, -1.0, 1.0, 3)).unwrap();
+        let (parent, child) = ([0, 1, 1, 2, 0], [1, 2, 3, 3, 2]);
+        let mut ws = Workspace::new();
+        let mut run = |fused: bool| {
+            let mut grads = crate::Gradients::new(&store);
+            let mut t = Tape::new(&store, &mut ws);
+            let (zv, ev, wv) = (t.param(z), t.param(e), t.param(w));
+            let (pi, ci) = (t.index(&parent, 4).unwrap(), t.index(&child, 4).unwrap());
+            let inp = if fused {
+                t.gather_concat_cols(&[(zv, Some(pi)), (ev, None), (zv, Some(ci))])
+                    .unwrap()
+            } else {
+                let zi = t.gather_rows(zv, pi).unwrap();
+                let zj = t.gather_rows(zv, ci).unwrap();
+                t.concat_cols(&[zi, ev, zj]).unwrap()
+            };
+            let y = t.matmul(inp, wv).unwrap();
+            let y = t.tanh(y).unwrap();
+            let loss = t.sum(y).unwrap();
+            t.backward(loss, &mut grads).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let g = [z, e, w].map(|p| bits(grads.get(p).data()));
+            (bits(t.value(inp)), g)
+        };
+        assert_eq!(run(true), run(false));
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let (zv, ev) = (t.param(z), t.param(e));
+        let pi = t.index(&parent, 4).unwrap();
+        assert!(t.gather_concat_cols(&[(zv, None), (ev, None)]).is_err());
+        assert!(t.gather_concat_cols(&[(ev, Some(pi))]).is_err());
+        assert!(t.gather_concat_cols(&[]).is_err());
+    }
 
     #[test]
     fn segment_gradients() {

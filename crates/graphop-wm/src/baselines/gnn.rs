@@ -147,9 +147,12 @@ impl GnnWm {
         let topo = &b.topo;
         let mut h = z;
         for (em, nm) in self.edge_mlps.iter().zip(&self.node_mlps) {
-            let hi = tape.gather_rows(h, topo.edge_parent)?;
-            let hj = tape.gather_rows(h, topo.edge_child)?;
-            let e_in = tape.concat_cols(&[hi, hj, ex, b.statics.edge_attributes()])?;
+            let e_in = tape.gather_concat_cols(&[
+                (h, Some(topo.edge_parent)),
+                (h, Some(topo.edge_child)),
+                (ex, None),
+                (b.statics.edge_attributes(), None),
+            ])?;
             let m = em.forward(tape, e_in)?;
             let both = tape.concat_rows(&[m, m])?;
             let agg = tape.segment_sum(both, topo.incident)?;

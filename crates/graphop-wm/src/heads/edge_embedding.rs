@@ -39,9 +39,11 @@ impl ActuatorEdgeEmbedding {
         p_act: Var,
         mode: ParamMode,
     ) -> Result<Var> {
-        let zi = tape.gather_rows(z, topo.actuator_parent)?;
-        let zj = tape.gather_rows(z, topo.actuator_child)?;
-        let inp = tape.concat_cols(&[zi, zj, p_act])?;
+        let inp = tape.gather_concat_cols(&[
+            (z, Some(topo.actuator_parent)),
+            (z, Some(topo.actuator_child)),
+            (p_act, None),
+        ])?;
         self.lin.forward_mode(tape, inp, mode)
     }
 }

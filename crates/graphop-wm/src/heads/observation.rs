@@ -82,9 +82,8 @@ impl ObservationDecoder {
     /// The joint columns `(q, q̇)` of every joint edge (G·E × 2), in standardized observation
     /// units.
     pub fn joints(&self, tape: &mut Tape<'_>, topo: &PackedTopology, z: Var) -> Result<Var> {
-        let zi = tape.gather_rows(z, topo.edge_parent)?;
-        let zj = tape.gather_rows(z, topo.edge_child)?;
-        let inp = tape.concat_cols(&[zi, zj])?;
+        let inp =
+            tape.gather_concat_cols(&[(z, Some(topo.edge_parent)), (z, Some(topo.edge_child))])?;
         self.joint.forward(tape, inp)
     }
 

@@ -62,10 +62,12 @@ impl EdgePolicy {
         p_act: Var,
         g: Var,
     ) -> Result<PolicyParams> {
-        let zi = tape.gather_rows(z, topo.actuator_parent)?;
-        let zj = tape.gather_rows(z, topo.actuator_child)?;
-        let ga = tape.gather_rows(g, topo.actuator_graph)?;
-        let inp = tape.concat_cols(&[zi, zj, p_act, ga])?;
+        let inp = tape.gather_concat_cols(&[
+            (z, Some(topo.actuator_parent)),
+            (z, Some(topo.actuator_child)),
+            (p_act, None),
+            (g, Some(topo.actuator_graph)),
+        ])?;
         let out = self.mlp.forward(tape, inp)?;
         let mean = tape.slice_cols(out, 0, 1)?;
         let raw = tape.slice_cols(out, 1, 1)?;
