@@ -141,6 +141,9 @@ pub struct Workspace {
     pub(crate) pool: Pool,
     pub(crate) param_nodes: Vec<u32>,
     pub(crate) indices: Vec<Vec<u32>>,
+    /// Per index slot, the key and bound of the array it holds if it was registered by
+    /// [`Tape::index_keyed`] (empty otherwise).
+    pub(crate) index_keys: Vec<Vec<usize>>,
     pub(crate) n_indices: usize,
     pub(crate) links: Vec<usize>,
     pub(crate) generation: u32,
@@ -162,6 +165,7 @@ impl Workspace {
             pool: Pool::default(),
             param_nodes: Vec::new(),
             indices: Vec::new(),
+            index_keys: Vec::new(),
             n_indices: 0,
             links: Vec::new(),
             generation: 0,
@@ -382,6 +386,47 @@ impl<'a> Tape<'a> {
         entries: impl IntoIterator<Item = usize>,
         bound: usize,
     ) -> Result<Idx> {
+        let slot = self.index_slot(bound)?;
+        self.ws.index_keys[slot].clear();
+        let buf = &mut self.ws.indices[slot];
+        buf.clear();
+        buf.extend(entries.into_iter().map(|e| e.min(u32::MAX as usize) as u32));
+        self.finish_index(slot, bound)
+    }
+
+    /// [`Tape::index`] of the array that `fill` appends to an empty vector, named by `key`
+    /// (which must determine the entries, e.g. a topology, a batch size and which array):
+    /// when this workspace's next slot still holds the array of the same key and bound from
+    /// an earlier tape (the same registration as on the previous pass), it is reused and
+    /// `fill` is not run.
+    pub fn index_keyed(
+        &mut self,
+        key: &[usize],
+        bound: usize,
+        fill: impl FnOnce(&mut Vec<u32>),
+    ) -> Result<Idx> {
+        let slot = self.index_slot(bound)?;
+        let stored = &self.ws.index_keys[slot];
+        if stored.len() == key.len() + 1
+            && stored[..key.len()] == *key
+            && stored[key.len()] == bound
+        {
+            // Checked against the same bound when it was filled.
+            return Ok(self.hand_out(slot, bound));
+        }
+        self.ws.index_keys[slot].clear();
+        let buf = &mut self.ws.indices[slot];
+        buf.clear();
+        fill(buf);
+        let idx = self.finish_index(slot, bound)?;
+        let stored = &mut self.ws.index_keys[slot];
+        stored.extend_from_slice(key);
+        stored.push(bound);
+        Ok(idx)
+    }
+
+    /// The next index slot (created if new), refusing bounds beyond `u32`.
+    fn index_slot(&mut self, bound: usize) -> Result<usize> {
         if bound > u32::MAX as usize {
             return Err(TensorError::Invalid {
                 op: "index",
@@ -391,32 +436,37 @@ impl<'a> Tape<'a> {
         let slot = self.ws.n_indices;
         if slot == self.ws.indices.len() {
             self.ws.indices.push(Vec::new());
+            self.ws.index_keys.push(Vec::new());
         }
-        let buf = &mut self.ws.indices[slot];
-        buf.clear();
-        let mut bad = None;
-        buf.extend(entries.into_iter().enumerate().map(|(i, e)| {
-            if e >= bound && bad.is_none() {
-                bad = Some((i, e));
-            }
-            e as u32
-        }));
-        if let Some((position, value)) = bad {
+        Ok(slot)
+    }
+
+    /// Checks the entries of `slot` against `bound` and hands the slot out.
+    fn finish_index(&mut self, slot: usize, bound: usize) -> Result<Idx> {
+        let buf = &self.ws.indices[slot];
+        if let Some((position, &value)) =
+            buf.iter().enumerate().find(|&(_, &e)| e as usize >= bound)
+        {
+            self.ws.index_keys[slot].clear();
             return Err(TensorError::IndexOutOfBounds {
                 op: "index",
                 position,
-                value,
+                value: value as usize,
                 bound,
             });
         }
-        let len = buf.len();
+        Ok(self.hand_out(slot, bound))
+    }
+
+    /// The handle of index slot `slot` (the next one), counted as used.
+    fn hand_out(&mut self, slot: usize, bound: usize) -> Idx {
         self.ws.n_indices += 1;
-        Ok(Idx {
+        Idx {
             id: slot as u32,
             generation: self.generation,
-            len,
+            len: self.ws.indices[slot].len(),
             bound,
-        })
+        }
     }
 
     // ----- reading values -----------------------------------------------------------------
@@ -824,6 +874,33 @@ mod tests {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(t.value(c)), bits(t.value(d)));
         assert_eq!(c.shape(), (2, 2));
+    }
+
+    #[test]
+    fn keyed_indices_are_reused_by_the_next_tape_only_under_the_same_key() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut fills = 0;
+        let mut pass = |ws: &mut Workspace, key: &[usize], bound: usize, entries: &[u32]| {
+            let mut t = Tape::no_grad(&store, ws);
+            let plain = t.index(&[0], 1).unwrap();
+            let r = t.index_keyed(key, bound, |buf| {
+                fills += 1;
+                buf.extend_from_slice(entries)
+            });
+            assert_eq!(t.idx_entries(plain), [0]);
+            r.map(|i| (t.idx_entries(i).to_vec(), i.bound()))
+        };
+        assert_eq!(pass(&mut ws, &[7, 1], 3, &[2, 0]).unwrap(), (vec![2, 0], 3));
+        // Same key and bound: the stored array, without filling.
+        assert_eq!(pass(&mut ws, &[7, 1], 3, &[9]).unwrap(), (vec![2, 0], 3));
+        // Another key or bound: filled anew (and checked).
+        assert_eq!(pass(&mut ws, &[7, 2], 3, &[1]).unwrap(), (vec![1], 3));
+        assert_eq!(pass(&mut ws, &[7, 2], 4, &[3]).unwrap(), (vec![3], 4));
+        assert!(pass(&mut ws, &[8], 2, &[0, 5]).is_err());
+        // A failed fill leaves no key behind.
+        assert_eq!(pass(&mut ws, &[8], 2, &[1]).unwrap(), (vec![1], 2));
+        assert_eq!(fills, 5);
     }
 
     #[test]

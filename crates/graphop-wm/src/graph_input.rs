@@ -194,6 +194,21 @@ impl FamilyTopology {
         &self.actuator_edges
     }
 
+    /// Every number of the topology and the batch size `graphs`, then a 0 (the array
+    /// counter of [`PackedTopology::register`]): the key of its registered index arrays.
+    fn key(&self, graphs: usize) -> Vec<usize> {
+        let mut k = vec![graphs, self.n_nodes, self.root, self.node_type.len()];
+        k.extend(&self.node_type);
+        k.push(self.joint_edges.len());
+        k.extend(self.joint_edges.iter().flat_map(|&(p, c)| [p, c]));
+        k.push(self.actuator_edges.len());
+        k.extend(&self.actuator_edges);
+        k.push(self.welds.len());
+        k.extend(&self.welds);
+        k.push(0);
+        k
+    }
+
     /// The oriented incidence matrix E (N × |E_joint|): −1 at the parent, +1 at the child.
     pub fn incidence(&self) -> Tensor {
         let e = self.n_joints();
@@ -278,30 +293,37 @@ impl PackedTopology {
         let per_act = move |end: EdgeEnd| {
             (0..g).flat_map(move |k| acts.iter().map(move |&j| k * n + end(edges[j])))
         };
-        let node_graph = tape.index_from(rep(n), g)?;
-        let edge_graph = tape.index_from(rep(e), g)?;
-        let actuator_graph = tape.index_from(rep(a), g)?;
+        // Keyed by the topology and batch size: a workspace that registered the same
+        // copies on its previous tape reuses the arrays instead of rebuilding them.
+        let mut key = topo.key(g);
+        let mut index = |tape: &mut Tape<'_>, entries: &mut dyn Iterator<Item = usize>, bound| {
+            *key.last_mut().expect("key ends in the array number") += 1;
+            tape.index_keyed(&key, bound, |buf| buf.extend(entries.map(|e| e as u32)))
+        };
+        let node_graph = index(tape, &mut rep(n), g)?;
+        let edge_graph = index(tape, &mut rep(e), g)?;
+        let actuator_graph = index(tape, &mut rep(a), g)?;
         let dof = register_dof(tape, topo, graphs)?;
-        let edge_parent = tape.index_from(ends(parent_end), g * n)?;
-        let edge_child = tape.index_from(ends(child_end), g * n)?;
-        let incident = tape.index_from(ends(parent_end).chain(ends(child_end)), g * n)?;
-        let root = tape.index_from((0..g).map(|k| k * n + topo.root), g * n)?;
-        let act_edge = (0..g).flat_map(move |k| acts.iter().map(move |&j| k * e + j));
-        let actuator_edge = tape.index_from(act_edge, g * e)?;
-        let actuator_parent = tape.index_from(per_act(parent_end), g * n)?;
-        let actuator_child = tape.index_from(per_act(child_end), g * n)?;
+        let edge_parent = index(tape, &mut ends(parent_end), g * n)?;
+        let edge_child = index(tape, &mut ends(child_end), g * n)?;
+        let incident = index(tape, &mut ends(parent_end).chain(ends(child_end)), g * n)?;
+        let root = index(tape, &mut (0..g).map(|k| k * n + topo.root), g * n)?;
+        let mut act_edge = (0..g).flat_map(move |k| acts.iter().map(move |&j| k * e + j));
+        let actuator_edge = index(tape, &mut act_edge, g * e)?;
+        let actuator_parent = index(tape, &mut per_act(parent_end), g * n)?;
+        let actuator_child = index(tape, &mut per_act(child_end), g * n)?;
         // Flat position of entry (row end, column end) of every edge in the G·N × N operator.
         let slot = move |row: EdgeEnd, col: EdgeEnd| {
             (0..g).flat_map(move |k| edges.iter().map(move |&pc| (k * n + row(pc)) * n + col(pc)))
         };
-        let slots = slot(child_end, child_end)
+        let mut slots = slot(child_end, child_end)
             .chain(slot(parent_end, parent_end))
             .chain(slot(child_end, parent_end))
             .chain(slot(parent_end, child_end));
         let node_type = tape.constant_with(g * n, body_types, |buf| {
             body_type_onehot(topo, body_types, buf)
         });
-        let operator_slots = tape.index_from(slots, g * n * n)?;
+        let operator_slots = index(tape, &mut slots, g * n * n)?;
         Ok(Self {
             graphs,
             nodes: n,
