@@ -278,12 +278,11 @@ impl<'a> Tape<'a> {
     }
 
     /// A parameter as a constant: its value without a gradient path (TD-MPC2's "detached"
-    /// Q in the policy loss). Copies the value.
+    /// Q in the policy loss), read from the store where it lives (not copied).
     pub fn param_detached(&mut self, id: ParamId) -> Var {
         let p = self.params.get(id);
-        let mut buf = self.ws.pool.take(p.len());
-        buf.copy_from_slice(p.data());
-        self.push_node(p.rows(), p.cols(), buf, Vec::new(), Op::Constant, false)
+        let op = Op::DetachedParam(id);
+        self.push_node(p.rows(), p.cols(), Vec::new(), Vec::new(), op, false)
     }
 
     /// A constant input (no gradient), copied from `t`.
@@ -710,7 +709,10 @@ impl<'a> Tape<'a> {
         op: Op,
         needs_grad: bool,
     ) -> Var {
-        debug_assert!(matches!(op, Op::Param(_) | Op::Lent(_)) || value.len() == rows * cols);
+        debug_assert!(
+            matches!(op, Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_))
+                || value.len() == rows * cols
+        );
         crate::profile::forward(op.kind());
         let id = self.ws.nodes.len();
         self.ws.nodes.push(Node {
@@ -749,7 +751,7 @@ impl Drop for Tape<'_> {
 /// borrowed constant's in the tape's lent slices.
 fn held_outside<'a>(op: Op, params: &'a ParamStore, lent: &[&'a [f32]]) -> Option<&'a [f32]> {
     match op {
-        Op::Param(p) => Some(params.get(p).data()),
+        Op::Param(p) | Op::DetachedParam(p) => Some(params.get(p).data()),
         Op::Lent(i) => Some(lent[i]),
         _ => None,
     }
@@ -901,6 +903,24 @@ mod tests {
         // A failed fill leaves no key behind.
         assert_eq!(pass(&mut ws, &[8], 2, &[1]).unwrap(), (vec![1], 2));
         assert_eq!(fills, 5);
+    }
+
+    #[test]
+    fn a_detached_parameter_reads_the_store_and_takes_no_gradient() {
+        let mut store = ParamStore::new();
+        let w = store.add("w", rand_t(3, 2, -1.0, 1.0, 4)).unwrap();
+        let x = rand_t(4, 3, -1.0, 1.0, 5);
+        let mut ws = Workspace::new();
+        let mut grads = Gradients::new(&store);
+        let mut t = Tape::new(&store, &mut ws);
+        let wd = t.param_detached(w);
+        assert_eq!(t.value(wd), store.get(w).data());
+        let xv = t.variable(&x);
+        let y = t.matmul(xv, wd).unwrap();
+        let loss = t.sum(y).unwrap();
+        t.backward(loss, &mut grads).unwrap();
+        assert!(grads.get(w).data().iter().all(|&g| g == 0.0));
+        assert!(t.grad(xv).is_some());
     }
 
     #[test]

@@ -25,6 +25,9 @@ pub(crate) enum Op {
     Param(ParamId),
     /// A constant borrowed by the tape (`Tape::constant_ref`): entry `i` of its lent slices.
     Lent(usize),
+    /// A parameter read from the store as a constant, without a gradient path
+    /// (`Tape::param_detached`).
+    DetachedParam(ParamId),
     MatMul {
         a: usize,
         b: usize,
@@ -156,7 +159,9 @@ impl Op {
     /// The kind of work this op is, as [`crate::profile`] reports it.
     pub(crate) fn kind(&self) -> &'static str {
         match self {
-            Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => "inputs",
+            Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_) => {
+                "inputs"
+            }
             Op::MatMul { .. } => "matmul",
             Op::BatchedMatMul { .. } => "batched matmul (per graph)",
             Op::Linear { .. } => "linear",
@@ -186,7 +191,7 @@ impl Op {
 /// Propagates the output gradient `g` of node `i` into the gradients of its inputs.
 pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
     match node.op {
-        Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => {}
+        Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_) => {}
         Op::MatMul { a, b, ta, tb } => matmul::backward_matmul(ctx, node, g, a, b, ta, tb),
         Op::Linear { x, w, b } => matmul::backward_linear(ctx, node, g, x, w, b),
         Op::LinearLnMish {
