@@ -531,21 +531,31 @@ fn copy_row<S: pulp::Simd>(simd: S, dst: &mut [f32], src: &[f32]) {
     }
 }
 
-/// `dst += src` entry by entry (the same bits as the scalar loop).
+/// `dst += src` entry by entry (the same bits as the scalar loop); with `via_zero`,
+/// `dst += 0 + src`: the bits of first accumulating `src` into a zeroed buffer (where −0
+/// becomes +0) and adding that.
 #[inline(always)]
-fn add_row<S: pulp::Simd>(simd: S, dst: &mut [f32], src: &[f32]) {
+fn add_row<S: pulp::Simd>(simd: S, dst: &mut [f32], src: &[f32], via_zero: bool) {
     let body = if S::IS_SCALAR {
         0
     } else {
         let (dh, _) = S::as_mut_simd_f32s(dst);
         let (sh, _) = S::as_simd_f32s(src);
-        for (d, &s) in dh.iter_mut().zip(sh) {
-            *d = simd.add_f32s(*d, s);
+        if via_zero {
+            let zero = simd.splat_f32s(0.0);
+            for (d, &s) in dh.iter_mut().zip(sh) {
+                *d = simd.add_f32s(*d, simd.add_f32s(zero, s));
+            }
+        } else {
+            for (d, &s) in dh.iter_mut().zip(sh) {
+                *d = simd.add_f32s(*d, s);
+            }
         }
         sh.len() * (std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>())
     };
+    let zero = if via_zero { 0.0 } else { -0.0 };
     for (d, &s) in dst[body..].iter_mut().zip(&src[body..]) {
-        *d += s;
+        *d += zero + s;
     }
 }
 
@@ -578,6 +588,8 @@ pub(crate) struct RowMoves<'a, I> {
     pub(crate) pairs: I,
     /// Accumulate instead of copy.
     pub(crate) add: bool,
+    /// With `add`, accumulate `0 + src` (see [`add_row`]).
+    pub(crate) via_zero: bool,
 }
 
 impl<I: Iterator<Item = (usize, usize)>> Kernel for RowMoves<'_, I> {
@@ -592,7 +604,7 @@ impl<I: Iterator<Item = (usize, usize)>> Kernel for RowMoves<'_, I> {
             let dst = &mut self.dst[d * dl.stride + dl.offset..][..w];
             let src = &self.src[s * sl.stride + sl.offset..][..w];
             if self.add {
-                add_row(simd, dst, src);
+                add_row(simd, dst, src, self.via_zero);
             } else {
                 copy_row(simd, dst, src);
             }
@@ -732,6 +744,41 @@ mod tests {
     use super::*;
 
     #[test]
+    fn adds_via_zero_have_the_bits_of_a_zeroed_intermediate() {
+        // Long enough for vectors and a tail; −0 + −0 is where the two modes differ.
+        let src: Vec<f32> = (0..37)
+            .map(|i| if i % 3 == 0 { -0.0 } else { i as f32 })
+            .collect();
+        for via_zero in [false, true] {
+            let mut got = vec![-0.0f32; src.len()];
+            simd(RowMoves {
+                dst: &mut got,
+                dst_rows: RowLayout {
+                    stride: 37,
+                    offset: 0,
+                },
+                src: &src,
+                src_rows: RowLayout {
+                    stride: 37,
+                    offset: 0,
+                },
+                width: 37,
+                pairs: std::iter::once((0, 0)),
+                add: true,
+                via_zero,
+            });
+            let want: Vec<u32> = src
+                .iter()
+                .map(|&s| {
+                    let passed = if via_zero { 0.0 + s } else { s };
+                    (-0.0f32 + passed).to_bits()
+                })
+                .collect();
+            assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want);
+        }
+    }
+
+    #[test]
     fn grouped_row_sums_have_the_bits_of_the_sequential_sum() {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (rows, cols) in [(0, 3), (1, 0), (7, 5), (8, 1), (9, 13), (17, 64), (24, 3)] {
@@ -841,6 +888,7 @@ mod tests {
                         width,
                         pairs: pairs.iter().copied(),
                         add,
+                        via_zero: false,
                     }
                 }
                 let mut got = init.clone();

@@ -23,6 +23,7 @@ fn move_rows(
         width: cols,
         pairs,
         add,
+        via_zero: false,
     });
 }
 
@@ -212,6 +213,7 @@ impl Tape<'_> {
                 width: pc,
                 pairs: (0..rows).map(|r| (r, r)),
                 add: false,
+                via_zero: false,
             });
             off += pc;
         }
@@ -253,6 +255,7 @@ impl Tape<'_> {
                         .enumerate()
                         .map(|(r, &s)| (r, s as usize)),
                     add: false,
+                    via_zero: false,
                 }),
                 None => kernels::simd(RowMoves {
                     dst,
@@ -262,6 +265,7 @@ impl Tape<'_> {
                     width: pc,
                     pairs: (0..rows).map(|r| (r, r)),
                     add: false,
+                    via_zero: false,
                 }),
             }
             off += pc;
@@ -521,12 +525,14 @@ pub(crate) fn backward_segment_softmax(
 
 /// `dst[d] += g[s][off .. off + width]` for every `(d, s)` of `pairs`, with `g` `cols` wide
 /// and `dst` `width` wide (`block = (cols, off, width)`): one part's share of a
-/// column-concatenation's gradient.
+/// column-concatenation's gradient. With `via_zero` each entry is added as `0 + g`, the
+/// bits of passing through a zeroed intermediate gradient (a gather's output).
 fn add_column_block(
     dst: &mut [f32],
     g: &[f32],
     (cols, off, width): (usize, usize, usize),
     pairs: impl Iterator<Item = (usize, usize)>,
+    via_zero: bool,
 ) {
     kernels::simd(RowMoves {
         dst,
@@ -536,6 +542,7 @@ fn add_column_block(
         width,
         pairs,
         add: true,
+        via_zero,
     });
 }
 
@@ -563,7 +570,8 @@ fn add_plain_parts(
     for (p, plain) in parts {
         let pc = ctx.nodes[p].cols;
         if plain && ctx.needs(p) {
-            add_column_block(ctx.grad(p), g, (cols, off, pc), (0..rows).map(|r| (r, r)));
+            let pairs = (0..rows).map(|r| (r, r));
+            add_column_block(ctx.grad(p), g, (cols, off, pc), pairs, false);
         }
         off += pc;
     }
@@ -600,6 +608,7 @@ pub(crate) fn backward_gather_concat_cols(
                 g,
                 (cols, off, pc),
                 pairs.map(|(r, &s)| (s as usize, r)),
+                true,
             );
         }
     }
