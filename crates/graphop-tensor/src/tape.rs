@@ -141,6 +141,9 @@ pub struct Workspace {
     pub(crate) pool: Pool,
     pub(crate) param_nodes: Vec<u32>,
     pub(crate) indices: Vec<Vec<u32>>,
+    /// Per index slot, the key and bound of the array it holds if it was registered by
+    /// [`Tape::index_keyed`] (empty otherwise).
+    pub(crate) index_keys: Vec<Vec<usize>>,
     pub(crate) n_indices: usize,
     pub(crate) links: Vec<usize>,
     pub(crate) generation: u32,
@@ -162,6 +165,7 @@ impl Workspace {
             pool: Pool::default(),
             param_nodes: Vec::new(),
             indices: Vec::new(),
+            index_keys: Vec::new(),
             n_indices: 0,
             links: Vec::new(),
             generation: 0,
@@ -190,7 +194,7 @@ impl Workspace {
 }
 
 /// Constants one tape can borrow ([`Tape::constant_ref`]); later ones are copied.
-pub const MAX_LENT: usize = 8;
+pub const MAX_LENT: usize = 16;
 
 /// One forward (and optionally backward) pass over a borrowed [`ParamStore`].
 pub struct Tape<'a> {
@@ -274,12 +278,11 @@ impl<'a> Tape<'a> {
     }
 
     /// A parameter as a constant: its value without a gradient path (TD-MPC2's "detached"
-    /// Q in the policy loss). Copies the value.
+    /// Q in the policy loss), read from the store where it lives (not copied).
     pub fn param_detached(&mut self, id: ParamId) -> Var {
         let p = self.params.get(id);
-        let mut buf = self.ws.pool.take(p.len());
-        buf.copy_from_slice(p.data());
-        self.push_node(p.rows(), p.cols(), buf, Vec::new(), Op::Constant, false)
+        let op = Op::DetachedParam(id);
+        self.push_node(p.rows(), p.cols(), Vec::new(), Vec::new(), op, false)
     }
 
     /// A constant input (no gradient), copied from `t`.
@@ -307,7 +310,7 @@ impl<'a> Tape<'a> {
     }
 
     /// A constant input (no gradient) borrowed from `t` for the tape's lifetime instead of
-    /// copied (up to `MAX_LENT` (8) per tape; further ones are copied as by
+    /// copied (up to `MAX_LENT` (16) per tape; further ones are copied as by
     /// [`Tape::constant`]).
     pub fn constant_ref(&mut self, t: &'a Tensor) -> Var {
         self.lend(t.rows(), t.cols(), t.data())
@@ -353,19 +356,76 @@ impl<'a> Tape<'a> {
         self.push_node(t.rows(), t.cols(), buf, Vec::new(), Op::Variable, ng)
     }
 
+    /// A constant of `rows × cols` written in place by `fill`, which receives a pooled
+    /// buffer of `rows · cols` entries with stale contents and must overwrite every entry
+    /// (saves the copy of [`Tape::constant_from`] for values assembled per pass).
+    pub fn constant_with(
+        &mut self,
+        rows: usize,
+        cols: usize,
+        fill: impl FnOnce(&mut [f32]),
+    ) -> Var {
+        let mut buf = self.ws.pool.take(rows * cols);
+        fill(&mut buf);
+        self.push_node(rows, cols, buf, Vec::new(), Op::Constant, false)
+    }
+
     /// Registers an index array whose entries must lie in `0..bound`: for segment ops the
     /// segment (graph) of each row and the number of segments; for gathers the source row of
     /// each output row and the number of source rows; for scatters the target row of each
     /// input row and the number of output rows.
     pub fn index(&mut self, entries: &[usize], bound: usize) -> Result<Idx> {
-        if let Some((position, &value)) = entries.iter().enumerate().find(|&(_, &e)| e >= bound) {
-            return Err(TensorError::IndexOutOfBounds {
-                op: "index",
-                position,
-                value,
-                bound,
-            });
+        self.index_from(entries.iter().copied(), bound)
+    }
+
+    /// [`Tape::index`] of entries produced by an iterator, written straight into the
+    /// workspace's index storage (no intermediate vector).
+    pub fn index_from(
+        &mut self,
+        entries: impl IntoIterator<Item = usize>,
+        bound: usize,
+    ) -> Result<Idx> {
+        let slot = self.index_slot(bound)?;
+        self.ws.index_keys[slot].clear();
+        let buf = &mut self.ws.indices[slot];
+        buf.clear();
+        buf.extend(entries.into_iter().map(|e| e.min(u32::MAX as usize) as u32));
+        self.finish_index(slot, bound)
+    }
+
+    /// [`Tape::index`] of the array that `fill` appends to an empty vector, named by `key`
+    /// (which must determine the entries, e.g. a topology, a batch size and which array):
+    /// when this workspace's next slot still holds the array of the same key and bound from
+    /// an earlier tape (the same registration as on the previous pass), it is reused and
+    /// `fill` is not run.
+    pub fn index_keyed(
+        &mut self,
+        key: &[usize],
+        bound: usize,
+        fill: impl FnOnce(&mut Vec<u32>),
+    ) -> Result<Idx> {
+        let slot = self.index_slot(bound)?;
+        let stored = &self.ws.index_keys[slot];
+        if stored.len() == key.len() + 1
+            && stored[..key.len()] == *key
+            && stored[key.len()] == bound
+        {
+            // Checked against the same bound when it was filled.
+            return Ok(self.hand_out(slot, bound));
         }
+        self.ws.index_keys[slot].clear();
+        let buf = &mut self.ws.indices[slot];
+        buf.clear();
+        fill(buf);
+        let idx = self.finish_index(slot, bound)?;
+        let stored = &mut self.ws.index_keys[slot];
+        stored.extend_from_slice(key);
+        stored.push(bound);
+        Ok(idx)
+    }
+
+    /// The next index slot (created if new), refusing bounds beyond `u32`.
+    fn index_slot(&mut self, bound: usize) -> Result<usize> {
         if bound > u32::MAX as usize {
             return Err(TensorError::Invalid {
                 op: "index",
@@ -374,18 +434,38 @@ impl<'a> Tape<'a> {
         }
         let slot = self.ws.n_indices;
         if slot == self.ws.indices.len() {
-            self.ws.indices.push(Vec::with_capacity(entries.len()));
+            self.ws.indices.push(Vec::new());
+            self.ws.index_keys.push(Vec::new());
         }
-        let buf = &mut self.ws.indices[slot];
-        buf.clear();
-        buf.extend(entries.iter().map(|&e| e as u32));
+        Ok(slot)
+    }
+
+    /// Checks the entries of `slot` against `bound` and hands the slot out.
+    fn finish_index(&mut self, slot: usize, bound: usize) -> Result<Idx> {
+        let buf = &self.ws.indices[slot];
+        if let Some((position, &value)) =
+            buf.iter().enumerate().find(|&(_, &e)| e as usize >= bound)
+        {
+            self.ws.index_keys[slot].clear();
+            return Err(TensorError::IndexOutOfBounds {
+                op: "index",
+                position,
+                value: value as usize,
+                bound,
+            });
+        }
+        Ok(self.hand_out(slot, bound))
+    }
+
+    /// The handle of index slot `slot` (the next one), counted as used.
+    fn hand_out(&mut self, slot: usize, bound: usize) -> Idx {
         self.ws.n_indices += 1;
-        Ok(Idx {
+        Idx {
             id: slot as u32,
             generation: self.generation,
-            len: entries.len(),
+            len: self.ws.indices[slot].len(),
             bound,
-        })
+        }
     }
 
     // ----- reading values -----------------------------------------------------------------
@@ -629,7 +709,10 @@ impl<'a> Tape<'a> {
         op: Op,
         needs_grad: bool,
     ) -> Var {
-        debug_assert!(matches!(op, Op::Param(_) | Op::Lent(_)) || value.len() == rows * cols);
+        debug_assert!(
+            matches!(op, Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_))
+                || value.len() == rows * cols
+        );
         crate::profile::forward(op.kind());
         let id = self.ws.nodes.len();
         self.ws.nodes.push(Node {
@@ -668,7 +751,7 @@ impl Drop for Tape<'_> {
 /// borrowed constant's in the tape's lent slices.
 fn held_outside<'a>(op: Op, params: &'a ParamStore, lent: &[&'a [f32]]) -> Option<&'a [f32]> {
     match op {
-        Op::Param(p) => Some(params.get(p).data()),
+        Op::Param(p) | Op::DetachedParam(p) => Some(params.get(p).data()),
         Op::Lent(i) => Some(lent[i]),
         _ => None,
     }
@@ -771,6 +854,73 @@ mod tests {
             (t.scalar(loss).unwrap(), grads.get(w).data().to_vec())
         };
         assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn indices_from_iterators_and_constants_written_in_place_act_as_copied_ones() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut t = Tape::no_grad(&store, &mut ws);
+        let a = t.index(&[2, 0, 1], 3).unwrap();
+        let b = t.index_from([2, 0, 1], 3).unwrap();
+        assert_eq!(t.idx_entries(a), t.idx_entries(b));
+        assert_eq!((b.len(), b.bound()), (3, 3));
+        match t.index_from([0, 4, 1, 5], 3) {
+            Err(crate::TensorError::IndexOutOfBounds {
+                position, value, ..
+            }) => assert_eq!((position, value), (1, 4)),
+            other => panic!("expected an out-of-bounds error, got {other:?}"),
+        }
+        let c = t.constant_with(2, 2, |buf| buf.copy_from_slice(&[1.0, -0.0, 3.0, 4.0]));
+        let d = t.constant_from(2, 2, &[1.0, -0.0, 3.0, 4.0]).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(t.value(c)), bits(t.value(d)));
+        assert_eq!(c.shape(), (2, 2));
+    }
+
+    #[test]
+    fn keyed_indices_are_reused_by_the_next_tape_only_under_the_same_key() {
+        let store = ParamStore::new();
+        let mut ws = Workspace::new();
+        let mut fills = 0;
+        let mut pass = |ws: &mut Workspace, key: &[usize], bound: usize, entries: &[u32]| {
+            let mut t = Tape::no_grad(&store, ws);
+            let plain = t.index(&[0], 1).unwrap();
+            let r = t.index_keyed(key, bound, |buf| {
+                fills += 1;
+                buf.extend_from_slice(entries)
+            });
+            assert_eq!(t.idx_entries(plain), [0]);
+            r.map(|i| (t.idx_entries(i).to_vec(), i.bound()))
+        };
+        assert_eq!(pass(&mut ws, &[7, 1], 3, &[2, 0]).unwrap(), (vec![2, 0], 3));
+        // Same key and bound: the stored array, without filling.
+        assert_eq!(pass(&mut ws, &[7, 1], 3, &[9]).unwrap(), (vec![2, 0], 3));
+        // Another key or bound: filled anew (and checked).
+        assert_eq!(pass(&mut ws, &[7, 2], 3, &[1]).unwrap(), (vec![1], 3));
+        assert_eq!(pass(&mut ws, &[7, 2], 4, &[3]).unwrap(), (vec![3], 4));
+        assert!(pass(&mut ws, &[8], 2, &[0, 5]).is_err());
+        // A failed fill leaves no key behind.
+        assert_eq!(pass(&mut ws, &[8], 2, &[1]).unwrap(), (vec![1], 2));
+        assert_eq!(fills, 5);
+    }
+
+    #[test]
+    fn a_detached_parameter_reads_the_store_and_takes_no_gradient() {
+        let mut store = ParamStore::new();
+        let w = store.add("w", rand_t(3, 2, -1.0, 1.0, 4)).unwrap();
+        let x = rand_t(4, 3, -1.0, 1.0, 5);
+        let mut ws = Workspace::new();
+        let mut grads = Gradients::new(&store);
+        let mut t = Tape::new(&store, &mut ws);
+        let wd = t.param_detached(w);
+        assert_eq!(t.value(wd), store.get(w).data());
+        let xv = t.variable(&x);
+        let y = t.matmul(xv, wd).unwrap();
+        let loss = t.sum(y).unwrap();
+        t.backward(loss, &mut grads).unwrap();
+        assert!(grads.get(w).data().iter().all(|&g| g == 0.0));
+        assert!(t.grad(xv).is_some());
     }
 
     #[test]

@@ -25,6 +25,9 @@ pub(crate) enum Op {
     Param(ParamId),
     /// A constant borrowed by the tape (`Tape::constant_ref`): entry `i` of its lent slices.
     Lent(usize),
+    /// A parameter read from the store as a constant, without a gradient path
+    /// (`Tape::param_detached`).
+    DetachedParam(ParamId),
     MatMul {
         a: usize,
         b: usize,
@@ -98,6 +101,11 @@ pub(crate) enum Op {
         first: usize,
         count: usize,
     },
+    /// `count` parts as `(value, index or usize::MAX)` pairs at `links[first..]`.
+    GatherConcatCols {
+        first: usize,
+        count: usize,
+    },
     ConcatRows {
         first: usize,
         count: usize,
@@ -151,7 +159,9 @@ impl Op {
     /// The kind of work this op is, as [`crate::profile`] reports it.
     pub(crate) fn kind(&self) -> &'static str {
         match self {
-            Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => "inputs",
+            Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_) => {
+                "inputs"
+            }
             Op::MatMul { .. } => "matmul",
             Op::BatchedMatMul { .. } => "batched matmul (per graph)",
             Op::Linear { .. } => "linear",
@@ -165,6 +175,7 @@ impl Op {
                 "graph aggregation (scatter, gather, segment softmax)"
             }
             Op::ConcatCols { .. }
+            | Op::GatherConcatCols { .. }
             | Op::ConcatRows { .. }
             | Op::SliceCols { .. }
             | Op::SliceRows { .. }
@@ -180,7 +191,7 @@ impl Op {
 /// Propagates the output gradient `g` of node `i` into the gradients of its inputs.
 pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
     match node.op {
-        Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) => {}
+        Op::Constant | Op::Variable | Op::Param(_) | Op::Lent(_) | Op::DetachedParam(_) => {}
         Op::MatMul { a, b, ta, tb } => matmul::backward_matmul(ctx, node, g, a, b, ta, tb),
         Op::Linear { x, w, b } => matmul::backward_linear(ctx, node, g, x, w, b),
         Op::LinearLnMish {
@@ -206,6 +217,9 @@ pub(crate) fn backward(ctx: &mut Ctx<'_>, node: &Node, i: usize, g: &[f32]) {
         Op::SegmentSoftmax { x, idx } => segment::backward_segment_softmax(ctx, node, i, g, x, idx),
         Op::ConcatCols { first, count } => {
             segment::backward_concat_cols(ctx, node, g, first, count)
+        }
+        Op::GatherConcatCols { first, count } => {
+            segment::backward_gather_concat_cols(ctx, node, g, first, count)
         }
         Op::ConcatRows { first, count } => segment::backward_concat_rows(ctx, g, first, count),
         Op::SliceCols { x, start } => segment::backward_slice_cols(ctx, node, g, x, start),
