@@ -48,6 +48,9 @@ pub struct SplitSetArgs {
     /// Test morphologies inside the left-out corners.
     #[arg(long, default_value_t = 8)]
     pub corner_test: usize,
+    /// Morphologies of the topology split (one link appended to each distal chain).
+    #[arg(long, default_value_t = 0)]
+    pub topology: usize,
     /// The split table.
     #[arg(long, value_parser = crate::paths::from_caller, default_value_os_t = crate::paths::in_root("data/splits.toml"))]
     pub table: PathBuf,
@@ -65,14 +68,17 @@ impl SplitSetArgs {
                     .with_context(|| format!("cannot read {}", path.display()))?;
                 toml::from_str(&text).with_context(|| format!("{}", path.display()))
             }
-            None => Ok(SplitSpec::new(
-                self.train,
-                self.interpolation_combinations,
-                self.extrapolation_per_side,
-                self.extrapolation_multi_factor,
-                self.corner_train,
-                self.corner_test,
-            )),
+            None => Ok(SplitSpec {
+                topology: self.topology,
+                ..SplitSpec::new(
+                    self.train,
+                    self.interpolation_combinations,
+                    self.extrapolation_per_side,
+                    self.extrapolation_multi_factor,
+                    self.corner_train,
+                    self.corner_test,
+                )
+            }),
         }
     }
 
