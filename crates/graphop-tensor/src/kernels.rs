@@ -140,17 +140,16 @@ pub fn mish_and_grad(x: f32) -> (f32, f32) {
 /// than the CPU's scheduler can look ahead through on its own).
 const LANES: usize = 4;
 
-/// The `(x̂, mish, mish')` vectors of a group in [`ln_mish_row_save`].
+/// The `(x̂, mish)` vectors of a group in [`ln_mish_row_save`].
 type SavedRows<'a, S> = (
-    &'a mut [<S as pulp::Simd>::f32s],
     &'a mut [<S as pulp::Simd>::f32s],
     &'a mut [<S as pulp::Simd>::f32s],
 );
 
-/// One group's Mish intermediates: `u`, `e = exp(u)`, `n = e(e + 2)` and `inv = 1/(n + 2)`.
+/// One group's Mish intermediates: `u`, `n = e(e + 2)` with `e = exp(u)`, and
+/// `inv = 1/(n + 2)`.
 struct Stages<S: pulp::Simd, const L: usize> {
     u: [S::f32s; L],
-    e: [S::f32s; L],
     n: [S::f32s; L],
     inv: [S::f32s; L],
 }
@@ -272,7 +271,7 @@ impl<S: pulp::Simd> MishLanes<S> {
         let u = self.affine::<L>(x, g, b, norm, keep);
         let e = self.exp(&u);
         let (n, inv) = self.ratio(&e);
-        Stages { u, e, n, inv }
+        Stages { u, n, inv }
     }
 
     /// `out ← mish(u)` for a group of `L` vectors of one row (see [`ln_mish_row`]).
@@ -285,31 +284,95 @@ impl<S: pulp::Simd> MishLanes<S> {
         norm: (S::f32s, S::f32s),
     ) {
         let s = self.simd;
-        let Stages { u, n, inv, .. } = self.stages::<L>(x, g, b, norm, false);
+        let Stages { u, n, inv } = self.stages::<L>(x, g, b, norm, false);
         for i in 0..L {
             x[i] = s.mul_f32s(u[i], s.mul_f32s(n[i], inv[i]));
         }
     }
 
-    /// The group step of [`ln_mish_row_save`]: `x ← x̂`, `o ← mish(u)`, `d ← mish'(u)`.
+    /// The group step of [`ln_mish_row_save`]: `x ← x̂`, `o ← mish(u)`.
     #[inline(always)]
     fn row_group_save<const L: usize>(
         &self,
-        (x, o, d): SavedRows<'_, S>,
+        (x, o): SavedRows<'_, S>,
         g: &[S::f32s],
         b: &[S::f32s],
         norm: (S::f32s, S::f32s),
     ) {
         let s = self.simd;
-        let Stages { u, e, n, inv } = self.stages::<L>(x, g, b, norm, true);
+        let Stages { u, n, inv } = self.stages::<L>(x, g, b, norm, true);
+        for i in 0..L {
+            o[i] = s.mul_f32s(u[i], s.mul_f32s(n[i], inv[i]));
+        }
+    }
+
+    /// The group step of [`mish_grad_row`]: `d ← mish'(u)` with `u = x̂·g + b`, the same
+    /// roundings as the forward's `u` and [`mish_and_grad_k`]'s derivative.
+    #[inline(always)]
+    fn grad_group<const L: usize>(
+        &self,
+        xh: &[S::f32s],
+        g: &[S::f32s],
+        b: &[S::f32s],
+        d: &mut [S::f32s],
+    ) {
+        let s = self.simd;
+        let mut u = [self.one; L];
+        for i in 0..L {
+            u[i] = s.mul_add_f32s(xh[i], g[i], b[i]);
+        }
+        let e = self.exp(&u);
+        let (n, inv) = self.ratio(&e);
         for i in 0..L {
             let t = s.mul_f32s(n[i], inv[i]);
-            o[i] = s.mul_f32s(u[i], t);
             // t + 4·u·e·(e + 1)·inv·inv, multiplied left to right as in `mish_and_grad_k`.
             let w = s.mul_f32s(s.mul_f32s(self.four, u[i]), e[i]);
             let w = s.mul_f32s(s.mul_f32s(w, s.add_f32s(e[i], self.one)), inv[i]);
             d[i] = s.add_f32s(t, s.mul_f32s(w, inv[i]));
         }
+    }
+}
+
+/// `d ← mish'(x̂·g + b)` for one normalized row `xh` (the backward of the fused block
+/// recomputes the derivative instead of reading a saved copy: one array less to write and
+/// read back). Bit for bit the derivative of [`mish_and_grad_k`] at the forward's `u`.
+#[inline(always)]
+pub(crate) fn mish_grad_row<S: pulp::Simd>(
+    simd: S,
+    xh: &[f32],
+    g: &[f32],
+    b: &[f32],
+    d: &mut [f32],
+) {
+    let n = xh.len();
+    let (g, b, d) = (&g[..n], &b[..n], &mut d[..n]);
+    let scalar = |x: f32, g: f32, b: f32| mish_and_grad_k::<S>(madd::<S>(x, g, b)).1;
+    if S::IS_SCALAR {
+        for i in 0..n {
+            d[i] = scalar(xh[i], g[i], b[i]);
+        }
+        return;
+    }
+    let m = MishLanes::new(simd);
+    let (xv, xt) = S::as_simd_f32s(xh);
+    let (gv, gt) = S::as_simd_f32s(g);
+    let (bv, bt) = S::as_simd_f32s(b);
+    let (dv, dt) = S::as_mut_simd_f32s(d);
+    let whole = xv.len() - xv.len() % LANES;
+    for j in (0..whole).step_by(LANES) {
+        let span = j..j + LANES;
+        m.grad_group::<LANES>(
+            &xv[span.clone()],
+            &gv[span.clone()],
+            &bv[span.clone()],
+            &mut dv[span],
+        );
+    }
+    for j in whole..xv.len() {
+        m.grad_group::<1>(&xv[j..=j], &gv[j..=j], &bv[j..=j], &mut dv[j..=j]);
+    }
+    for i in 0..xt.len() {
+        dt[i] = scalar(xt[i], gt[i], bt[i]);
     }
 }
 
@@ -356,30 +419,28 @@ pub(crate) fn ln_mish_row<S: pulp::Simd>(
     }
 }
 
-/// [`ln_mish_row`] for backward: `xh ← x̂` (the normalized row, kept), `out ← mish(u)` and
-/// `d ← mish'(u)` with `u = x̂·g + b`. Bit for bit the same `out` as [`ln_mish_row`].
+/// [`ln_mish_row`] for backward: `xh ← x̂` (the normalized row, kept) and `out ← mish(u)`
+/// with `u = x̂·g + b`. Bit for bit the same `out` as [`ln_mish_row`].
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn ln_mish_row_save<S: pulp::Simd>(
     simd: S,
     xh: &mut [f32],
     out: &mut [f32],
-    d: &mut [f32],
     mean: f32,
     rstd: f32,
     g: &[f32],
     b: &[f32],
 ) {
     let n = xh.len();
-    let (out, d, g, b) = (&mut out[..n], &mut d[..n], &g[..n], &b[..n]);
+    let (out, g, b) = (&mut out[..n], &g[..n], &b[..n]);
     let shift = -mean * rstd;
-    let scalar = |x: &mut f32, o: &mut f32, d: &mut f32, g: f32, b: f32| {
+    let scalar = |x: &mut f32, o: &mut f32, g: f32, b: f32| {
         *x = madd::<S>(*x, rstd, shift);
-        (*o, *d) = mish_and_grad_k::<S>(madd::<S>(*x, g, b));
+        *o = mish_k::<S>(madd::<S>(*x, g, b));
     };
     if S::IS_SCALAR {
         for i in 0..n {
-            scalar(&mut xh[i], &mut out[i], &mut d[i], g[i], b[i]);
+            scalar(&mut xh[i], &mut out[i], g[i], b[i]);
         }
         return;
     }
@@ -387,25 +448,20 @@ pub(crate) fn ln_mish_row_save<S: pulp::Simd>(
     let norm = (simd.splat_f32s(rstd), simd.splat_f32s(shift));
     let (xv, xt) = S::as_mut_simd_f32s(xh);
     let (ov, ot) = S::as_mut_simd_f32s(out);
-    let (dv, dt) = S::as_mut_simd_f32s(d);
     let (gv, gt) = S::as_simd_f32s(g);
     let (bv, bt) = S::as_simd_f32s(b);
     let whole = xv.len() - xv.len() % LANES;
     for j in (0..whole).step_by(LANES) {
         let span = j..j + LANES;
-        let rows = (
-            &mut xv[span.clone()],
-            &mut ov[span.clone()],
-            &mut dv[span.clone()],
-        );
+        let rows = (&mut xv[span.clone()], &mut ov[span.clone()]);
         m.row_group_save::<LANES>(rows, &gv[span.clone()], &bv[span], norm);
     }
     for j in whole..xv.len() {
-        let rows = (&mut xv[j..=j], &mut ov[j..=j], &mut dv[j..=j]);
+        let rows = (&mut xv[j..=j], &mut ov[j..=j]);
         m.row_group_save::<1>(rows, &gv[j..=j], &bv[j..=j], norm);
     }
     for i in 0..xt.len() {
-        scalar(&mut xt[i], &mut ot[i], &mut dt[i], gt[i], bt[i]);
+        scalar(&mut xt[i], &mut ot[i], gt[i], bt[i]);
     }
 }
 
@@ -1045,7 +1101,8 @@ mod tests {
         fn run<S: pulp::Simd>(self, simd: S) {
             let (xh, out, d) = self.saved;
             ln_mish_row(simd, self.row, 0.25, 1.5, self.g, self.b);
-            ln_mish_row_save(simd, xh, out, d, 0.25, 1.5, self.g, self.b);
+            ln_mish_row_save(simd, xh, out, 0.25, 1.5, self.g, self.b);
+            mish_grad_row(simd, xh, self.g, self.b, d);
         }
     }
 

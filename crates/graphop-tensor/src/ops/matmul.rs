@@ -124,16 +124,16 @@ const LN_BLOCK_ROWS: usize = 8;
 /// the affine map and Mish, sweeping each block of [`LN_BLOCK_ROWS`] rows while it sits in
 /// L1: (1) `y += b` and the row sums, (2) the squared deviations from the mean (two-pass
 /// variance: no cancellation), (3) `x̂ = y·rstd − mean·rstd`, `u = x̂·γ + β`, `mish(u)`.
-/// Without `save`, the result replaces `y`. With `save = (out, dmish, rstd)`, `y` keeps
-/// `x̂`, `out` receives the activation, `dmish` the derivative `mish'(u)` and `rstd` the
-/// reciprocal standard deviation of each row.
+/// Without `save`, the result replaces `y`. With `save = (out, rstd)`, `y` keeps `x̂`, `out`
+/// receives the activation and `rstd` the reciprocal standard deviation of each row (the
+/// backward recomputes `mish'(u)` from `x̂`).
 struct LnMishForward<'a> {
     y: &'a mut [f32],
     cols: usize,
     bias: Option<&'a [f32]>,
     gamma: &'a [f32],
     beta: &'a [f32],
-    save: Option<(&'a mut [f32], &'a mut [f32], &'a mut [f32])>,
+    save: Option<(&'a mut [f32], &'a mut [f32])>,
 }
 
 /// Steps (1) and (2) of [`LnMishForward`] on one block: the bias, then the mean and `rstd`
@@ -217,24 +217,22 @@ impl kernels::Kernel for LnMishForward<'_> {
                     }
                 }
             }
-            Some((out, dm, rstd)) => {
-                for (((yb, ob), db), rb) in self
+            Some((out, rstd)) => {
+                for ((yb, ob), rb) in self
                     .y
                     .chunks_mut(block)
                     .zip(out.chunks_mut(block))
-                    .zip(dm.chunks_mut(block))
                     .zip(rstd.chunks_mut(LN_BLOCK_ROWS))
                 {
                     ln_block_stats(simd, yb, cols, self.bias, &mut mean, &mut rs);
-                    for (((((row, o), d), &m), &r), rsave) in yb
+                    for ((((row, o), &m), &r), rsave) in yb
                         .chunks_exact_mut(cols)
                         .zip(ob.chunks_exact_mut(cols))
-                        .zip(db.chunks_exact_mut(cols))
                         .zip(&mean)
                         .zip(&rs)
                         .zip(rb.iter_mut())
                     {
-                        kernels::ln_mish_row_save(simd, row, o, d, m, r, gamma, beta);
+                        kernels::ln_mish_row_save(simd, row, o, m, r, gamma, beta);
                         *rsave = r;
                     }
                 }
@@ -244,13 +242,15 @@ impl kernels::Kernel for LnMishForward<'_> {
 }
 
 /// Backward of the normalization and Mish: from the output gradient `g`, writes the gradient
-/// of the pre-normalization activations into `gy` and accumulates dγ, dβ.
+/// of the pre-normalization activations into `gy` and accumulates dγ, dβ. `mish'(u)` is
+/// recomputed row by row from `x̂`, `γ`, `β` into the one-row scratch `dm`.
 struct LnMishBackward<'a> {
     g: &'a [f32],
     xh: &'a [f32],
-    dm: &'a [f32],
+    dm: &'a mut [f32],
     rstd: &'a [f32],
     gamma: &'a [f32],
+    beta: &'a [f32],
     gy: &'a mut [f32],
     ggam: &'a mut [f32],
     gbet: &'a mut [f32],
@@ -373,30 +373,29 @@ impl kernels::Kernel for LnMishBackward<'_> {
             return;
         }
         let inv_n = 1.0 / cols as f32;
-        let (gv, ggam, gbet, gbias) = (
-            self.gamma,
+        let (gv, bv, drow) = (self.gamma, &self.beta[..cols], &mut self.dm[..cols]);
+        let (ggam, gbet, gbias) = (
             &mut self.ggam[..cols],
             &mut self.gbet[..cols],
             &mut self.gbias[..cols],
         );
         let block = LN_BLOCK_ROWS * cols;
         let mut m = [(0.0f32, 0.0f32); LN_BLOCK_ROWS];
-        for ((((gb, xb), db), ob), rb) in self
+        for (((gb, xb), ob), rb) in self
             .g
             .chunks(block)
             .zip(self.xh.chunks(block))
-            .zip(self.dm.chunks(block))
             .zip(self.gy.chunks_mut(block))
             .zip(self.rstd.chunks(LN_BLOCK_ROWS))
         {
-            // (1) ĝ and its two row reductions, for every row of the block.
-            for ((((grow, xrow), drow), out), mk) in gb
+            // (1) mish'(u), ĝ and its two row reductions, for every row of the block.
+            for (((grow, xrow), out), mk) in gb
                 .chunks_exact(cols)
                 .zip(xb.chunks_exact(cols))
-                .zip(db.chunks_exact(cols))
                 .zip(ob.chunks_exact_mut(cols))
                 .zip(m.iter_mut())
             {
+                kernels::mish_grad_row(simd, xrow, gv, bv, drow);
                 let (s1, s2) = ln_mish_back_row(simd, out, grow, xrow, drow, gv, ggam, gbet);
                 *mk = (s1 * inv_n, s2 * inv_n);
             }
@@ -434,7 +433,7 @@ impl FusedBlock<'_> {
         x: &[f32],
         rows: usize,
         par: Par,
-        save: Option<(&mut [f32], &mut [f32], &mut [f32])>,
+        save: Option<(&mut [f32], &mut [f32])>,
     ) {
         let panel = if matches!(par, Par::Seq) {
             LN_PANEL_ROWS
@@ -457,7 +456,7 @@ impl FusedBlock<'_> {
         rows: usize,
         panel: usize,
         par: Par,
-        mut save: Option<(&mut [f32], &mut [f32], &mut [f32])>,
+        mut save: Option<(&mut [f32], &mut [f32])>,
     ) {
         let cols = self.cols;
         if rows == 0 || cols == 0 {
@@ -480,13 +479,9 @@ impl FusedBlock<'_> {
                 false,
                 par,
             );
-            let save = save.as_mut().map(|(out, dm, rstd)| {
-                (
-                    &mut out[span.clone()],
-                    &mut dm[span.clone()],
-                    &mut rstd[r0..r1],
-                )
-            });
+            let save = save
+                .as_mut()
+                .map(|(out, rstd)| (&mut out[span.clone()], &mut rstd[r0..r1]));
             kernels::simd(LnMishForward {
                 y: yp,
                 cols,
@@ -620,11 +615,7 @@ impl Tape<'_> {
         defaults[..cols].fill(0.0);
         defaults[cols..].fill(1.0);
         let mut out = self.take(rc);
-        let mut aux = if ng {
-            self.take(2 * rc + rows)
-        } else {
-            Vec::new()
-        };
+        let mut aux = if ng { self.take(rc + rows) } else { Vec::new() };
         if cols > 0 && rows > 0 {
             let (zeros, ones) = defaults.split_at(cols);
             let bv = b.map(|b| self.val(b.idx()));
@@ -632,9 +623,8 @@ impl Tape<'_> {
             let be = beta.map_or(zeros, |g| self.val(g.idx()));
             let (xv, wv) = (self.val(x.idx()), self.val(w.idx()));
             let save = if ng {
-                let (xh, rest) = aux.split_at_mut(rc);
-                let (dm, rstd) = rest.split_at_mut(rc);
-                Some((xh, &mut out[..], dm, rstd))
+                let (xh, rstd) = aux.split_at_mut(rc);
+                Some((xh, &mut out[..], rstd))
             } else {
                 None
             };
@@ -646,8 +636,8 @@ impl Tape<'_> {
                 beta: be,
             };
             match save {
-                Some((xh, out, dm, rstd)) => {
-                    block.forward(xh, xv, rows, par, Some((out, dm, rstd)));
+                Some((xh, out, rstd)) => {
+                    block.forward(xh, xv, rows, par, Some((out, rstd)));
                 }
                 None => block.forward(&mut out, xv, rows, par, None),
             }
@@ -776,8 +766,7 @@ pub(crate) fn backward_linear_ln_mish(
     if rc == 0 {
         return;
     }
-    let (xh, rest) = node.aux.split_at(rc);
-    let (dm, rstd) = rest.split_at(rc);
+    let (xh, rstd) = node.aux.split_at(rc);
     let par = ctx.par;
     let k = ctx.nodes[x].cols;
     let (xv, wv) = (ctx.val(x), ctx.val(w));
@@ -787,10 +776,12 @@ pub(crate) fn backward_linear_ln_mish(
         rows
     };
     let mut gy = ctx.scratch(panel * cols);
-    // Scratch: γ, β and bias gradients, then ones for an absent γ.
-    let mut gaff = ctx.scratch(4 * cols);
+    // Scratch: γ, β and bias gradients, ones for an absent γ, zeros for an absent β, then
+    // one row of mish'(u).
+    let mut gaff = ctx.scratch(6 * cols);
     gaff[..3 * cols].fill(0.0);
-    gaff[3 * cols..].fill(1.0);
+    gaff[3 * cols..4 * cols].fill(1.0);
+    gaff[4 * cols..5 * cols].fill(0.0);
     // Whether the input / weight accumulators are new (then the first write replaces).
     let x_fresh = ctx.needs(x) && ctx.grad_fresh(x, false).1;
     let w_fresh = ctx.needs(w) && ctx.grad_fresh(w, false).1;
@@ -799,16 +790,20 @@ pub(crate) fn backward_linear_ln_mish(
         let (span, np) = (r0 * cols..r1 * cols, r1 - r0);
         let gyp = &mut gy[..np * cols];
         {
-            let (acc, ones) = gaff.split_at_mut(3 * cols);
+            let (acc, rest) = gaff.split_at_mut(3 * cols);
+            let (ones, rest) = rest.split_at_mut(cols);
+            let (zeros, dm) = rest.split_at_mut(cols);
             let gv: &[f32] = gamma.map_or(&*ones, |j| ctx.val(j));
+            let bv: &[f32] = beta.map_or(&*zeros, |j| ctx.val(j));
             let (ggam, rest) = acc.split_at_mut(cols);
             let (gbet, gbias) = rest.split_at_mut(cols);
             kernels::simd(LnMishBackward {
                 g: &g[span.clone()],
                 xh: &xh[span.clone()],
-                dm: &dm[span],
+                dm,
                 rstd: &rstd[r0..r1],
                 gamma: &gv[..cols],
+                beta: &bv[..cols],
                 gy: gyp,
                 ggam,
                 gbet,
