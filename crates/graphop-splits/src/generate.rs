@@ -45,7 +45,7 @@ pub struct SplitSpec {
     /// quantity at a listed interpolation value (round robin over the family's quantities),
     /// each with one link appended to every distal chain. Left out of the serialized spec
     /// when 0.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::is_zero")]
     pub topology: usize,
     /// Random starts of the maximin search.
     #[serde(default = "default_lhs_restarts")]
@@ -56,10 +56,6 @@ pub struct SplitSpec {
     /// Rejection sampling gives up after this many draws per requested morphology.
     #[serde(default = "default_max_draws_per_variant")]
     pub max_draws_per_variant: usize,
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
 }
 
 fn default_lhs_restarts() -> usize {

@@ -85,3 +85,9 @@ pub use selection::{Chosen, stratified, stratum};
 pub use source::{DatasetNormalizers, DatasetSource, segment};
 pub use table::{Composition, Corner, Interval, QuantitySpec, Side, SplitTable};
 pub use variant::{Split, Variant};
+
+/// Whether a count is zero: what the serialized types leave out (`skip_serializing_if`), so
+/// that a field added with a zero default keeps older files byte-identical.
+pub(crate) fn is_zero<T: Default + PartialEq>(n: &T) -> bool {
+    *n == T::default()
+}

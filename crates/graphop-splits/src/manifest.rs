@@ -37,17 +37,13 @@ pub struct ManifestVariant {
     /// The overrides on named body groups.
     pub overrides: Vec<Override>,
     /// Links appended to each distal chain ([`Morphology::extra_links`]); absent when 0.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::is_zero")]
     pub extra_links: u32,
     /// The SHA-256 (hex) of the variant's MJCF text; `null` when the manifest was made without
     /// MJCF generation.
     pub mjcf_sha256: Option<String>,
     /// Normalized distance to the nearest morphology of its training split.
     pub nearest_train_distance: f64,
-}
-
-fn is_zero(n: &u32) -> bool {
-    *n == 0
 }
 
 /// The lowercase hex SHA-256 of a text.

@@ -68,10 +68,6 @@ use collect::meta;
 pub use collect::{PreparedVariant, collect_pair, collect_variant, paired_jobs, rollout_jobs};
 pub use config::{CollectionConfig, ExplorationPolicy};
 
-fn is_zero(n: &u32) -> bool {
-    *n == 0
-}
-
 /// The identity of one variant inside a dataset's metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -85,7 +81,7 @@ pub struct VariantInfo {
     /// Its overrides.
     pub overrides: Vec<Override>,
     /// Links appended to each distal chain (`topology` split); absent when 0.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::is_zero")]
     pub extra_links: u32,
     /// SHA-256 of its MJCF text.
     pub mjcf_sha256: String,
