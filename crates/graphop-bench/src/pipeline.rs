@@ -45,6 +45,21 @@ pub struct FamilyData {
     pub normalizers: Vec<DatasetNormalizers>,
     /// The canonical model and its edits (compiles the variants the planner plays on).
     pub family_model: FamilyModel,
+    /// Per variant with appended links (the `topology` split), by id: the canonical joint
+    /// each of its joints is or copies ([`FamilyModel::joint_sources`]), which maps its
+    /// observation columns onto the training split's for scoring.
+    pub joint_sources: Vec<(String, Vec<usize>)>,
+}
+
+impl FamilyData {
+    /// The variant of the split set with id `id`.
+    pub fn variant(&self, id: &str) -> Result<&graphop_splits::Variant> {
+        self.set
+            .variants
+            .iter()
+            .find(|v| v.id == id)
+            .with_context(|| format!("variant {id} is not in the split set of {}", self.family))
+    }
 }
 
 /// The training splits a split set needs (train, and corner_train when present).
@@ -111,6 +126,12 @@ pub fn prepare_family_model(
         normalizers.push(n);
     }
     timings.add("normalizers", t0.elapsed());
+    let joint_sources = set
+        .variants
+        .iter()
+        .filter(|v| v.morphology.extra_links() > 0)
+        .map(|v| Ok((v.id.clone(), fm.joint_sources(&v.morphology)?)))
+        .collect::<Result<_>>()?;
     Ok(FamilyData {
         family: family.to_string(),
         task,
@@ -121,6 +142,7 @@ pub fn prepare_family_model(
         datasets,
         normalizers,
         family_model: fm,
+        joint_sources,
     })
 }
 
@@ -702,16 +724,14 @@ pub(crate) fn scoring_std(data: &FamilyData, d: &VariantDataset) -> Result<Vec<f
 /// The scoring std of a variant with appended links, whose observation has more joint
 /// columns than the training split's: its root columns keep the training std, and the `q`
 /// and `q̇` columns of each joint take those of the training joint it is or, on an appended
-/// link, copies ([`FamilyModel::joint_sources`]).
+/// link, copies ([`FamilyData::joint_sources`]).
 fn topology_scales(data: &FamilyData, d: &VariantDataset, scales: &[f64]) -> Result<Vec<f64>> {
     let id = &d.info().id;
-    let variant = data
-        .set
-        .variants
+    let (_, sources) = data
+        .joint_sources
         .iter()
-        .find(|v| &v.id == id)
-        .with_context(|| format!("variant {id} is not in the split set"))?;
-    let sources = data.family_model.joint_sources(&variant.morphology)?;
+        .find(|(v, _)| v == id)
+        .with_context(|| format!("variant {id} has no joint map of its appended links"))?;
     let (rp, rv) = data.task.spec().root.observed_root();
     let trained = scales.len().saturating_sub(rp + rv) / 2;
     ensure!(

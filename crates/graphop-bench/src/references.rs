@@ -162,13 +162,7 @@ fn predictions(
     starts: &[Start],
     horizon: usize,
 ) -> Result<Vec<(&'static str, Vec<f64>)>> {
-    let info = dataset.info();
-    let variant = data
-        .set
-        .variants
-        .iter()
-        .find(|v| v.id == info.id)
-        .with_context(|| format!("variant {} is not in the split set", info.id))?;
+    let variant = data.variant(&dataset.info().id)?;
     let own = Simulator::compile(data, &variant.id, &variant.morphology)?;
     let task = data.task;
     let truth = simulate(task, &own.model, None, dataset, starts, horizon)?;
