@@ -402,25 +402,25 @@ impl GraphOpWm {
         z: &Latent,
         f: impl FnOnce(&Self, &mut Tape<'_>, Bound) -> Result<T>,
     ) -> Result<T> {
-        let mut ws = std::mem::take(&mut self.scratch.0);
-        let out = {
-            let model = &*self;
-            let mut tape = Tape::no_grad(model.params(), &mut ws);
-            model
-                .bind(&mut tape, ctx, z)
-                .and_then(|b| f(model, &mut tape, b))
-        };
-        self.scratch.0 = ws;
-        out
+        self.with_scratch(|model, ws| {
+            let mut tape = Tape::no_grad(model.params(), ws);
+            let b = model.bind(&mut tape, ctx, z)?;
+            f(model, &mut tape, b)
+        })
     }
 
     /// Runs `f` on a no-grad tape over this model's parameters.
     fn no_grad<T>(&mut self, f: impl FnOnce(&Self, &mut Tape<'_>) -> Result<T>) -> Result<T> {
+        self.with_scratch(|model, ws| f(model, &mut Tape::no_grad(model.params(), ws)))
+    }
+
+    /// Runs `f` with the model's scratch workspace lent out, and puts it back.
+    fn with_scratch<T>(
+        &mut self,
+        f: impl FnOnce(&Self, &mut graphop_tensor::Workspace) -> Result<T>,
+    ) -> Result<T> {
         let mut ws = std::mem::take(&mut self.scratch.0);
-        let out = {
-            let mut tape = Tape::no_grad(self.params(), &mut ws);
-            f(self, &mut tape)
-        };
+        let out = f(self, &mut ws);
         self.scratch.0 = ws;
         out
     }
