@@ -42,18 +42,14 @@ pub fn rows_of_every_split(family: &str, out: &Path) -> Vec<bench::csv::Row> {
         .filter(|r| r.family == family && r.metric == "nmse")
         .map(|r| (r.split.clone(), r.model.clone()))
         .collect();
-    let topology = graphop_splits::Split::Topology.to_string();
-    if cells.iter().any(|(s, _)| *s == topology) {
-        assert!(!cells.contains(&(topology.clone(), "mlp".to_string())));
-    }
+    let topology = graphop_splits::Split::Topology;
+    let has_topology = cells.iter().any(|(s, _)| *s == topology.name());
+    assert!(!cells.contains(&(topology.to_string(), "mlp".to_string())));
     for split in graphop_splits::Split::ALL {
-        if split == graphop_splits::Split::Topology && !cells.iter().any(|(s, _)| *s == topology) {
-            continue;
-        }
-        let models: &[&str] = if split == graphop_splits::Split::Topology {
-            &["graphop", bench::pipeline::NO_CHANGE]
-        } else {
-            &["graphop", "mlp", bench::pipeline::NO_CHANGE]
+        let models: &[&str] = match split {
+            s if s == topology && !has_topology => continue,
+            s if s == topology => &["graphop", bench::pipeline::NO_CHANGE],
+            _ => &["graphop", "mlp", bench::pipeline::NO_CHANGE],
         };
         for &model in models {
             let key = (split.to_string(), model.to_string());

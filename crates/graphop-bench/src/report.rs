@@ -221,9 +221,9 @@ fn not_applicable(md: &mut String, cell: &[&Row], models: &[String]) -> Result<(
     if missing.is_empty() {
         return Ok(());
     }
+    let carried = [SIM_BLIND, SIM_NEAREST, SIM_CANONICAL];
     writeln!(md, "| model | topology |\n|---|---|")?;
     for m in missing {
-        let carried = [SIM_BLIND, SIM_NEAREST, SIM_CANONICAL];
         let reason = if carried.contains(&m.as_str()) {
             "n/a: no training morphology has the appended link to carry the state onto"
         } else {
