@@ -290,6 +290,7 @@ fn build(spec: &ModelSpec, s: &FamilyShapes, seed: u64) -> Result<Built> {
                 hidden_dim: spec.hidden_dim,
                 simnorm_group: spec.simnorm_group,
                 init_std: spec.init_std,
+                loss: spec.loss_weights()?,
                 ..MlpWmConfig::for_family(s.obs_dim, s.action_dim, context)
             }
             .with_root(root_qpos, root_qvel);
@@ -524,7 +525,7 @@ fn training_log_rows(cell: &Cell<'_>, out: &Path) -> Result<Vec<Row>> {
                 .wm_config(shapes(cell.data)?.body_types, cell.data.task)?
                 .loss
         }
-        ModelKind::Mlp | ModelKind::MlpContext => graphop_wm::LossWeights::default(),
+        ModelKind::Mlp | ModelKind::MlpContext => cell.spec.loss_weights()?,
     };
     let split = cell.training.to_string();
     let id = crate::training_log::RunId {

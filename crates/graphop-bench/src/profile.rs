@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Result, ResultExt as _, bail, ensure, invalid};
 use graphop_plan::{MppiConfig, PlanError};
 use graphop_splits::{CollectionConfig, HORIZONS, Split, SplitSpec};
-use graphop_wm::{Ablation, FeatureDims, RolloutEdgeFeatures, WmConfig};
+use graphop_wm::{Ablation, FeatureDims, LossWeights, RolloutEdgeFeatures, WmConfig};
 use serde::{Deserialize, Serialize};
 
 /// The families of the benchmark's own split table (`data/splits.toml`).
@@ -185,6 +185,12 @@ pub struct ModelSpec {
     /// against 0.244 frozen; HalfCheetah within the seed spread).
     #[serde(default)]
     pub rollout_edge_features: Option<RolloutEdgeFeatures>,
+    /// Weights of Eq. (total_loss) that differ from the defaults, by the field names of
+    /// [`LossWeights`] (e.g. `loss = { value = 0.0, q = 0.0, policy = 0.0 }`: no TD learning);
+    /// absent, the defaults. Left out of the content key when absent, so every other run
+    /// keeps its key.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loss: Option<toml::Table>,
 }
 
 impl ModelSpec {
@@ -197,6 +203,23 @@ impl ModelSpec {
             (None, ModelKind::Graphop) => RolloutEdgeFeatures::Decoded,
             (None, _) => RolloutEdgeFeatures::Frozen,
         }
+    }
+
+    /// The loss weights this spec trains with: [`LossWeights::default`] with the spec's
+    /// `loss` entries over it, range-checked; an unknown or mistyped entry is an error
+    /// naming it.
+    pub fn loss_weights(&self) -> Result<LossWeights> {
+        let base = LossWeights::default();
+        let Some(over) = &self.loss else {
+            return Ok(base);
+        };
+        let field = format!("model `{}`: field `loss`", self.name);
+        let mut table = toml::Table::try_from(&base)
+            .map_err(|e| invalid!("{field}: the defaults do not serialize: {e}"))?;
+        table.extend(over.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let weights: LossWeights = table.try_into().map_err(|e| invalid!("{field}: {e}"))?;
+        weights.validate().context(field)?;
+        Ok(weights)
     }
 
     /// The graph world model configuration of this spec (graphop and gnn kinds) for graphs
@@ -221,6 +244,7 @@ impl ModelSpec {
             },
             ablation: self.ablation.clone(),
             rollout_edge_features: self.rollout_edge_features(),
+            loss: self.loss_weights()?,
             ..base
         };
         cfg.validate()
@@ -684,7 +708,7 @@ fn validate_model(i: usize, m: &ModelSpec) -> Result<()> {
         }
         ModelKind::Mlp | ModelKind::MlpContext => {}
     }
-    Ok(())
+    m.loss_weights().map(|_| ())
 }
 
 #[cfg(test)]
@@ -735,6 +759,56 @@ mod tests {
         let text = shipped("smoke").replace("split_seed", "split_seed_typo");
         let err = Profile::parse(&text, "smoke").unwrap_err().chain();
         assert!(err.contains("split_seed_typo"), "{err}");
+    }
+
+    /// A model's `loss` table sets the named weights over the defaults, for the graph and the
+    /// MLP kinds; a misspelt, mistyped or negative weight is refused naming it; a spec without
+    /// the table serializes (and so keys its runs) as before the field existed.
+    #[test]
+    fn loss_overrides_set_named_weights_and_bad_ones_are_refused() {
+        let with_loss = |model: &str, table: &str| {
+            shipped("smoke").replacen(
+                &format!("name = \"{model}\"\n"),
+                &format!("name = \"{model}\"\nloss = {table}\n"),
+                1,
+            )
+        };
+        for model in ["graphop", "mlp"] {
+            let text = with_loss(model, "{ value = 0.0, q = 0.0, policy = 0.0 }");
+            let p = Profile::parse(&text, "smoke").unwrap();
+            let spec = p.models.iter().find(|m| m.name == model).unwrap();
+            let w = spec.loss_weights().unwrap();
+            let d = LossWeights::default();
+            assert_eq!((w.value, w.q, w.policy), (0.0, 0.0, 0.0), "{model}");
+            assert_eq!(
+                (w.reward, w.dynamics, w.gamma),
+                (d.reward, d.dynamics, d.gamma)
+            );
+        }
+        let graph = Profile::parse(&with_loss("graphop", "{ value = 0.0 }"), "smoke").unwrap();
+        let spec = graph.models.iter().find(|m| m.name == "graphop").unwrap();
+        let cfg = spec.wm_config(3, graphop_sim::Task::Hopper).unwrap();
+        assert_eq!(
+            cfg.loss.value, 0.0,
+            "the graph models train with the override"
+        );
+        for (table, named) in [
+            ("{ valu = 0.0 }", "valu"),
+            ("{ value = \"none\" }", "value"),
+            ("{ value = -1.0 }", "loss.value"),
+            ("{ gamma = 2.0 }", "loss.gamma"),
+        ] {
+            let err = Profile::parse(&with_loss("graphop", table), "smoke")
+                .unwrap_err()
+                .chain();
+            assert!(
+                err.contains(named) && err.contains("`loss`"),
+                "{table}: {err}"
+            );
+        }
+        let plain = Profile::parse(&shipped("smoke"), "smoke").unwrap();
+        let json = serde_json::to_string(&plain.models[0]).unwrap();
+        assert!(!json.contains("\"loss\""), "{json}");
     }
 
     #[test]

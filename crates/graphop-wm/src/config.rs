@@ -123,7 +123,7 @@ pub struct LossWeights {
 
 impl LossWeights {
     /// `ρ` and `γ` in `[0, 1]`; every weight non-negative and finite.
-    fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
         let l = self;
         let unit = [("loss.rho", l.rho), ("loss.gamma", l.gamma)];
         for (f, v) in unit {
