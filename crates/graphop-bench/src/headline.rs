@@ -244,8 +244,8 @@ fn learning_curves(
     Ok(())
 }
 
-/// The budget at which the best learned model's last measured power-law rate reaches the
-/// floor (`e ∝ steps^b` through its last two curve points).
+/// The budget at which the best learned model's recent power-law rate reaches the floor
+/// (`e ∝ steps^b` fitted to the last half of its curve, see [`tail_slope`]).
 fn budget_line(md: &mut String, curves: &[Curve], floor: f64) -> Result<()> {
     let best = curves
         .iter()
@@ -255,36 +255,56 @@ fn budget_line(md: &mut String, curves: &[Curve], floor: f64) -> Result<()> {
             last(a).total_cmp(&last(b))
         });
     let Some(c) = best else { return Ok(()) };
-    let n = c.points.len();
-    let ((s1, e1), (s2, e2)) = (
-        (c.points[n - 2].0 as f64, c.points[n - 2].1.point),
-        (c.points[n - 1].0 as f64, c.points[n - 1].1.point),
-    );
-    let slope = (e2 / e1).ln() / (s2 / s1).ln();
-    let (model, last, f) = (&c.model, fmt(e2), fmt(floor));
+    let points: Vec<(f64, f64)> = c.points.iter().map(|p| (p.0 as f64, p.1.point)).collect();
+    let (slope, k) = tail_slope(&points);
+    let ((s1, e1), (s2, e2)) = (points[points.len() - k], points[points.len() - 1]);
+    let over = if k == 2 {
+        "its last two points".to_string()
+    } else {
+        format!("its last {k} checkpoints, fitted in log–log")
+    };
+    let (model, first, last, f) = (&c.model, fmt(e1), fmt(e2), fmt(floor));
     let line = match budget_verdict(s2, e2, slope, floor) {
         Budget::AtFloor => format!("The best model (`{model}`) is at the floor by step {s2}."),
         Budget::Reachable(needed) => format!(
             "Budget: the best model (`{model}`) errs {last} at step {s2} and its error falls as \
-             steps^{slope:.2} over its last two points; at that rate it would reach the floor \
-             ({f}) at ≈ {needed:.1e} steps ({:.0}× this budget).",
+             steps^{slope:.2} over {over}; at that rate it would reach the floor ({f}) at \
+             ≈ {needed:.1e} steps ({:.0}× this budget).",
             needed / s2
         ),
         Budget::OutOfReach => format!(
             "Budget: the best model's (`{model}`) held-out error falls as steps^{slope:.2} over \
-             its last two points ({} → {last}); at that rate more than \
+             {over} ({first} at step {s1} → {last}); at that rate more than \
              {MAX_BUDGET_FACTOR}× this budget would not reach the floor ({f}): more steps \
-             alone are not the way there.",
-            fmt(e1)
+             alone are not the way there."
         ),
         Budget::Stalled => format!(
-            "Budget: the best model's (`{model}`) held-out error no longer falls over its last \
-             two points ({} → {last}): more steps alone would not reach the floor ({f}).",
-            fmt(e1)
+            "Budget: the best model's (`{model}`) held-out error no longer falls over {over} \
+             ({first} at step {s1} → {last}): more steps alone would not reach the floor ({f})."
         ),
     };
     writeln!(md, "{line}\n")?;
     Ok(())
+}
+
+/// The slope `b` of `ln e = a + b·ln s` over the last half of a learning curve's
+/// `(steps, error)` points (at least two; least squares), and how many points it used. Two
+/// points give the rate between them; more average out the checkpoint-to-checkpoint noise
+/// that makes a two-point rate of a flat curve swing either way.
+fn tail_slope(points: &[(f64, f64)]) -> (f64, usize) {
+    let k = (points.len() / 2).max(2).min(points.len());
+    let logs: Vec<(f64, f64)> = points[points.len() - k..]
+        .iter()
+        .map(|&(s, e)| (s.ln(), e.ln()))
+        .collect();
+    let n = k as f64;
+    let (mx, my) = (
+        logs.iter().map(|p| p.0).sum::<f64>() / n,
+        logs.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = logs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = logs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    (sxy / sxx, k)
 }
 
 /// The largest multiple of the run's budget the report extrapolates a learning curve to.
@@ -472,6 +492,27 @@ fn verdict(md: &mut String, family: &str, lines: &[Line]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_tail_slope_is_the_two_point_rate_or_a_fit_over_the_last_half() {
+        let (b, k) = tail_slope(&[(1000.0, 0.4), (2000.0, 0.2)]);
+        assert_eq!(k, 2);
+        assert!((b + 1.0).abs() < 1e-12, "{b}");
+        // A power law e = 3·s^-0.5 over ten checkpoints: the last five recover it exactly.
+        let law: Vec<(f64, f64)> = (1..=10)
+            .map(|i| (1000.0 * i as f64, 3.0 * (1000.0 * i as f64).powf(-0.5)))
+            .collect();
+        let (b, k) = tail_slope(&law);
+        assert_eq!(k, 5);
+        assert!((b + 0.5).abs() < 1e-9, "{b}");
+        // A flat curve with a last dip: the two-point rate is steep, the fit is not.
+        let mut flat: Vec<(f64, f64)> = (1..=10).map(|i| (1000.0 * i as f64, 0.17)).collect();
+        flat[8].1 = 0.18;
+        flat[9].1 = 0.165;
+        let two = (0.165f64 / 0.18).ln() / (10.0f64 / 9.0).ln();
+        let (b, _) = tail_slope(&flat);
+        assert!(two < -0.8 && b > -0.2, "two-point {two}, fitted {b}");
+    }
 
     #[test]
     fn budget_verdict_extrapolates_only_within_a_thousand_budgets() {
