@@ -519,14 +519,7 @@ pub fn run_cell(
 
 /// The operator-diagnostic and loss-share rows of the cell's training log.
 fn training_log_rows(cell: &Cell<'_>, out: &Path) -> Result<Vec<Row>> {
-    let weights = match cell.spec.kind {
-        ModelKind::Graphop | ModelKind::Gnn => {
-            cell.spec
-                .wm_config(shapes(cell.data)?.body_types, cell.data.task)?
-                .loss
-        }
-        ModelKind::Mlp | ModelKind::MlpContext => cell.spec.loss_weights()?,
-    };
+    let weights = cell.spec.loss_weights()?;
     let split = cell.training.to_string();
     let id = crate::training_log::RunId {
         family: &cell.data.family,
